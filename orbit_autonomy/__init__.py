@@ -1,0 +1,1 @@
+"""Recording, replay, demo, plots and the orbit_autonomy command line."""

@@ -1,0 +1,141 @@
+"""Optional compiled kernels (numba) for the planner's hot loop.
+
+The numpy kernels in ``orbit_sim.dynamics`` are the reference. At the GA's
+batch size (~200 plans) a numpy Kepler step is bound by per-call overhead
+(~45 ufunc calls of ~1 µs each), so evaluating a whole population costs
+~30 such calls per plan. This module fuses "impulse, Kepler step, perigee
+check" over all slots and plans into one compiled loop with the same
+equations (eccentric-anomaly f and g functions, Markley's Kepler solver).
+Tests check it against the numpy path to 1e-12.
+
+Numba is used when it imports and ``ORBIT_AUTONOMY_NO_JIT`` is unset or "0";
+otherwise ``AVAILABLE`` is False and callers use numpy. No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+__all__ = ['AVAILABLE', 'evaluate_plans', 'kepler_step_batch']
+
+AVAILABLE = False
+if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
+    try:
+        import numba
+        AVAILABLE = True
+    except ImportError:  # pragma: no cover - depends on the install
+        numba = None
+
+if AVAILABLE:
+    _PI = math.pi
+    _TWO_PI = 2.0 * math.pi
+    _MARKLEY_DEN = math.pi * math.pi - 6.0
+
+    @numba.njit(cache=True, inline='always')
+    def _markley(m, ecc):
+        alpha = (3.0 * _PI * _PI + 1.6 * _PI * (_PI - abs(m)) / (1.0 + ecc)) / _MARKLEY_DEN
+        d = 3.0 * (1.0 - ecc) + alpha * ecc
+        m2 = m * m
+        q = 2.0 * alpha * d * (1.0 - ecc) - m2
+        r = (3.0 * alpha * d * (d - 1.0 + ecc) + m2) * m
+        w = (abs(r) + math.sqrt(q * q * q + r * r)) ** (2.0 / 3.0)
+        big_e = (2.0 * r * w / (w * w + w * q + q * q) + m) / d
+        es = ecc * math.sin(big_e)
+        ec = ecc * math.cos(big_e)
+        f0 = big_e - es - m
+        f1 = 1.0 - ec
+        d3 = -f0 / (f1 - 0.5 * f0 * es / f1)
+        d4 = -f0 / (f1 + d3 * (0.5 * es + d3 * ec / 6.0))
+        d5 = -f0 / (f1 + d4 * (0.5 * es + d4 * (ec / 6.0 - d4 * es / 24.0)))
+        return big_e + d5
+
+    @numba.njit(cache=True, inline='always')
+    def _kepler(x, y, z, vx, vy, vz, dt, mu):
+        """One elliptic Kepler step; returns the new state, a (km) and e (NaN if not elliptic)."""
+        r0 = math.sqrt(x * x + y * y + z * z)
+        rv = x * vx + y * vy + z * vz
+        alpha = 2.0 / r0 - (vx * vx + vy * vy + vz * vz) / mu
+        if not alpha > 0.0:
+            nan = math.nan
+            return nan, nan, nan, nan, nan, nan, nan, nan
+        a = 1.0 / alpha
+        sqrt_mu_a = math.sqrt(mu * a)
+        ecos0 = 1.0 - r0 * alpha
+        esin0 = rv / sqrt_mu_a
+        ecc = math.hypot(ecos0, esin0)
+        big_e0 = math.atan2(esin0, ecos0)
+        n = sqrt_mu_a * alpha * alpha
+        mean1 = big_e0 - esin0 + n * dt
+        turns = math.floor(mean1 / _TWO_PI + 0.5) * _TWO_PI
+        d_e = _markley(mean1 - turns, ecc) + (turns - big_e0)
+        s = math.sin(d_e)
+        c = math.cos(d_e)
+        omc = 1.0 - c
+        f = 1.0 - (a / r0) * omc
+        g = dt - (d_e - s) / n
+        r1 = a * (1.0 - ecos0 * c + esin0 * s)
+        fdot = (-sqrt_mu_a / (r1 * r0)) * s
+        gdot = 1.0 - (a / r1) * omc
+        return (f * x + g * vx, f * y + g * vy, f * z + g * vz,
+                fdot * x + gdot * vx, fdot * y + gdot * vy, fdot * z + gdot * vz, a, ecc)
+
+    @numba.njit(cache=True, parallel=True)
+    def _evaluate_plans(r0, v0, dv_table, genes, slot_s, mu, rp_min, out_r, out_v, out_ok):
+        m, n_slots = genes.shape
+        for j in numba.prange(m):
+            x, y, z = r0[0], r0[1], r0[2]
+            vx, vy, vz = v0[0], v0[1], v0[2]
+            ok = True
+            for k in range(n_slots):
+                g = genes[j, k]
+                vx += dv_table[g, 0]
+                vy += dv_table[g, 1]
+                vz += dv_table[g, 2]
+                if k == n_slots - 1:
+                    break
+                x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, slot_s, mu)
+                if not a * (1.0 - ecc) >= rp_min:
+                    ok = False
+                    x = y = z = vx = vy = vz = math.nan
+                    break
+            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
+            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
+            out_ok[j] = ok
+
+    @numba.njit(cache=True, parallel=True)
+    def _kepler_step_batch(r, v, dt, mu, out_r, out_v):
+        for j in numba.prange(r.shape[0]):
+            x, y, z, vx, vy, vz, _, _ = _kepler(r[j, 0], r[j, 1], r[j, 2],
+                                                v[j, 0], v[j, 1], v[j, 2], dt, mu)
+            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
+            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
+
+
+def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float):
+    """States right after each plan's last impulse, ``(M, 3)`` each, and a feasibility mask.
+
+    A plan whose orbit after some impulse is not elliptic or has its perigee
+    below ``rp_min_km`` is marked infeasible (its state is NaN).
+    """
+    genes = np.ascontiguousarray(genes, dtype=np.int8)
+    m = genes.shape[0]
+    out_r = np.empty((m, 3))
+    out_v = np.empty((m, 3))
+    out_ok = np.empty(m, dtype=np.bool_)
+    _evaluate_plans(np.ascontiguousarray(r0, dtype=np.float64),
+                    np.ascontiguousarray(v0, dtype=np.float64),
+                    np.ascontiguousarray(dv_table, dtype=np.float64), genes,
+                    float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
+    return out_r, out_v, out_ok
+
+
+def kepler_step_batch(r_km, v_kms, dt_s: float, mu: float):
+    """One elliptic Kepler step for ``(N, 3)`` states (compiled); NaN rows if not elliptic."""
+    r = np.ascontiguousarray(r_km, dtype=np.float64)
+    v = np.ascontiguousarray(v_kms, dtype=np.float64)
+    out_r = np.empty_like(r)
+    out_v = np.empty_like(v)
+    _kepler_step_batch(r, v, float(dt_s), float(mu), out_r, out_v)
+    return out_r, out_v

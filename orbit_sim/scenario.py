@@ -1,0 +1,83 @@
+"""The bundled mission: four spacecraft in different non-polar, non-circular orbits.
+
+Pure data and validation (no rclpy). The same four orbits are the simulator's
+default, the planner's reproduce table and the demo; the reasons for each are
+in the README ("The four orbits").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from orbit_sim.dynamics import R_EARTH_KM, state_from_elements
+
+__all__ = ['Spacecraft', 'DEFAULT_SPACECRAFT', 'spacecraft_from_dict', 'validate_name']
+
+_DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Spacecraft:
+    """A spacecraft's name and initial classical elements (km, degrees)."""
+
+    name: str
+    a_km: float
+    e: float
+    i_deg: float
+    raan_deg: float
+    argp_deg: float
+    nu_deg: float
+
+    def __post_init__(self) -> None:
+        validate_name(self.name)
+        vals = (self.a_km, self.e, self.i_deg, self.raan_deg, self.argp_deg, self.nu_deg)
+        if not all(np.isfinite(vals)):
+            raise ValueError(f'spacecraft {self.name}: every element must be finite')
+        if not 0.0 <= self.e < 1.0:
+            raise ValueError(f'spacecraft {self.name}: e={self.e} must be in [0, 1) '
+                             '(closed orbits only)')
+        if self.a_km <= 0:
+            raise ValueError(f'spacecraft {self.name}: a_km={self.a_km} must be positive')
+        if self.a_km * (1 - self.e) <= R_EARTH_KM:
+            raise ValueError(f'spacecraft {self.name}: perigee radius '
+                             f'{self.a_km * (1 - self.e):.1f} km is below the Earth\'s surface '
+                             f'({R_EARTH_KM} km)')
+        if not 0.0 <= self.i_deg <= 180.0:
+            raise ValueError(f'spacecraft {self.name}: i_deg={self.i_deg} must be in [0, 180]')
+
+    def state_km(self) -> tuple[np.ndarray, np.ndarray]:
+        """Initial inertial position (km) and velocity (km/s)."""
+        return state_from_elements(self.a_km, self.e, self.i_deg * _DEG, self.raan_deg * _DEG,
+                                   self.argp_deg * _DEG, self.nu_deg * _DEG)
+
+
+def validate_name(name: str) -> None:
+    """A spacecraft name must be usable as a ROS namespace token."""
+    if not name or not (name[0].isalpha() and all(c.isalnum() or c == '_' for c in name)):
+        raise ValueError(f'spacecraft name {name!r} must start with a letter and hold only '
+                         'letters, digits and underscores (it becomes a ROS namespace)')
+
+
+DEFAULT_SPACECRAFT: tuple[Spacecraft, ...] = (
+    Spacecraft('sat1', a_km=9000.0, e=0.12, i_deg=65.0, raan_deg=25.0, argp_deg=40.0,
+               nu_deg=0.0),
+    Spacecraft('sat2', a_km=12000.0, e=0.20, i_deg=75.0, raan_deg=340.0, argp_deg=120.0,
+               nu_deg=90.0),
+    Spacecraft('sat3', a_km=16000.0, e=0.25, i_deg=62.0, raan_deg=15.0, argp_deg=200.0,
+               nu_deg=180.0),
+    Spacecraft('sat4', a_km=21000.0, e=0.15, i_deg=110.0, raan_deg=345.0, argp_deg=300.0,
+               nu_deg=270.0),
+)
+
+
+def spacecraft_from_dict(d: dict) -> Spacecraft:
+    """Build one spacecraft from a mapping (YAML params), with one clear error."""
+    keys = ('name', 'a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
+    missing = [k for k in keys if k not in d]
+    if missing:
+        raise ValueError(f'spacecraft entry {d.get("name", "?")!r} misses {", ".join(missing)}')
+    unknown = sorted(set(d) - set(keys))
+    if unknown:
+        raise ValueError(f'spacecraft entry {d["name"]!r} has unknown keys {", ".join(unknown)}')
+    return Spacecraft(str(d['name']), *(float(d[k]) for k in keys[1:]))

@@ -1,0 +1,44 @@
+"""ament_python package orbit_autonomy: also a plain pip-installable distribution."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'orbit_autonomy'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+    ],
+    package_data={'orbit_sim': ['data/*.yaml']},
+    python_requires='>=3.10',
+    # numba: compiles the GA's fused plan-evaluation loop (orbit_sim/_jit.py); the
+    # numpy path stays the reference and the fallback (ORBIT_AUTONOMY_NO_JIT=1).
+    install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'mcap>=1.1', 'pyyaml',
+                      'zstandard', 'lz4'],
+    extras_require={
+        # ROS 2 Jazzy from PyPI wheels; on a full ROS install these come from apt instead.
+        'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
+        'plot': ['matplotlib'],
+        # rosbags: independent MCAP reader; scipy: independent ODE integrator oracle.
+        'test': ['pytest', 'rosbags', 'scipy'],
+    },
+    zip_safe=True,
+    maintainer='orbit_autonomy developers',
+    description='GA orbit-change planner, orbit simulator and MCAP recording on ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'orbit_sim = orbit_sim.sim_node:main',
+            'orbit_planner = orbit_planner.planner_node:main',
+            'orbit_recorder = orbit_autonomy.recorder_node:main',
+            'orbit_replay = orbit_autonomy.replay_node:main',
+            'orbit_autonomy = orbit_autonomy.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,207 @@
+"""Two-body and J2 core against textbook examples, an independent integrator and invariants."""
+import numpy as np
+import pytest
+
+from orbit_sim import dynamics as dyn
+
+MU = dyn.MU_EARTH_KM3_S2
+DEG = np.pi / 180.0
+
+
+def test_vallado_example_2_4_kepler():
+    r0 = np.array([1131.340, -2282.343, 6672.423])
+    v0 = np.array([-5.64305, 4.30333, 2.42879])
+    r, v = dyn.propagate(r0, v0, 40 * 60.0)
+    np.testing.assert_allclose(r, [-4219.7527, 4363.0292, -3958.7666], atol=1e-4)
+    np.testing.assert_allclose(v, [3.689866, -1.916735, -6.112511], atol=1e-6)
+
+
+def test_vallado_example_2_5_elements():
+    r = np.array([6524.834, 6862.875, 6448.296])
+    v = np.array([4.901327, 5.533756, -1.976341])
+    el = dyn.elements_from_state(r, v)
+    p = el.a_km * (1 - el.e**2)
+    assert p == pytest.approx(11067.790, abs=1e-2)
+    assert el.a_km == pytest.approx(36127.343, abs=1e-2)
+    assert el.e == pytest.approx(0.832853, abs=1e-6)
+    assert el.i_rad / DEG == pytest.approx(87.870, abs=1e-3)
+    assert el.raan_rad / DEG == pytest.approx(227.89, abs=1e-2)
+    assert el.argp_rad / DEG == pytest.approx(53.38, abs=1e-2)
+    assert el.nu_rad / DEG == pytest.approx(92.335, abs=1e-3)
+
+
+def test_vallado_example_2_6_state_from_elements():
+    # Vallado's printed answer to the printed digits; it is also the 2-5 state to
+    # within what the elements' printed digits carry (0.01° on Ω, ω ≈ 1.6 km).
+    p, e = 11067.790, 0.83285
+    r, v = dyn.state_from_elements(p / (1 - e**2), e, 87.87 * DEG, 227.89 * DEG,
+                                   53.38 * DEG, 92.335 * DEG)
+    np.testing.assert_allclose(r, [6525.368, 6861.532, 6449.119], atol=1e-3)
+    np.testing.assert_allclose(v, [4.902279, 5.533140, -1.975710], atol=1e-6)
+    np.testing.assert_allclose(r, [6524.834, 6862.875, 6448.296], atol=2.0)
+
+
+def test_curtis_example_3_5_hyperbolic():
+    mu = 398600.0
+    rp = 6378.0 + 300.0
+    r0, v0 = np.array([rp, 0.0, 0.0]), np.array([0.0, 15.0, 0.0])
+    el0 = dyn.elements_from_state(r0, v0, mu)
+    assert el0.e == pytest.approx(2.7696, abs=1e-4)
+    r1, v1 = dyn.propagate_kepler(r0, v0, 4141.0, mu)
+    assert dyn.elements_from_state(r1, v1, mu).nu_rad / DEG == pytest.approx(100.0, abs=0.01)
+    r2, v2 = dyn.propagate_kepler(r0, v0, 4141.0 + 3 * 3600.0, mu)
+    assert np.linalg.norm(r2) == pytest.approx(163180.0, abs=5.0)
+    assert np.linalg.norm(v2) == pytest.approx(10.51, abs=0.005)
+    assert dyn.elements_from_state(r2, v2, mu).nu_rad / DEG == pytest.approx(107.78, abs=0.005)
+
+
+def _random_orbits(rng, n, e_max=0.9):
+    rp = rng.uniform(6578.0, 45000.0, n)
+    e = rng.uniform(0.0, e_max, n)
+    a = rp / (1 - e)
+    i = rng.uniform(0.0, np.pi, n)
+    return a, e, i, rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 2 * np.pi, n), \
+        rng.uniform(0, 2 * np.pi, n)
+
+
+def test_kepler_matches_independent_integration_over_10_hours():
+    integrate = pytest.importorskip('scipy.integrate', reason='scipy is the independent oracle')
+    rng = np.random.default_rng(7)
+    a, e, i, raan, argp, nu = _random_orbits(rng, 12)
+    e[:3] = [0.0, 0.5, 0.9]
+    i[:3] = [0.0, np.pi / 2, np.pi]
+    r0, v0 = dyn.state_from_elements(a, e, i, raan, argp, nu)
+    dt = 10 * 3600.0
+    r_k, v_k = dyn.propagate(r0, v0, dt)
+
+    def rhs(_t, y):
+        rr = y[:3]
+        return np.concatenate([y[3:], -MU * rr / np.linalg.norm(rr) ** 3])
+
+    for n in range(len(a)):
+        sol = integrate.solve_ivp(rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
+                                  method='DOP853', rtol=1e-13, atol=1e-10)
+        err_m = np.linalg.norm(sol.y[:3, -1] - r_k[n]) * 1000.0
+        assert err_m < 1.0, f'orbit {n}: a={a[n]:.0f} e={e[n]:.2f}, error {err_m:.3f} m'
+
+
+def test_own_cowell_integrator_agrees_with_kepler():
+    rng = np.random.default_rng(11)
+    r0, v0 = dyn.state_from_elements(*_random_orbits(rng, 8, e_max=0.7))
+    r_k, _ = dyn.propagate(r0, v0, 4 * 3600.0)
+    r_i, _ = dyn.integrate_cowell(r0, v0, 4 * 3600.0, j2=False, rtol=1e-12, atol_km=1e-9)
+    assert np.max(np.linalg.norm(r_k - r_i, axis=1)) * 1000 < 1.0
+
+
+def test_high_eccentricity_and_backwards():
+    r0, v0 = dyn.state_from_elements(np.array([60000.0, 30000.0]), np.array([0.99, 0.995]),
+                                     0.3, 1.0, 2.0, np.array([0.0, 3.0]))
+    for dt in (5000.0, 86400.0, -12345.0):
+        r1, v1 = dyn.propagate(r0, v0, dt)
+        r2, v2 = dyn.propagate(r1, v1, -dt)
+        np.testing.assert_allclose(r2, r0, rtol=1e-8, atol=1e-6)
+        np.testing.assert_allclose(v2, v0, rtol=1e-8, atol=1e-9)
+
+
+def test_invariants_conserved():
+    rng = np.random.default_rng(3)
+    r0, v0 = dyn.state_from_elements(*_random_orbits(rng, 200))
+    r1, v1 = dyn.propagate(r0, v0, rng.uniform(-5e4, 5e4, 200))
+    e0, e1 = dyn.orbit_energy(r0, v0), dyn.orbit_energy(r1, v1)
+    np.testing.assert_allclose(e1, e0, rtol=1e-11)
+    np.testing.assert_allclose(dyn.angular_momentum(r1, v1), dyn.angular_momentum(r0, v0),
+                               rtol=1e-10, atol=1e-6)
+
+
+def _angdiff(a, b):
+    return np.abs(np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b)))))
+
+
+def test_elements_round_trip_random_circular_equatorial():
+    rng = np.random.default_rng(5)
+    a, e, i, raan, argp, nu = _random_orbits(rng, 300)
+    # Singular cases, written in the documented convention.
+    e[:40] = 0.0
+    argp[:40] = 0.0
+    i[20:60] = np.where(np.arange(20, 60) % 2 == 0, 0.0, np.pi)
+    raan[20:60] = 0.0
+    r, v = dyn.state_from_elements(a, e, i, raan, argp, nu)
+    el = dyn.elements_from_state(r, v)
+    for arr in el:
+        assert np.all(np.isfinite(arr))
+    for ang in (el.i_rad, el.raan_rad, el.argp_rad, el.nu_rad):
+        assert np.all((ang >= 0) & (ang < 2 * np.pi))
+    np.testing.assert_allclose(el.a_km, a, rtol=1e-9)
+    np.testing.assert_allclose(el.e, e, atol=1e-9)
+    np.testing.assert_allclose(el.i_rad, i, atol=1e-9)
+    for got, want in ((el.raan_rad, raan), (el.argp_rad, argp), (el.nu_rad, nu)):
+        assert np.max(_angdiff(got, want)) < 1e-9
+    r2, v2 = dyn.state_from_elements(*el)
+    np.testing.assert_allclose(r2, r, rtol=1e-10, atol=1e-7)
+    np.testing.assert_allclose(v2, v, rtol=1e-10, atol=1e-10)
+
+
+def test_non_finite_row_gives_nan_row_only():
+    r0, v0 = dyn.state_from_elements(np.full(3, 8000.0), 0.1, 0.5, 0.1, 0.2, 0.3)
+    r0[1, 0] = np.nan
+    v0[2, 2] = np.inf
+    r1, v1 = dyn.propagate(r0, v0, 600.0)
+    assert np.all(np.isfinite(r1[0])) and np.all(np.isfinite(v1[0]))
+    assert np.all(np.isnan(r1[1])) and np.all(np.isnan(r1[2]))
+    r_zero, _ = dyn.propagate(np.zeros((1, 3)), np.ones((1, 3)), 10.0)
+    assert np.all(np.isnan(r_zero))
+
+
+def test_impulse_is_inertial_addition():
+    v = np.array([[1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(dyn.apply_impulse(v, [[0.0, -0.5, 0.25]]), [[1.0, 1.5, 3.25]])
+
+
+def test_j2_secular_rates_curtis():
+    """Curtis ex. (ch. 12): zp 300 km, za 3062 km, i 28°: dΩ/dt ≈ −0.172°/h, dω/dt ≈ +0.282°/h."""
+    mu, req = 398600.0, 6378.0
+    rp, ra = req + 300.0, req + 3062.0
+    a, e = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
+    r, v = dyn.state_from_elements(a, e, 28 * DEG, 45 * DEG, 30 * DEG, 40 * DEG, mu)
+    n = np.sqrt(mu / a**3)
+    p = a * (1 - e**2)
+    k = n * dyn.J2_EARTH * (req / p) ** 2
+    raan_rate_pred = -1.5 * k * np.cos(28 * DEG) / DEG * 3600
+    argp_rate_pred = 0.75 * k * (5 * np.cos(28 * DEG) ** 2 - 1) / DEG * 3600
+    assert raan_rate_pred == pytest.approx(-0.172, abs=0.001)
+    assert argp_rate_pred == pytest.approx(0.282, abs=0.001)
+    # Integrate 2 days with the simulator's J2 model, sampling every 10 minutes.
+    times = np.arange(0, 2 * 86400 + 1, 600.0)
+    rs, vs = [r], [v]
+    for _ in times[1:]:
+        r, v = dyn.integrate_cowell(r, v, 600.0, j2=True, mu=mu)
+        rs.append(r)
+        vs.append(v)
+    el = dyn.elements_from_state(np.array(rs), np.array(vs), mu)
+    raan_rate = np.polyfit(times / 3600, np.unwrap(el.raan_rad) / DEG, 1)[0]
+    argp_rate = np.polyfit(times / 3600, np.unwrap(el.argp_rad) / DEG, 1)[0]
+    assert raan_rate == pytest.approx(raan_rate_pred, rel=0.02)
+    assert argp_rate == pytest.approx(argp_rate_pred, rel=0.02)
+
+
+def test_propagate_model_selection_and_errors():
+    r, v = dyn.state_from_elements(7000.0, 0.01, 0.9, 0.0, 0.0, 0.0)
+    r2, _ = dyn.propagate(r, v, 600.0, model='j2')
+    r1, _ = dyn.propagate(r, v, 600.0)
+    assert 1e-4 < np.linalg.norm(r2 - r1) < 50.0  # J2 moves it, but not wildly
+    with pytest.raises(ValueError, match='unknown model'):
+        dyn.propagate(r, v, 1.0, model='sgp4')
+    with pytest.raises(ValueError, match=r'\(N, 3\)'):
+        dyn.propagate(np.zeros((2, 4)), np.zeros((2, 4)), 1.0)
+
+
+def test_markley_solver_matches_newton_to_machine_precision():
+    rng = np.random.default_rng(2)
+    m = rng.uniform(-np.pi, np.pi, 100_000)
+    e = rng.uniform(0.0, 0.99, 100_000)
+    big_e = dyn.solve_kepler_markley(m, e)
+    assert np.max(np.abs(big_e - e * np.sin(big_e) - m)) < 5e-15
+    newton = m + 0.85 * e * np.sign(m)  # Danby's starter keeps Newton convergent
+    for _ in range(60):
+        newton -= (newton - e * np.sin(newton) - m) / (1 - e * np.cos(newton))
+    assert np.max(np.abs(big_e - newton)) < 1e-12

@@ -1,0 +1,193 @@
+"""GA operators on small arrays, ranking, determinism, goals, and one real convergence."""
+import numpy as np
+import pytest
+
+from orbit_planner import ga
+from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name
+from orbit_sim import dynamics as dyn
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+
+DEG = np.pi / 180
+
+
+def test_mate_keeps_agreeing_genes_and_randomises_the_rest():
+    rng = np.random.default_rng(0)
+    mothers = np.zeros((4000, 30), dtype=np.int8)
+    fathers = mothers.copy()
+    fathers[:, 15:] = 3                          # disagree on the second half
+    child = ga.mate(mothers, fathers, 0.0, rng)
+    assert np.all(child[:, :15] == 0)
+    values, counts = np.unique(child[:, 15:], return_counts=True)
+    assert list(values) == list(range(7))        # drawn from all seven values
+    expected = child[:, 15:].size / 7
+    assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
+
+
+def test_mutation_rate_within_statistical_bounds():
+    rng = np.random.default_rng(1)
+    parents = np.full((5000, 30), 2, dtype=np.int8)
+    rate = 0.05
+    child = ga.mate(parents, parents, rate, rng)
+    changed = np.mean(child != 2)
+    # A mutated gene lands on the old value 1/7 of the time.
+    expected = rate * 6 / 7
+    sigma = np.sqrt(expected * (1 - expected) / child.size)
+    assert abs(changed - expected) < 5 * sigma
+    assert np.all(ga.mate(parents, parents, 0.0, rng) == 2)
+
+
+def test_immigrants_are_seeded_around_the_parent():
+    rng = np.random.default_rng(2)
+    parent = np.arange(30, dtype=np.int8) % 7
+    imm = ga.immigrants(parent, 2000, 0.8, rng)
+    same = np.mean(imm == parent)
+    assert abs(same - (0.8 + 0.2 / 7)) < 0.01
+    assert imm.shape == (2000, 30) and imm.dtype == np.int8
+
+
+def test_rank_probabilities_order_and_infeasible_last():
+    fit = np.array([0.5, ga.INFEASIBLE, 0.1, 0.3, ga.INFEASIBLE])
+    p = ga.rank_probabilities(fit)
+    assert p.sum() == pytest.approx(1.0)
+    assert p[2] > p[3] > p[0] > p[1] and p[0] > p[4]
+    assert p[2] == pytest.approx(5 / 15) and p[3] == pytest.approx(4 / 15)
+
+
+def test_selection_favours_fitter_plans():
+    rng = np.random.default_rng(3)
+    p = ga.rank_probabilities(np.arange(10.0))
+    mothers, _ = ga.select_parents(p, p, 20000, rng)
+    counts = np.bincount(mothers, minlength=10)
+    assert counts[0] > counts[5] > counts[9]
+    assert counts[0] / counts[9] == pytest.approx(10.0, rel=0.25)
+
+
+def _evaluator(sc_index=1, goal='polar_circular', **cfg):
+    r, v = DEFAULT_SPACECRAFT[sc_index].state_km()
+    return ga.PlanEvaluator(r, v, goal_from_name(goal), ga.GAConfig(**cfg))
+
+
+def test_evaluation_matches_step_by_step_simulation():
+    ev = _evaluator()
+    rng = np.random.default_rng(4)
+    plans = ga.random_population(5, 30, rng)
+    out = ev.evaluate(plans)
+    for k in range(5):
+        r, v = ev.r0.copy(), ev.v0.copy()
+        for g in plans[k]:
+            v = v + ga.DIRECTIONS[g] * ev.config.dv_kms
+            r, v = dyn.propagate(r, v, ev.config.slot_s)
+        el = dyn.elements_from_state(r, v)
+        want = abs(el.i_rad - np.pi / 2) + el.e
+        assert out.fitness[k] == pytest.approx(want, rel=1e-9)
+
+
+def test_infeasible_plans_get_the_penalty_and_rank_last():
+    # From a low orbit, repeated retrograde-ish burns drop the perigee into the atmosphere.
+    r, v = dyn.state_from_elements(6878.0, 0.0, 0.5, 0.0, 0.0, 0.0)
+    ev = ga.PlanEvaluator(r, v, PRESETS['polar_circular'], ga.GAConfig(dv_kms=0.3))
+    idle = np.zeros((1, 30), dtype=np.int8)
+    # Burn against the velocity at slot 0: velocity is +y at nu = 0 (raan = argp = 0).
+    retro = idle.copy()
+    retro[0, 0] = 5
+    escape = np.full((1, 30), 2, dtype=np.int8)
+    out = ev.evaluate(np.concatenate([idle, retro, escape]))
+    assert out.feasible.tolist() == [True, False, False]
+    assert out.fitness[1] == ga.INFEASIBLE and out.fitness[2] == ga.INFEASIBLE
+    assert np.all(np.isfinite(out.fitness))
+    assert ga.rank_probabilities(out.fitness)[0] > ga.rank_probabilities(out.fitness)[1]
+
+
+def test_same_seed_same_plan_bit_for_bit():
+    runs = [ga.run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(9))
+            for _ in range(2)]
+    assert runs[0].plan.tobytes() == runs[1].plan.tobytes()
+    assert runs[0].fitness == runs[1].fitness
+    other = ga.run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(10))
+    assert other.plan.tobytes() != runs[0].plan.tobytes()
+
+
+def test_anytime_callback_stop_flag_and_warm_start():
+    seen = []
+    ev = _evaluator(generations=50, pop_size=20)
+    res = ga.run_ga(ev, np.random.default_rng(0), callback=seen.append,
+                    should_stop=lambda: len(seen) >= 7)
+    assert res.stopped_early and res.generations == 7 and len(seen) == 7
+    assert [g.generation for g in seen] == list(range(1, 8))
+    assert all(b.best_fitness <= a.best_fitness for a, b in zip(seen, seen[1:]))  # elitism
+    assert seen[-1].evaluations == ev.evaluations
+    # A warm start with a good plan can only keep or improve it.
+    warm = ga.run_ga(_evaluator(generations=3, pop_size=20), np.random.default_rng(1),
+                     seeds=[res.plan])
+    assert warm.fitness <= res.fitness
+    with pytest.raises(ValueError, match='seed plan 0'):
+        ga.run_ga(ev, np.random.default_rng(0), seeds=[[9] * 30])
+
+
+def test_ga_reaches_paper_result_on_one_orbit():
+    ev = _evaluator(sc_index=1)
+    res = ga.run_ga(ev, np.random.default_rng(0))
+    assert res.feasible and res.fitness < 0.1
+    rep = ga.plan_report(ev, res.plan)
+    assert rep['dv_used_kms'] == pytest.approx(rep['n_impulses'] * ev.config.dv_kms)
+    assert rep['fitness'] == pytest.approx(res.fitness)
+
+
+def test_goal_terms_by_hand():
+    el = dyn.Elements(np.array([16500.0]), np.array([0.02]), np.array([80 * DEG]),
+                      np.array([350 * DEG]), np.array([0.0]), np.array([0.0]))
+    assert fitness(PRESETS['polar_circular'], el)[0] == pytest.approx(10 * DEG + 0.02)
+    assert fitness(PRESETS['sma_circular'], el)[0] == pytest.approx(1500 / 15000 + 0.02)
+    # RAAN 350° is 10° from 0 across the wrap, not 350°.
+    assert fitness(PRESETS['raan_circular'], el)[0] == pytest.approx(10 * DEG + 0.02)
+    custom = Goal('custom', {'a_km': 15000.0, 'i_deg': 90.0}, {'a_km': 2.0})
+    assert fitness(custom, el)[0] == pytest.approx(2 * 0.1 + 10 * DEG)
+    with pytest.raises(ValueError, match='unknown goal term'):
+        Goal('bad', {'mass': 1.0})
+    with pytest.raises(ValueError, match='unknown goal'):
+        goal_from_name('geo')
+
+
+def test_dv_reference_textbook_cases():
+    # Circular LEO, 28.5° → polar-like 90°: pure plane change 2 v sin(Δi/2) at r.
+    r, v = dyn.state_from_elements(7000.0, 0.0, 28.5 * DEG, 0.0, 0.0, 0.0)
+    vc = np.sqrt(dyn.MU_EARTH_KM3_S2 / 7000.0)
+    want = 2 * vc * np.sin(61.5 * DEG / 2)
+    assert dv_reference_kms(PRESETS['polar_circular'], r, v) == pytest.approx(want, rel=1e-9)
+    # Coplanar circular 7000 → 15000 km: the Hohmann total.
+    r, v = dyn.state_from_elements(7000.0, 0.0, 90 * DEG, 0.0, 0.0, 0.0)
+    mu = dyn.MU_EARTH_KM3_S2
+    at = 11000.0
+    hohmann = (np.sqrt(mu * (2 / 7000 - 1 / at)) - np.sqrt(mu / 7000)) + \
+        (np.sqrt(mu / 15000) - np.sqrt(mu * (2 / 15000 - 1 / at)))
+    assert dv_reference_kms(PRESETS['sma_circular'], r, v) == pytest.approx(hohmann, rel=1e-9)
+    # Already there: zero.
+    r, v = dyn.state_from_elements(15000.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    assert dv_reference_kms(PRESETS['raan_circular'], r, v) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_bad_config_is_one_clear_error():
+    with pytest.raises(ValueError, match='dv_kms'):
+        ga.GAConfig(dv_kms=float('nan'))
+    with pytest.raises(ValueError, match='elite'):
+        ga.GAConfig(pop_size=10, elite=10)
+    with pytest.raises(ValueError, match='finite'):
+        ga.PlanEvaluator([np.nan, 0, 0], [0, 7, 0], PRESETS['polar_circular'], ga.GAConfig())
+
+
+@pytest.mark.skipif(not ga._jit.AVAILABLE, reason='numba not installed')
+def test_numba_backend_matches_numpy_backend():
+    rng = np.random.default_rng(12)
+    plans = ga.random_population(300, 30, rng)
+    starts = [sc.state_km() for sc in DEFAULT_SPACECRAFT]
+    starts.append(dyn.state_from_elements(7200.0, 0.05, 0.5, 0.1, 0.2, 0.3))  # low: some crash
+    mixed = False
+    for r0, v0 in starts:
+        for goal in PRESETS.values():
+            cfg = ga.GAConfig(dv_kms=0.35)
+            out_np = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numpy').evaluate(plans)
+            out_jit = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba').evaluate(plans)
+            assert out_np.feasible.tolist() == out_jit.feasible.tolist()
+            mixed |= out_np.feasible.any() and not out_np.feasible.all()
+            np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
+    assert mixed  # both outcomes were compared

@@ -1,0 +1,19 @@
+"""The pure cores import numpy and the standard library only: never rclpy."""
+import subprocess
+import sys
+
+import pytest
+
+CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
+         'orbit_planner.goals', 'orbit_planner.ga']
+
+
+@pytest.mark.parametrize('module', CORES)
+def test_core_module_does_not_import_rclpy(module):
+    code = (f'import sys, {module}; '
+            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
+            '("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs")); '
+            'print(",".join(bad)); sys.exit(1 if bad else 0)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, f'{module} pulls in ROS modules: {out.stdout} {out.stderr}'
