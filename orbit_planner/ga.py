@@ -23,12 +23,13 @@ from numpy.typing import NDArray
 
 from orbit_sim import _jit
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, Elements, elements_from_state,
-                                kepler_step_soa)
+                                kepler_step_soa, perigee_radius_km)
 from orbit_planner.goals import Goal, dv_reference_kms, fitness, goal_terms
 
 __all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'GAConfig', 'PlanEvaluator',
            'Evaluation', 'GAResult', 'Generation', 'rank_probabilities', 'select_parents',
-           'mate', 'immigrants', 'random_population', 'run_ga', 'plan_report']
+           'mate', 'immigrants', 'random_population', 'run_ga', 'plan_report',
+           'window_neighbours', 'polish']
 
 N_GENE_VALUES = 7
 #: Unit impulse direction per gene value, (7, 3): idle, +x, +y, +z, −x, −y, −z.
@@ -47,15 +48,16 @@ class GAConfig:
 
     n_slots: int = 30                 # the paper: thirty impulses
     slot_s: float = 1200.0            # the paper: one every 20 minutes
-    dv_kms: float = 0.15              # impulse size (the paper gives none; see README)
+    dv_kms: float = 0.2               # impulse size, km/s (the paper gives none; see README)
     pop_size: int = 100               # per population (two populations)
     generations: int = 200            # the paper: 200 generations
     elite: int = 2                    # best plans kept unchanged per population
-    mutation_rate: float = 0.02       # per gene, even where the parents agree
+    mutation_rate: float = 0.05       # per gene, even where the parents agree
     interbreed_every: int = 5         # the paper: every five generations
     stagnation_generations: int = 12  # no improvement this long in both → immigrants
     stagnation_tol: float = 1e-6      # an improvement smaller than this is none
     immigrant_keep_prob: float = 0.8  # immigrant genes copied from the best plan
+    polish_rounds: int = 20           # final window local search (0 = the paper's GA)
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
 
@@ -71,6 +73,7 @@ class GAConfig:
             (self.interbreed_every >= 1, 'interbreed_every must be >= 1'),
             (self.stagnation_generations >= 1, 'stagnation_generations must be >= 1'),
             (0.0 <= self.immigrant_keep_prob <= 1.0, 'immigrant_keep_prob must be in [0, 1]'),
+            (self.polish_rounds >= 0, 'polish_rounds must be >= 0'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
         for ok, msg in checks:
@@ -117,6 +120,22 @@ class PlanEvaluator:
         """Δv vectors for plans, ``(M, n_slots, 3)`` km/s."""
         return self._dv_table[np.asarray(genes)]
 
+    def evaluate_from(self, genes: Genes, start: NDArray[np.int64], r_km: NDArray[np.float64],
+                      v_kms: NDArray[np.float64], prefix_ok: NDArray[np.bool_]) -> Evaluation:
+        """Like ``evaluate`` for plans whose first ``start[j]`` genes are already flown.
+
+        Row j continues from state ``r_km[j]``, ``v_kms[j]`` at slot ``start[j]``
+        (before its impulse); ``prefix_ok[j]`` says whether the prefix was
+        feasible. Used by the local search, where whole neighbourhoods share a
+        prefix with the base plan. Falls back to ``evaluate`` on numpy.
+        """
+        if self.backend != 'numba':
+            return self.evaluate(genes)
+        cfg = self.config
+        r, v, ok = _jit.evaluate_plans(r_km, v_kms, self._dv_table, genes, cfg.slot_s, cfg.mu,
+                                       self.rp_min_km, start=start)
+        return self._finish(r, v, ok & prefix_ok)
+
     def evaluate(self, genes: Genes) -> Evaluation:
         """Fitness of each plan in ``(M, n_slots)``; infeasible ones get ``INFEASIBLE``.
 
@@ -157,8 +176,7 @@ class PlanEvaluator:
         self.evaluations += r.shape[0]
         return Evaluation(np.where(ok, fit, INFEASIBLE), ok, el)
 
-    def trajectory(self, plan: Genes, *, model_step: Callable | None = None
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def trajectory(self, plan: Genes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Predicted states at every slot boundary, ``(n_slots + 1, 3)`` km and km/s.
 
         Row k is the state at slot k's time, before its impulse; the last row
@@ -174,6 +192,21 @@ class PlanEvaluator:
                                            self.config.slot_s, self.config.mu)
             r[k + 1], v[k + 1] = r3[:, 0], v3[:, 0]
         return r, v
+
+    def prefix_states(self, plan: Genes):
+        """States at each slot before its impulse along ``plan``, and whether the prefix is feasible.
+
+        Row k: the state at slot k's time and whether every orbit up to then kept
+        its perigee above the minimum.
+        """
+        r, v = self.trajectory(plan)
+        with np.errstate(all='ignore'):
+            rp = perigee_radius_km(r, v, self.config.mu)
+            e = elements_from_state(r, v, self.config.mu).e
+        good = (rp >= self.rp_min_km) & (e < 1.0)
+        # The orbit in force during slot k-1 → k is the one seen at row k.
+        ok = np.concatenate([[True], np.logical_and.accumulate(good[1:])])
+        return r, v, ok
 
 
 # --------------------------------------------------------------------------- operators
@@ -226,6 +259,63 @@ def immigrants(parent: Genes, n: int, keep_prob: float, rng: np.random.Generator
     keep = rng.random((n, parent.shape[1])) < keep_prob
     return np.where(keep, parent, rng.integers(0, N_GENE_VALUES, size=(n, parent.shape[1]),
                                                dtype=np.int8))
+
+
+def window_neighbours(plan: Genes, width: int, *, with_start: bool = False):
+    """Every plan equal to ``plan`` outside one window of ``width`` consecutive slots.
+
+    All 7**width assignments of every window, except the plan itself:
+    ``((n_slots − width + 1)·(7**width − 1), n_slots)``. Width 1 is the
+    single-gene neighbourhood. With ``with_start``, also each row's window start.
+    """
+    plan = np.asarray(plan, dtype=np.int8).reshape(-1)
+    n_slots = plan.size
+    width = min(width, n_slots)
+    combos = np.indices((N_GENE_VALUES,) * width, dtype=np.int8).reshape(width, -1).T
+    blocks = []
+    for start in range(n_slots - width + 1):
+        block = np.repeat(plan[None, :], combos.shape[0], axis=0)
+        block[:, start:start + width] = combos
+        same = np.all(combos == plan[start:start + width], axis=1)
+        blocks.append(block[~same])
+    out = np.concatenate(blocks)
+    if with_start:
+        per = combos.shape[0] - 1
+        return out, np.repeat(np.arange(n_slots - width + 1), per)
+    return out
+
+
+def polish(evaluator: PlanEvaluator, plan: Genes, plan_fitness: float, rounds: int, *,
+           max_width: int = 3, should_stop: Callable[[], bool] | None = None
+           ) -> tuple[Genes, float, int]:
+    """Greedy best-improvement local search over windows of consecutive genes.
+
+    A round evaluates a whole neighbourhood as one batch and moves to its best
+    plan if that is better. It starts with single-gene changes and widens the
+    window (up to ``max_width``) only when the narrower one is exhausted,
+    returning to width 1 after every improvement. Deterministic. Returns the
+    plan, its fitness and the number of improving rounds.
+    """
+    best, best_fit = np.asarray(plan, dtype=np.int8).copy(), float(plan_fitness)
+    improved = 0
+    width = 1
+    for _ in range(rounds):
+        if should_stop is not None and should_stop():
+            break
+        neigh, start = window_neighbours(best, width, with_start=True)
+        r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
+        fit = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
+                                      ok_traj[start]).fitness
+        j = int(np.argmin(fit))
+        if fit[j] < best_fit:
+            best, best_fit = neigh[j].copy(), float(fit[j])
+            improved += 1
+            width = 1
+        elif width < max_width:
+            width += 1
+        else:
+            break
+    return best, best_fit, improved
 
 
 # --------------------------------------------------------------------------- the loop
@@ -329,8 +419,14 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
             callback(record)
     bp = 0 if fits[0].min() <= fits[1].min() else 1
     best = int(np.argmin(fits[bp]))
-    best_fit = float(fits[bp][best])
-    return GAResult(pops[bp][best].copy(), best_fit, best_fit < INFEASIBLE, gen,
+    best_plan, best_fit = pops[bp][best].copy(), float(fits[bp][best])
+    if cfg.polish_rounds and best_fit < INFEASIBLE:
+        def stop_polish() -> bool:
+            return (should_stop is not None and should_stop()) or \
+                (deadline is not None and time.monotonic() > deadline)
+        best_plan, best_fit, _ = polish(evaluator, best_plan, best_fit, cfg.polish_rounds,
+                                        should_stop=stop_polish)
+    return GAResult(best_plan, best_fit, best_fit < INFEASIBLE, gen,
                     evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook)
 
 

@@ -24,6 +24,10 @@ AVAILABLE = False
 if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
     try:
         import numba
+        # Planners run in threads of one process (the demo): a parallel kernel
+        # launched from two threads at once needs a thread-safe layer (OpenMP
+        # or TBB), not numba's default-fallback workqueue.
+        numba.config.THREADING_LAYER = 'threadsafe'
         AVAILABLE = True
     except ImportError:  # pragma: no cover - depends on the install
         numba = None
@@ -81,14 +85,15 @@ if AVAILABLE:
         return (f * x + g * vx, f * y + g * vy, f * z + g * vz,
                 fdot * x + gdot * vx, fdot * y + gdot * vy, fdot * z + gdot * vz, a, ecc)
 
-    @numba.njit(cache=True, parallel=True)
-    def _evaluate_plans(r0, v0, dv_table, genes, slot_s, mu, rp_min, out_r, out_v, out_ok):
+    @numba.njit(cache=True, parallel=True, nogil=True)
+    def _evaluate_plans(r0, v0, start, dv_table, genes, slot_s, mu, rp_min,
+                        out_r, out_v, out_ok):
         m, n_slots = genes.shape
         for j in numba.prange(m):
-            x, y, z = r0[0], r0[1], r0[2]
-            vx, vy, vz = v0[0], v0[1], v0[2]
+            x, y, z = r0[j, 0], r0[j, 1], r0[j, 2]
+            vx, vy, vz = v0[j, 0], v0[j, 1], v0[j, 2]
             ok = True
-            for k in range(n_slots):
+            for k in range(start[j], n_slots):
                 g = genes[j, k]
                 vx += dv_table[g, 0]
                 vy += dv_table[g, 1]
@@ -104,7 +109,7 @@ if AVAILABLE:
             out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
             out_ok[j] = ok
 
-    @numba.njit(cache=True, parallel=True)
+    @numba.njit(cache=True, parallel=True, nogil=True)
     def _kepler_step_batch(r, v, dt, mu, out_r, out_v):
         for j in numba.prange(r.shape[0]):
             x, y, z, vx, vy, vz, _, _ = _kepler(r[j, 0], r[j, 1], r[j, 2],
@@ -113,20 +118,25 @@ if AVAILABLE:
             out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
 
 
-def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float):
+def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float,
+                   start=None):
     """States right after each plan's last impulse, ``(M, 3)`` each, and a feasibility mask.
 
+    ``r0``/``v0`` are one state ``(3,)`` for every plan, or ``(M, 3)``: row j's
+    state at slot ``start[j]`` (default 0), from where its genes are flown.
     A plan whose orbit after some impulse is not elliptic or has its perigee
     below ``rp_min_km`` is marked infeasible (its state is NaN).
     """
     genes = np.ascontiguousarray(genes, dtype=np.int8)
     m = genes.shape[0]
+    r0 = np.ascontiguousarray(np.broadcast_to(r0, (m, 3)), dtype=np.float64)
+    v0 = np.ascontiguousarray(np.broadcast_to(v0, (m, 3)), dtype=np.float64)
+    start = np.zeros(m, dtype=np.int64) if start is None else \
+        np.ascontiguousarray(start, dtype=np.int64)
     out_r = np.empty((m, 3))
     out_v = np.empty((m, 3))
     out_ok = np.empty(m, dtype=np.bool_)
-    _evaluate_plans(np.ascontiguousarray(r0, dtype=np.float64),
-                    np.ascontiguousarray(v0, dtype=np.float64),
-                    np.ascontiguousarray(dv_table, dtype=np.float64), genes,
+    _evaluate_plans(r0, v0, start, np.ascontiguousarray(dv_table, dtype=np.float64), genes,
                     float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
     return out_r, out_v, out_ok
 

@@ -60,11 +60,11 @@ def validate_name(name: str) -> None:
 
 
 DEFAULT_SPACECRAFT: tuple[Spacecraft, ...] = (
-    Spacecraft('sat1', a_km=9000.0, e=0.12, i_deg=65.0, raan_deg=25.0, argp_deg=40.0,
+    Spacecraft('sat1', a_km=10000.0, e=0.12, i_deg=70.0, raan_deg=20.0, argp_deg=40.0,
                nu_deg=0.0),
     Spacecraft('sat2', a_km=12000.0, e=0.20, i_deg=75.0, raan_deg=340.0, argp_deg=120.0,
                nu_deg=90.0),
-    Spacecraft('sat3', a_km=16000.0, e=0.25, i_deg=62.0, raan_deg=15.0, argp_deg=200.0,
+    Spacecraft('sat3', a_km=17000.0, e=0.25, i_deg=66.0, raan_deg=12.0, argp_deg=200.0,
                nu_deg=180.0),
     Spacecraft('sat4', a_km=21000.0, e=0.15, i_deg=110.0, raan_deg=345.0, argp_deg=300.0,
                nu_deg=270.0),

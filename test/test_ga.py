@@ -191,3 +191,64 @@ def test_numba_backend_matches_numpy_backend():
             mixed |= out_np.feasible.any() and not out_np.feasible.all()
             np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
     assert mixed  # both outcomes were compared
+
+
+def test_window_neighbours_exact_sets():
+    plan = np.zeros(4, dtype=np.int8)
+    w1 = ga.window_neighbours(plan, 1)
+    assert w1.shape == (4 * 6, 4)
+    assert np.all(np.count_nonzero(w1, axis=1) == 1)
+    w2, start = ga.window_neighbours(plan, 2, with_start=True)
+    assert w2.shape == (3 * 48, 4) and start.tolist() == sorted(start.tolist())
+    for row, s in zip(w2, start):
+        assert np.all(np.delete(row, [s, s + 1]) == 0) and row[s:s + 2].any()
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'numba'] if ga._jit.AVAILABLE else ['numpy'])
+def test_evaluating_from_a_shared_prefix_equals_full_evaluation(backend):
+    ev = _evaluator(sc_index=0, dv_kms=0.35)
+    ev = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend=backend)
+    base = ga.random_population(1, 30, np.random.default_rng(5))[0]
+    neigh, start = ga.window_neighbours(base, 2, with_start=True)
+    r, v, ok = ev.prefix_states(base)
+    part = ev.evaluate_from(neigh, start, r[start], v[start], ok[start])
+    full = ev.evaluate(neigh)
+    assert part.feasible.tolist() == full.feasible.tolist()
+    np.testing.assert_allclose(part.fitness, full.fitness, rtol=1e-9, atol=1e-12)
+
+
+def test_polish_never_worsens_and_is_deterministic():
+    ev = _evaluator(sc_index=2)
+    plan = ga.random_population(1, 30, np.random.default_rng(8))[0]
+    f0 = ev.evaluate(plan[None]).fitness[0]
+    p1, f1, n1 = ga.polish(ev, plan, f0, 6)
+    p2, f2, _ = ga.polish(ev, plan, f0, 6)
+    assert f1 < f0 and n1 >= 1 and p1.tobytes() == p2.tobytes() and f1 == f2
+    assert ev.evaluate(p1[None]).fitness[0] == pytest.approx(f1, rel=1e-12)
+
+
+@pytest.mark.skipif(not ga._jit.AVAILABLE, reason='numba not installed')
+def test_numba_kernel_is_safe_from_concurrent_threads():
+    """Four planners in one process evaluate at once (the demo's layout)."""
+    import threading
+    plans = ga.random_population(400, 30, np.random.default_rng(3))
+    ev = _evaluator(sc_index=3)
+    want = ev.evaluate(plans).fitness
+    got, errors = [None] * 4, []
+
+    def work(k):
+        try:
+            e = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend='numba')
+            for _ in range(20):
+                got[k] = e.evaluate(plans).fitness
+        except Exception as exc:  # pragma: no cover - shown by the assert
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for g in got:
+        np.testing.assert_array_equal(g, want)

@@ -1,0 +1,98 @@
+"""``make bench``: speed figures printed, never asserted. Medians over repeats, one run."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from orbit_sim import _jit
+from orbit_sim import dynamics as dyn
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: int = 7) -> list:
+    """ns per (impulse + 1200 s Kepler step), per orbit, for each backend and batch size."""
+    rows = []
+    rng = np.random.default_rng(0)
+    for n in batches:
+        r, v = dyn.state_from_elements(rng.uniform(7000, 30000, n), rng.uniform(0, 0.5, n),
+                                       rng.uniform(0, np.pi, n), 1.0, 2.0,
+                                       rng.uniform(0, 6, n))
+        r, v = np.atleast_2d(r), np.atleast_2d(v)
+        dv = rng.normal(0, 1e-3, (n, 3))
+        r3, v3, dv3 = r.T.copy(), v.T.copy(), dv.T.copy()
+
+        def numpy_public():
+            rr, vv = r, v
+            for _ in range(steps):
+                rr, vv = dyn.propagate(rr, vv + dv, 1200.0)
+
+        def numpy_soa():
+            rr, vv = r3, v3
+            for _ in range(steps):
+                rr, vv, _, _ = dyn.kepler_step_soa(rr, vv + dv3, 1200.0, dyn.MU_EARTH_KM3_S2)
+
+        cases = [('numpy propagate() (N,3)', numpy_public), ('numpy SoA kernel', numpy_soa)]
+        if _jit.AVAILABLE:
+            def numba_batch():
+                rr, vv = r, v
+                for _ in range(steps):
+                    rr, vv = _jit.kepler_step_batch(rr, vv + dv, 1200.0, dyn.MU_EARTH_KM3_S2)
+            numba_batch()  # compile / load the cache outside the timing
+            cases.append(('numba kernel', numba_batch))
+        for name, fn in cases:
+            t = _median_time(fn, repeats)
+            rows.append({'backend': name, 'batch': n, 'ns_per_step': t / steps / n * 1e9})
+    return rows
+
+
+def bench_ga(repeats: int = 5) -> list:
+    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots)."""
+    from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
+    from orbit_planner.goals import PRESETS
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+
+    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    rows = []
+    backends = ['numba', 'numpy'] if _jit.AVAILABLE else ['numpy']
+    for backend in backends:
+        for polish in (0, GAConfig().polish_rounds):
+            cfg = GAConfig(polish_rounds=polish)
+            walls, steps, fits = [], [], []
+            for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
+                ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
+                res = run_ga(ev, np.random.default_rng(seed))
+                walls.append(res.wall_s)
+                steps.append(res.evaluations * cfg.n_slots)
+                fits.append(res.fitness)
+            w = float(np.median(walls))
+            rows.append({'backend': backend, 'polish_rounds': polish, 'median_wall_s': w,
+                         'steps_per_s': float(np.median(steps)) / w,
+                         'median_fitness': float(np.median(fits)), 'runs': len(walls)})
+    return rows
+
+
+def main_bench(args) -> int:
+    print('== propagation: impulse + 1200 s Kepler step (goal: <= 300 ns/step at batch >= 400)')
+    prop = bench_propagation(repeats=args.repeats)
+    for row in prop:
+        print(f'  {row["backend"]:26s} batch {row["batch"]:5d}: {row["ns_per_step"]:10.1f} ns/step')
+    print('== GA: one paper-scale plan, 2 x 100 plans, 200 generations, 30 slots '
+          '(goal: <= 0.5 s median)')
+    for row in bench_ga(repeats=args.repeats):
+        print(f'  {row["backend"]:6s} polish_rounds={row["polish_rounds"]:2d}: '
+              f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
+              f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
+              f'{row["median_fitness"]:.4f}')
+    if not args.skip_ros:
+        from orbit_autonomy.bench_ros import main_bench_ros
+        main_bench_ros(args)
+    return 0

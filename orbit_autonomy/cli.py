@@ -1,0 +1,89 @@
+"""``orbit_autonomy``: demo, reproduce, bench, info, plot.
+
+Argument wiring only; each verb's work lives in its own module and is
+imported lazily, so ``orbit_autonomy info`` does not load matplotlib and
+``reproduce`` does not load rclpy. User errors come back as one sentence on
+stderr and exit code 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+class UserError(Exception):
+    """A problem with the user's input: printed as one sentence, exit code 2."""
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest='verb', required=True)
+
+    d = sub.add_parser('demo', help='fly the four-spacecraft mission in one process, '
+                                    'record it to MCAP and draw the figures')
+    d.add_argument('--goal', default='polar_circular',
+                   help='polar_circular (default), sma_circular or raan_circular')
+    d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
+    d.add_argument('--exec-error', action='store_true',
+                   help='Δv execution errors (1%% magnitude, 0.5° pointing, seeded)')
+    d.add_argument('--no-replan', action='store_true', help='fly the first plan open loop')
+    d.add_argument('--seed', type=int, default=0)
+    d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
+    d.add_argument('--generations', type=int, default=None, help='GA generations per plan')
+    d.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
+    d.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    d.add_argument('--json', action='store_true', help='print the result as one JSON object')
+
+    r = sub.add_parser('reproduce', help="the paper's results table: 4 orbits x 3 goals x N seeds")
+    r.add_argument('--seeds', type=int, default=5)
+    r.add_argument('--orbits', nargs='+', default=None, help='subset of sat1..sat4')
+    r.add_argument('--goals', nargs='+', default=None, help='subset of the goal presets')
+    r.add_argument('--dv-kms', type=float, default=None)
+    r.add_argument('--generations', type=int, default=None)
+    r.add_argument('--pop-size', type=int, default=None)
+    r.add_argument('--json', action='store_true', help='print the runs as one JSON object')
+
+    b = sub.add_parser('bench', help='speed figures (printed, never asserted)')
+    b.add_argument('--repeats', type=int, default=5)
+    b.add_argument('--skip-ros', action='store_true', help='skip recorder/replay figures')
+
+    i = sub.add_parser('info', help='summarise an MCAP recording, like ros2 bag info')
+    i.add_argument('mcap', help='path to a .mcap file')
+    i.add_argument('--json', action='store_true')
+
+    pl = sub.add_parser('plot', help="draw the paper's figures from an MCAP recording")
+    pl.add_argument('mcap', help='path to a .mcap file')
+    pl.add_argument('--out', default=None, help='folder for the PNGs (default: beside the file)')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
+    try:
+        if args.verb == 'reproduce':
+            if args.seeds < 1:
+                raise UserError('--seeds must be at least 1')
+            from orbit_autonomy.reproduce import main_reproduce
+            return main_reproduce(args)
+        if args.verb == 'bench':
+            from orbit_autonomy.bench import main_bench
+            return main_bench(args)
+        if args.verb == 'info':
+            from orbit_autonomy.mcap_io import main_info
+            return main_info(args)
+        if args.verb == 'plot':
+            from orbit_autonomy.plots import main_plot
+            return main_plot(args)
+        if args.verb == 'demo':
+            from orbit_autonomy.demo import main_demo
+            return main_demo(args)
+    except (UserError, ValueError) as exc:
+        print(f'orbit_autonomy {args.verb}: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())
