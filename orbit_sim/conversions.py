@@ -1,0 +1,149 @@
+"""Messages ↔ numpy arrays, in one place. SI on the wire (REP 103), km in the cores.
+
+Message mapping (also in the README):
+
+* state, ``nav_msgs/Odometry``: ``header.frame_id = 'eci'``, ``child_frame_id =
+  '<spacecraft>'``; ``pose.pose.position`` in m; attitude is not simulated, so the
+  orientation is the identity and the body frame stays aligned with ``eci``:
+  ``twist.twist.linear`` (expressed in the child frame, as Odometry defines)
+  is then the inertial velocity in m/s.
+* elements, ``std_msgs/Float64MultiArray``: ``data = [t_s, a_m, e, i_rad,
+  raan_rad, argp_rad, nu_rad]`` (osculating, conventions of
+  ``orbit_sim.dynamics``); ``layout.dim[0].label`` names the fields.
+* Δv command, ``geometry_msgs/Vector3Stamped``: m/s in ``eci``; ``header.stamp``
+  is the sim time of the slot it is for.
+* plan, ``trajectory_msgs/MultiDOFJointTrajectory``: ``header.stamp`` = sim time
+  of the plan's first slot, ``joint_names = ['<spacecraft>']``, one point per
+  slot: ``time_from_start`` = k·slot_s, ``velocities[0].linear`` = Δv (m/s, zero
+  for idle), ``transforms[0].translation`` = predicted position at the slot (m).
+
+Needs the message packages only, not ``rclpy.init``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Transform, Twist, Vector3Stamped
+from nav_msgs.msg import Odometry
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from orbit_sim.dynamics import Elements
+
+FRAME_ID = 'eci'
+ELEMENT_FIELDS = ('t_s', 'a_m', 'e', 'i_rad', 'raan_rad', 'argp_rad', 'nu_rad')
+_KM = 1000.0
+
+
+def time_msg(t_s: float) -> Time:
+    """builtin_interfaces/Time from seconds (t ≥ 0), exact to the nanosecond."""
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_s(stamp) -> float:
+    """Seconds from a builtin_interfaces/Time."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def duration_msg(t_s: float) -> Duration:
+    ns = int(round(t_s * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def state_to_odometry(r_km, v_kms, t_s: float, name: str) -> Odometry:
+    """An Odometry message (m, m/s in eci) from a state in km, km/s."""
+    msg = Odometry()
+    msg.header.stamp = time_msg(t_s)
+    msg.header.frame_id = FRAME_ID
+    msg.child_frame_id = name
+    p = msg.pose.pose.position
+    p.x, p.y, p.z = (float(x) * _KM for x in r_km)
+    msg.pose.pose.orientation.w = 1.0
+    t = msg.twist.twist.linear
+    t.x, t.y, t.z = (float(x) * _KM for x in v_kms)
+    return msg
+
+
+def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, float]:
+    """(r_km, v_kms, t_s) from an Odometry in eci; ValueError for another frame."""
+    if msg.header.frame_id != FRAME_ID:
+        raise ValueError(f"state frame is {msg.header.frame_id!r}, expected '{FRAME_ID}'")
+    p, v = msg.pose.pose.position, msg.twist.twist.linear
+    return (np.array([p.x, p.y, p.z]) / _KM, np.array([v.x, v.y, v.z]) / _KM,
+            time_s(msg.header.stamp))
+
+
+def elements_to_msg(el: Elements, t_s: float) -> Float64MultiArray:
+    """The osculating elements (a in m) with their sim time as the first field."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(ELEMENT_FIELDS),
+                                          size=len(ELEMENT_FIELDS), stride=len(ELEMENT_FIELDS))]
+    msg.data = [float(t_s), float(el.a_km) * _KM, float(el.e), float(el.i_rad),
+                float(el.raan_rad), float(el.argp_rad), float(el.nu_rad)]
+    return msg
+
+
+def msg_to_elements(msg: Float64MultiArray) -> tuple[float, Elements]:
+    """(t_s, Elements in km/rad) from an elements message."""
+    if len(msg.data) != len(ELEMENT_FIELDS):
+        raise ValueError(f'elements message has {len(msg.data)} values, '
+                         f'expected {len(ELEMENT_FIELDS)}')
+    t, a_m, e, i, raan, argp, nu = msg.data
+    return t, Elements(a_m / _KM, e, i, raan, argp, nu)
+
+
+def dv_to_command(dv_kms, slot_time_s: float) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp = time_msg(slot_time_s)
+    msg.header.frame_id = FRAME_ID
+    msg.vector.x, msg.vector.y, msg.vector.z = (float(x) * _KM for x in dv_kms)
+    return msg
+
+
+def command_to_dv(msg: Vector3Stamped) -> tuple[np.ndarray, float, str]:
+    """(dv_kms, slot time s, frame id) from a command; no validation here."""
+    v = msg.vector
+    return np.array([v.x, v.y, v.z]) / _KM, time_s(msg.header.stamp), msg.header.frame_id
+
+
+def plan_to_msg(name: str, first_slot_time_s: float, slot_s: float, dv_kms,
+                positions_km) -> MultiDOFJointTrajectory:
+    """A plan: ``dv_kms`` ``(n, 3)`` per slot and predicted positions ``(n, 3)`` at each slot."""
+    msg = MultiDOFJointTrajectory()
+    msg.header.stamp = time_msg(first_slot_time_s)
+    msg.header.frame_id = FRAME_ID
+    msg.joint_names = [name]
+    for k, (dv, pos) in enumerate(zip(np.asarray(dv_kms), np.asarray(positions_km))):
+        pt = MultiDOFJointTrajectoryPoint()
+        tf = Transform()
+        tf.translation.x, tf.translation.y, tf.translation.z = (float(x) * _KM for x in pos)
+        tf.rotation.w = 1.0
+        tw = Twist()
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(x) * _KM for x in dv)
+        pt.transforms = [tf]
+        pt.velocities = [tw]
+        pt.time_from_start = duration_msg(k * slot_s)
+        msg.points.append(pt)
+    return msg
+
+
+def msg_to_plan(msg: MultiDOFJointTrajectory) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(first slot time s, offsets s (n,), dv_kms (n, 3), positions_km (n, 3))."""
+    offs = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                     for p in msg.points])
+    dv = np.array([[p.velocities[0].linear.x, p.velocities[0].linear.y,
+                    p.velocities[0].linear.z] for p in msg.points]).reshape(-1, 3) / _KM
+    pos = np.array([[p.transforms[0].translation.x, p.transforms[0].translation.y,
+                     p.transforms[0].translation.z] for p in msg.points]).reshape(-1, 3) / _KM
+    return time_s(msg.header.stamp), offs, dv, pos
+
+
+def finite(*arrays) -> bool:
+    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+def is_finite_scalar(x: float) -> bool:
+    return math.isfinite(x)

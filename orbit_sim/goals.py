@@ -1,0 +1,166 @@
+"""Goal functions (fitness terms, lower is better) and the textbook Δv reference.
+
+A goal is a weighted sum of per-element terms. The paper's three experiments
+are presets:
+
+* ``polar_circular``: |i − 90°| (rad) + e  (the paper's main goal);
+* ``sma_circular``: |a − 15000 km| / 15000 km + e  (relative error of a: 0.01 is
+  150 km, so one unit of the a-term weighs like one unit of eccentricity);
+* ``raan_circular``: angular distance of RAAN from 0, wrapped to [0, π] (rad) + e.
+
+Terms: ``a_km`` relative error |a − a*| / a*; ``e`` |e − e*|; angles (``i``,
+``raan``, ``argp``) in radians, wrapped to [0, π] for the node and periapsis.
+The goal functions score an orbit, so they live beside the dynamics: the
+simulator scores its true orbit with them, the planner optimises them
+(``orbit_planner.goals`` re-exports this module). Pure numpy; no rclpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
+
+__all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
+           'TERM_NAMES']
+
+TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+_DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Target element values and weights; only the named terms count.
+
+    ``targets`` maps a term name in ``TERM_NAMES`` to its target (km or degrees
+    as the name says; ``e`` dimensionless); ``weights`` defaults to 1 per term.
+    """
+
+    name: str
+    targets: Mapping[str, float]
+    weights: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.targets:
+            raise ValueError('a goal needs at least one target term')
+        for key, value in self.targets.items():
+            if key not in TERM_NAMES:
+                raise ValueError(f'unknown goal term {key!r}; expected one of {TERM_NAMES}')
+            if not np.isfinite(value):
+                raise ValueError(f'goal target {key} must be finite, got {value}')
+        if 'a_km' in self.targets and self.targets['a_km'] <= 0:
+            raise ValueError('goal target a_km must be positive')
+        if 'e' in self.targets and not 0 <= self.targets['e'] < 1:
+            raise ValueError('goal target e must be in [0, 1)')
+        for key, w in self.weights.items():
+            if key not in self.targets:
+                raise ValueError(f'weight given for {key!r}, which has no target')
+            if not (np.isfinite(w) and w >= 0):
+                raise ValueError(f'weight for {key} must be finite and >= 0')
+
+    def weight(self, key: str) -> float:
+        return float(self.weights.get(key, 1.0))
+
+
+PRESETS: dict[str, Goal] = {
+    'polar_circular': Goal('polar_circular', {'i_deg': 90.0, 'e': 0.0}),
+    'sma_circular': Goal('sma_circular', {'a_km': 15000.0, 'e': 0.0}),
+    'raan_circular': Goal('raan_circular', {'raan_deg': 0.0, 'e': 0.0}),
+}
+
+
+def goal_from_name(name: str) -> Goal:
+    """A preset goal by name; one clear error for an unknown name."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f'unknown goal {name!r}; expected one of {sorted(PRESETS)}') from None
+
+
+def _wrapped(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distance of an angle from 0, wrapped to [0, π]."""
+    return np.abs(np.mod(angle_rad + np.pi, 2.0 * np.pi) - np.pi)
+
+
+def goal_terms(goal: Goal, el: Elements) -> dict[str, NDArray[np.float64]]:
+    """Unweighted terms of the goal for a batch of element sets."""
+    out: dict[str, NDArray[np.float64]] = {}
+    t = goal.targets
+    if 'a_km' in t:
+        out['a_km'] = np.abs(np.asarray(el.a_km) - t['a_km']) / t['a_km']
+    if 'e' in t:
+        out['e'] = np.abs(np.asarray(el.e) - t['e'])
+    if 'i_deg' in t:
+        out['i_deg'] = np.abs(np.asarray(el.i_rad) - t['i_deg'] * _DEG)
+    if 'raan_deg' in t:
+        out['raan_deg'] = _wrapped(np.asarray(el.raan_rad) - t['raan_deg'] * _DEG)
+    if 'argp_deg' in t:
+        out['argp_deg'] = _wrapped(np.asarray(el.argp_rad) - t['argp_deg'] * _DEG)
+    return out
+
+
+def fitness(goal: Goal, el: Elements) -> NDArray[np.float64]:
+    """Weighted sum of the goal's terms; lower is better, 0 is the goal."""
+    terms = goal_terms(goal, el)
+    return sum(goal.weight(k) * v for k, v in terms.items())
+
+
+def _circ_speed(r_km: float, mu: float) -> float:
+    return float(np.sqrt(mu / r_km))
+
+
+def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> float:
+    """Textbook lower-bound estimate of the Δv a goal needs from one elliptic state (km/s).
+
+    * Plane: the angle θ between the current plane and the nearest plane the
+      goal accepts (|i − i*| for an inclination target; the dihedral angle
+      cos θ = cos²i + sin²i cos ΔΩ for a node target at fixed i).
+    * Shape: a circular orbit of radius r* (a* if given, else the apoapsis, the
+      cheapest place to circularise and to turn the plane).
+    * Combined: the first burn of a Hohmann-type transfer at periapsis (when r*
+      is above the apoapsis) and a final burn at r* that circularises and turns
+      the plane together, Δv = sqrt(v₁² + v_c² − 2 v₁ v_c cos θ) (Curtis §6.9,
+      Vallado §6.4); the cheaper of starting at periapsis or apoapsis.
+
+    This is the classic single-revolution estimate a planner is judged against,
+    not a proof: bi-elliptic transfers can beat it for plane changes above ~40°.
+    """
+    el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
+    a, e, inc, raan = float(el.a_km), float(el.e), float(el.i_rad), float(el.raan_rad)
+    if not (a > 0 and e < 1):
+        return float('nan')
+    t = goal.targets
+    theta = 0.0
+    if 'i_deg' in t:
+        theta = abs(inc - t['i_deg'] * _DEG)
+    if 'raan_deg' in t:
+        dn = float(_wrapped(np.asarray(raan - t['raan_deg'] * _DEG)))
+        i_end = t['i_deg'] * _DEG if 'i_deg' in t else inc
+        cos_th = np.cos(inc) * np.cos(i_end) + np.sin(inc) * np.sin(i_end) * np.cos(dn)
+        theta = float(np.arccos(np.clip(cos_th, -1, 1)))
+    rp, ra = a * (1 - e), a * (1 + e)
+    circularise = 'e' in t or 'a_km' in t
+    r_target = t.get('a_km', ra)
+    best = np.inf
+    for r_burn in (rp, ra):
+        v_now = np.sqrt(mu * (2 / r_burn - 1 / a))
+        if not circularise:
+            # Plane only: turn at the slowest point of the current orbit.
+            v_slow = np.sqrt(mu * (2 / ra - 1 / a))
+            best = min(best, 2 * v_slow * np.sin(theta / 2))
+            continue
+        if np.isclose(r_target, r_burn, rtol=1e-9):
+            v_c = _circ_speed(r_target, mu)
+            best = min(best, float(np.sqrt(v_now**2 + v_c**2 - 2 * v_now * v_c * np.cos(theta))))
+            continue
+        # Transfer ellipse from r_burn to r_target, then circularise + turn at r_target.
+        a_t = 0.5 * (r_burn + r_target)
+        v_dep = np.sqrt(mu * (2 / r_burn - 1 / a_t))
+        v_arr = np.sqrt(mu * (2 / r_target - 1 / a_t))
+        v_c = _circ_speed(r_target, mu)
+        dv = abs(v_dep - v_now) + np.sqrt(v_arr**2 + v_c**2 - 2 * v_arr * v_c * np.cos(theta))
+        best = min(best, float(dv))
+    return float(best)

@@ -1,0 +1,192 @@
+"""The simulator and planner nodes: closed loop in-process, bad input, and as processes."""
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from orbit_planner.planner_node import PlannerNode
+from orbit_sim import conversions as conv
+from orbit_sim.goals import fitness, goal_from_name
+from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS, SimNode
+
+from rosutil import executor_with, ros_context, spin_until, start_process, stop_process
+
+# Smaller GA budgets than the defaults keep the suite quick; the goal is the paper's < 0.1.
+FAST_GA = [Parameter('generations', value=120), Parameter('replan_generations', value=15),
+           Parameter('polish_rounds', value=8)]
+
+
+def P(name, value):
+    return Parameter(name, value=value)
+
+
+def fly(goal, sim_params=(), planner_params=(), names=None, timeout_s=240.0):
+    """Run sim + one planner per spacecraft to the end; return sim core and planners."""
+    with ros_context() as ctx:
+        sim_over = [P('goal', goal), *sim_params]
+        if names:
+            sim_over.append(P('spacecraft', list(names)))
+        sim = SimNode(context=ctx, parameter_overrides=sim_over)
+        planners = [PlannerNode(context=ctx, namespace=f'/{n}',
+                                parameter_overrides=[P('goal', goal), *FAST_GA, *planner_params])
+                    for n in sim.sim.names]
+        with executor_with(ctx, sim, *planners) as ex:
+            assert spin_until(ex, lambda: sim.finished, timeout_s), \
+                f'mission did not finish; at slot {sim.sim.next_slot}'
+            return sim.sim, [{'history': p.history, 'commanded': dict(p.commanded)}
+                             for p in planners]
+
+
+@pytest.mark.parametrize('goal', ['polar_circular', 'sma_circular', 'raan_circular'])
+def test_closed_loop_four_spacecraft_two_body_lockstep(goal):
+    sim, planners = fly(goal)
+    g = goal_from_name(goal)
+    for name in sim.names:
+        sc = sim.craft[name]
+        true_fit = float(fitness(g, sim.elements(name)))
+        assert true_fit < 0.1, f'{name}: true final fitness {true_fit:.4f}'
+        assert sc.rejected == 0 and sc.missed_slots == 0
+    # The truth flew exactly the commanded impulses (no execution error).
+    assert all(len(p['commanded']) == 30 for p in planners)
+    assert sim.complete and sim.t_s == pytest.approx(36000.0)
+
+
+def test_closed_loop_j2_and_execution_errors_with_replanning():
+    sim, planners = fly('polar_circular',
+                        sim_params=[P('truth_model', 'j2'), P('exec_error_magnitude', 0.02),
+                                    P('exec_error_pointing_deg', 1.0), P('seed', 3)],
+                        planner_params=[P('replan', True)])
+    g = goal_from_name('polar_circular')
+    for name in sim.names:
+        assert float(fitness(g, sim.elements(name))) < 0.1
+    # Replanning ran after every executed slot except the last.
+    assert all(len(p['history']) == 30 for p in planners)
+
+
+def test_bad_commands_are_rejected_counted_and_the_sim_keeps_running():
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1']), P('lockstep_timeout_s', 600.0)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pub = probe.create_publisher(Vector3Stamped, '/sat1/dv_command', COMMAND_QOS)
+        diags, states = [], []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        probe.create_subscription(Odometry, '/sat1/state', states.append, STATE_QOS)
+        with executor_with(ctx, sim, probe) as ex:
+            assert spin_until(ex, lambda: states and pub.get_subscription_count() > 0, 20)
+            good = conv.dv_to_command([0.0, 0.0, 0.0], 0.0)
+            bad = []
+            m = conv.dv_to_command([0.1, 0, 0], 0.0)
+            m.header.frame_id = 'base_link'
+            bad.append(m)                                            # wrong frame
+            bad.append(conv.dv_to_command([math.nan, 0, 0], 0.0))    # non-finite
+            bad.append(conv.dv_to_command([2.0, 0, 0], 0.0))         # 2000 m/s > limit
+            bad.append(conv.dv_to_command([0.1, 0, 0], 10.5))        # not a slot time
+            bad.append(conv.dv_to_command([0.1, 0, 0], 36000.0))     # slot 30: beyond the last
+            for msg in bad:
+                pub.publish(msg)
+            assert spin_until(ex, lambda: sim.sim.craft['sat1'].rejected == 5, 20)
+            assert sim.sim.next_slot == 0                  # nothing bad was applied
+            pub.publish(good)
+            assert spin_until(ex, lambda: sim.sim.next_slot == 1, 20)
+            pub.publish(good)                              # slot 0 again: now in the past
+            assert spin_until(ex, lambda: sim.sim.craft['sat1'].rejected == 6, 20)
+
+            def reported_six():
+                return any(kv.key == 'rejected_commands' and kv.value == '6'
+                           for d in diags for s in d.status for kv in s.values)
+            assert spin_until(ex, reported_six, 20)
+            # Still answering: a good command for slot 1 moves it on.
+            n_states = len(states)
+            pub.publish(conv.dv_to_command([0.0, 0.2, 0.0], 1200.0))
+            assert spin_until(ex, lambda: sim.sim.next_slot == 2 and len(states) > n_states, 20)
+            assert np.allclose(sim.sim.craft['sat1'].last_dv_kms, [0, 0.2, 0])
+
+
+@pytest.mark.parametrize('overrides, message', [
+    ([P('sat1.e', 1.2)], 'must be in [0, 1)'),
+    ([P('sat1.e', -0.1)], 'must be in [0, 1)'),
+    ([P('sat1.a_km', 6000.0)], "below the Earth's surface"),
+    ([P('spacecraft', ['sat1', 'nosuch'])], "'nosuch' is not bundled"),
+    ([P('spacecraft', ['9bad'])], 'must start with a letter'),
+    ([P('truth_model', 'sgp4')], "truth_model must be 'two_body' or 'j2'"),
+])
+def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
+    with ros_context() as ctx:
+        with pytest.raises(ValueError) as info:
+            SimNode(context=ctx, parameter_overrides=overrides)
+        assert message in str(info.value)
+
+
+def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
+    proc = start_process('orbit_sim', '--ros-args', '-p', 'sat2.e:=1.5', log=tmp_path / 'log')
+    assert proc.wait(timeout=60) == 2
+    text = (tmp_path / 'log').read_text()
+    assert 'orbit_sim: spacecraft sat2: e=1.5 must be in [0, 1)' in text
+    assert 'Traceback' not in text
+    proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p', 'goal:=geo',
+                         log=tmp_path / 'log2')
+    assert proc.wait(timeout=60) == 2
+    assert "unknown goal 'geo'" in (tmp_path / 'log2').read_text()
+
+
+def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
+    with ros_context() as ctx:
+        planner = PlannerNode(context=ctx, namespace='/sat1',
+                              parameter_overrides=[*FAST_GA, P('use_sim_time', False)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pub = probe.create_publisher(Odometry, '/sat1/state', STATE_QOS)
+        plans = []
+        probe.create_subscription(MultiDOFJointTrajectory, '/sat1/plan', plans.append, STATE_QOS)
+        with executor_with(ctx, planner, probe) as ex:
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
+            r, v = np.array([7000.0, 0, 0]), np.array([0, 7.5, 0])
+            pub.publish(conv.state_to_odometry([math.nan, 0, 0], v, 0.0, 'sat1'))
+            wrong = conv.state_to_odometry(r, v, 0.0, 'sat1')
+            wrong.header.frame_id = 'map'
+            pub.publish(wrong)
+            spin_until(ex, lambda: False, 1.0)
+            assert not planner._handled and planner.plan is None
+            pub.publish(conv.state_to_odometry(r * 1.5, v / np.sqrt(1.5) * 1.05, 0.0, 'sat1'))
+            assert spin_until(ex, lambda: len(plans) >= 1, 60)
+            t0, offs, dv, pos = conv.msg_to_plan(plans[0])
+            assert t0 == 0.0 and offs.tolist() == [1200.0 * k for k in range(30)]
+            assert pos[0] == pytest.approx(r * 1.5)
+            np.testing.assert_allclose(np.linalg.norm(dv, axis=1)[np.any(dv != 0, axis=1)], 0.2)
+
+
+def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
+    """orbit_sim and one orbit_planner per spacecraft as console scripts, as a user runs them."""
+    names = ['sat2', 'sat4']
+    ga_args = ['-p', 'generations:=100', '-p', 'replan_generations:=10',
+               '-p', 'polish_rounds:=6']
+    procs = [start_process('orbit_sim', '--ros-args', '-p', f'spacecraft:=[{",".join(names)}]',
+                           '-p', 'goal:=polar_circular', '-p', 'lockstep_timeout_s:=60.0',
+                           log=tmp_path / 'sim.log')]
+    procs += [start_process('orbit_planner', '--ros-args', '-r', f'__ns:=/{n}', *ga_args,
+                            log=tmp_path / f'{n}.log') for n in names]
+    done = {}
+    try:
+        with ros_context() as ctx:
+            probe = __import__('rclpy').create_node('probe', context=ctx)
+
+            def on_diag(msg):
+                for st in msg.status:
+                    vals = {kv.key: kv.value for kv in st.values}
+                    if st.name.startswith('orbit_sim: ') and st.message == 'mission complete':
+                        done[st.hardware_id] = float(vals['fitness'])
+            probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, STATE_QOS)
+            with executor_with(ctx, probe) as ex:
+                ok = spin_until(ex, lambda: len(done) == len(names), 240, step_s=0.1)
+    finally:
+        codes = [stop_process(p) for p in procs]
+    logs = {f.name: f.read_text()[-2000:] for f in tmp_path.glob('*.log')}
+    assert ok, f'mission did not complete over DDS: {done} {logs}'
+    assert all(f < 0.1 for f in done.values()), done
+    assert codes == [0, 0, 0], (codes, logs)
