@@ -18,3 +18,13 @@ def test_core_module_does_not_import_rclpy(module):
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, f'{module} pulls in ROS modules: {out.stdout} {out.stderr}'
+
+
+@pytest.mark.parametrize('module', ['orbit_autonomy.mcap_io', 'orbit_autonomy.msgdefs'])
+def test_mcap_code_knows_nothing_about_orbits(module):
+    code = (f'import sys, {module}; '
+            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
+            '("orbit_sim", "orbit_planner")); print(",".join(bad)); sys.exit(1 if bad else 0)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, f'{module} imports orbit code: {out.stdout} {out.stderr}'

@@ -1,0 +1,197 @@
+"""``orbit_replay``: republishes a recording's bytes onto their topics, in order and timing.
+
+Parameters: ``file`` (the .mcap), ``rate`` (×, default 1), ``start_offset_s``
+(skip that much log time), ``topics`` (filter; empty = all), ``loop``, and
+``publish_clock`` (default true): /clock is then published from the log
+times (every message, and every ``clock_period_s`` of wall time in between)
+and the recorded /clock is not replayed, so nodes with ``use_sim_time``
+follow the recording. Publishers use the QoS recorded in the file.
+
+A damaged or cut file is replayed up to its last intact record, with a
+warning that says how much was recovered.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import rclpy
+import rclpy.exceptions
+import yaml
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.time import Time
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from orbit_autonomy import msgdefs
+from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
+
+_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def qos_from_metadata(metadata: dict) -> QoSProfile:
+    """A publisher QoS from a channel's offered_qos_profiles (reliable, volatile by default)."""
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    try:
+        profiles = yaml.safe_load(metadata.get('offered_qos_profiles', '') or '[]') or []
+    except yaml.YAMLError:
+        return qos
+    if profiles:
+        first = profiles[0]
+        rel = str(first.get('reliability', 'reliable')).lower()
+        dur = str(first.get('durability', 'volatile')).lower()
+        if rel in ('best_effort', '2'):
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        if dur in ('transient_local', '1'):
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        depth = int(first.get('depth', 100) or 100)
+        qos.depth = max(depth, 100)
+    return qos
+
+
+class ReplayNode(Node):
+    """Plays one MCAP recording in a worker thread; ``done`` is set when it ends."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('orbit_replay', **kwargs)
+        p = self.declare_parameter
+        self.file = str(p('file', '').value)
+        self.rate = float(p('rate', 1.0).value)
+        self.start_offset_s = float(p('start_offset_s', 0.0).value)
+        self.topic_filter = [t for t in p('topics', ['']).value if t]
+        self.loop = bool(p('loop', False).value)
+        self.publish_clock = bool(p('publish_clock', True).value)
+        self.clock_period_s = float(p('clock_period_s', 0.05).value)
+        if not self.file:
+            raise ValueError('orbit_replay needs the file parameter (-p file:=RUN.mcap)')
+        if not (self.rate > 0):
+            raise ValueError(f'rate must be positive, got {self.rate}')
+        if self.start_offset_s < 0:
+            raise ValueError('start_offset_s must be >= 0')
+        self.summary: ScanResult = scan(self.file)   # raises NotMcapError / FileNotFoundError
+        if not self.summary.complete:
+            self.get_logger().warning(
+                f'{self.file} is incomplete ({self.summary.error or "no footer"}): replaying the '
+                f'{self.summary.message_count} messages recovered up to its last intact record.')
+        self._pubs = {}
+        for ch in self.summary.channels.values():
+            if self.topic_filter and ch.topic not in self.topic_filter:
+                continue
+            if self.publish_clock and ch.topic == '/clock':
+                continue
+            try:
+                cls = msgdefs.message_class(ch.type_name)
+            except msgdefs.MessageDefinitionError as exc:
+                self.get_logger().warning(f'not replaying {ch.topic}: {exc}.')
+                continue
+            self._pubs[ch.id] = self.create_publisher(cls, ch.topic,
+                                                      qos_from_metadata(ch.metadata))
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', _CLOCK_QOS) \
+            if self.publish_clock else None
+        self.published = 0
+        self.passes = 0
+        self.done = threading.Event()
+        self._stop = threading.Event()
+        self.timing_errors_s: list[float] = []
+        self._thread = threading.Thread(target=self._play, name='replay', daemon=True)
+        self.get_logger().info(f'replaying {self.file}: {len(self._pubs)} topics, '
+                               f'{self.summary.duration_s:.1f} s at ×{self.rate:g}')
+
+    def start(self, delay_s: float = 0.0) -> None:
+        """Begin playback (after ``delay_s`` wall seconds, to let subscribers match)."""
+        self._delay_s = delay_s
+        self._thread.start()
+
+    def _publish_clock_at(self, ns: int) -> None:
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=Time(nanoseconds=int(ns)).to_msg()))
+
+    def _play(self) -> None:
+        try:
+            if self._stop.wait(getattr(self, '_delay_s', 0.0)):
+                return
+            while not self._stop.is_set():
+                self._play_once()
+                self.passes += 1
+                if not self.loop:
+                    break
+        except Exception as exc:  # say what happened; the node stays up
+            self.get_logger().error(f'replay stopped: {exc!r}')
+        finally:
+            self.done.set()
+
+    def _play_once(self) -> None:
+        t_first = None
+        wall0 = None
+        last_ns = -1
+        offset_ns = int(self.start_offset_s * 1e9)
+        try:
+            for ch, msg in iter_messages(self.file):
+                if self._stop.is_set():
+                    return
+                if t_first is None:
+                    t_first = msg.log_time
+                if msg.log_time - t_first < offset_ns:
+                    continue
+                pub = self._pubs.get(ch.id)
+                if pub is None:
+                    continue
+                if wall0 is None:
+                    wall0 = time.monotonic()
+                    t0 = msg.log_time
+                target = wall0 + (msg.log_time - t0) * 1e-9 / self.rate
+                # Sleep to the message's time, keeping /clock moving through long gaps.
+                while True:
+                    now = time.monotonic()
+                    if now >= target or self._stop.is_set():
+                        break
+                    nap = min(target - now, self.clock_period_s)
+                    time.sleep(nap)
+                    sim_ns = t0 + int((time.monotonic() - wall0) * self.rate * 1e9)
+                    if self.clock_pub is not None and sim_ns > last_ns:
+                        last_ns = min(sim_ns, msg.log_time)
+                        self._publish_clock_at(last_ns)
+                self.timing_errors_s.append(time.monotonic() - target)
+                if msg.log_time > last_ns:
+                    self._publish_clock_at(msg.log_time)
+                    last_ns = msg.log_time
+                pub.publish(msg.data)
+                self.published += 1
+        except NotMcapError as exc:  # pragma: no cover - checked at start
+            self.get_logger().error(str(exc))
+
+    def destroy_node(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ReplayNode()
+        node.start(delay_s=1.0)
+        while rclpy.ok() and not node.done.is_set():
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.get_logger().info(f'replayed {node.published} messages')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError, NotMcapError, rclpy.exceptions.ParameterException) as exc:
+        print(f'orbit_replay: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,327 @@
+"""MCAP recording, inspection and replay, checked with independent readers."""
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from mcap.reader import make_reader
+from nav_msgs.msg import Odometry
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from orbit_autonomy import cli, mcap_io, msgdefs
+from orbit_autonomy.recorder_node import RecorderNode
+from orbit_autonomy.replay_node import ReplayNode
+from orbit_sim import conversions as conv
+
+from rosutil import (clean_shm, executor_with, ros_context, shm_files, spin_until,
+                     start_process)
+
+DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                  reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _odom(k):
+    return conv.state_to_odometry([7000.0 + k, 1.0, 2.0], [0.0, 7.5, 0.001 * k], k * 0.5, 'b')
+
+
+def _cmd(k):
+    return conv.dv_to_command([0.001 * k, 0.0, -0.2], 1200.0 * k)
+
+
+def _diag(k):
+    arr = DiagnosticArray()
+    arr.header.stamp = conv.time_msg(k)
+    arr.status = [DiagnosticStatus(name=f'n{k}', message='ü' * (k % 5),
+                                   values=[KeyValue(key='k', value=str(k))])]
+    return arr
+
+
+MAKERS = {'/b/state': (Odometry, _odom), '/b/dv_command': (Vector3Stamped, _cmd),
+          '/b/diag': (DiagnosticArray, _diag)}
+
+
+def _record_burst(path, n_each):
+    """Publish a burst on three topics into an in-process recorder; return what was sent."""
+    sent = {t: [] for t in MAKERS}
+    with ros_context() as ctx:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', list(MAKERS)), _p('discovery_period_s', 0.1)])
+        src = __import__('rclpy').create_node('source', context=ctx)
+        pubs = {t: src.create_publisher(cls, t, DEEP) for t, (cls, _) in MAKERS.items()}
+        with executor_with(ctx, rec, src) as ex:
+            assert spin_until(ex, lambda: len(rec.subscribed) == 3 and all(
+                p.get_subscription_count() for p in pubs.values()), 20)
+            for k in range(n_each):
+                for t, (_, make) in MAKERS.items():
+                    # Publish serialized bytes so "what was published" is known to the bit
+                    # (CDR padding bytes are unspecified, so re-serializing would differ).
+                    data = serialize_message(make(k))
+                    pubs[t].publish(data)
+                    sent[t].append(data)
+            total = 3 * n_each
+            assert spin_until(ex, lambda: rec.writer.message_count >= total, 60), \
+                rec.writer.message_count
+            spin_until(ex, lambda: False, 0.3)     # nothing more may arrive
+            rec.destroy_node()
+            ex.remove_node(rec)
+    return sent
+
+
+def _p(name, value):
+    from rclpy.parameter import Parameter
+    return Parameter(name, value=value)
+
+
+@pytest.fixture(scope='module')
+def burst_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp('rec') / 'burst.mcap'
+    sent = _record_burst(path, 400)
+    return path, sent
+
+
+def test_burst_recorded_exactly_and_bit_identical(burst_file):
+    path, sent = burst_file
+    got = {t: [] for t in MAKERS}
+    with open(path, 'rb') as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        for schema, channel, message in reader.iter_messages():
+            got[channel.topic].append(message.data)
+    for t in MAKERS:
+        assert len(got[t]) == len(sent[t]) == 400
+        assert got[t] == sent[t]                       # byte for byte, in order
+    assert summary.statistics.message_count == 1200
+
+
+def test_file_follows_rosbag2_mcap_conventions(burst_file):
+    path, _ = burst_file
+    with open(path, 'rb') as f:
+        reader = make_reader(f, validate_crcs=True)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == 'ros2'
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert set(schemas) == {'nav_msgs/msg/Odometry', 'geometry_msgs/msg/Vector3Stamped',
+                            'diagnostic_msgs/msg/DiagnosticArray'}
+    odom = schemas['nav_msgs/msg/Odometry']
+    assert odom.encoding == 'ros2msg'
+    text = odom.data.decode()
+    assert text.startswith(msgdefs.find_interface_file('nav_msgs/msg/Odometry').read_text()
+                           .rstrip('\n'))
+    assert '=' * 80 + '\nMSG: geometry_msgs/PoseWithCovariance\n' in text
+    assert '\nMSG: builtin_interfaces/Time\n' in text
+    for ch in summary.channels.values():
+        assert ch.message_encoding == 'cdr'
+        qos = yaml.safe_load(ch.metadata['offered_qos_profiles'])
+        # Offered QoS as the graph reports it (DDS discovery does not carry history or
+        # depth, so they read 'unknown'/0, exactly as ros2 bag records them).
+        assert qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
+        assert qos[0]['history'] in ('keep_last', 'keep_all', 'unknown', 'system_default')
+        assert set(qos[0]) == {'history', 'depth', 'reliability', 'durability', 'deadline',
+                               'lifespan', 'liveliness', 'liveliness_lease_duration',
+                               'avoid_ros_namespace_conventions'}
+        assert ch.metadata['topic_type_hash'].startswith('RIHS01_')
+    bag = yaml.safe_load(meta['rosbag2']['serialized_metadata'])['rosbag2_bagfile_information']
+    assert bag['message_count'] == 1200 and bag['storage_identifier'] == 'mcap'
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in bag['topics_with_message_count']} == {t: 400 for t in MAKERS}
+    assert meta['rosbag2']['ROS_DISTRO'] == 'jazzy'
+
+
+def test_independent_reader_rosbags_decodes_from_embedded_schemas(burst_file):
+    from rosbags.highlevel import AnyReader
+    path, sent = burst_file
+    with AnyReader([path]) as reader:           # no typestore: types from the file
+        conns = {c.topic: c for c in reader.connections}
+        assert conns['/b/state'].msgtype == 'nav_msgs/msg/Odometry'
+        assert conns['/b/state'].ext.offered_qos_profiles[0].reliability.name == 'RELIABLE'
+        decoded = {t: [] for t in MAKERS}
+        for conn, _t, raw in reader.messages():
+            decoded[conn.topic].append(reader.deserialize(raw, conn.msgtype))
+    for k in (0, 1, 199, 399):
+        ours = deserialize_message(sent['/b/state'][k], Odometry)
+        theirs = decoded['/b/state'][k]
+        assert theirs.header.frame_id == ours.header.frame_id == 'eci'
+        assert theirs.child_frame_id == 'b'
+        assert theirs.header.stamp.sec == ours.header.stamp.sec
+        assert theirs.header.stamp.nanosec == ours.header.stamp.nanosec
+        assert theirs.pose.pose.position.x == ours.pose.pose.position.x
+        assert theirs.twist.twist.linear.z == ours.twist.twist.linear.z
+        assert list(theirs.pose.covariance) == list(ours.pose.covariance)
+        c = decoded['/b/dv_command'][k]
+        assert (c.vector.x, c.vector.z) == (_cmd(k).vector.x, _cmd(k).vector.z)
+        d = decoded['/b/diag'][k]
+        assert d.status[0].message == _diag(k).status[0].message
+        assert d.status[0].values[0].value == str(k)
+
+
+def test_info_reports_counts_and_json(burst_file, capsys):
+    path, _ = burst_file
+    assert cli.main(['info', str(path), '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['complete'] and out['message_count'] == 1200
+    assert {t['topic']: t['count'] for t in out['topics']} == {t: 400 for t in MAKERS}
+    assert out['compression'] == ['zstd'] and out['profile'] == 'ros2'
+    assert cli.main(['info', str(path)]) == 0
+    text = capsys.readouterr().out
+    assert 'Topic: /b/state' in text and 'Count: 400' in text and 'INCOMPLETE' not in text
+
+
+@pytest.mark.parametrize('cut_fraction', [0.3, 0.6, 0.95])
+def test_truncated_file_is_read_to_its_last_intact_record(burst_file, tmp_path, capsys,
+                                                          cut_fraction):
+    path, sent = burst_file
+    data = path.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:int(len(data) * cut_fraction)])
+    res = mcap_io.scan(cut)
+    assert not res.complete
+    # Every recovered message is one that was sent, in order.
+    got = [m.data for ch, m in mcap_io.iter_messages(cut) if ch.topic == '/b/state']
+    assert got == sent['/b/state'][:len(got)]
+    assert cli.main(['info', str(cut)]) == 1
+    out = capsys.readouterr()
+    assert 'INCOMPLETE' in out.out and f'recovered {res.message_count} messages' in out.out
+    assert 'Traceback' not in out.out + out.err
+
+
+def test_small_chunks_recover_most_of_a_cut_file(tmp_path):
+    path = tmp_path / 'small.mcap'
+    w = mcap_io.McapRecorderWriter(path, compression='lz4', chunk_size=2048,
+                                   flush_interval_s=100)
+    w.add_topic('/x', 'geometry_msgs/msg/Vector3Stamped')
+    payloads = [serialize_message(_cmd(k)) for k in range(2000)]
+    for k, b in enumerate(payloads):
+        w.write('/x', b, k * 1000, k * 1000)
+    w.close()
+    data = path.read_bytes()
+    cut = tmp_path / 'c.mcap'
+    cut.write_bytes(data[:len(data) // 2])
+    got = [m.data for _, m in mcap_io.iter_messages(cut)]
+    # Half the bytes (the summary sits at the end) hold more than half the messages, less
+    # at most the one cut chunk (2 KiB, ~45 messages).
+    assert 950 < len(got) < 2000 and got == payloads[:len(got)]
+
+
+def test_not_mcap_and_missing_file_get_one_sentence(tmp_path, capsys):
+    bad = tmp_path / 'notes.mcap'
+    bad.write_text('this is not a recording\n')
+    assert cli.main(['info', str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert 'is not an MCAP file' in err and err.count('\n') == 1
+    assert cli.main(['info', str(tmp_path / 'missing.mcap')]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+    proc = start_process('orbit_replay', '--ros-args', '-p', f'file:={bad}',
+                         log=tmp_path / 'log')
+    assert proc.wait(timeout=60) == 2
+    text = (tmp_path / 'log').read_text()
+    assert 'is not an MCAP file' in text and 'Traceback' not in text
+
+
+def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path):
+    path = tmp_path / 'killed.mcap'
+    flush_s = 0.5
+    with ros_context() as ctx:
+        src = __import__('rclpy').create_node('source', context=ctx)
+        pub = src.create_publisher(Odometry, '/k/state', DEEP)
+        before = shm_files()
+        proc = start_process('orbit_recorder', '--ros-args', '-p', f'output:={path}',
+                             '-p', 'topics:=[/k/state]', '-p', f'flush_interval_s:={flush_s}',
+                             '-p', 'discovery_period_s:=0.1', log=tmp_path / 'rec.log')
+        try:
+            with executor_with(ctx, src) as ex:
+                assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30)
+                first = [serialize_message(_odom(k)) for k in range(300)]
+                for data in first:
+                    pub.publish(data)
+                spin_until(ex, lambda: False, 4 * flush_s)     # older than the interval
+                for k in range(300, 400):
+                    pub.publish(_odom(k))
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+            removed = clean_shm(before)
+    assert proc.returncode == -signal.SIGKILL
+    res = mcap_io.scan(path)
+    assert not res.complete
+    got = [m.data for _, m in mcap_io.iter_messages(path)]
+    assert got[:300] == first                     # everything older than the flush interval
+    assert removed or not before - shm_files()    # the killed process's segments are gone
+    assert not [f for f in shm_files() - before]
+
+
+def _write_replay_fixture(path, n=40, dt_ns=50_000_000):
+    w = mcap_io.McapRecorderWriter(path, flush_interval_s=10)
+    w.add_topic('/r/state', 'nav_msgs/msg/Odometry', [DEEP])
+    w.add_topic('/r/dv_command', 'geometry_msgs/msg/Vector3Stamped', [DEEP])
+    w.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [DEEP])
+    t0 = 5_000_000_000
+    sent = []
+    for k in range(n):
+        topic = '/r/state' if k % 2 == 0 else '/r/dv_command'
+        data = serialize_message(_odom(k) if k % 2 == 0 else _cmd(k))
+        w.write(topic, data, t0 + k * dt_ns, 1)
+        w.write('/clock', serialize_message(ClockMsg(clock=conv.time_msg(0.0))), t0 + k * dt_ns,
+                1)
+        sent.append((topic, data, t0 + k * dt_ns))
+    w.close()
+    return sent
+
+
+def _replay(path, rate, topics=()):
+    with ros_context() as ctx:
+        node = ReplayNode(context=ctx, parameter_overrides=[
+            _p('file', str(path)), _p('rate', rate)] + ([_p('topics', list(topics))]
+                                                        if topics else []))
+        sink = __import__('rclpy').create_node('sink', context=ctx)
+        got, clocks = [], []
+        for t, cls in (('/r/state', Odometry), ('/r/dv_command', Vector3Stamped)):
+            sink.create_subscription(cls, t, lambda d, t=t: got.append((t, d, time.monotonic())),
+                                     DEEP, raw=True)
+        sink.create_subscription(ClockMsg, '/clock',
+                                 lambda m: clocks.append(conv.time_s(m.clock)),
+                                 QoSProfile(depth=1000,
+                                            reliability=ReliabilityPolicy.BEST_EFFORT))
+        with executor_with(ctx, node, sink) as ex:
+            assert spin_until(ex, lambda: all(p.get_subscription_count()
+                                              for p in node._pubs.values()), 20)
+            node.start(delay_s=0.2)
+            assert spin_until(ex, lambda: node.done.is_set(), 60)
+            spin_until(ex, lambda: False, 0.3)
+        return got, clocks
+
+
+def test_replay_reproduces_topics_order_bytes_and_clock(tmp_path):
+    path = tmp_path / 'fixture.mcap'
+    sent = _write_replay_fixture(path)
+    got, clocks = _replay(path, rate=1.0)
+    assert [(t, d) for t, d, _ in got] == [(t, d) for t, d, _ in sent]
+    # /clock follows the log times (the recorded /clock, all zeros, is not replayed).
+    assert clocks == sorted(clocks) and clocks[-1] == pytest.approx(sent[-1][2] * 1e-9)
+    assert clocks[0] >= sent[0][2] * 1e-9 - 1e-9
+    only = _replay(path, rate=4.0, topics=['/r/state'])[0]
+    assert {t for t, _, _ in only} == {'/r/state'} and len(only) == 20
+
+
+def test_replay_rate_multiplier_changes_wall_time(tmp_path):
+    path = tmp_path / 'fixture.mcap'
+    sent = _write_replay_fixture(path, n=30, dt_ns=100_000_000)   # 2.9 s of log time
+    span = {}
+    for rate in (1.0, 4.0):
+        got, _ = _replay(path, rate=rate)
+        span[rate] = got[-1][2] - got[0][2]
+    log_span = (sent[-1][2] - sent[0][2]) * 1e-9
+    assert span[1.0] == pytest.approx(log_span, rel=0.25)
+    assert span[4.0] == pytest.approx(log_span / 4, rel=0.35)
+    assert np.isfinite(span[1.0] / span[4.0])
