@@ -51,8 +51,8 @@ class GAConfig:
     dv_kms: float = 0.2               # impulse size, km/s (the paper gives none; see README)
     pop_size: int = 100               # per population (two populations)
     generations: int = 200            # the paper: 200 generations
-    elite: int = 2                    # best plans kept unchanged per population
-    mutation_rate: float = 0.05       # per gene, even where the parents agree
+    elite: int = 20                   # best plans kept unchanged per population (see README)
+    mutation_rate: float = 0.02       # per gene, even where the parents agree
     interbreed_every: int = 5         # the paper: every five generations
     stagnation_generations: int = 12  # no improvement this long in both → immigrants
     stagnation_tol: float = 1e-6      # an improvement smaller than this is none

@@ -86,7 +86,7 @@ class PlannerNode(Node):
             dv_kms=float(p('dv_mps', 200.0).value) / 1000.0,
             pop_size=int(p('pop_size', 100).value),
             generations=int(p('generations', 200).value),
-            mutation_rate=float(p('mutation_rate', 0.05).value),
+            mutation_rate=float(p('mutation_rate', 0.02).value),
             polish_rounds=int(p('polish_rounds', 20).value),
             min_perigee_alt_km=float(p('min_perigee_alt_km', 200.0).value))
         self.replan = bool(p('replan', True).value)
@@ -210,9 +210,10 @@ class PlannerNode(Node):
         r_pred, _ = ev.trajectory(res.plan)
         self.plan_pub.publish(conv.plan_to_msg(self.craft, t_slot, cfg.slot_s,
                                                ev.impulses_kms(res.plan[None])[0], r_pred[:-1]))
+        curve = ','.join(f'{g.best_fitness:.6g}' for g in res.logbook)
         self._publish_diag(k, 'planned', generation=res.generations, best_fitness=res.fitness,
                            evaluations=res.evaluations, wall_s=res.wall_s,
-                           stopped_early=res.stopped_early)
+                           stopped_early=res.stopped_early, fitness_by_generation=curve)
         if res.stopped_early:
             self.get_logger().warning(f'plan for slot {k} stopped early after '
                                       f'{res.generations} generations; using the best so far')

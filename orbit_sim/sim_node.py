@@ -109,11 +109,19 @@ class SimNode(Node):
         self.finished = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(self.tick_s, self._tick, clock=steady)
+        if not bool(p('autostart', True).value):
+            self.timer.cancel()           # start() begins the mission (the demo waits for
+                                          # its recorder to subscribe first)
         self.get_logger().info(
             f'simulating {", ".join(self.sim.names)}: {self.sim.n_slots} slots of '
             f'{self.sim.slot_s:g} s, truth {self.sim.truth_model}, '
             f'{"lockstep" if self.lockstep else "free-running"}, real_time_factor '
             f'{self.real_time_factor:g}')
+
+    def start(self) -> None:
+        """Start the step loop (only needed with ``autostart`` false)."""
+        self._last_wall = time.monotonic()
+        self.timer.reset()
 
     # ------------------------------------------------------------------ inputs
     def _on_command(self, name: str, msg: Vector3Stamped) -> None:

@@ -1,0 +1,185 @@
+"""``orbit_autonomy demo``: the four-spacecraft mission in one process, recorded and plotted.
+
+The simulator, one planner per spacecraft and the MCAP recorder are the
+same node classes users run separately, composed on one in-process
+executor (a private context; discovery on loopback). Sim time runs as fast
+as the planners allow (lockstep).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+from rclpy.parameter import Parameter
+
+from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+
+_DEG = 180.0 / math.pi
+
+
+def _fresh_run_dir(parent: Path) -> Path:
+    base = parent / datetime.now().strftime('run_%Y%m%d_%H%M%S')
+    path, k = base, 1
+    while path.exists():
+        path = Path(f'{base}_{k}')
+        k += 1
+    path.mkdir(parents=True)
+    return path
+
+
+def _el_dict(el) -> dict:
+    return {'a_km': float(el.a_km), 'e': float(el.e), 'i_deg': float(el.i_rad) * _DEG,
+            'raan_deg': float(el.raan_rad) * _DEG}
+
+
+def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool = False,
+             replan: bool = True, seed: int = 0, out: str | Path = 'runs',
+             generations: int | None = None, pop_size: int | None = None,
+             plots: bool = True, progress=None, timeout_s: float = 600.0) -> dict:
+    """Fly the mission; return the result table as a dict (see ``--json``)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from orbit_autonomy.recorder_node import RecorderNode, default_topics
+    from orbit_planner.planner_node import PlannerNode
+    from orbit_sim.sim_node import SimNode
+
+    g = goal_from_name(goal)
+    if generations is not None and generations < 1:
+        raise ValueError('--generations must be at least 1')
+    if pop_size is not None and pop_size < 4:
+        raise ValueError('--pop-size must be at least 4')
+    run_dir = _fresh_run_dir(Path(out))
+    mcap_path = run_dir / 'mission.mcap'
+    t_wall0 = time.monotonic()
+    ctx = Context()
+    rclpy.init(context=ctx, args=[])
+    nodes = []
+    try:
+        sim_params = [Parameter('goal', value=goal), Parameter('seed', value=seed),
+                      Parameter('autostart', value=False),
+                      Parameter('truth_model', value='j2' if j2 else 'two_body')]
+        if exec_error:
+            sim_params += [Parameter('exec_error_magnitude', value=0.02),
+                           Parameter('exec_error_pointing_deg', value=1.0)]
+        sim = SimNode(context=ctx, parameter_overrides=sim_params)
+        names = sim.sim.names
+        initial = {n: sim.sim.elements(n) for n in names}
+        bounds = {n: dv_reference_kms(g, sim.sim.craft[n].r_km, sim.sim.craft[n].v_kms)
+                  for n in names}
+        ga = [Parameter('goal', value=goal), Parameter('seed', value=seed),
+              Parameter('replan', value=replan)]
+        if generations is not None:
+            ga.append(Parameter('generations', value=generations))
+        if pop_size is not None:
+            ga.append(Parameter('pop_size', value=pop_size))
+        planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
+                    for n in names]
+        recorder = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
+            Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
+        nodes = [sim, *planners, recorder]
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in nodes:
+            ex.add_node(n)
+        wanted = set(default_topics(names))
+        t_end = time.monotonic() + 10.0
+        while set(recorder.subscribed) != wanted and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.02)
+        sim.start()
+        last_slot, last_print = -1, 0.0
+        deadline = time.monotonic() + timeout_s
+        while not sim.finished:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'the mission did not finish within {timeout_s:g} s '
+                                   f'(at slot {sim.sim.next_slot})')
+            ex.spin_once(timeout_sec=0.01)
+            now = time.monotonic()
+            if progress and (sim.sim.next_slot != last_slot or now - last_print > 2.0):
+                last_slot, last_print = sim.sim.next_slot, now
+                parts = []
+                for p in planners:
+                    h = p.history[-1] if p.history else None
+                    parts.append(f'{p.craft} ' + (f'f={h["fitness"]:.4f} g{h["generations"]}'
+                                                  if h else 'planning…'))
+                progress(f'slot {min(sim.sim.next_slot, 30):2d}/{sim.sim.n_slots} | '
+                         + ' | '.join(parts) + f' | {now - t_wall0:5.1f} s')
+        # Let the last messages reach the recorder: spin until nothing new arrives.
+        count, quiet_since, t_stop = -1, time.monotonic(), time.monotonic() + 10.0
+        while time.monotonic() - quiet_since < 0.5 and time.monotonic() < t_stop:
+            ex.spin_once(timeout_sec=0.01)
+            if recorder.writer.message_count != count:
+                count, quiet_since = recorder.writer.message_count, time.monotonic()
+        wall_s = time.monotonic() - t_wall0
+        rows = []
+        for n, p in zip(names, planners):
+            final = sim.sim.elements(n)
+            rows.append({
+                'name': n,
+                'fitness': float(fitness(g, final)),
+                'dv_used_kms': sim.sim.craft[n].dv_total_kms,
+                'dv_bound_kms': bounds[n],
+                'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
+                'plans': len(p.history),
+                'initial': _el_dict(initial[n]),
+                'final': _el_dict(final),
+                'rejected_commands': sim.sim.craft[n].rejected,
+                'missed_slots': sim.sim.craft[n].missed_slots,
+            })
+        recorder.destroy_node()
+        nodes.remove(recorder)
+        ex.shutdown(timeout_sec=1.0)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    figures = []
+    if plots:
+        from orbit_autonomy.plots import make_figures
+        figures = [str(p) for p in make_figures(mcap_path, run_dir)]
+    return {'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
+            'run_dir': str(run_dir), 'wall_s': wall_s,
+            'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
+                         'seed': seed}}
+
+
+def format_result(res: dict) -> str:
+    lines = [f'{"":5s} {"initial a [km]":>14s} {"e":>6s} {"i [deg]":>8s} {"RAAN":>7s} | '
+             f'{"final a [km]":>12s} {"e":>7s} {"i [deg]":>8s} {"RAAN":>7s} | {"fitness":>8s} '
+             f'{"dv used":>7s} {"dv ref":>6s} {"plan s":>6s}']
+    for r in res['spacecraft']:
+        i, f = r['initial'], r['final']
+        lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
+                     f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
+                     f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
+                     f'{r["dv_bound_kms"]:6.2f} {r["plan_wall_s"]:6.2f}')
+    worst = max(r['fitness'] for r in res['spacecraft'])
+    lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
+                 f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
+                 f'dv in km/s; whole run {res["wall_s"]:.1f} s')
+    lines.append(f'recording: {res["mcap"]}')
+    for fpath in res['figures']:
+        lines.append(f'figure:    {fpath}')
+    return '\n'.join(lines)
+
+
+def main_demo(args) -> int:
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
+                   replan=not args.no_replan, seed=args.seed, out=args.out,
+                   generations=args.generations, pop_size=args.pop_size,
+                   plots=not args.no_plots, progress=progress)
+    if args.json:
+        json.dump(res, sys.stdout)
+        print()
+    else:
+        print(format_result(res))
+    return 0 if all(np.isfinite(r['fitness']) for r in res['spacecraft']) else 1

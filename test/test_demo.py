@@ -1,0 +1,73 @@
+"""The demo end to end with a reduced budget, and the figures drawn from the MCAP alone."""
+import json
+import struct
+
+import pytest
+
+from orbit_autonomy import cli
+from orbit_autonomy.demo import run_demo
+from orbit_autonomy.plots import FIGURES, make_figures, read_recording
+
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.fixture(scope='module')
+def demo_result(tmp_path_factory):
+    out = tmp_path_factory.mktemp('runs')
+    return run_demo(out=out, generations=60, pop_size=40, seed=1)
+
+
+def test_demo_result_has_four_spacecraft_and_files(demo_result):
+    res = demo_result
+    assert [r['name'] for r in res['spacecraft']] == ['sat1', 'sat2', 'sat3', 'sat4']
+    for r in res['spacecraft']:
+        assert 0 <= r['fitness'] < 0.5 and r['dv_used_kms'] > 0 and r['dv_bound_kms'] > 0
+        assert r['plan_wall_s'] > 0 and r['rejected_commands'] == 0 and r['missed_slots'] == 0
+    assert res['mcap'].endswith('mission.mcap')
+    assert [f.split('/')[-1] for f in res['figures']] == list(FIGURES)
+    json.dumps(res)  # the --json form is plain JSON
+
+
+def test_demo_recording_read_by_independent_reader(demo_result):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([__import__('pathlib').Path(demo_result['mcap'])]) as reader:
+        topics = {c.topic: c.msgcount for c in reader.connections}
+        last = {}
+        for conn, _t, raw in reader.messages(
+                connections=[c for c in reader.connections if c.topic == '/sat1/state']):
+            last = reader.deserialize(raw, conn.msgtype)
+    expected = {'/clock', '/diagnostics'} | {f'/sat{k}/{t}' for k in range(1, 5)
+                                             for t in ('state', 'elements', 'plan', 'dv_command')}
+    assert expected <= set(topics)
+    assert all(topics[t] > 0 for t in expected)
+    assert topics['/sat1/dv_command'] == 30            # one command per slot
+    assert topics['/sat1/state'] >= 601                # every 60 s over 10 h, plus the end
+    assert last.header.stamp.sec == 36000              # the final state is in the file
+
+
+def test_figures_are_pngs_drawn_from_the_recording(demo_result, tmp_path):
+    for f in demo_result['figures']:
+        data = open(f, 'rb').read()
+        assert data[:8] == PNG_MAGIC
+        width, height = struct.unpack('>II', data[16:24])
+        assert width >= 500 and height >= 400 and len(data) > 20_000
+    # Redraw from the file alone into another folder: the same four figures.
+    paths = make_figures(demo_result['mcap'], tmp_path)
+    assert [p.name for p in paths] == list(FIGURES)
+    data = read_recording(demo_result['mcap'])
+    assert set(data['curves']) == {'sat1', 'sat2', 'sat3', 'sat4'}
+    assert all(len(c) == 60 for c in data['curves'].values())   # one point per generation
+    assert len(data['elements']['sat2']) == len(data['states']['sat2'])
+
+
+def test_plot_cli_on_bad_input(tmp_path, capsys):
+    bad = tmp_path / 'x.mcap'
+    bad.write_bytes(b'nope')
+    assert cli.main(['plot', str(bad)]) == 2
+    assert 'is not an MCAP file' in capsys.readouterr().err
+
+
+def test_demo_rejects_bad_arguments(tmp_path, capsys):
+    assert cli.main(['demo', '--goal', 'geo', '--out', str(tmp_path)]) == 2
+    assert "unknown goal 'geo'" in capsys.readouterr().err
+    assert cli.main(['reproduce', '--seeds', '0']) == 2
