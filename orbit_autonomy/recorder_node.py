@@ -65,6 +65,7 @@ class RecorderNode(Node):
             chunk_size=int(p('chunk_size', 256 * 1024).value),
             flush_interval_s=float(p('flush_interval_s', 1.0).value))
         self._subs = {}
+        self.drain_max = int(p('drain_max', 1000).value)
         self.dropped_types: set[str] = set()
         self._discover()
         self.create_timer(float(p('discovery_period_s', 0.5).value), self._discover)
@@ -102,6 +103,24 @@ class RecorderNode(Node):
         return list(self._subs)
 
     def _on_message(self, topic: str, data: bytes, info) -> None:
+        """Write one message, then drain what else is queued on that subscription.
+
+        One executor callback costs ~0.3 ms in rclpy; taking the rest of a burst
+        here (the same ``take_message`` call the executor makes) keeps up with
+        far higher rates, and the reader's queue does not overflow.
+        """
+        self._write(topic, data, info)
+        sub = self._subs.get(topic)
+        if sub is None:
+            return
+        for _ in range(self.drain_max):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                break
+            self._write(topic, taken[0], taken[1] if len(taken) > 1 else None)
+
+    def _write(self, topic: str, data: bytes, info) -> None:
         log_ns = self.get_clock().now().nanoseconds
         pub_ns = int(info.get('source_timestamp', log_ns)) if isinstance(info, dict) else log_ns
         self.writer.write(topic, data, log_ns, pub_ns)
