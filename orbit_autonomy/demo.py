@@ -78,7 +78,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         if generations is not None:
             ga.append(Parameter('generations', value=generations))
         if pop_size is not None:
-            ga.append(Parameter('pop_size', value=pop_size))
+            ga += [Parameter('pop_size', value=pop_size),
+                   Parameter('elite', value=max(1, pop_size // 5))]
         planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
                     for n in names]
         recorder = RecorderNode(context=ctx, parameter_overrides=[

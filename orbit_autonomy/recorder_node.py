@@ -12,14 +12,12 @@ from __future__ import annotations
 import sys
 from datetime import datetime
 
-import rclpy
-import rclpy.exceptions
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import McapRecorderWriter
+from orbit_sim.node_main import run_node
 
 DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
 
@@ -132,21 +130,7 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, rclpy.exceptions.ParameterException) as exc:
-        print(f'orbit_recorder: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('orbit_recorder', RecorderNode, args, user_errors=(OSError,))
 
 
 if __name__ == '__main__':

@@ -19,7 +19,6 @@ import time
 import rclpy
 import rclpy.exceptions
 import yaml
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.time import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,6 +26,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
+from orbit_sim.node_main import run_node
 
 _CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -172,25 +172,16 @@ class ReplayNode(Node):
         super().destroy_node()
 
 
+def _play_to_end(node: ReplayNode) -> None:
+    node.start(delay_s=1.0)
+    while rclpy.ok() and not node.done.is_set():
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.get_logger().info(f'replayed {node.published} messages')
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ReplayNode()
-        node.start(delay_s=1.0)
-        while rclpy.ok() and not node.done.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
-        node.get_logger().info(f'replayed {node.published} messages')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, NotMcapError, rclpy.exceptions.ParameterException) as exc:
-        print(f'orbit_replay: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('orbit_replay', ReplayNode, args, user_errors=(OSError, NotMcapError),
+                    spin=_play_to_end)
 
 
 if __name__ == '__main__':

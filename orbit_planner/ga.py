@@ -194,7 +194,7 @@ class PlanEvaluator:
         return r, v
 
     def prefix_states(self, plan: Genes):
-        """States at each slot before its impulse along ``plan``, and whether the prefix is feasible.
+        """States at each slot (before its impulse) along ``plan``, and prefix feasibility.
 
         Row k: the state at slot k's time and whether every orbit up to then kept
         its perigee above the minimum.

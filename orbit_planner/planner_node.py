@@ -29,12 +29,9 @@ import time
 from dataclasses import replace
 
 import numpy as np
-import rclpy
-import rclpy.exceptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -43,6 +40,7 @@ from orbit_planner.ga import DIRECTIONS, GAConfig, PlanEvaluator, plan_report, r
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_sim import conversions as conv
 from orbit_sim.dynamics import propagate_kepler
+from orbit_sim.node_main import run_node
 from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS
 
 _TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
@@ -85,6 +83,7 @@ class PlannerNode(Node):
             n_slots=int(p('n_slots', 30).value), slot_s=float(p('slot_s', 1200.0).value),
             dv_kms=float(p('dv_mps', 200.0).value) / 1000.0,
             pop_size=int(p('pop_size', 100).value),
+            elite=int(p('elite', 20).value),
             generations=int(p('generations', 200).value),
             mutation_rate=float(p('mutation_rate', 0.02).value),
             polish_rounds=int(p('polish_rounds', 20).value),
@@ -242,21 +241,7 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, rclpy.exceptions.ParameterException) as exc:
-        print(f'orbit_planner: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('orbit_planner', PlannerNode, args)
 
 
 if __name__ == '__main__':

@@ -18,6 +18,8 @@ import os
 
 import numpy as np
 
+from orbit_sim.dynamics import solve_kepler_markley
+
 __all__ = ['AVAILABLE', 'evaluate_plans', 'kepler_step_batch']
 
 AVAILABLE = False
@@ -33,27 +35,10 @@ if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
         numba = None
 
 if AVAILABLE:
-    _PI = math.pi
     _TWO_PI = 2.0 * math.pi
-    _MARKLEY_DEN = math.pi * math.pi - 6.0
 
-    @numba.njit(cache=True, inline='always')
-    def _markley(m, ecc):
-        alpha = (3.0 * _PI * _PI + 1.6 * _PI * (_PI - abs(m)) / (1.0 + ecc)) / _MARKLEY_DEN
-        d = 3.0 * (1.0 - ecc) + alpha * ecc
-        m2 = m * m
-        q = 2.0 * alpha * d * (1.0 - ecc) - m2
-        r = (3.0 * alpha * d * (d - 1.0 + ecc) + m2) * m
-        w = (abs(r) + math.sqrt(q * q * q + r * r)) ** (2.0 / 3.0)
-        big_e = (2.0 * r * w / (w * w + w * q + q * q) + m) / d
-        es = ecc * math.sin(big_e)
-        ec = ecc * math.cos(big_e)
-        f0 = big_e - es - m
-        f1 = 1.0 - ec
-        d3 = -f0 / (f1 - 0.5 * f0 * es / f1)
-        d4 = -f0 / (f1 + d3 * (0.5 * es + d3 * ec / 6.0))
-        d5 = -f0 / (f1 + d4 * (0.5 * es + d4 * (ec / 6.0 - d4 * es / 24.0)))
-        return big_e + d5
+    # The numpy solver compiled as is for scalars: one set of equations for both paths.
+    _markley = numba.njit(cache=True, inline='always')(solve_kepler_markley)
 
     @numba.njit(cache=True, inline='always')
     def _kepler(x, y, z, vx, vy, vz, dt, mu):

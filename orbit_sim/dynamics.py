@@ -30,7 +30,8 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     'MU_EARTH_KM3_S2', 'R_EARTH_KM', 'J2_EARTH', 'ECC_TOL', 'ANGLE_TOL',
     'Elements', 'elements_from_state', 'state_from_elements', 'propagate',
-    'propagate_kepler', 'propagate_j2', 'kepler_step_soa', 'integrate_cowell', 'solve_kepler_markley', 'apply_impulse', 'perigee_radius_km',
+    'propagate_kepler', 'propagate_j2', 'kepler_step_soa', 'integrate_cowell',
+    'solve_kepler_markley', 'apply_impulse', 'perigee_radius_km',
     'two_body_acceleration', 'j2_acceleration', 'orbit_energy', 'angular_momentum',
 ]
 

@@ -15,13 +15,10 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-import rclpy.exceptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -30,6 +27,7 @@ from std_msgs.msg import Float64MultiArray
 from orbit_sim import conversions as conv
 from orbit_sim.goals import fitness, goal_from_name
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
+from orbit_sim.node_main import run_node
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 
 #: Reliable, deep enough that nothing is dropped at the demo's rates.
@@ -206,8 +204,9 @@ class SimNode(Node):
             if now - self._hold_since < self.lockstep_timeout_s:
                 return False
             self.get_logger().warning(
-                f'slot {self.sim.next_slot}: no command from {", ".join(self.sim.missing_commands())}'
-                f' within {self.lockstep_timeout_s:g} s of wall time; flying idle.')
+                f'slot {self.sim.next_slot}: no command from '
+                f'{", ".join(self.sim.missing_commands())} within '
+                f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
         self._hold_since = None
         self.sim.apply_slot()
         self._publish_diagnostics()
@@ -250,21 +249,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, rclpy.exceptions.ParameterException) as exc:
-        print(f'orbit_sim: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('orbit_sim', SimNode, args)
 
 
 if __name__ == '__main__':

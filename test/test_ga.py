@@ -109,7 +109,7 @@ def test_same_seed_same_plan_bit_for_bit():
 
 def test_anytime_callback_stop_flag_and_warm_start():
     seen = []
-    ev = _evaluator(generations=50, pop_size=20)
+    ev = _evaluator(generations=50, pop_size=20, elite=4)
     res = ga.run_ga(ev, np.random.default_rng(0), callback=seen.append,
                     should_stop=lambda: len(seen) >= 7)
     assert res.stopped_early and res.generations == 7 and len(seen) == 7
@@ -117,7 +117,7 @@ def test_anytime_callback_stop_flag_and_warm_start():
     assert all(b.best_fitness <= a.best_fitness for a, b in zip(seen, seen[1:]))  # elitism
     assert seen[-1].evaluations == ev.evaluations
     # A warm start with a good plan can only keep or improve it.
-    warm = ga.run_ga(_evaluator(generations=3, pop_size=20), np.random.default_rng(1),
+    warm = ga.run_ga(_evaluator(generations=3, pop_size=20, elite=4), np.random.default_rng(1),
                      seeds=[res.plan])
     assert warm.fitness <= res.fitness
     with pytest.raises(ValueError, match='seed plan 0'):

@@ -1,6 +1,5 @@
 """The simulator and planner nodes: closed loop in-process, bad input, and as processes."""
 import math
-import time
 
 import numpy as np
 import pytest
@@ -190,3 +189,31 @@ def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
     assert ok, f'mission did not complete over DDS: {done} {logs}'
     assert all(f < 0.1 for f in done.values()), done
     assert codes == [0, 0, 0], (codes, logs)
+
+
+def test_parameters_file_sets_the_orbits_and_the_planner(tmp_path):
+    from pathlib import Path
+    import yaml
+    import rclpy
+    from rclpy.context import Context
+    src = Path(__file__).resolve().parent.parent / 'config' / 'mission.yaml'
+    doc = yaml.safe_load(src.read_text())
+    doc['orbit_sim']['ros__parameters']['spacecraft'] = ['sat1', 'extra']
+    doc['orbit_sim']['ros__parameters']['extra'] = {
+        'a_km': 30000.0, 'e': 0.3, 'i_deg': 10.0, 'raan_deg': 1.0, 'argp_deg': 2.0, 'nu_deg': 3.0}
+    doc['/**/orbit_planner']['ros__parameters']['goal'] = 'raan_circular'
+    path = tmp_path / 'mission.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    ctx = Context()
+    rclpy.init(context=ctx, args=['--ros-args', '--params-file', str(path)])
+    try:
+        sim = SimNode(context=ctx)
+        planner = PlannerNode(context=ctx, namespace='/extra')
+        assert sim.sim.names == ['sat1', 'extra']
+        assert sim.sim.craft['extra'].spec.a_km == 30000.0
+        assert sim.sim.craft['sat1'].spec.i_deg == 70.0
+        assert planner.goal.name == 'raan_circular' and planner.craft == 'extra'
+        sim.destroy_node()
+        planner.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

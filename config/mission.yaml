@@ -1,0 +1,43 @@
+# The bundled mission as a ROS 2 parameters file:
+#   orbit_sim --ros-args --params-file config/mission.yaml
+#   orbit_planner --ros-args -r __ns:=/sat1 --params-file config/mission.yaml
+# Elements are osculating classical elements at start_time_s (km, degrees).
+orbit_sim:
+  ros__parameters:
+    spacecraft: [sat1, sat2, sat3, sat4]
+    sat1: {a_km: 10000.0, e: 0.12, i_deg: 70.0, raan_deg: 20.0, argp_deg: 40.0, nu_deg: 0.0}
+    sat2: {a_km: 12000.0, e: 0.20, i_deg: 75.0, raan_deg: 340.0, argp_deg: 120.0, nu_deg: 90.0}
+    sat3: {a_km: 17000.0, e: 0.25, i_deg: 66.0, raan_deg: 12.0, argp_deg: 200.0, nu_deg: 180.0}
+    sat4: {a_km: 21000.0, e: 0.15, i_deg: 110.0, raan_deg: 345.0, argp_deg: 300.0, nu_deg: 270.0}
+    slot_s: 1200.0
+    n_slots: 30
+    start_time_s: 0.0
+    state_period_s: 60.0
+    lockstep: true
+    lockstep_timeout_s: 30.0
+    real_time_factor: 0.0
+    truth_model: two_body        # or j2
+    exec_error_magnitude: 0.0    # 1-sigma fraction of |dv|
+    exec_error_pointing_deg: 0.0 # 1-sigma
+    max_dv_mps: 1000.0
+    goal: polar_circular         # only scores the truth on /diagnostics
+    seed: 0
+
+/**/orbit_planner:
+  ros__parameters:
+    goal: polar_circular         # polar_circular | sma_circular | raan_circular | custom
+    dv_mps: 200.0
+    n_slots: 30
+    slot_s: 1200.0
+    mission_start_s: 0.0
+    pop_size: 100
+    generations: 200
+    elite: 20
+    mutation_rate: 0.02
+    polish_rounds: 20
+    replan: true
+    replan_generations: 40
+    min_perigee_alt_km: 200.0
+    plan_deadline_s: 10.0
+    command_margin_s: 0.0
+    seed: 0
