@@ -241,6 +241,9 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    # The GA thread releases the GIL in each compiled kernel call; a short switch interval
+    # lets it take the GIL back promptly from the executor thread (see demo.SWITCH_INTERVAL_S).
+    sys.setswitchinterval(1e-4)
     return run_node('orbit_planner', PlannerNode, args)
 
 
