@@ -111,6 +111,7 @@ class PlannerNode(Node):
         self.commanded: dict[int, int] = {}       # slot → gene sent
         self.history: list[dict] = []             # one entry per GA run (for demo and tests)
         self.busy = False
+        self.ready = False                        # kernels warmed up
         self._last_progress = 0.0
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}', daemon=True)
         self._worker.start()
@@ -138,12 +139,32 @@ class PlannerNode(Node):
         return self.mission_start_s + k * self.base_config.slot_s
 
     # ------------------------------------------------------------------ worker
+    def _warm_up(self) -> None:
+        """Load or compile the GA kernels now, so the first slot is not late."""
+        r, v = np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0])
+        ev = PlanEvaluator(r, v, self.goal, replace(self.base_config, n_slots=2),
+                           backend=self.backend)
+        ev.evaluate(np.zeros((2, 2), dtype=np.int8))
+        plan, start = np.zeros(2, dtype=np.int8), np.zeros(1, dtype=np.int64)
+        rr, vv, ok = ev.prefix_states(plan)
+        ev.evaluate_from(plan[None], start, rr[start], vv[start], ok[start])
+
     def _work(self) -> None:
+        try:
+            self._warm_up()
+        except Exception as exc:  # the GA still runs; only the first call is slower
+            self.get_logger().warning(f'GA warm-up failed: {exc!r}')
+        self.ready = True
         while not self._stop.is_set():
             try:
                 k, r, v = self._jobs.get(timeout=0.1)
             except queue.Empty:
                 continue
+            while True:                        # behind (real time)? take the newest slot
+                try:
+                    k, r, v = self._jobs.get_nowait()
+                except queue.Empty:
+                    break
             try:
                 self.busy = True
                 self._handle_slot(k, r, v)
@@ -152,20 +173,34 @@ class PlannerNode(Node):
             finally:
                 self.busy = False
 
+    def _sim_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _handle_slot(self, k: int, r_km, v_kms) -> None:
         n = self.base_config.n_slots
-        if self.plan is None or k not in self.commanded:
-            # First plan (or we missed slot k's command): plan k.. and command k now.
-            self._run_plan(k, r_km, v_kms, self.base_config.generations, seeds=self._tail(k))
-            self._send_command(k)
+        first = self.plan is None
+        if k not in self.commanded:
+            if self._sim_now() > self.slot_time(k) + 1e-6:
+                # Slot k is already past (free-running sim): it flew idle; plan from k+1.
+                self.commanded[k] = 0
+                self.get_logger().warning(f'slot {k} passed before a command was ready; '
+                                          'assuming idle and planning from the next slot')
+            else:
+                # First plan (or slot k's command was missed): plan k.. and command k now.
+                self._run_plan(k, r_km, v_kms, self.base_config.generations,
+                               seeds=self._tail(k))
+                self._send_command(k)
+                first = False
         if k + 1 >= n:
             return
-        if self.replan:
+        if first or self.replan:
+            # Predict slot k+1 from the measured state and our command k (onboard two-body).
             dv = self._gene_dv(self.commanded[k])
             r1, v1 = propagate_kepler(np.asarray(r_km), np.asarray(v_kms) + dv,
                                       self.base_config.slot_s, self.base_config.mu)
             if conv.finite(r1, v1):
-                self._run_plan(k + 1, r1, v1, self.replan_generations, seeds=self._tail(k + 1))
+                gens = self.base_config.generations if first else self.replan_generations
+                self._run_plan(k + 1, r1, v1, gens, seeds=[] if first else self._tail(k + 1))
         self._send_command(k + 1)
 
     def _tail(self, k: int) -> list[np.ndarray]:
@@ -188,7 +223,7 @@ class PlannerNode(Node):
         def should_stop() -> bool:
             if self._stop.is_set() or time.monotonic() > wall_deadline:
                 return True
-            now = self.get_clock().now().nanoseconds * 1e-9
+            now = self._sim_now()
             return now > t_slot - self.command_margin_s + 1e-6 and now > 0
 
         def progress(g) -> None:

@@ -138,7 +138,7 @@ def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
 def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
     with ros_context() as ctx:
         planner = PlannerNode(context=ctx, namespace='/sat1',
-                              parameter_overrides=[*FAST_GA, P('use_sim_time', False)])
+                              parameter_overrides=FAST_GA)
         probe = __import__('rclpy').create_node('probe', context=ctx)
         pub = probe.create_publisher(Odometry, '/sat1/state', STATE_QOS)
         plans = []
@@ -217,3 +217,25 @@ def test_parameters_file_sets_the_orbits_and_the_planner(tmp_path):
         planner.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_free_running_real_time_factor_mode():
+    """No lockstep: sim time runs at real_time_factor × wall time; commands go a slot ahead."""
+    rtf = 3000.0                      # a 1200 s slot every 0.4 s of wall time
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat2']), P('lockstep', False), P('real_time_factor', rtf),
+            P('goal', 'polar_circular')])
+        planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
+            *FAST_GA, P('generations', 60), P('replan_generations', 5), P('polish_rounds', 2)])
+        with executor_with(ctx, sim, planner) as ex:
+            t_wall0 = __import__('time').monotonic()
+            assert spin_until(ex, lambda: sim.sim.t_s >= 6000.0, 30)
+            ratio = sim.sim.t_s / (__import__('time').monotonic() - t_wall0)
+            assert spin_until(ex, lambda: sim.finished, 60)
+    sc = sim.sim.craft['sat2']
+    # Sim time ran at about the requested factor (loose: the machine is shared).
+    assert 0.5 * rtf < ratio < 1.2 * rtf
+    # The first plan cannot beat slot 0 in real time; later commands arrive a slot ahead.
+    assert sc.missed_slots <= 2, sc.missed_slots
+    assert sc.dv_total_kms > 1.0
