@@ -71,3 +71,28 @@ def test_demo_rejects_bad_arguments(tmp_path, capsys):
     assert cli.main(['demo', '--goal', 'geo', '--out', str(tmp_path)]) == 2
     assert "unknown goal 'geo'" in capsys.readouterr().err
     assert cli.main(['reproduce', '--seeds', '0']) == 2
+
+
+def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
+    """Replay the demo's /sat1/state (with /clock from the log) into a fresh planner."""
+    from rclpy.parameter import Parameter
+    from orbit_autonomy.replay_node import ReplayNode
+    from orbit_planner.planner_node import PlannerNode
+    from rosutil import executor_with, ros_context, spin_until
+    with ros_context() as ctx:
+        replay = ReplayNode(context=ctx, parameter_overrides=[
+            Parameter('file', value=demo_result['mcap']), Parameter('rate', value=4000.0),
+            Parameter('topics', value=['/sat1/state'])])
+        planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=[
+            Parameter('generations', value=40), Parameter('pop_size', value=30),
+            Parameter('elite', value=6), Parameter('replan_generations', value=5),
+            Parameter('polish_rounds', value=2)])
+        with executor_with(ctx, replay, planner) as ex:
+            assert spin_until(ex, lambda: planner.ready and replay._pubs[next(iter(
+                replay._pubs))].get_subscription_count() > 0, 30)
+            replay.start(delay_s=0.2)
+            assert spin_until(ex, lambda: replay.done.is_set(), 60)
+            spin_until(ex, lambda: not planner.busy and planner._jobs.empty(), 10)
+            slots = sorted(h['slot'] for h in planner.history)
+    # It planned from the recorded slot states: slot 0 or 1 first, then replans onward.
+    assert slots and slots[0] <= 1 and len(slots) >= 10, slots

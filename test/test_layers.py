@@ -28,3 +28,14 @@ def test_mcap_code_knows_nothing_about_orbits(module):
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, f'{module} imports orbit code: {out.stdout} {out.stderr}'
+
+
+@pytest.mark.parametrize('module', ['orbit_sim.sim_node', 'orbit_planner.planner_node',
+                                    'orbit_autonomy.recorder_node',
+                                    'orbit_autonomy.replay_node'])
+def test_nodes_do_not_import_matplotlib(module):
+    code = (f'import sys, {module}; '
+            'sys.exit(1 if "matplotlib" in sys.modules else 0)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, f'{module} imports matplotlib: {out.stderr}'
