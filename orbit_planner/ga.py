@@ -15,7 +15,7 @@ flag ends the run early).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -446,8 +446,3 @@ def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:
                                          evaluator.config.mu),
         'final_elements': {k: float(np.asarray(v)[0]) for k, v in ev.elements._asdict().items()},
     }
-
-
-def with_overrides(config: GAConfig, **kwargs) -> GAConfig:
-    """A copy of ``config`` with some fields changed (validated again)."""
-    return replace(config, **kwargs)

@@ -21,8 +21,6 @@ Needs the message packages only, not ``rclpy.init``.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Transform, Twist, Vector3Stamped
@@ -143,7 +141,3 @@ def msg_to_plan(msg: MultiDOFJointTrajectory) -> tuple[float, np.ndarray, np.nda
 
 def finite(*arrays) -> bool:
     return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
-
-
-def is_finite_scalar(x: float) -> bool:
-    return math.isfinite(x)

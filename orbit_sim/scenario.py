@@ -12,7 +12,7 @@ import numpy as np
 
 from orbit_sim.dynamics import R_EARTH_KM, state_from_elements
 
-__all__ = ['Spacecraft', 'DEFAULT_SPACECRAFT', 'spacecraft_from_dict', 'validate_name']
+__all__ = ['Spacecraft', 'DEFAULT_SPACECRAFT', 'validate_name']
 
 _DEG = np.pi / 180.0
 
@@ -69,15 +69,3 @@ DEFAULT_SPACECRAFT: tuple[Spacecraft, ...] = (
     Spacecraft('sat4', a_km=21000.0, e=0.15, i_deg=110.0, raan_deg=345.0, argp_deg=300.0,
                nu_deg=270.0),
 )
-
-
-def spacecraft_from_dict(d: dict) -> Spacecraft:
-    """Build one spacecraft from a mapping (YAML params), with one clear error."""
-    keys = ('name', 'a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
-    missing = [k for k in keys if k not in d]
-    if missing:
-        raise ValueError(f'spacecraft entry {d.get("name", "?")!r} misses {", ".join(missing)}')
-    unknown = sorted(set(d) - set(keys))
-    if unknown:
-        raise ValueError(f'spacecraft entry {d["name"]!r} has unknown keys {", ".join(unknown)}')
-    return Spacecraft(str(d['name']), *(float(d[k]) for k in keys[1:]))
