@@ -97,6 +97,9 @@ class PlannerNode(Node):
         self.backend = str(p('backend', 'auto').value)
         if self.replan_generations < 0 or not self.plan_deadline_s > 0:
             raise ValueError('replan_generations must be >= 0 and plan_deadline_s > 0')
+        # Fails now, with one sentence, for an unknown or unavailable backend.
+        PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), self.goal,
+                      self.base_config, backend=self.backend)
 
         self.plan_pub = self.create_publisher(MultiDOFJointTrajectory, 'plan', STATE_QOS)
         self.cmd_pub = self.create_publisher(Vector3Stamped, 'dv_command', COMMAND_QOS)

@@ -133,6 +133,12 @@ def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
                          log=tmp_path / 'log2')
     assert proc.wait(timeout=60) == 2
     assert "unknown goal 'geo'" in (tmp_path / 'log2').read_text()
+    proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p',
+                         'backend:=cuda', log=tmp_path / 'log3')
+    assert proc.wait(timeout=60) == 2
+    text = (tmp_path / 'log3').read_text()
+    assert "orbit_planner: backend must be 'auto', 'numpy' or 'numba'" in text
+    assert 'Traceback' not in text
 
 
 def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
