@@ -159,11 +159,13 @@ class SimNode(Node):
             if self._at_slot():
                 self._publish_boundary()
                 continue
-            if abs(self.sim.t_s - self._next_state_t) < 1e-9:
+            published = abs(self.sim.t_s - self._next_state_t) < 1e-9
+            if published:
                 self._publish_states()
                 self._next_state_t += self.state_period_s
             if self.sim.complete:
-                self._publish_states()
+                if not published:
+                    self._publish_states()     # the final state, once
                 self._publish_diagnostics()
                 self.finished = True
                 self.get_logger().info(f'mission complete at t = {self.sim.t_s:g} s')
