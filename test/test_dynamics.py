@@ -205,3 +205,35 @@ def test_markley_solver_matches_newton_to_machine_precision():
     for _ in range(60):
         newton -= (newton - e * np.sin(newton) - m) / (1 - e * np.cos(newton))
     assert np.max(np.abs(big_e - newton)) < 1e-12
+
+
+def test_mixed_batch_elliptic_near_parabolic_and_hyperbolic_rows():
+    """One call with every conic: each row matches an independent integration."""
+    integrate = pytest.importorskip('scipy.integrate', reason='scipy is the independent oracle')
+    rp = 7000.0
+    v_circ = np.sqrt(MU / rp)
+    speeds = v_circ * np.array([1.0, 1.2, np.sqrt(2) * 0.99975, np.sqrt(2), 1.6, 2.5])
+    r0 = np.tile([rp, 0.0, 0.0], (len(speeds), 1))
+    v0 = np.stack([np.zeros_like(speeds), speeds * np.cos(0.3), speeds * np.sin(0.3)], axis=1)
+    dt = 3 * 3600.0
+    r1, v1 = dyn.propagate(r0, v0, dt)
+
+    def rhs(_t, y):
+        rr = y[:3]
+        return np.concatenate([y[3:], -MU * rr / np.linalg.norm(rr) ** 3])
+
+    for n in range(len(speeds)):
+        sol = integrate.solve_ivp(rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
+                                  method='DOP853', rtol=1e-13, atol=1e-10)
+        assert np.linalg.norm(sol.y[:3, -1] - r1[n]) * 1000 < 1.0, f'row {n}'
+        assert np.linalg.norm(sol.y[3:, -1] - v1[n]) * 1e6 < 1.0, f'row {n}'
+
+
+def test_j2_integration_keeps_bad_rows_to_themselves():
+    r, v = dyn.state_from_elements(np.full(3, 8000.0), 0.05, 1.0, 0.2, 0.3, 0.4)
+    good_r, good_v = dyn.propagate(r[:1], v[:1], 900.0, model='j2')
+    r[1, 2] = np.nan
+    r1, v1 = dyn.propagate(r, v, 900.0, model='j2')
+    assert np.all(np.isnan(r1[1])) and np.all(np.isnan(v1[1]))
+    np.testing.assert_allclose(r1[0], good_r[0], rtol=1e-9)
+    np.testing.assert_allclose(r1[2], good_r[0], rtol=1e-9)
