@@ -231,10 +231,13 @@ def test_free_running_real_time_factor_mode():
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat2']), P('lockstep', False), P('real_time_factor', rtf),
-            P('goal', 'polar_circular')])
+            P('goal', 'polar_circular'), P('autostart', False)])
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
             *FAST_GA, P('generations', 60), P('replan_generations', 5), P('polish_rounds', 2)])
         with executor_with(ctx, sim, planner) as ex:
+            # Start once the planner's kernels are loaded (~1 s = 2.5 slots at this factor).
+            assert spin_until(ex, lambda: planner.ready, 30)
+            sim.start()
             t_wall0 = __import__('time').monotonic()
             assert spin_until(ex, lambda: sim.sim.t_s >= 6000.0, 30)
             ratio = sim.sim.t_s / (__import__('time').monotonic() - t_wall0)
