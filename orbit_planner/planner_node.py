@@ -221,7 +221,8 @@ class PlannerNode(Node):
                       generations=generations)
         ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.backend)
         t_slot = self.slot_time(k)
-        wall_deadline = time.monotonic() + self.plan_deadline_s
+        wall_start = time.monotonic()
+        wall_deadline = wall_start + self.plan_deadline_s
 
         def should_stop() -> bool:
             if self._stop.is_set() or time.monotonic() > wall_deadline:
@@ -233,7 +234,8 @@ class PlannerNode(Node):
             if time.monotonic() - self._last_progress > 0.5:
                 self._last_progress = time.monotonic()
                 self._publish_diag(k, 'planning', generation=g.generation,
-                                   best_fitness=g.best_fitness, evaluations=g.evaluations)
+                                   best_fitness=g.best_fitness, evaluations=g.evaluations,
+                                   wall_s=time.monotonic() - wall_start)
 
         rng = np.random.default_rng([self.seed, k])
         res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
