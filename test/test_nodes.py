@@ -147,8 +147,9 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
                               parameter_overrides=FAST_GA)
         probe = __import__('rclpy').create_node('probe', context=ctx)
         pub = probe.create_publisher(Odometry, '/sat1/state', STATE_QOS)
-        plans = []
+        plans, diags = [], []
         probe.create_subscription(MultiDOFJointTrajectory, '/sat1/plan', plans.append, STATE_QOS)
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
         with executor_with(ctx, planner, probe) as ex:
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
             r, v = np.array([7000.0, 0, 0]), np.array([0, 7.5, 0])
@@ -164,6 +165,13 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
             assert t0 == 0.0 and offs.tolist() == [1200.0 * k for k in range(30)]
             assert pos[0] == pytest.approx(r * 1.5)
             np.testing.assert_allclose(np.linalg.norm(dv, axis=1)[np.any(dv != 0, axis=1)], 0.2)
+            # Progress while the GA runs, then the finished plan, on /diagnostics.
+            assert spin_until(ex, lambda: any(st.message.startswith('planned') for d in diags
+                                              for st in d.status), 10)
+            progress = [{kv.key: kv.value for kv in st.values} for d in diags for st in d.status
+                        if st.message.startswith('planning')]
+            assert progress and {'generation', 'best_fitness', 'evaluations',
+                                 'wall_s'} <= set(progress[0])
 
 
 def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
