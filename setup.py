@@ -14,7 +14,6 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
     ],
-    package_data={'orbit_sim': ['data/*.yaml']},
     python_requires='>=3.10',
     # numba: compiles the GA's fused plan-evaluation loop (orbit_sim/_jit.py); the
     # numpy path stays the reference and the fallback (ORBIT_AUTONOMY_NO_JIT=1).
@@ -31,7 +30,6 @@ setup(
     maintainer='orbit_autonomy developers',
     description='GA orbit-change planner, orbit simulator and MCAP recording on ROS 2 Jazzy.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'orbit_sim = orbit_sim.sim_node:main',
