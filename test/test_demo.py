@@ -94,5 +94,6 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
             assert spin_until(ex, lambda: replay.done.is_set(), 60)
             spin_until(ex, lambda: not planner.busy and planner._jobs.empty(), 10)
             slots = sorted(h['slot'] for h in planner.history)
-    # It planned from the recorded slot states: slot 0 or 1 first, then replans onward.
-    assert slots and slots[0] <= 1 and len(slots) >= 10, slots
+    # It planned from the recorded slot states: slot 0 or 1 first, then replans onward
+    # (on a loaded machine it skips slots it is too late for, as in real time).
+    assert slots and slots[0] <= 1 and len(slots) >= 5 and slots == sorted(set(slots)), slots

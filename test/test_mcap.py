@@ -229,10 +229,26 @@ def test_not_mcap_and_missing_file_get_one_sentence(tmp_path, capsys):
 def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path):
     path = tmp_path / 'killed.mcap'
     flush_s = 0.5
+    # Snapshot before any participant of this test exists: the killed recorder also keeps
+    # the test's own port segments open, so those are only freed once both are gone.
+    before = shm_files()
+    try:
+        _kill_recorder_mid_run(path, flush_s, tmp_path)
+    finally:
+        removed = clean_shm(before)
+    first = [serialize_message(_odom(k)) for k in range(300)]
+    res = mcap_io.scan(path)
+    assert not res.complete
+    got = [m.data for _, m in mcap_io.iter_messages(path)]
+    assert got[:300] == first                     # everything older than the flush interval
+    assert removed                                # the killed process left segments behind
+    assert not shm_files() - before               # ... and they are gone
+
+
+def _kill_recorder_mid_run(path, flush_s, tmp_path):
     with ros_context() as ctx:
         src = __import__('rclpy').create_node('source', context=ctx)
         pub = src.create_publisher(Odometry, '/k/state', DEEP)
-        before = shm_files()
         proc = start_process('orbit_recorder', '--ros-args', '-p', f'output:={path}',
                              '-p', 'topics:=[/k/state]', '-p', f'flush_interval_s:={flush_s}',
                              '-p', 'discovery_period_s:=0.1', log=tmp_path / 'rec.log')
@@ -251,14 +267,7 @@ def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=10)
-            removed = clean_shm(before)
     assert proc.returncode == -signal.SIGKILL
-    res = mcap_io.scan(path)
-    assert not res.complete
-    got = [m.data for _, m in mcap_io.iter_messages(path)]
-    assert got[:300] == first                     # everything older than the flush interval
-    assert removed or not before - shm_files()    # the killed process's segments are gone
-    assert not [f for f in shm_files() - before]
 
 
 def _write_replay_fixture(path, n=40, dt_ns=50_000_000):
