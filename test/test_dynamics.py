@@ -8,6 +8,12 @@ MU = dyn.MU_EARTH_KM3_S2
 DEG = np.pi / 180.0
 
 
+def _two_body_rhs(_t, y):
+    """Point-mass gravity for scipy's integrator (km, km/s): the independent oracle."""
+    rr = y[:3]
+    return np.concatenate([y[3:], -MU * rr / np.linalg.norm(rr) ** 3])
+
+
 def test_vallado_example_2_4_kepler():
     r0 = np.array([1131.340, -2282.343, 6672.423])
     v0 = np.array([-5.64305, 4.30333, 2.42879])
@@ -74,12 +80,8 @@ def test_kepler_matches_independent_integration_over_10_hours():
     dt = 10 * 3600.0
     r_k, v_k = dyn.propagate(r0, v0, dt)
 
-    def rhs(_t, y):
-        rr = y[:3]
-        return np.concatenate([y[3:], -MU * rr / np.linalg.norm(rr) ** 3])
-
     for n in range(len(a)):
-        sol = integrate.solve_ivp(rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
+        sol = integrate.solve_ivp(_two_body_rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
                                   method='DOP853', rtol=1e-13, atol=1e-10)
         err_m = np.linalg.norm(sol.y[:3, -1] - r_k[n]) * 1000.0
         assert err_m < 1.0, f'orbit {n}: a={a[n]:.0f} e={e[n]:.2f}, error {err_m:.3f} m'
@@ -218,12 +220,8 @@ def test_mixed_batch_elliptic_near_parabolic_and_hyperbolic_rows():
     dt = 3 * 3600.0
     r1, v1 = dyn.propagate(r0, v0, dt)
 
-    def rhs(_t, y):
-        rr = y[:3]
-        return np.concatenate([y[3:], -MU * rr / np.linalg.norm(rr) ** 3])
-
     for n in range(len(speeds)):
-        sol = integrate.solve_ivp(rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
+        sol = integrate.solve_ivp(_two_body_rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
                                   method='DOP853', rtol=1e-13, atol=1e-10)
         assert np.linalg.norm(sol.y[:3, -1] - r1[n]) * 1000 < 1.0, f'row {n}'
         assert np.linalg.norm(sol.y[3:, -1] - v1[n]) * 1e6 < 1.0, f'row {n}'
