@@ -170,14 +170,9 @@ def format_result(res: dict) -> str:
     return '\n'.join(lines)
 
 
-#: Python's GIL switch interval for the demo process (default 5 ms). Each planner thread
-#: releases the GIL in every compiled kernel call and must get it back afterwards; at 5 ms
-#: that wait dominated (a default run took 35-52 s, at 0.1 ms 21 s, same results).
-SWITCH_INTERVAL_S = 1e-4
-
-
 def main_demo(args) -> int:
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
 
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

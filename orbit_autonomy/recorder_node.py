@@ -76,9 +76,8 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or (wanted is not None and topic not in wanted):
                 continue
-            if topic.startswith('/rosout') or topic == '/parameter_events':
-                if wanted is None:
-                    continue
+            if wanted is None and (topic.startswith('/rosout') or topic == '/parameter_events'):
+                continue                               # all_topics skips ROS's own plumbing
             type_name = types[0]
             try:
                 cls = msgdefs.message_class(type_name)

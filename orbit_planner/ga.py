@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from orbit_sim import _jit
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, Elements, elements_from_state,
-                                kepler_step_soa, perigee_radius_km)
+                                kepler_step_soa)
 from orbit_planner.goals import Goal, dv_reference_kms, fitness, goal_terms
 
 __all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'GAConfig', 'PlanEvaluator',
@@ -201,9 +201,8 @@ class PlanEvaluator:
         """
         r, v = self.trajectory(plan)
         with np.errstate(all='ignore'):
-            rp = perigee_radius_km(r, v, self.config.mu)
-            e = elements_from_state(r, v, self.config.mu).e
-        good = (rp >= self.rp_min_km) & (e < 1.0)
+            el = elements_from_state(r, v, self.config.mu)
+            good = (el.e < 1.0) & (el.a_km * (1.0 - el.e) >= self.rp_min_km)
         # The orbit in force during slot k-1 → k is the one seen at row k.
         ok = np.concatenate([[True], np.logical_and.accumulate(good[1:])])
         return r, v, ok

@@ -40,7 +40,8 @@ from orbit_planner.ga import DIRECTIONS, GAConfig, PlanEvaluator, plan_report, r
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_sim import conversions as conv
 from orbit_sim.dynamics import propagate_kepler
-from orbit_sim.node_main import run_node
+from orbit_sim.mission import slot_index_at
+from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
 from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS
 
 _TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
@@ -131,9 +132,8 @@ class PlannerNode(Node):
         if not conv.finite(r, v, [t]):
             self.get_logger().error('ignored a non-finite state.')
             return
-        k = round((t - self.mission_start_s) / self.base_config.slot_s)
-        on_grid = abs(self.mission_start_s + k * self.base_config.slot_s - t) < 1e-3
-        if not on_grid or not 0 <= k < self.base_config.n_slots or k in self._handled:
+        k = slot_index_at(t, self.mission_start_s, self.base_config.slot_s)
+        if k is None or not 0 <= k < self.base_config.n_slots or k in self._handled:
             return
         self._handled.add(k)
         self._jobs.put((k, r, v))
@@ -281,9 +281,7 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # The GA thread releases the GIL in each compiled kernel call; a short switch interval
-    # lets it take the GIL back promptly from the executor thread (see demo.SWITCH_INTERVAL_S).
-    sys.setswitchinterval(1e-4)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)   # see orbit_sim.node_main
     return run_node('orbit_planner', PlannerNode, args)
 
 

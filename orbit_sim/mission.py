@@ -16,10 +16,17 @@ import numpy as np
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, elements_from_state, propagate
 from orbit_sim.scenario import Spacecraft
 
-__all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S']
+__all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
+           'slot_index_at']
 
-#: A command stamp within this of a slot time is for that slot.
+#: A stamp within this of a slot time is for that slot.
 SLOT_TIME_TOL_S = 1e-3
+
+
+def slot_index_at(t_s: float, start_time_s: float, slot_s: float) -> int | None:
+    """The slot k whose time start + k·slot_s is ``t_s`` (within ``SLOT_TIME_TOL_S``), else None."""
+    k = round((t_s - start_time_s) / slot_s)
+    return int(k) if abs(start_time_s + k * slot_s - t_s) <= SLOT_TIME_TOL_S else None
 
 
 class CommandRejected(ValueError):
@@ -130,10 +137,7 @@ class MissionSim:
 
     def slot_index(self, t_s: float) -> int | None:
         """The slot whose time is ``t_s`` (within ``SLOT_TIME_TOL_S``), else None."""
-        k = round((t_s - self.start_time_s) / self.slot_s)
-        if abs(self.slot_time(k) - t_s) <= SLOT_TIME_TOL_S:
-            return int(k)
-        return None
+        return slot_index_at(t_s, self.start_time_s, self.slot_s)
 
     # ------------------------------------------------------------------ commands
     def submit_command(self, name: str, dv_kms, slot_time_s: float, frame_id: str) -> int:

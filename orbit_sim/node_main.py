@@ -14,6 +14,13 @@ import rclpy.exceptions
 from rclpy.executors import ExternalShutdownException
 
 
+#: Python's GIL switch interval for processes that run GA threads (default 5 ms). Each
+#: GA thread releases the GIL in every compiled kernel call and must get it back from
+#: the executor thread; at 5 ms that wait dominated (the demo took 35-52 s, at 0.1 ms
+#: 21 s, same results).
+GIL_SWITCH_INTERVAL_S = 1e-4
+
+
 def run_node(prog: str, make_node: Callable, args: list[str] | None = None, *,
              user_errors: tuple = (), spin: Callable | None = None) -> int:
     """Run one node until shutdown; ``spin(node)`` replaces ``rclpy.spin`` if given."""
