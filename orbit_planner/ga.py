@@ -1,8 +1,18 @@
 """The paper's genetic algorithm for impulse strings, batched in pure numpy.
 
-A plan is ``n_slots`` genes (int8): 0 idle, 1..6 an impulse of ``dv_kms``
-along +x, +y, +z, −x, −y, −z of the inertial frame (the paper's order). Slot
-k's impulse is applied at t0 + k·slot_s, then the state is propagated one slot.
+A plan is ``n_slots`` genes (int8). With the paper's encoding a gene is 0 idle
+or 1..6, an impulse of 0.2 km/s along +x, +y, +z, −x, −y, −z of the inertial
+frame; ``orbit_planner.encoding`` generalises that to several impulse levels
+and to the local VNB frame. Slot k's impulse is applied at t0 + k·slot_s, then
+the state is propagated one slot.
+
+Two objectives: ``paper`` minimises the goal fitness alone; ``fuel`` reaches
+``goal_tolerance`` with the least Δv. For ``fuel`` the evolution minimises
+max(fitness, tolerance) + ``fuel_weight``·Δv/Δv_ref (a penalty that keeps the
+search on the goal while it trades Δv), and the final local search is
+lexicographic: first the fitness down to the tolerance, then Δv down while the
+fitness stays within it (Deb's feasibility rule with the tolerance as the
+constraint).
 
 The loop reads as the paper describes it (section "Basic Algorithm"):
 select (linear ranking) → mate (agreeing genes kept, others drawn at random)
@@ -14,6 +24,7 @@ flag ends the run early).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Sequence
@@ -21,23 +32,35 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_sim import _jit
+from orbit_planner import _kernel
+from orbit_planner.encoding import PlanEncoding, validate_genes
+from orbit_planner.goals import (Goal, dv_reference_from_elements, dv_reference_kms, fitness,
+                                 goal_terms)
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, Elements, elements_from_state,
                                 kepler_step_soa)
-from orbit_planner.goals import Goal, dv_reference_kms, fitness, goal_terms
+from orbit_sim.frames import vnb_basis
 
-__all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'GAConfig', 'PlanEvaluator',
-           'Evaluation', 'GAResult', 'Generation', 'rank_probabilities', 'select_parents',
-           'mate', 'immigrants', 'random_population', 'run_ga', 'plan_report',
-           'window_neighbours', 'polish']
+__all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
+           'PlanEvaluator', 'Evaluation', 'GAResult', 'Generation', 'rank_probabilities',
+           'select_parents', 'mate', 'immigrants', 'random_genes', 'random_population', 'run_ga', 'plan_report',
+           'window_neighbours', 'transfer_neighbours', 'polish']
 
+#: Gene values of the paper's encoding (idle and six inertial directions).
 N_GENE_VALUES = 7
-#: Unit impulse direction per gene value, (7, 3): idle, +x, +y, +z, −x, −y, −z.
+#: Unit impulse direction per gene value of the paper's encoding, (7, 3).
 DIRECTIONS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1],
                        [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=np.float64)
 #: Fitness of an infeasible plan: finite (sorting works) and above any feasible one.
 INFEASIBLE = 1.0e6
 _FEASIBLE_CAP = 0.5 * INFEASIBLE
+#: Lexicographic score of a plan above the tolerance: this plus its fitness, so any plan
+#: within the tolerance (score = its Δv in km/s, far below this) ranks first.
+_LEX_OFFSET = 1.0e3
+_LEX_TIE = 1.0
+#: A local-search move must gain at least this much score (fitness or km/s): smaller gains
+#: are noise-level and cost a whole neighbourhood evaluation each.
+_MIN_GAIN = 1e-4
+OBJECTIVES = ('paper', 'fuel')
 
 Genes = NDArray[np.int8]
 
@@ -48,7 +71,14 @@ class GAConfig:
 
     n_slots: int = 30                 # the paper: thirty impulses
     slot_s: float = 1200.0            # the paper: one every 20 minutes
-    dv_kms: float = 0.2               # impulse size, km/s (the paper gives none; see README)
+    frame: str = 'eci'                # 'eci' (the paper) or 'vnb' (local orbital frame)
+    dv_levels_kms: tuple[float, ...] = (0.2,)   # impulse sizes (the paper: one, see README)
+    directions: str = 'axes'          # 'axes' (±1, ±2, ±3: the paper) or 'diagonal' (+12)
+    objective: str = 'paper'          # 'paper' (goal fitness) or 'fuel' (tolerance, least Δv)
+    goal_tolerance: float = 0.01      # fuel: the fitness a plan must reach
+    fuel_weight: float = 0.01         # fuel: evolution penalty per Δv_ref of Δv
+    idle_prob: float | None = None    # P(idle) of a random gene; None: uniform (the paper)
+    dv_budget_kms: float = math.inf   # Δv the propellant on board can give (rocket equation)
     pop_size: int = 100               # per population (two populations)
     generations: int = 200            # the paper: 200 generations
     elite: int = 20                   # best plans kept unchanged per population (see README)
@@ -58,14 +88,25 @@ class GAConfig:
     stagnation_tol: float = 1e-6      # an improvement smaller than this is none
     immigrant_keep_prob: float = 0.8  # immigrant genes copied from the best plan
     polish_rounds: int = 20           # final window local search (0 = the paper's GA)
+    polish_width: int = 0             # widest window of the local search (0: ~700 plans)
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
         checks = [
             (self.n_slots >= 1, 'n_slots must be >= 1'),
             (self.slot_s > 0, 'slot_s must be > 0'),
-            (np.isfinite(self.dv_kms) and self.dv_kms > 0, 'dv_kms must be finite and > 0'),
+            (self.objective in OBJECTIVES,
+             f'objective must be one of {", ".join(OBJECTIVES)}, not {self.objective!r}'),
+            (np.isfinite(self.goal_tolerance) and self.goal_tolerance > 0,
+             f'goal_tolerance must be finite and > 0, got {self.goal_tolerance}'),
+            (np.isfinite(self.fuel_weight) and self.fuel_weight >= 0,
+             f'fuel_weight must be finite and >= 0, got {self.fuel_weight}'),
+            (not np.isnan(self.dv_budget_kms) and self.dv_budget_kms >= 0,
+             f'dv_budget_kms must be >= 0, got {self.dv_budget_kms}'),
+            (self.idle_prob is None or 0.0 <= self.idle_prob < 1.0,
+             f'idle_prob must be in [0, 1) or None, got {self.idle_prob}'),
             (self.pop_size >= 4, 'pop_size must be >= 4'),
             (self.generations >= 0, 'generations must be >= 0'),
             (0 <= self.elite < self.pop_size, 'elite must be in [0, pop_size)'),
@@ -74,19 +115,34 @@ class GAConfig:
             (self.stagnation_generations >= 1, 'stagnation_generations must be >= 1'),
             (0.0 <= self.immigrant_keep_prob <= 1.0, 'immigrant_keep_prob must be in [0, 1]'),
             (self.polish_rounds >= 0, 'polish_rounds must be >= 0'),
+            (self.polish_width >= 0, 'polish_width must be >= 0'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
         for ok, msg in checks:
             if not ok:
                 raise ValueError(msg)
+        self.encoding  # validates frame and levels  # noqa: B018
+
+    @property
+    def encoding(self) -> PlanEncoding:
+        return PlanEncoding(self.frame, self.dv_levels_kms, self.directions)
+
+    @property
+    def n_values(self) -> int:
+        return self.encoding.n_values
 
 
 class Evaluation(NamedTuple):
-    """Fitness of a batch of plans, ``(M,)`` each; elements of each final orbit."""
+    """A batch of plans, ``(M,)`` each: goal fitness (``INFEASIBLE`` when infeasible),
+    feasibility, total Δv (km/s), the score the evolution ranks by, the lexicographic
+    score of the final search, and the elements of each final orbit."""
 
     fitness: NDArray[np.float64]
     feasible: NDArray[np.bool_]
     elements: Elements
+    dv_kms: NDArray[np.float64]
+    score: NDArray[np.float64]
+    lex: NDArray[np.float64]
 
 
 class PlanEvaluator:
@@ -94,17 +150,18 @@ class PlanEvaluator:
 
     The planner's onboard model is ``orbit_sim.dynamics`` (two-body). ``backend``
     is ``'numpy'`` (one batched Kepler call per slot), ``'numba'`` (the same
-    equations fused into one compiled loop, ``orbit_sim._jit``) or ``'auto'``
-    (numba when it is installed and not disabled).
+    equations fused into one compiled loop, ``orbit_planner._kernel``) or
+    ``'auto'`` (numba when it is installed and not disabled). The evaluator's
+    ``config`` is the one source of the plan and GA settings.
     """
 
     def __init__(self, r0_km, v0_kms, goal: Goal, config: GAConfig, *,
                  backend: str = 'auto') -> None:
         if backend not in ('auto', 'numpy', 'numba'):
             raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', not {backend!r}")
-        if backend == 'numba' and not _jit.AVAILABLE:
+        if backend == 'numba' and not _kernel.AVAILABLE:
             raise ValueError('backend numba requested but numba is not available')
-        self.backend = 'numba' if backend == 'auto' and _jit.AVAILABLE else \
+        self.backend = 'numba' if backend == 'auto' and _kernel.AVAILABLE else \
             ('numpy' if backend == 'auto' else backend)
         r0 = np.asarray(r0_km, dtype=np.float64).reshape(3)
         v0 = np.asarray(v0_kms, dtype=np.float64).reshape(3)
@@ -112,13 +169,61 @@ class PlanEvaluator:
             raise ValueError('initial state must be finite')
         self.r0, self.v0 = r0, v0
         self.goal, self.config = goal, config
+        self.encoding = config.encoding
+        self.vnb = config.frame == 'vnb'
         self.rp_min_km = R_EARTH_KM + config.min_perigee_alt_km
-        self._dv_table = DIRECTIONS * config.dv_kms       # (7, 3) km/s
+        self._dv_table = self.encoding.table               # (n_values, 3) km/s, plan frame
+        self._mags = self.encoding.magnitudes_kms           # (n_values,) km/s
+        ref = dv_reference_kms(goal, r0, v0, config.mu)
+        #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
+        self.dv_scale_kms = ref if np.isfinite(ref) and ref > 1e-3 else 1.0
         self.evaluations = 0
 
+    # ------------------------------------------------------------------ plans → Δv
+    def check(self, genes, what: str = 'plan') -> Genes:
+        """``genes`` as ``(M, n_slots)`` int8, or one clear ``ValueError``."""
+        return validate_genes(genes, self.config.n_slots, self.config.n_values, what)
+
+    def dv_used_kms(self, genes: Genes) -> NDArray[np.float64]:
+        """Total |Δv| of each plan, ``(M,)`` km/s."""
+        return self._mags[np.asarray(genes)].sum(axis=-1)
+
     def impulses_kms(self, genes: Genes) -> NDArray[np.float64]:
-        """Δv vectors for plans, ``(M, n_slots, 3)`` km/s."""
-        return self._dv_table[np.asarray(genes)]
+        """Inertial Δv vectors of plans, ``(M, n_slots, 3)`` km/s (the commands).
+
+        In the VNB frame each impulse depends on the state at its slot, so the
+        plan is flown with the onboard model to find it.
+        """
+        genes = self.check(genes)
+        if not self.vnb:
+            return self._dv_table[genes]
+        return self._fly_numpy(genes)[2]
+
+    # ------------------------------------------------------------------ evaluation
+    def _fly_numpy(self, genes: Genes):
+        """Fly plans with numpy: final state after the last impulse, feasibility, Δv per slot."""
+        m, n_slots = genes.shape
+        cfg = self.config
+        dv = self._dv_table[genes.T]                       # (n_slots, M, 3), plan frame
+        r = np.repeat(self.r0[None], m, axis=0)
+        v = np.repeat(self.v0[None], m, axis=0)
+        ok = np.ones(m, dtype=bool)
+        dv_eci = np.empty((m, n_slots, 3))
+        with np.errstate(all='ignore'):
+            for k in range(n_slots):
+                dk = dv[k]
+                if self.vnb:
+                    dk = np.einsum('mij,mi->mj', vnb_basis(r, v), dk)
+                    dk[genes[:, k] == 0] = 0.0
+                dv_eci[:, k] = dk
+                v = v + dk
+                if k == n_slots - 1:
+                    break
+                r3, v3, a, e = kepler_step_soa(np.ascontiguousarray(r.T),
+                                               np.ascontiguousarray(v.T), cfg.slot_s, cfg.mu)
+                r, v = r3.T, v3.T
+                ok &= a * (1.0 - e) >= self.rp_min_km      # NaN (escape) → False
+        return r, v, dv_eci, ok
 
     def evaluate_from(self, genes: Genes, start: NDArray[np.int64], r_km: NDArray[np.float64],
                       v_kms: NDArray[np.float64], prefix_ok: NDArray[np.bool_]) -> Evaluation:
@@ -131,50 +236,74 @@ class PlanEvaluator:
         """
         if self.backend != 'numba':
             return self.evaluate(genes)
+        genes = self.check(genes)
         cfg = self.config
-        r, v, ok = _jit.evaluate_plans(r_km, v_kms, self._dv_table, genes, cfg.slot_s, cfg.mu,
-                                       self.rp_min_km, start=start)
-        return self._finish(r, v, ok & prefix_ok)
+        r, v, ok = _kernel.evaluate_plans(r_km, v_kms, self._dv_table, genes, cfg.slot_s, cfg.mu,
+                                          self.rp_min_km, vnb=self.vnb, start=start)
+        return self._finish(genes, r, v, ok & prefix_ok)
 
     def evaluate(self, genes: Genes) -> Evaluation:
-        """Fitness of each plan in ``(M, n_slots)``; infeasible ones get ``INFEASIBLE``.
+        """Fitness, Δv and scores of each plan in ``(M, n_slots)``.
 
-        Infeasible: the orbit after some impulse has its perigee below
-        ``min_perigee_alt_km`` or is not elliptic (escape), or the state is not
-        finite. The final orbit's elements are taken right after the last
-        impulse: in two-body motion they do not change over the last slot.
+        Infeasible (fitness ``INFEASIBLE``): the orbit after some impulse has
+        its perigee below ``min_perigee_alt_km`` or is not elliptic (escape),
+        the state is not finite, or the plan needs more Δv than
+        ``dv_budget_kms``. The final orbit's elements are taken right after
+        the last impulse: in two-body motion they do not change over the last
+        slot.
         """
-        genes = np.asarray(genes)
-        m = genes.shape[0]
+        genes = self.check(genes)
         cfg = self.config
         if self.backend == 'numba':
-            r, v, ok = _jit.evaluate_plans(self.r0, self.v0, self._dv_table, genes, cfg.slot_s,
-                                           cfg.mu, self.rp_min_km)
-            return self._finish(r, v, ok)
-        dv = self._dv_table[genes.T]                       # (n_slots, M, 3)
-        dv3 = np.ascontiguousarray(dv.transpose(0, 2, 1))  # (n_slots, 3, M)
-        r3 = np.repeat(self.r0[:, None], m, axis=1)
-        v3 = np.repeat(self.v0[:, None], m, axis=1)
-        ok = np.ones(m, dtype=bool)
-        last = genes.shape[1] - 1
-        with np.errstate(all='ignore'):
-            for k in range(genes.shape[1]):
-                v3 = v3 + dv3[k]
-                if k == last:
-                    break
-                r3, v3, a, e = kepler_step_soa(r3, v3, cfg.slot_s, cfg.mu)
-                ok &= a * (1.0 - e) >= self.rp_min_km      # NaN (escape) → False
-        return self._finish(r3.T, v3.T, ok)
+            r, v, ok = _kernel.evaluate_plans(self.r0, self.v0, self._dv_table, genes,
+                                              cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb)
+        else:
+            r, v, _, ok = self._fly_numpy(genes)
+        return self._finish(genes, r, v, ok)
 
-    def _finish(self, r: NDArray[np.float64], v: NDArray[np.float64],
+    def _finish(self, genes: Genes, r: NDArray[np.float64], v: NDArray[np.float64],
                 ok: NDArray[np.bool_]) -> Evaluation:
+        cfg = self.config
+        dv = self.dv_used_kms(genes)
         with np.errstate(all='ignore'):
-            el = elements_from_state(r, v, self.config.mu)
+            el = elements_from_state(r, v, cfg.mu)
             ok = ok & (el.e < 1.0) & (el.a_km * (1.0 - el.e) >= self.rp_min_km)
+            ok &= dv <= cfg.dv_budget_kms * (1 + 1e-12)
             fit = np.minimum(fitness(self.goal, el), _FEASIBLE_CAP)
             ok &= np.isfinite(fit)
         self.evaluations += r.shape[0]
-        return Evaluation(np.where(ok, fit, INFEASIBLE), ok, el)
+        fit = np.where(ok, fit, INFEASIBLE)
+        to_go = None
+        if cfg.objective == 'fuel':
+            with np.errstate(all='ignore'):
+                to_go = np.nan_to_num(dv_reference_from_elements(self.goal, el, cfg.mu),
+                                      nan=0.0, posinf=0.0)
+        score, lex = self.scores(fit, dv, to_go)
+        # Over the budget: ranked among the infeasible by the excess, so that the search
+        # is led back under it (a tank shorter than the paper's random plans need).
+        excess = np.maximum(dv - cfg.dv_budget_kms, 0.0)
+        score = np.where(ok, score, INFEASIBLE + excess)
+        lex = np.where(ok, lex, INFEASIBLE + excess)
+        return Evaluation(fit, ok, el, dv, score, lex)
+
+    def scores(self, fit: NDArray[np.float64], dv_kms: NDArray[np.float64],
+               dv_to_go_kms: NDArray[np.float64] | None = None):
+        """(evolution score, lexicographic score) for goal fitness and Δv arrays.
+
+        Fuel evolution score: max(fitness, tolerance) + ``fuel_weight`` · (Δv used
+        + textbook Δv still to go from the final orbit) / Δv_ref.
+        """
+        cfg = self.config
+        if cfg.objective == 'paper':
+            return fit, fit
+        infeasible = fit >= INFEASIBLE
+        tol = cfg.goal_tolerance
+        cost = dv_kms if dv_to_go_kms is None else dv_kms + dv_to_go_kms
+        score = np.maximum(fit, tol) + cfg.fuel_weight * cost / self.dv_scale_kms
+        # Within the tolerance: Δv, ties broken towards the goal (km/s per unit of fitness,
+        # far below one Δv level, so it never buys Δv).
+        lex = np.where(fit <= tol, dv_kms + _LEX_TIE * fit, _LEX_OFFSET + fit)
+        return np.where(infeasible, INFEASIBLE, score), np.where(infeasible, INFEASIBLE, lex)
 
     def trajectory(self, plan: Genes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Predicted states at every slot boundary, ``(n_slots + 1, 3)`` km and km/s.
@@ -182,8 +311,8 @@ class PlanEvaluator:
         Row k is the state at slot k's time, before its impulse; the last row
         is the state one slot after the last impulse.
         """
-        plan = np.asarray(plan).reshape(-1)
-        dv = self._dv_table[plan]
+        plan = self.check(plan)[0]
+        dv = self.impulses_kms(plan[None])[0]
         r = np.empty((plan.size + 1, 3))
         v = np.empty((plan.size + 1, 3))
         r[0], v[0] = self.r0, self.v0
@@ -210,9 +339,20 @@ class PlanEvaluator:
 
 # --------------------------------------------------------------------------- operators
 
-def random_population(n: int, n_slots: int, rng: np.random.Generator) -> Genes:
-    """Uniformly random plans, ``(n, n_slots)`` int8 in 0..6."""
-    return rng.integers(0, N_GENE_VALUES, size=(n, n_slots), dtype=np.int8)
+def random_genes(shape, rng: np.random.Generator, n_values: int = N_GENE_VALUES,
+                 idle_prob: float | None = None) -> Genes:
+    """Random genes: uniform over all values (the paper), or idle with ``idle_prob``
+    and otherwise uniform over the impulses (sparse plans for the fuel objective)."""
+    if idle_prob is None:
+        return rng.integers(0, n_values, size=shape, dtype=np.int8)
+    burns = rng.integers(1, n_values, size=shape, dtype=np.int8)
+    return np.where(rng.random(shape) < idle_prob, np.int8(0), burns)
+
+
+def random_population(n: int, n_slots: int, rng: np.random.Generator,
+                      n_values: int = N_GENE_VALUES, idle_prob: float | None = None) -> Genes:
+    """Random plans, ``(n, n_slots)`` int8 in 0..n_values-1 (see ``random_genes``)."""
+    return random_genes((n, n_slots), rng, n_values, idle_prob)
 
 
 def rank_probabilities(fitness_values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -237,40 +377,40 @@ def select_parents(prob_mothers: NDArray[np.float64], prob_fathers: NDArray[np.f
     return mothers, fathers
 
 
-def mate(mothers: Genes, fathers: Genes, mutation_rate: float,
-         rng: np.random.Generator) -> Genes:
+def mate(mothers: Genes, fathers: Genes, mutation_rate: float, rng: np.random.Generator,
+         n_values: int = N_GENE_VALUES, idle_prob: float | None = None) -> Genes:
     """The paper's mating rule, returning new children ``(M, n_slots)``.
 
     Where the parents agree the child keeps the gene; where they differ it gets
-    a random gene (any of the 7); then every gene is redrawn at random with
-    probability ``mutation_rate``, even where the parents agreed.
+    a random gene (any of the ``n_values``); then every gene is redrawn at
+    random with probability ``mutation_rate``, even where the parents agreed.
     """
     shape = mothers.shape
-    random_genes = rng.integers(0, N_GENE_VALUES, size=shape, dtype=np.int8)
-    child = np.where(mothers == fathers, mothers, random_genes)
+    child = np.where(mothers == fathers, mothers, random_genes(shape, rng, n_values, idle_prob))
     mutate = rng.random(shape) < mutation_rate
-    return np.where(mutate, rng.integers(0, N_GENE_VALUES, size=shape, dtype=np.int8), child)
+    return np.where(mutate, random_genes(shape, rng, n_values, idle_prob), child)
 
 
-def immigrants(parent: Genes, n: int, keep_prob: float, rng: np.random.Generator) -> Genes:
+def immigrants(parent: Genes, n: int, keep_prob: float, rng: np.random.Generator,
+               n_values: int = N_GENE_VALUES, idle_prob: float | None = None) -> Genes:
     """A seeded population around one plan: each gene kept with ``keep_prob``, else random."""
     parent = np.asarray(parent, dtype=np.int8).reshape(1, -1)
     keep = rng.random((n, parent.shape[1])) < keep_prob
-    return np.where(keep, parent, rng.integers(0, N_GENE_VALUES, size=(n, parent.shape[1]),
-                                               dtype=np.int8))
+    return np.where(keep, parent, random_genes((n, parent.shape[1]), rng, n_values, idle_prob))
 
 
-def window_neighbours(plan: Genes, width: int, *, with_start: bool = False):
+def window_neighbours(plan: Genes, width: int, *, n_values: int = N_GENE_VALUES,
+                      with_start: bool = False):
     """Every plan equal to ``plan`` outside one window of ``width`` consecutive slots.
 
-    All 7**width assignments of every window, except the plan itself:
-    ``((n_slots − width + 1)·(7**width − 1), n_slots)``. Width 1 is the
-    single-gene neighbourhood. With ``with_start``, also each row's window start.
+    All n_values**width assignments of every window, except the plan itself:
+    ``((n_slots − width + 1)·(n_values**width − 1), n_slots)``. Width 1 is the
+    single-gene neighbourhood. With ``with_start``, also each row's first changed slot.
     """
     plan = np.asarray(plan, dtype=np.int8).reshape(-1)
     n_slots = plan.size
     width = min(width, n_slots)
-    combos = np.indices((N_GENE_VALUES,) * width, dtype=np.int8).reshape(width, -1).T
+    combos = np.indices((n_values,) * width, dtype=np.int8).reshape(width, -1).T
     blocks = []
     for start in range(n_slots - width + 1):
         block = np.repeat(plan[None, :], combos.shape[0], axis=0)
@@ -284,43 +424,113 @@ def window_neighbours(plan: Genes, width: int, *, with_start: bool = False):
     return out
 
 
-def polish(evaluator: PlanEvaluator, plan: Genes, plan_fitness: float, rounds: int, *,
-           max_width: int = 3, should_stop: Callable[[], bool] | None = None
-           ) -> tuple[Genes, float, int]:
-    """Greedy best-improvement local search over windows of consecutive genes.
+def transfer_neighbours(plan: Genes, encoding: PlanEncoding, *, with_start: bool = False):
+    """Plans that make one burn cheaper and change one other slot to any value.
 
-    A round evaluates a whole neighbourhood as one batch and moves to its best
-    plan if that is better. It starts with single-gene changes and widens the
-    window (up to ``max_width``) only when the narrower one is exhausted,
-    returning to width 1 after every improvement. Deterministic. Returns the
-    plan, its fitness and the number of improving rounds.
+    For every burn at slot i, each cheaper gene there (idle, or a lower level in
+    the same direction) combined with every value at every other slot j: the
+    moves that shift Δv between two slots far apart, which window moves cannot
+    make. ``(M, n_slots)``; with ``with_start`` also each row's first changed slot.
     """
-    best, best_fit = np.asarray(plan, dtype=np.int8).copy(), float(plan_fitness)
-    improved = 0
+    plan = np.asarray(plan, dtype=np.int8).reshape(-1)
+    n_slots, n_values = plan.size, encoding.n_values
+    level, direction = encoding.level(plan), encoding.direction(plan)
+    rows, starts = [], []
+    values = np.arange(n_values, dtype=np.int8)
+    for i in np.flatnonzero(plan):
+        cheaper = [0] + [encoding.gene(lv, direction[i]) for lv in range(level[i])]
+        others = np.delete(np.arange(n_slots), i)
+        # (len(cheaper), len(others), n_values) combinations, minus no-ops at j.
+        c, j, val = np.meshgrid(np.asarray(cheaper, dtype=np.int8), others, values,
+                                indexing='ij')
+        c, j, val = c.ravel(), j.ravel(), val.ravel()
+        keep = val != plan[j]
+        c, j, val = c[keep], j[keep], val[keep]
+        block = np.repeat(plan[None, :], c.size, axis=0)
+        block[:, i] = c
+        block[np.arange(c.size), j] = val
+        rows.append(block)
+        starts.append(np.minimum(i, j))
+    if not rows:
+        empty = np.empty((0, n_slots), dtype=np.int8)
+        return (empty, np.empty(0, dtype=np.int64)) if with_start else empty
+    out = np.concatenate(rows)
+    return (out, np.concatenate(starts)) if with_start else out
+
+
+def _max_window(n_values: int, max_batch: int = 700) -> int:
+    """The widest window whose neighbourhood (n_values**width) stays within ``max_batch``."""
     width = 1
+    while n_values ** (width + 1) <= max_batch:
+        width += 1
+    return width
+
+
+def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int, *,
+           max_width: int | None = None, should_stop: Callable[[], bool] | None = None,
+           rng: np.random.Generator | None = None, transfer_sample: int = 3000,
+           transfer_tries: int = 4) -> tuple[Genes, float, int]:
+    """Greedy best-improvement local search on the lexicographic score.
+
+    A round evaluates a neighbourhood as one batch and moves to its best plan
+    if that is better. It starts with single-gene changes and widens the
+    window (up to ``max_width``, by default as wide as ~700 plans per window
+    allow) only when the narrower one is exhausted, returning to width 1 after
+    every improvement. With the ``fuel`` objective the last neighbourhood is
+    ``transfer_neighbours``, too large to evaluate whole: each round takes a
+    random ``transfer_sample`` of it (from ``rng``), and the search ends after
+    ``transfer_tries`` samples in a row bring nothing. For ``paper`` the score
+    is the goal fitness; for ``fuel`` it is lexicographic (tolerance first,
+    then Δv). Deterministic for a given ``rng``. Returns the plan, its score
+    and the number of improving rounds.
+    """
+    cfg = evaluator.config
+    best, best_score = np.asarray(plan, dtype=np.int8).copy(), float(plan_score)
+    width_max = max_width or cfg.polish_width or _max_window(cfg.n_values)
+    steps: list = [('window', w) for w in range(1, width_max + 1)]
+    if cfg.objective == 'fuel':
+        steps.append(('transfer', 0))
+        rng = rng if rng is not None else np.random.default_rng(0)
+    improved, step, failed_samples = 0, 0, 0
     for _ in range(rounds):
         if should_stop is not None and should_stop():
             break
-        neigh, start = window_neighbours(best, width, with_start=True)
-        r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
-        fit = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
-                                      ok_traj[start]).fitness
-        j = int(np.argmin(fit))
-        if fit[j] < best_fit:
-            best, best_fit = neigh[j].copy(), float(fit[j])
+        kind, width = steps[step]
+        if kind == 'window':
+            neigh, start = window_neighbours(best, width, n_values=cfg.n_values, with_start=True)
+        else:
+            neigh, start = transfer_neighbours(best, evaluator.encoding, with_start=True)
+            if neigh.shape[0] > transfer_sample:
+                pick = np.sort(rng.choice(neigh.shape[0], transfer_sample, replace=False))
+                neigh, start = neigh[pick], start[pick]
+        if neigh.shape[0] == 0:
+            score = np.empty(0)
+        else:
+            r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
+            score = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
+                                            ok_traj[start]).lex
+        j = int(np.argmin(score)) if score.size else -1
+        if j >= 0 and score[j] < best_score - _MIN_GAIN:
+            best, best_score = neigh[j].copy(), float(score[j])
             improved += 1
-            width = 1
-        elif width < max_width:
-            width += 1
+            step, failed_samples = 0, 0
+        elif step < len(steps) - 1:
+            step += 1
+        elif kind == 'transfer' and failed_samples + 1 < transfer_tries:
+            failed_samples += 1
         else:
             break
-    return best, best_fit, improved
+    return best, best_score, improved
 
 
 # --------------------------------------------------------------------------- the loop
 
 class Generation(NamedTuple):
-    """What the generation callback and the logbook see after each generation."""
+    """What the generation callback and the logbook see after each generation.
+
+    ``best_fitness`` is the goal fitness of the best plan by the evolution's
+    score (for ``paper`` the two are the same).
+    """
 
     generation: int
     best_fitness: float
@@ -329,6 +539,8 @@ class Generation(NamedTuple):
     population_best: tuple[float, float]
     immigrants: bool
     interbred: bool
+    best_score: float = math.nan
+    best_dv_kms: float = math.nan
 
 
 @dataclass
@@ -343,46 +555,58 @@ class GAResult:
     wall_s: float
     stopped_early: bool
     logbook: list[Generation] = field(default_factory=list)
+    dv_kms: float = math.nan
+    score: float = math.nan
+    polish_improvements: int = 0
+    immigrant_generations: int = 0
+    interbreed_generations: int = 0
+
+
+def _should_stop(should_stop, deadline) -> bool:
+    return (should_stop is not None and should_stop()) or \
+        (deadline is not None and time.monotonic() > deadline)
 
 
 def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
            seeds: Sequence[Sequence[int]] = (),
            callback: Callable[[Generation], None] | None = None,
            should_stop: Callable[[], bool] | None = None,
-           deadline: float | None = None,
-           config: GAConfig | None = None) -> GAResult:
+           deadline: float | None = None) -> GAResult:
     """Evolve plans for ``evaluator``'s start and goal; returns the best found.
 
-    ``seeds``: warm-start plans (length n_slots), each placed in both
-    populations. ``callback`` is called after every generation. The run ends
-    after ``config.generations`` or earlier when ``should_stop()`` is true or
-    ``time.monotonic()`` passes ``deadline``: it is anytime, always returning
-    the best plan so far.
+    The settings are ``evaluator.config`` (one source). ``seeds``: warm-start
+    plans (length n_slots), each placed in both populations. ``callback`` is
+    called after every generation. The run ends after ``config.generations``
+    or earlier when ``should_stop()`` is true or ``time.monotonic()`` passes
+    ``deadline``: it is anytime, always returning the best plan so far.
     """
-    cfg = config or evaluator.config
+    cfg = evaluator.config
     t_start = time.perf_counter()
-    n, n_slots, n_elite = cfg.pop_size, cfg.n_slots, cfg.elite
+    n, n_slots, n_elite, n_values = cfg.pop_size, cfg.n_slots, cfg.elite, cfg.n_values
     n_children = n - n_elite
-    pops = [random_population(n, n_slots, rng), random_population(n, n_slots, rng)]
+    idle = cfg.idle_prob
+    pops = [random_population(n, n_slots, rng, n_values, idle),
+            random_population(n, n_slots, rng, n_values, idle)]
     for j, seed in enumerate(seeds):
-        plan = np.asarray(seed, dtype=np.int8).reshape(-1)
-        if plan.size != n_slots or plan.min(initial=0) < 0 or plan.max(initial=0) >= N_GENE_VALUES:
-            raise ValueError(f'seed plan {j} must be {n_slots} genes in 0..6')
+        plan = evaluator.check(np.asarray(seed).reshape(1, -1), f'seed plan {j}')[0]
         pops[0][j % n], pops[1][j % n] = plan, plan
     ev = evaluator.evaluate(np.concatenate(pops))
-    fits = [ev.fitness[:n], ev.fitness[n:]]
+    scores = [ev.score[:n], ev.score[n:]]
+    goal_fit = [ev.fitness[:n], ev.fitness[n:]]
+    dvs = [ev.dv_kms[:n], ev.dv_kms[n:]]
+    lexs = [ev.lex[:n], ev.lex[n:]]
     logbook: list[Generation] = []
-    best_history = min(fits[0].min(), fits[1].min())
+    best_history = min(scores[0].min(), scores[1].min())
     stagnant = 0
     stopped = False
+    n_immigrant = n_interbred = 0
     gen = 0
     for gen in range(1, cfg.generations + 1):
-        if (should_stop is not None and should_stop()) or \
-                (deadline is not None and time.monotonic() > deadline):
+        if _should_stop(should_stop, deadline):
             stopped = True
             gen -= 1
             break
-        probs = [rank_probabilities(fits[0]), rank_probabilities(fits[1])]
+        probs = [rank_probabilities(scores[0]), rank_probabilities(scores[1])]
         interbreed = gen % cfg.interbreed_every == 0
         use_immigrants = stagnant >= cfg.stagnation_generations
         children = []
@@ -391,57 +615,71 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
             fathers_pop, fathers_prob = pops[other], probs[other]
             if use_immigrants and p == 1:
                 # Immigrants around population 0's best mate with population 1.
-                best0 = pops[0][np.argmin(fits[0])]
-                fathers_pop = immigrants(best0, n, cfg.immigrant_keep_prob, rng)
+                best0 = pops[0][np.argmin(scores[0])]
+                fathers_pop = immigrants(best0, n, cfg.immigrant_keep_prob, rng, n_values,
+                                         idle)
                 fathers_prob = np.full(n, 1.0 / n)
             mi, fi = select_parents(probs[p], fathers_prob, n_children, rng)
-            children.append(mate(pops[p][mi], fathers_pop[fi], cfg.mutation_rate, rng))
+            children.append(mate(pops[p][mi], fathers_pop[fi], cfg.mutation_rate, rng,
+                                 n_values, idle))
+        n_immigrant += use_immigrants
+        n_interbred += interbreed
         if use_immigrants:
             stagnant = 0
         ev = evaluator.evaluate(np.concatenate(children))
         for p in (0, 1):
-            elite_idx = np.argsort(fits[p], kind='stable')[:n_elite]
+            elite_idx = np.argsort(scores[p], kind='stable')[:n_elite]
+            part = slice(p * n_children, (p + 1) * n_children)
             pops[p] = np.concatenate([pops[p][elite_idx], children[p]])
-            fits[p] = np.concatenate([fits[p][elite_idx],
-                                      ev.fitness[p * n_children:(p + 1) * n_children]])
-        best_now = min(fits[0].min(), fits[1].min())
+            scores[p] = np.concatenate([scores[p][elite_idx], ev.score[part]])
+            goal_fit[p] = np.concatenate([goal_fit[p][elite_idx], ev.fitness[part]])
+            dvs[p] = np.concatenate([dvs[p][elite_idx], ev.dv_kms[part]])
+            lexs[p] = np.concatenate([lexs[p][elite_idx], ev.lex[part]])
+        best_now = min(scores[0].min(), scores[1].min())
         if best_now < best_history - cfg.stagnation_tol:
             best_history, stagnant = best_now, 0
         else:
             stagnant += 1
-        bp = 0 if fits[0].min() <= fits[1].min() else 1
-        record = Generation(gen, float(best_now), pops[bp][np.argmin(fits[bp])].copy(),
-                            evaluator.evaluations, (float(fits[0].min()), float(fits[1].min())),
-                            use_immigrants, interbreed)
+        bp = 0 if scores[0].min() <= scores[1].min() else 1
+        bi = int(np.argmin(scores[bp]))
+        record = Generation(gen, float(goal_fit[bp][bi]), pops[bp][bi].copy(),
+                            evaluator.evaluations, (float(scores[0].min()),
+                                                    float(scores[1].min())),
+                            use_immigrants, interbreed, float(scores[bp][bi]),
+                            float(dvs[bp][bi]))
         logbook.append(record)
         if callback is not None:
             callback(record)
-    bp = 0 if fits[0].min() <= fits[1].min() else 1
-    best = int(np.argmin(fits[bp]))
-    best_plan, best_fit = pops[bp][best].copy(), float(fits[bp][best])
-    if cfg.polish_rounds and best_fit < INFEASIBLE:
-        def stop_polish() -> bool:
-            return (should_stop is not None and should_stop()) or \
-                (deadline is not None and time.monotonic() > deadline)
-        best_plan, best_fit, _ = polish(evaluator, best_plan, best_fit, cfg.polish_rounds,
-                                        should_stop=stop_polish)
-    return GAResult(best_plan, best_fit, best_fit < INFEASIBLE, gen,
-                    evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook)
+    # The final choice and the polish use the lexicographic score (= fitness for paper).
+    final = np.concatenate(pops)
+    lex = np.concatenate(lexs)
+    best = int(np.argmin(lex))
+    best_plan, best_lex = final[best].copy(), float(lex[best])
+    improvements = 0
+    if cfg.polish_rounds:
+        best_plan, best_lex, improvements = polish(
+            evaluator, best_plan, best_lex, cfg.polish_rounds,
+            should_stop=lambda: _should_stop(should_stop, deadline), rng=rng)
+    out = evaluator.evaluate(best_plan[None])
+    return GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gen,
+                    evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
+                    float(out.dv_kms[0]), float(out.lex[0]), improvements, n_immigrant,
+                    n_interbred)
 
 
 def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:
     """Fitness and its terms, Δv used and the textbook Δv reference for one plan."""
-    plan = np.asarray(plan, dtype=np.int8).reshape(1, -1)
+    plan = evaluator.check(plan)
     ev = evaluator.evaluate(plan)
     terms = {k: float(v[0]) for k, v in goal_terms(evaluator.goal, ev.elements).items()}
-    n_burns = int(np.count_nonzero(plan))
+    cfg = evaluator.config
     return {
         'fitness': float(ev.fitness[0]),
         'feasible': bool(ev.feasible[0]),
+        'meets_tolerance': bool(ev.fitness[0] <= cfg.goal_tolerance),
         'terms': terms,
-        'n_impulses': n_burns,
-        'dv_used_kms': n_burns * evaluator.config.dv_kms,
-        'dv_bound_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0,
-                                         evaluator.config.mu),
+        'n_impulses': int(np.count_nonzero(plan)),
+        'dv_used_kms': float(ev.dv_kms[0]),
+        'dv_bound_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu),
         'final_elements': {k: float(np.asarray(v)[0]) for k, v in ev.elements._asdict().items()},
     }

@@ -1,12 +1,12 @@
-"""Optional compiled kernels (numba) for the planner's hot loop.
+"""Optional compiled kernels (numba) for Kepler steps; the GA's plan kernel builds on them.
 
 The numpy kernels in ``orbit_sim.dynamics`` are the reference. At the GA's
 batch size (~200 plans) a numpy Kepler step is bound by per-call overhead
 (~45 ufunc calls of ~1 µs each), so evaluating a whole population costs
-~30 such calls per plan. This module fuses "impulse, Kepler step, perigee
-check" over all slots and plans into one compiled loop with the same
-equations (eccentric-anomaly f and g functions, Markley's Kepler solver).
-Tests check it against the numpy path to 1e-12.
+~30 such calls per plan. This module compiles the same Kepler step
+(eccentric-anomaly f and g functions, Markley's solver) for scalars; the
+GA's fused plan kernel (``orbit_planner._kernel``) inlines it. Tests check
+both against the numpy path.
 
 Numba is used when it imports and ``ORBIT_AUTONOMY_NO_JIT`` is unset or "0";
 otherwise ``AVAILABLE`` is False and callers use numpy. No rclpy here.
@@ -20,7 +20,7 @@ import numpy as np
 
 from orbit_sim.dynamics import solve_kepler_markley
 
-__all__ = ['AVAILABLE', 'evaluate_plans', 'kepler_step_batch']
+__all__ = ['AVAILABLE', 'kepler_step_batch']
 
 AVAILABLE = False
 if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
@@ -71,59 +71,12 @@ if AVAILABLE:
                 fdot * x + gdot * vx, fdot * y + gdot * vy, fdot * z + gdot * vz, a, ecc)
 
     @numba.njit(cache=True, parallel=True, nogil=True)
-    def _evaluate_plans(r0, v0, start, dv_table, genes, slot_s, mu, rp_min,
-                        out_r, out_v, out_ok):
-        m, n_slots = genes.shape
-        for j in numba.prange(m):
-            x, y, z = r0[j, 0], r0[j, 1], r0[j, 2]
-            vx, vy, vz = v0[j, 0], v0[j, 1], v0[j, 2]
-            ok = True
-            for k in range(start[j], n_slots):
-                g = genes[j, k]
-                vx += dv_table[g, 0]
-                vy += dv_table[g, 1]
-                vz += dv_table[g, 2]
-                if k == n_slots - 1:
-                    break
-                x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, slot_s, mu)
-                if not a * (1.0 - ecc) >= rp_min:
-                    ok = False
-                    x = y = z = vx = vy = vz = math.nan
-                    break
-            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
-            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
-            out_ok[j] = ok
-
-    @numba.njit(cache=True, parallel=True, nogil=True)
     def _kepler_step_batch(r, v, dt, mu, out_r, out_v):
         for j in numba.prange(r.shape[0]):
             x, y, z, vx, vy, vz, _, _ = _kepler(r[j, 0], r[j, 1], r[j, 2],
                                                 v[j, 0], v[j, 1], v[j, 2], dt, mu)
             out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
             out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
-
-
-def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float,
-                   start=None):
-    """States right after each plan's last impulse, ``(M, 3)`` each, and a feasibility mask.
-
-    ``r0``/``v0`` are one state ``(3,)`` for every plan, or ``(M, 3)``: row j's
-    state at slot ``start[j]`` (default 0), from where its genes are flown.
-    A plan whose orbit after some impulse is not elliptic or has its perigee
-    below ``rp_min_km`` is marked infeasible (its state is NaN).
-    """
-    genes = np.ascontiguousarray(genes, dtype=np.int8)
-    m = genes.shape[0]
-    r0 = np.ascontiguousarray(np.broadcast_to(r0, (m, 3)), dtype=np.float64)
-    v0 = np.ascontiguousarray(np.broadcast_to(v0, (m, 3)), dtype=np.float64)
-    start = np.zeros(m, dtype=np.int64) if start is None else \
-        np.ascontiguousarray(start, dtype=np.int64)
-    out_r = np.empty((m, 3))
-    out_v = np.empty((m, 3))
-    out_ok = np.empty(m, dtype=np.bool_)
-    _evaluate_plans(r0, v0, start, np.ascontiguousarray(dv_table, dtype=np.float64), genes,
-                    float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
-    return out_r, out_v, out_ok
 
 
 def kepler_step_batch(r_km, v_kms, dt_s: float, mu: float):

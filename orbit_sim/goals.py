@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
 
 __all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
+           'dv_reference_from_elements',
            'TERM_NAMES']
 
 TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
@@ -108,10 +109,6 @@ def fitness(goal: Goal, el: Elements) -> NDArray[np.float64]:
     return sum(goal.weight(k) * v for k, v in terms.items())
 
 
-def _circ_speed(r_km: float, mu: float) -> float:
-    return float(np.sqrt(mu / r_km))
-
-
 def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> float:
     """Textbook lower-bound estimate of the Δv a goal needs from one elliptic state (km/s).
 
@@ -129,38 +126,50 @@ def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> fl
     not a proof: bi-elliptic transfers can beat it for plane changes above ~40°.
     """
     el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
-    a, e, inc, raan = float(el.a_km), float(el.e), float(el.i_rad), float(el.raan_rad)
-    if not (a > 0 and e < 1):
-        return float('nan')
+    return float(np.asarray(dv_reference_from_elements(goal, el, mu)).reshape(-1)[0])
+
+
+def dv_reference_from_elements(goal: Goal, el: Elements,
+                               mu: float = MU_EARTH_KM3_S2) -> NDArray[np.float64]:
+    """``dv_reference_kms`` for a batch of element sets, ``(N,)`` km/s (NaN if not elliptic).
+
+    The planner's fuel objective uses it as the Δv still to go from each
+    plan's final orbit: Δv used plus Δv to go stays level along an efficient
+    maneuver, where the goal fitness alone can get worse before it gets better.
+    """
+    a = np.atleast_1d(np.asarray(el.a_km, dtype=float))
+    e = np.atleast_1d(np.asarray(el.e, dtype=float))
+    inc = np.atleast_1d(np.asarray(el.i_rad, dtype=float))
+    raan = np.atleast_1d(np.asarray(el.raan_rad, dtype=float))
     t = goal.targets
-    theta = 0.0
-    if 'i_deg' in t:
-        theta = abs(inc - t['i_deg'] * _DEG)
-    if 'raan_deg' in t:
-        dn = float(_wrapped(np.asarray(raan - t['raan_deg'] * _DEG)))
-        i_end = t['i_deg'] * _DEG if 'i_deg' in t else inc
-        cos_th = np.cos(inc) * np.cos(i_end) + np.sin(inc) * np.sin(i_end) * np.cos(dn)
-        theta = float(np.arccos(np.clip(cos_th, -1, 1)))
-    rp, ra = a * (1 - e), a * (1 + e)
-    circularise = 'e' in t or 'a_km' in t
-    r_target = t.get('a_km', ra)
-    best = np.inf
-    for r_burn in (rp, ra):
-        v_now = np.sqrt(mu * (2 / r_burn - 1 / a))
-        if not circularise:
-            # Plane only: turn at the slowest point of the current orbit.
-            v_slow = np.sqrt(mu * (2 / ra - 1 / a))
-            best = min(best, 2 * v_slow * np.sin(theta / 2))
-            continue
-        if np.isclose(r_target, r_burn, rtol=1e-9):
-            v_c = _circ_speed(r_target, mu)
-            best = min(best, float(np.sqrt(v_now**2 + v_c**2 - 2 * v_now * v_c * np.cos(theta))))
-            continue
-        # Transfer ellipse from r_burn to r_target, then circularise + turn at r_target.
-        a_t = 0.5 * (r_burn + r_target)
-        v_dep = np.sqrt(mu * (2 / r_burn - 1 / a_t))
-        v_arr = np.sqrt(mu * (2 / r_target - 1 / a_t))
-        v_c = _circ_speed(r_target, mu)
-        dv = abs(v_dep - v_now) + np.sqrt(v_arr**2 + v_c**2 - 2 * v_arr * v_c * np.cos(theta))
-        best = min(best, float(dv))
-    return float(best)
+    with np.errstate(all='ignore'):
+        theta = np.zeros_like(a)
+        if 'i_deg' in t:
+            theta = np.abs(inc - t['i_deg'] * _DEG)
+        if 'raan_deg' in t:
+            dn = _wrapped(raan - t['raan_deg'] * _DEG)
+            i_end = t['i_deg'] * _DEG if 'i_deg' in t else inc
+            cos_th = np.cos(inc) * np.cos(i_end) + np.sin(inc) * np.sin(i_end) * np.cos(dn)
+            theta = np.arccos(np.clip(cos_th, -1, 1))
+        rp, ra = a * (1 - e), a * (1 + e)
+        circularise = 'e' in t or 'a_km' in t
+        r_target = np.full_like(a, t['a_km']) if 'a_km' in t else ra
+        best = np.full_like(a, np.inf)
+        for r_burn in (rp, ra):
+            v_now = np.sqrt(mu * (2 / r_burn - 1 / a))
+            if not circularise:
+                # Plane only: turn at the slowest point of the current orbit.
+                v_slow = np.sqrt(mu * (2 / ra - 1 / a))
+                best = np.minimum(best, 2 * v_slow * np.sin(theta / 2))
+                continue
+            v_c = np.sqrt(mu / r_target)
+            same = np.isclose(r_target, r_burn, rtol=1e-9)
+            direct = np.sqrt(v_now**2 + v_c**2 - 2 * v_now * v_c * np.cos(theta))
+            # Transfer ellipse from r_burn to r_target, then circularise + turn at r_target.
+            a_t = 0.5 * (r_burn + r_target)
+            v_dep = np.sqrt(mu * (2 / r_burn - 1 / a_t))
+            v_arr = np.sqrt(mu * (2 / r_target - 1 / a_t))
+            transfer = np.abs(v_dep - v_now) + np.sqrt(v_arr**2 + v_c**2
+                                                       - 2 * v_arr * v_c * np.cos(theta))
+            best = np.minimum(best, np.where(same, direct, transfer))
+        return np.where((a > 0) & (e < 1), best, np.nan)

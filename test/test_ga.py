@@ -8,6 +8,12 @@ from orbit_sim import dynamics as dyn
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 DEG = np.pi / 180
+#: Shown in the pytest summary (-rs) whenever the compiled kernel's cross-checks do not run.
+NO_JIT = pytest.mark.skipif(not ga._kernel.AVAILABLE,
+                            reason='numba kernel unavailable or disabled '
+                                   '(ORBIT_AUTONOMY_NO_JIT=1): its cross-check against numpy '
+                                   'did not run')
+BACKENDS = ['numpy', pytest.param('numba', marks=NO_JIT)]
 
 
 def test_mate_keeps_agreeing_genes_and_randomises_the_rest():
@@ -75,7 +81,7 @@ def test_evaluation_matches_step_by_step_simulation():
     for k in range(5):
         r, v = ev.r0.copy(), ev.v0.copy()
         for g in plans[k]:
-            v = v + ga.DIRECTIONS[g] * ev.config.dv_kms
+            v = v + ga.DIRECTIONS[g] * ev.config.dv_levels_kms[0]
             r, v = dyn.propagate(r, v, ev.config.slot_s)
         el = dyn.elements_from_state(r, v)
         want = abs(el.i_rad - np.pi / 2) + el.e
@@ -85,7 +91,7 @@ def test_evaluation_matches_step_by_step_simulation():
 def test_infeasible_plans_get_the_penalty_and_rank_last():
     # From a low orbit, repeated retrograde-ish burns drop the perigee into the atmosphere.
     r, v = dyn.state_from_elements(6878.0, 0.0, 0.5, 0.0, 0.0, 0.0)
-    ev = ga.PlanEvaluator(r, v, PRESETS['polar_circular'], ga.GAConfig(dv_kms=0.3))
+    ev = ga.PlanEvaluator(r, v, PRESETS['polar_circular'], ga.GAConfig(dv_levels_kms=(0.3,)))
     idle = np.zeros((1, 30), dtype=np.int8)
     # Burn against the velocity at slot 0: velocity is +y at nu = 0 (raan = argp = 0).
     retro = idle.copy()
@@ -115,7 +121,8 @@ def test_anytime_callback_stop_flag_and_warm_start():
     assert res.stopped_early and res.generations == 7 and len(seen) == 7
     assert [g.generation for g in seen] == list(range(1, 8))
     assert all(b.best_fitness <= a.best_fitness for a, b in zip(seen, seen[1:]))  # elitism
-    assert seen[-1].evaluations == ev.evaluations
+    # One evaluation after the loop: the chosen plan's final report (polish stopped at once).
+    assert seen[-1].evaluations == ev.evaluations - 1
     # A warm start with a good plan can only keep or improve it.
     warm = ga.run_ga(_evaluator(generations=3, pop_size=20, elite=4), np.random.default_rng(1),
                      seeds=[res.plan])
@@ -129,7 +136,7 @@ def test_ga_reaches_paper_result_on_one_orbit():
     res = ga.run_ga(ev, np.random.default_rng(0))
     assert res.feasible and res.fitness < 0.1
     rep = ga.plan_report(ev, res.plan)
-    assert rep['dv_used_kms'] == pytest.approx(rep['n_impulses'] * ev.config.dv_kms)
+    assert rep['dv_used_kms'] == pytest.approx(rep['n_impulses'] * ev.config.dv_levels_kms[0])
     assert rep['fitness'] == pytest.approx(res.fitness)
 
 
@@ -167,15 +174,15 @@ def test_dv_reference_textbook_cases():
 
 
 def test_bad_config_is_one_clear_error():
-    with pytest.raises(ValueError, match='dv_kms'):
-        ga.GAConfig(dv_kms=float('nan'))
+    with pytest.raises(ValueError, match='impulse levels'):
+        ga.GAConfig(dv_levels_kms=(float('nan'),))
     with pytest.raises(ValueError, match='elite'):
         ga.GAConfig(pop_size=10, elite=10)
     with pytest.raises(ValueError, match='finite'):
         ga.PlanEvaluator([np.nan, 0, 0], [0, 7, 0], PRESETS['polar_circular'], ga.GAConfig())
 
 
-@pytest.mark.skipif(not ga._jit.AVAILABLE, reason='numba not installed')
+@NO_JIT
 def test_numba_backend_matches_numpy_backend():
     rng = np.random.default_rng(12)
     plans = ga.random_population(300, 30, rng)
@@ -184,7 +191,7 @@ def test_numba_backend_matches_numpy_backend():
     mixed = False
     for r0, v0 in starts:
         for goal in PRESETS.values():
-            cfg = ga.GAConfig(dv_kms=0.35)
+            cfg = ga.GAConfig(dv_levels_kms=(0.35,))
             out_np = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numpy').evaluate(plans)
             out_jit = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba').evaluate(plans)
             assert out_np.feasible.tolist() == out_jit.feasible.tolist()
@@ -204,9 +211,9 @@ def test_window_neighbours_exact_sets():
         assert np.all(np.delete(row, [s, s + 1]) == 0) and row[s:s + 2].any()
 
 
-@pytest.mark.parametrize('backend', ['numpy', 'numba'] if ga._jit.AVAILABLE else ['numpy'])
+@pytest.mark.parametrize('backend', BACKENDS)
 def test_evaluating_from_a_shared_prefix_equals_full_evaluation(backend):
-    ev = _evaluator(sc_index=0, dv_kms=0.35)
+    ev = _evaluator(sc_index=0, dv_levels_kms=(0.35,))
     ev = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend=backend)
     base = ga.random_population(1, 30, np.random.default_rng(5))[0]
     neigh, start = ga.window_neighbours(base, 2, with_start=True)
@@ -227,7 +234,7 @@ def test_polish_never_worsens_and_is_deterministic():
     assert ev.evaluate(p1[None]).fitness[0] == pytest.approx(f1, rel=1e-12)
 
 
-@pytest.mark.skipif(not ga._jit.AVAILABLE, reason='numba not installed')
+@NO_JIT
 def test_numba_kernel_is_safe_from_concurrent_threads():
     """Four planners in one process evaluate at once (the demo's layout)."""
     import threading

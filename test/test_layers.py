@@ -5,8 +5,9 @@ import sys
 import pytest
 
 CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
-         'orbit_sim.goals', 'orbit_sim.mission',
-         'orbit_planner.goals', 'orbit_planner.ga']
+         'orbit_sim.goals', 'orbit_sim.mission', 'orbit_sim.frames',
+         'orbit_planner.goals', 'orbit_planner.ga', 'orbit_planner.encoding',
+         'orbit_planner._kernel', 'orbit_planner.profiles']
 
 
 @pytest.mark.parametrize('module', CORES)

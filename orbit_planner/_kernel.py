@@ -1,0 +1,87 @@
+"""The GA's fused plan-evaluation kernel (numba), beside the GA that owns it.
+
+``PlanEvaluator``'s numpy path is the reference; this module fuses "impulse
+(in the plan's frame), Kepler step, perigee check" over all slots and plans
+into one compiled loop with the same equations (``orbit_sim._jit._kepler``:
+eccentric-anomaly f and g with Markley's solver). Tests check it against
+numpy to 1e-10. ``AVAILABLE`` is ``orbit_sim._jit.AVAILABLE``. No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from orbit_sim import _jit
+
+__all__ = ['AVAILABLE', 'evaluate_plans']
+
+AVAILABLE = _jit.AVAILABLE
+
+if AVAILABLE:
+    import numba
+
+    _kepler = _jit._kepler
+
+    @numba.njit(cache=True, parallel=True, nogil=True)
+    def _evaluate_plans(r0, v0, start, dv_table, vnb, genes, slot_s, mu, rp_min,
+                        out_r, out_v, out_ok):
+        m, n_slots = genes.shape
+        for j in numba.prange(m):
+            x, y, z = r0[j, 0], r0[j, 1], r0[j, 2]
+            vx, vy, vz = v0[j, 0], v0[j, 1], v0[j, 2]
+            ok = True
+            for k in range(start[j], n_slots):
+                g = genes[j, k]
+                if g != 0:
+                    a1, a2, a3 = dv_table[g, 0], dv_table[g, 1], dv_table[g, 2]
+                    if vnb:
+                        # V = v/|v|, N = (r × v)/|r × v|, B = V × N (orbit_sim.frames).
+                        vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+                        ux, uy, uz = vx / vn, vy / vn, vz / vn
+                        hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+                        hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+                        nx, ny, nz = hx / hn, hy / hn, hz / hn
+                        bx, by, bz = uy * nz - uz * ny, uz * nx - ux * nz, ux * ny - uy * nx
+                        vx += a1 * ux + a2 * nx + a3 * bx
+                        vy += a1 * uy + a2 * ny + a3 * by
+                        vz += a1 * uz + a2 * nz + a3 * bz
+                    else:
+                        vx += a1
+                        vy += a2
+                        vz += a3
+                if k == n_slots - 1:
+                    break
+                x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, slot_s, mu)
+                if not a * (1.0 - ecc) >= rp_min:
+                    ok = False
+                    x = y = z = vx = vy = vz = math.nan
+                    break
+            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
+            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
+            out_ok[j] = ok
+
+
+def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float, *,
+                   vnb: bool = False, start=None):
+    """States right after each plan's last impulse, ``(M, 3)`` each, and a feasibility mask.
+
+    ``dv_table`` is the Δv per gene value in the plan's frame (inertial, or
+    VNB at each slot's state when ``vnb``). ``r0``/``v0`` are one state
+    ``(3,)`` for every plan, or ``(M, 3)``: row j's state at slot ``start[j]``
+    (default 0), from where its genes are flown. A plan whose orbit after
+    some impulse is not elliptic or has its perigee below ``rp_min_km`` is
+    marked infeasible (its state is NaN). Genes must already be validated.
+    """
+    genes = np.ascontiguousarray(genes, dtype=np.int8)
+    m = genes.shape[0]
+    r0 = np.ascontiguousarray(np.broadcast_to(r0, (m, 3)), dtype=np.float64)
+    v0 = np.ascontiguousarray(np.broadcast_to(v0, (m, 3)), dtype=np.float64)
+    start = np.zeros(m, dtype=np.int64) if start is None else \
+        np.ascontiguousarray(start, dtype=np.int64)
+    out_r = np.empty((m, 3))
+    out_v = np.empty((m, 3))
+    out_ok = np.empty(m, dtype=np.bool_)
+    _evaluate_plans(r0, v0, start, np.ascontiguousarray(dv_table, dtype=np.float64), bool(vnb),
+                    genes, float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
+    return out_r, out_v, out_ok

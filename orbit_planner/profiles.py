@@ -1,0 +1,95 @@
+"""Named planner profiles: the paper's settings and the fuel-aware product (pure, no rclpy).
+
+A profile bundles the plan encoding and the objective; the objective brings
+its own search settings. ``ga_config`` applies a profile, then the user's
+overrides of single settings, and validates the result with one clear error:
+
+* ``paper``: inertial ±x/±y/±z, one level of 200 m/s, the goal fitness alone
+  (``orbit_autonomy reproduce`` defaults to it: it reproduces the paper);
+* ``fuel``: the local VNB frame, four levels (50, 100, 200, 400 m/s) along the
+  axes and the diagonals between them, reach ``goal_tolerance`` with the
+  least Δv (the demo and the nodes default to it).
+
+``--profile paper --objective fuel`` is the paper's encoding made fuel-aware.
+"""
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from typing import Any, Mapping, Sequence
+
+from orbit_planner.ga import GAConfig
+
+__all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'describe']
+
+PROFILES: dict[str, dict[str, Any]] = {
+    'paper': {'frame': 'eci', 'dv_levels_kms': (0.2,), 'directions': 'axes',
+              'objective': 'paper'},
+    'fuel': {'frame': 'vnb', 'dv_levels_kms': (0.05, 0.1, 0.2, 0.4), 'directions': 'diagonal',
+             'objective': 'fuel'},
+}
+
+#: Search settings that come with an objective (README "The fuel objective" says why).
+OBJECTIVE_SETTINGS: dict[str, dict[str, Any]] = {
+    # The paper's GA: uniform random genes; the window search up to ~700 plans a window.
+    'paper': {'idle_prob': None, 'polish_rounds': 20, 'polish_width': 0},
+    # Sparse random plans (most genes idle), a Δv penalty of 0.5 per Δv_ref while evolving,
+    # and a longer lexicographic local search of single-gene and transfer moves.
+    'fuel': {'idle_prob': 0.9, 'fuel_weight': 0.5, 'polish_rounds': 200, 'polish_width': 1},
+}
+
+
+def parse_levels_mps(text: str | Sequence[float]) -> tuple[float, ...]:
+    """Impulse levels in m/s from ``'50,100,200'`` or a sequence; km/s out. One clear error."""
+    items = text.split(',') if isinstance(text, str) else list(text)
+    try:
+        levels = tuple(float(x) for x in items if str(x).strip() != '')
+    except ValueError:
+        raise ValueError(f'impulse levels must be numbers in m/s separated by commas, '
+                         f'got {text!r}') from None
+    if not levels:
+        raise ValueError('at least one impulse level (m/s) is needed')
+    bad = [x for x in levels if not (x > 0 and x < float('inf'))]
+    if bad:
+        raise ValueError(f'impulse levels must be finite and > 0 m/s, got {bad[0]:g}')
+    return tuple(x / 1000.0 for x in levels)
+
+
+def ga_config(profile: str = 'paper', *, frame: str | None = None,
+              dv_levels_kms: Sequence[float] | None = None, directions: str | None = None,
+              objective: str | None = None, goal_tolerance: float | None = None,
+              base: GAConfig | None = None, **settings: Any) -> GAConfig:
+    """A GAConfig from a profile, then single-setting overrides (None keeps the profile's).
+
+    ``settings`` are further GAConfig fields (generations, pop_size, ...).
+    """
+    if profile not in PROFILES:
+        raise ValueError(f'unknown profile {profile!r}; expected one of {", ".join(PROFILES)}')
+    chosen = dict(PROFILES[profile])
+    for key, value in (('frame', frame), ('dv_levels_kms', dv_levels_kms),
+                       ('directions', directions), ('objective', objective)):
+        if value is not None:
+            chosen[key] = tuple(value) if key == 'dv_levels_kms' else value
+    if chosen['objective'] not in OBJECTIVE_SETTINGS:
+        raise ValueError(f'unknown objective {chosen["objective"]!r}; expected one of '
+                         f'{", ".join(OBJECTIVE_SETTINGS)}')
+    chosen.update(OBJECTIVE_SETTINGS[chosen['objective']])
+    if goal_tolerance is not None:
+        chosen['goal_tolerance'] = goal_tolerance
+    names = {f.name for f in fields(GAConfig)}
+    unknown = sorted(set(settings) - names)
+    if unknown:
+        raise ValueError(f'unknown GA setting {unknown[0]!r}')
+    chosen.update({k: v for k, v in settings.items() if v is not None})
+    return replace(base, **chosen) if base is not None else GAConfig(**chosen)
+
+
+def describe(cfg: GAConfig) -> str:
+    """One line naming the encoding and the objective, for logs and tables."""
+    levels = '/'.join(f'{x * 1000:g}' for x in cfg.dv_levels_kms)
+    obj = f'fuel (tolerance {cfg.goal_tolerance:g})' if cfg.objective == 'fuel' else 'paper'
+    return f'frame {cfg.frame}, {cfg.directions}, levels {levels} m/s, objective {obj}'
+
+
+def settings_of(cfg: GAConfig) -> Mapping[str, Any]:
+    """The config as a plain dict (JSON output)."""
+    return {f.name: getattr(cfg, f.name) for f in fields(cfg)}

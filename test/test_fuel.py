@@ -1,0 +1,276 @@
+"""Plan encodings (VNB frame, several levels, diagonals), the fuel objective, the Δv budget,
+gene validation at the API boundary, profiles, and the GA steps that must happen."""
+import numpy as np
+import pytest
+
+from orbit_planner import ga
+from orbit_planner.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
+from orbit_planner.goals import PRESETS, dv_reference_from_elements, dv_reference_kms
+from orbit_planner.profiles import ga_config, parse_levels_mps
+from orbit_sim import dynamics as dyn
+from orbit_sim.frames import eci_to_vnb, vnb_basis, vnb_to_eci
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+
+from test_ga import BACKENDS, NO_JIT
+
+DEG = np.pi / 180
+FUEL = dict(frame='vnb', dv_levels_kms=(0.05, 0.1, 0.2, 0.4), directions='diagonal')
+
+
+# --------------------------------------------------------------------------- frames
+
+def test_vnb_basis_is_orthonormal_right_handed_and_radial_for_circular():
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=(50, 3)) * 7000
+    v = rng.normal(size=(50, 3)) * 7
+    b = vnb_basis(r, v)
+    np.testing.assert_allclose(np.einsum('nij,nkj->nik', b, b), np.broadcast_to(np.eye(3),
+                                                                               (50, 3, 3)),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(b), 1.0, atol=1e-12)
+    np.testing.assert_allclose(b[:, 0], v / np.linalg.norm(v, axis=1, keepdims=True))
+    # Circular: V along v, N along h, B = V × N points radially outwards.
+    rc, vc = dyn.state_from_elements(7000.0, 0.0, 0.3, 0.2, 0.0, 1.0)
+    bc = vnb_basis(rc, vc)
+    np.testing.assert_allclose(bc[2], rc / np.linalg.norm(rc), atol=1e-12)
+    dv = rng.normal(size=(50, 3))
+    np.testing.assert_allclose(eci_to_vnb(r, v, vnb_to_eci(r, v, dv)), dv, atol=1e-12)
+
+
+def test_vnb_impulses_do_what_their_names_say():
+    """+V at periapsis raises the apoapsis only; +N at the ascending node turns i, not RAAN."""
+    r, v = dyn.state_from_elements(8000.0, 0.1, 50 * DEG, 30 * DEG, 0.0, 0.0)  # periapsis, node
+    enc = PlanEncoding('vnb', (0.1,), 'axes')
+    for gene, check in ((1, 'tangential'), (2, 'normal')):
+        dv = vnb_to_eci(r, v, enc.table[gene])
+        el0 = dyn.elements_from_state(r, v)
+        el1 = dyn.elements_from_state(r, v + dv)
+        if check == 'tangential':
+            assert el1.a_km * (1 - el1.e) == pytest.approx(el0.a_km * (1 - el0.e), rel=1e-9)
+            assert el1.a_km > el0.a_km + 100 and el1.i_rad == pytest.approx(el0.i_rad, abs=1e-12)
+        else:
+            vn = np.linalg.norm(v)
+            assert el1.i_rad - el0.i_rad == pytest.approx(np.arctan(0.1 / vn), rel=1e-6)
+            assert el1.raan_rad == pytest.approx(el0.raan_rad, abs=1e-9)
+
+
+# --------------------------------------------------------------------------- encodings
+
+def test_encoding_tables_exact():
+    paper = PlanEncoding()
+    np.testing.assert_array_equal(paper.table, ga.DIRECTIONS * 0.2)
+    assert paper.n_values == ga.N_GENE_VALUES == 7
+    enc = PlanEncoding('vnb', (0.05, 0.4), 'diagonal')
+    assert enc.n_dir == 18 and enc.n_values == 37
+    np.testing.assert_allclose(np.linalg.norm(enc.table, axis=1), enc.magnitudes_kms)
+    np.testing.assert_allclose(enc.table[1:19], 0.05 * np.concatenate([AXES, DIAGONALS]))
+    np.testing.assert_allclose(enc.table[19:], 0.4 * np.concatenate([AXES, DIAGONALS]))
+    g = np.array([0, 1, 18, 19, 36])
+    assert enc.level(g).tolist() == [-1, 0, 0, 1, 1]
+    assert enc.direction(g).tolist() == [-1, 0, 17, 0, 17]
+    assert enc.gene(1, 17) == 36
+    with pytest.raises(ValueError, match='frame'):
+        PlanEncoding('lvlh', (0.1,))
+    with pytest.raises(ValueError, match='finite and > 0'):
+        PlanEncoding('vnb', (0.1, -0.2))
+    with pytest.raises(ValueError, match='directions'):
+        PlanEncoding('vnb', (0.1,), 'all')
+
+
+def test_genes_are_validated_at_the_boundary():
+    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          ga.GAConfig())
+    for bad, match in (([7] + [0] * 29, r'0\.\.6'), ([-1] + [0] * 29, r'0\.\.6'),
+                       ([0] * 29, '30 genes'), ([0.5] + [0] * 29, 'integers')):
+        with pytest.raises(ValueError, match=match):
+            ev.evaluate(np.array([bad]))
+    with pytest.raises(ValueError, match='seed plan 0'):
+        ga.run_ga(ev, np.random.default_rng(0), seeds=[[7] * 30])
+    assert validate_genes([1, 2, 3], 3, 7).dtype == np.int8
+
+
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_vnb_evaluation_matches_a_step_by_step_flight(backend):
+    """Each gene is the table's Δv in the VNB frame of the state at its slot, then two-body."""
+    cfg = ga.GAConfig(**FUEL)
+    r0, v0 = DEFAULT_SPACECRAFT[2].state_km()
+    ev = ga.PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
+    plans = ga.random_population(6, 30, np.random.default_rng(4), cfg.n_values, 0.7)
+    out = ev.evaluate(plans)
+    table = cfg.encoding.table
+    for k in range(6):
+        r, v = r0.copy(), v0.copy()
+        for gene in plans[k]:
+            v = v + vnb_to_eci(r, v, table[gene])
+            r, v = dyn.propagate(r, v, cfg.slot_s)
+        el = dyn.elements_from_state(r, v)
+        if out.feasible[k]:
+            assert out.fitness[k] == pytest.approx(abs(el.i_rad - np.pi / 2) + el.e, rel=1e-8)
+    assert out.feasible.sum() >= 3
+    # The commands: the inertial Δv per slot, whose VNB components are the table's.
+    plan = plans[int(np.argmax(out.feasible))]
+    dv = ev.impulses_kms(plan[None])[0]
+    rr, vv = ev.trajectory(plan)
+    np.testing.assert_allclose(eci_to_vnb(rr[:-1], vv[:-1], dv), table[plan], atol=1e-12)
+    assert out.dv_kms[0] == pytest.approx(cfg.encoding.magnitudes_kms[plans[0]].sum())
+
+
+@NO_JIT
+def test_numba_kernel_matches_numpy_in_the_vnb_frame_with_prefix_starts():
+    cfg = ga.GAConfig(**FUEL)
+    plans = ga.random_population(300, 30, np.random.default_rng(12), cfg.n_values, 0.6)
+    for sc in DEFAULT_SPACECRAFT[:2]:
+        r0, v0 = sc.state_km()
+        out_np = ga.PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg,
+                                  backend='numpy').evaluate(plans)
+        jit = ga.PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg, backend='numba')
+        out_jit = jit.evaluate(plans)
+        assert out_np.feasible.tolist() == out_jit.feasible.tolist()
+        assert 0 < out_np.feasible.sum() < len(plans)
+        np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
+        base = plans[int(np.argmax(out_np.feasible))]
+        neigh, start = ga.transfer_neighbours(base, cfg.encoding, with_start=True)
+        r, v, ok = jit.prefix_states(base)
+        part = jit.evaluate_from(neigh, start, r[start], v[start], ok[start])
+        full = jit.evaluate(neigh)
+        np.testing.assert_allclose(part.lex, full.lex, rtol=1e-9, atol=1e-12)
+
+
+def test_transfer_neighbours_exact_set():
+    enc = PlanEncoding('vnb', (0.1, 0.2), 'axes')     # 13 values
+    plan = np.zeros(4, dtype=np.int8)
+    plan[1] = enc.gene(1, 2)                          # 0.2 along +B at slot 1
+    neigh, start = ga.transfer_neighbours(plan, enc, with_start=True)
+    # Slot 1 becomes idle or 0.1 +B (2 ways); one of 3 other slots takes any of 12 new values.
+    assert neigh.shape == (2 * 3 * 12, 4)
+    assert set(neigh[:, 1].tolist()) == {0, enc.gene(0, 2)}
+    changed = (neigh != plan).sum(axis=1)
+    assert changed.tolist() == [2] * neigh.shape[0]
+    assert np.all(start == np.minimum(1, np.argmax((neigh != plan) & (np.arange(4) != 1), 1)))
+    assert ga.transfer_neighbours(np.zeros(4, dtype=np.int8), enc).shape == (0, 4)
+
+
+# --------------------------------------------------------------------------- objective
+
+def test_scores_paper_and_lexicographic_exact():
+    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          ga.GAConfig(objective='fuel', goal_tolerance=0.01, fuel_weight=0.5))
+    fit = np.array([0.005, 0.009, 0.02, 0.5, ga.INFEASIBLE])
+    dv = np.array([3.0, 1.0, 0.5, 0.0, 0.1])
+    score, lex = ev.scores(fit, dv, np.array([0.0, 0.2, 0.3, 2.0, 0.0]))
+    s = ev.dv_scale_kms
+    np.testing.assert_allclose(score[:4], [0.01 + 0.5 * 3.0 / s, 0.01 + 0.5 * 1.2 / s,
+                                           0.02 + 0.5 * 0.8 / s, 0.5 + 0.5 * 2.0 / s])
+    # Within the tolerance: Δv (ties towards the goal); above it: after every such plan.
+    np.testing.assert_allclose(lex[:4], [3.005, 1.009, 1e3 + 0.02, 1e3 + 0.5])
+    assert score[4] == lex[4] == ga.INFEASIBLE
+    assert np.argsort(lex).tolist() == [1, 0, 2, 3, 4]
+    paper = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ga.GAConfig())
+    assert all(np.array_equal(x, fit) for x in paper.scores(fit, dv))
+
+
+def test_dv_to_go_is_the_textbook_reference_batched():
+    rng = np.random.default_rng(3)
+    states = [dyn.state_from_elements(rng.uniform(7500, 30000), rng.uniform(0, 0.4),
+                                      rng.uniform(0, np.pi), rng.uniform(0, 2 * np.pi),
+                                      rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi))
+              for _ in range(20)]
+    r = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    el = dyn.elements_from_state(r, v)
+    for goal in PRESETS.values():
+        batched = dv_reference_from_elements(goal, el)
+        scalar = [dv_reference_kms(goal, r[k], v[k]) for k in range(20)]
+        np.testing.assert_allclose(batched, scalar, rtol=1e-12)
+
+
+def test_dv_budget_makes_costly_plans_infeasible_and_the_ga_respects_it():
+    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    goal = PRESETS['polar_circular']
+    plans = np.zeros((3, 30), dtype=np.int8)
+    plans[1, :5] = 2                                  # 5 × 0.2 km/s = 1.0 km/s
+    plans[2, :6] = 2                                  # 1.2 km/s
+    ev = ga.PlanEvaluator(r0, v0, goal, ga.GAConfig(dv_budget_kms=1.1))
+    out = ev.evaluate(plans)
+    assert out.feasible.tolist() == [True, True, False]
+    assert out.fitness[2] == ga.INFEASIBLE
+    small = ga.GAConfig(dv_budget_kms=0.6, generations=30, pop_size=40, elite=8)
+    res = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, small), np.random.default_rng(0))
+    assert res.feasible and res.dv_kms <= 0.6 + 1e-12
+    # An empty tank: only the idle plan is feasible.
+    empty = ga.GAConfig(dv_budget_kms=0.0, generations=5, pop_size=20, elite=4)
+    res0 = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, empty), np.random.default_rng(0))
+    assert res0.dv_kms == 0.0 or not res0.feasible
+
+
+def test_fuel_objective_reaches_the_tolerance_with_far_less_dv_than_the_paper():
+    """sat2, polar: measured here fuel 1.45 x dv_ref (fitness 0.0075), paper 3.7 x (0.004)."""
+    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    goal = PRESETS['polar_circular']
+    ref = dv_reference_kms(goal, r0, v0)
+    fuel = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('fuel')),
+                     np.random.default_rng(0))
+    paper = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('paper')),
+                      np.random.default_rng(0))
+    assert fuel.fitness <= 0.01 and paper.fitness <= 0.01
+    assert fuel.dv_kms <= 1.6 * ref                   # measured 1.45 (margin for seeds)
+    assert paper.dv_kms >= 2.5 * ref                  # the paper's plans: 2.5-8 x
+    # The paper's encoding made fuel-aware lands in between.
+    pf = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('paper', objective='fuel')),
+                   np.random.default_rng(0))
+    assert pf.fitness <= 0.01 and fuel.dv_kms < pf.dv_kms < paper.dv_kms
+
+
+# --------------------------------------------------------------------------- GA steps
+
+def _small(**kw):
+    base = dict(generations=40, pop_size=40, elite=8, polish_rounds=0)
+    base.update(kw)
+    return ga.GAConfig(**base)
+
+
+def test_interbreeding_immigrants_and_polish_each_happen_and_change_the_result():
+    r0, v0 = DEFAULT_SPACECRAFT[0].state_km()
+    goal = PRESETS['polar_circular']
+
+    def run(**kw):
+        return ga.run_ga(ga.PlanEvaluator(r0, v0, goal, _small(**kw)), np.random.default_rng(5))
+
+    base = run(stagnation_generations=3)
+    assert base.interbreed_generations == 40 // 5
+    assert [g.interbred for g in base.logbook].count(True) == 8
+    assert base.immigrant_generations >= 1
+    no_interbreed = run(stagnation_generations=3, interbreed_every=1000)
+    assert no_interbreed.interbreed_generations == 0
+    assert no_interbreed.plan.tobytes() != base.plan.tobytes()
+    no_immigrants = run(stagnation_generations=1000)
+    assert no_immigrants.immigrant_generations == 0
+    assert no_immigrants.plan.tobytes() != base.plan.tobytes()
+    polished = run(stagnation_generations=3, polish_rounds=20)
+    assert polished.polish_improvements >= 1 and polished.fitness < base.fitness
+
+
+# --------------------------------------------------------------------------- profiles
+
+def test_profiles_and_overrides():
+    fuel = ga_config('fuel')
+    assert (fuel.frame, fuel.directions, fuel.objective) == ('vnb', 'diagonal', 'fuel')
+    assert fuel.dv_levels_kms == (0.05, 0.1, 0.2, 0.4) and fuel.idle_prob is not None
+    paper = ga_config('paper')
+    assert (paper.frame, paper.dv_levels_kms, paper.objective, paper.idle_prob) == \
+        ('eci', (0.2,), 'paper', None)
+    assert paper == ga.GAConfig()                     # the paper's settings are the defaults
+    mixed = ga_config('paper', objective='fuel', goal_tolerance=0.02)
+    assert (mixed.frame, mixed.objective, mixed.goal_tolerance) == ('eci', 'fuel', 0.02)
+    assert parse_levels_mps('50, 100,400') == (0.05, 0.1, 0.4)
+    for bad, match in (('fast', 'numbers'), ('-5', 'finite and > 0'), ('nan', 'finite'),
+                       ('', 'at least one')):
+        with pytest.raises(ValueError, match=match):
+            parse_levels_mps(bad)
+    for kw, match in (({'frame': 'lvlh'}, 'frame'), ({'objective': 'cheap'}, 'objective'),
+                      ({'goal_tolerance': float('nan')}, 'goal_tolerance'),
+                      ({'goal_tolerance': -1.0}, 'goal_tolerance')):
+        with pytest.raises(ValueError, match=match):
+            ga_config('fuel', **kw)
+    with pytest.raises(ValueError, match='unknown profile'):
+        ga_config('cheap')
