@@ -55,28 +55,34 @@ def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: in
 
 
 def bench_ga(repeats: int = 5) -> list:
-    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots)."""
-    from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
+    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots), per profile."""
+    from orbit_planner.ga import PlanEvaluator, plan_report, run_ga
     from orbit_planner.goals import PRESETS
+    from orbit_planner.profiles import ga_config
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
     r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
     rows = []
-    backends = ['numba', 'numpy'] if _jit.AVAILABLE else ['numpy']
-    for backend in backends:
-        for polish in (0, GAConfig().polish_rounds):
-            cfg = GAConfig(polish_rounds=polish)
-            walls, steps, fits = [], [], []
-            for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
-                ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
-                res = run_ga(ev, np.random.default_rng(seed))
-                walls.append(res.wall_s)
-                steps.append(res.evaluations * cfg.n_slots)
-                fits.append(res.fitness)
-            w = float(np.median(walls))
-            rows.append({'backend': backend, 'polish_rounds': polish, 'median_wall_s': w,
-                         'steps_per_s': float(np.median(steps)) / w,
-                         'median_fitness': float(np.median(fits)), 'runs': len(walls)})
+    cases = [('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', None),
+             ('numpy', 'paper', 0), ('numpy', 'paper', 20)]
+    for backend, profile, polish in cases:
+        if backend == 'numba' and not _jit.AVAILABLE:
+            continue
+        cfg = ga_config(profile, polish_rounds=polish)
+        walls, steps, fits, ratios = [], [], [], []
+        for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
+            ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
+            res = run_ga(ev, np.random.default_rng(seed))
+            rep = plan_report(ev, res.plan)
+            walls.append(res.wall_s)
+            steps.append(res.evaluations * cfg.n_slots)
+            fits.append(res.fitness)
+            ratios.append(rep['dv_used_kms'] / rep['dv_bound_kms'])
+        w = float(np.median(walls))
+        rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
+                     'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
+                     'median_fitness': float(np.median(fits)),
+                     'median_dv_ratio': float(np.median(ratios)), 'runs': len(walls)})
     return rows
 
 
@@ -85,13 +91,13 @@ def main_bench(args) -> int:
     prop = bench_propagation(repeats=args.repeats)
     for row in prop:
         print(f'  {row["backend"]:26s} batch {row["batch"]:5d}: {row["ns_per_step"]:10.1f} ns/step')
-    print('== GA: one paper-scale plan, 2 x 100 plans, 200 generations, 30 slots '
-          '(goal: <= 0.5 s median)')
+    print('== GA: one plan for sat2 polar_circular, 2 x 100 plans, 200 generations, 30 slots '
+          '(goal: paper <= 0.5 s, fuel <= 1 s median)')
     for row in bench_ga(repeats=args.repeats):
-        print(f'  {row["backend"]:6s} polish_rounds={row["polish_rounds"]:2d}: '
+        print(f'  {row["backend"]:6s} {row["profile"]:5s} polish_rounds={row["polish_rounds"]:3d}: '
               f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
-              f'{row["median_fitness"]:.4f}')
+              f'{row["median_fitness"]:.4f}, dv/dv_ref {row["median_dv_ratio"]:.2f}')
     if not args.skip_ros:
         from orbit_autonomy.bench_ros import main_bench_ros
         main_bench_ros(args)

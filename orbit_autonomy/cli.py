@@ -1,4 +1,4 @@
-"""``orbit_autonomy``: demo, reproduce, bench, info, plot.
+"""``orbit_autonomy``: demo, reproduce, tradeoff, bench, info, plot.
 
 Argument wiring only; each verb's work lives in its own module and is
 imported lazily, so ``orbit_autonomy info`` does not load matplotlib and
@@ -13,6 +13,24 @@ import sys
 
 class UserError(Exception):
     """A problem with the user's input: printed as one sentence, exit code 2."""
+
+
+def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
+    """The planner settings shared by demo, reproduce and tradeoff (see orbit_planner.profiles)."""
+    p.add_argument('--profile', choices=('paper', 'fuel'), default=None,
+                   help=f'bundled planner settings (default: {default_profile})')
+    p.add_argument('--frame', choices=('eci', 'vnb'), default=None,
+                   help="impulse frame: eci (the paper's) or vnb (local orbital frame)")
+    p.add_argument('--dv-levels', default=None, metavar='M_S,...',
+                   help='impulse magnitudes in m/s, comma-separated (the paper: 200)')
+    p.add_argument('--directions', choices=('axes', 'diagonal'), default=None,
+                   help='impulse directions: the 6 axes, or also the 12 diagonals')
+    p.add_argument('--objective', choices=('paper', 'fuel'), default=None,
+                   help='paper: goal fitness alone; fuel: reach --tolerance with least dv')
+    p.add_argument('--tolerance', type=float, default=None,
+                   help='fuel objective: the fitness to reach (default 0.01)')
+    p.add_argument('--generations', type=int, default=None, help='GA generations per plan')
+    p.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -38,10 +56,21 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument('--seeds', type=int, default=5)
     r.add_argument('--orbits', nargs='+', default=None, help='subset of sat1..sat4')
     r.add_argument('--goals', nargs='+', default=None, help='subset of the goal presets')
-    r.add_argument('--dv-kms', type=float, default=None)
-    r.add_argument('--generations', type=int, default=None)
-    r.add_argument('--pop-size', type=int, default=None)
+    add_plan_options(r, 'paper')
     r.add_argument('--json', action='store_true', help='print the runs as one JSON object')
+
+    t = sub.add_parser('tradeoff', help='final fitness against dv as the goal tolerance is '
+                                        'swept, per orbit (a table and a figure)')
+    t.add_argument('--goal', default='polar_circular',
+                   help='polar_circular (default), sma_circular or raan_circular')
+    t.add_argument('--tolerances', type=float, nargs='+', default=None,
+                   help='goal tolerances to sweep (default 0.1 0.05 0.02 0.01 0.005)')
+    t.add_argument('--seeds', type=int, default=1)
+    t.add_argument('--orbits', nargs='+', default=None, help='subset of sat1..sat4')
+    t.add_argument('--out', default='runs', help='folder for tradeoff.png')
+    t.add_argument('--no-plots', action='store_true', help='skip the figure')
+    t.add_argument('--json', action='store_true', help='print the points as one JSON object')
+    add_plan_options(t, 'fuel')
 
     b = sub.add_parser('bench', help='speed figures (printed, never asserted)')
     b.add_argument('--repeats', type=int, default=5)
@@ -65,6 +94,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise UserError('--seeds must be at least 1')
             from orbit_autonomy.reproduce import main_reproduce
             return main_reproduce(args)
+        if args.verb == 'tradeoff':
+            if args.seeds < 1:
+                raise UserError('--seeds must be at least 1')
+            from orbit_autonomy.tradeoff import DEFAULT_TOLERANCES, main_tradeoff
+            args.tolerances = args.tolerances or list(DEFAULT_TOLERANCES)
+            return main_tradeoff(args)
         if args.verb == 'bench':
             from orbit_autonomy.bench import main_bench
             return main_bench(args)

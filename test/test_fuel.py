@@ -274,3 +274,35 @@ def test_profiles_and_overrides():
             ga_config('fuel', **kw)
     with pytest.raises(ValueError, match='unknown profile'):
         ga_config('cheap')
+
+
+# --------------------------------------------------------------------------- command line
+
+@pytest.mark.parametrize('argv, sentence', [
+    (['reproduce', '--dv-levels', '-5'], 'impulse levels must be finite and > 0 m/s, got -5'),
+    (['reproduce', '--tolerance', 'nan'], 'goal_tolerance must be finite and > 0, got nan'),
+    (['tradeoff', '--tolerances', '0.01', '0'], 'tolerances must be finite and > 0'),
+    (['reproduce', '--orbits', 'sat9'], 'unknown orbit sat9'),
+])
+def test_planner_options_bad_input_is_one_sentence_exit_2(argv, sentence, capsys):
+    from orbit_autonomy.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f'orbit_autonomy {argv[0]}: {sentence}' or sentence in err
+    assert '\n' not in err and 'Traceback' not in err
+
+
+def test_reproduce_and_tradeoff_print_dv_beside_the_reference(capsys, tmp_path):
+    import json
+    from orbit_autonomy.cli import main
+    assert main(['reproduce', '--seeds', '1', '--orbits', 'sat2', '--goals', 'sma_circular',
+                 '--profile', 'fuel', '--generations', '30', '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    run = out['runs'][0]
+    assert out['settings']['frame'] == 'vnb' and out['settings']['objective'] == 'fuel'
+    assert run['dv_ratio'] == pytest.approx(run['dv_used_kms'] / run['dv_bound_kms'])
+    assert out['summary']['runs'] == 1
+    assert main(['tradeoff', '--orbits', 'sat2', '--tolerances', '0.05', '--generations', '20',
+                 '--out', str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert 'sat2' in text and (tmp_path / 'tradeoff.png').stat().st_size > 10_000
