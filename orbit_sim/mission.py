@@ -1,23 +1,49 @@
 """The simulator's core, free of ROS: truth propagation, the slot schedule, command checks.
 
 ``MissionSim`` holds the true states of all spacecraft, the slot grid
-(slot k at ``start_time_s + k·slot_s``), the buffered Δv commands and the
-execution-error model. The ROS node drives it from a steady clock and
-publishes what it reports; the tests drive it directly.
+(slot k at ``start_time_s + k·slot_s``), the buffered Δv commands, the
+execution-error model, each spacecraft's mass and propellant, and the safety
+of the truth. The ROS node drives it from a steady clock and publishes what
+it reports; the tests drive it directly.
+
+Propellant: every executed impulse burns propellant by the rocket equation
+(``orbit_sim.spacecraft``). A commanded burn the tank cannot deliver is
+refused (counted in ``refused_burns``; the spacecraft flies that slot idle).
+If the execution error makes the delivered burn larger than what is left,
+the engine burns to depletion and delivers only the Δv the tank held.
+
+Safety: a spacecraft whose true orbit reaches ``r_min = R_earth +
+min_altitude_km`` at any time is lost at that instant: its state is frozen
+at the crossing point, its commands are refused, the others fly on. Between
+two propagation times the crossing is found exactly for two-body truth
+(``orbit_sim.safety.first_descent_time_s``). For J2 truth the interval is cut
+into steps of at most ``j2_check_step_s`` (60 s); in each, the two-body
+crossing from the step's start state is the candidate and Newton's method on
+the J2 trajectory refines it to 1 mm in radius. What this can miss: a pass
+that dips below r_min by less than the J2-vs-two-body radial drift over one
+step (0.5 · a_J2 · h², about 26 m at 100 km altitude for h = 60 s) and that
+the osculating orbit does not show. An osculating perigee below
+``warn_perigee_alt_km`` (the planner's minimum, 200 km) is a warning.
+
+Events (refusals, losses, low perigee) are recorded as one sentence each in
+``events``; the node logs and drains them with ``pop_events``.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from orbit_sim.dynamics import MU_EARTH_KM3_S2, elements_from_state, propagate
+from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
+                                perigee_radius_km, propagate, propagate_kepler)
+from orbit_sim.safety import first_descent_time_s, refine_crossing_j2
 from orbit_sim.scenario import Spacecraft
+from orbit_sim.spacecraft import dv_capacity_kms, propellant_for_dv_kg
 
 __all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
-           'slot_index_at']
+           'slot_index_at', 'SpacecraftState', 'SimEvent']
 
 #: A stamp within this of a slot time is for that slot.
 SLOT_TIME_TOL_S = 1e-3
@@ -69,8 +95,19 @@ class ExecutionError:
         return norm * scale * u_new
 
 
+class SimEvent(NamedTuple):
+    """Something the simulator reports once: sim time, level, spacecraft, one sentence."""
+
+    t_s: float
+    level: str          # 'info' | 'warn' | 'error'
+    name: str
+    text: str
+
+
 @dataclass
 class SpacecraftState:
+    """One spacecraft's truth: state, commands, counters, mass and safety status."""
+
     spec: Spacecraft
     r_km: np.ndarray
     v_kms: np.ndarray
@@ -79,6 +116,32 @@ class SpacecraftState:
     dv_total_kms: float = 0.0
     rejected: int = 0
     missed_slots: int = 0
+    propellant_left_kg: float = 0.0
+    refused_burns: int = 0
+    lost: bool = False
+    lost_time_s: float = math.nan
+    lost_reason: str = ''
+    perigee_alt_km: float = math.nan
+    perigee_low: bool = False
+
+    @property
+    def dry_mass_kg(self) -> float:
+        return self.spec.propulsion.dry_mass_kg
+
+    @property
+    def mass_kg(self) -> float:
+        """Current mass, dry plus the propellant left (kg)."""
+        return self.dry_mass_kg + self.propellant_left_kg
+
+    @property
+    def propellant_used_kg(self) -> float:
+        return self.spec.propulsion.propellant_kg - self.propellant_left_kg
+
+    @property
+    def dv_left_kms(self) -> float:
+        """Δv the propellant left can still deliver (km/s)."""
+        return float(dv_capacity_kms(self.mass_kg, self.dry_mass_kg,
+                                     self.spec.propulsion.isp_s))
 
 
 class MissionSim:
@@ -87,7 +150,9 @@ class MissionSim:
     def __init__(self, spacecraft: Sequence[Spacecraft], *, slot_s: float = 1200.0,
                  n_slots: int = 30, start_time_s: float = 0.0, truth_model: str = 'two_body',
                  max_dv_kms: float = 1.0, execution_error: ExecutionError | None = None,
-                 rng: np.random.Generator | None = None, mu: float = MU_EARTH_KM3_S2) -> None:
+                 rng: np.random.Generator | None = None, mu: float = MU_EARTH_KM3_S2,
+                 min_altitude_km: float = 100.0, warn_perigee_alt_km: float = 200.0,
+                 j2_check_step_s: float = 60.0) -> None:
         if not spacecraft:
             raise ValueError('at least one spacecraft is needed')
         names = [s.name for s in spacecraft]
@@ -103,22 +168,45 @@ class MissionSim:
             raise ValueError('max_dv must be positive')
         if not (math.isfinite(start_time_s) and start_time_s >= 0):
             raise ValueError('start_time_s must be >= 0')
+        for label, value in (('min_altitude_km', min_altitude_km),
+                             ('min_perigee_alt_km', warn_perigee_alt_km)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f'{label}={value} must be a finite altitude >= 0 km')
+        if not (math.isfinite(j2_check_step_s) and j2_check_step_s > 0):
+            raise ValueError(f'j2_check_step_s={j2_check_step_s} must be positive')
         self.slot_s, self.n_slots = float(slot_s), int(n_slots)
         self.start_time_s = float(start_time_s)
         self.truth_model, self.max_dv_kms, self.mu = truth_model, float(max_dv_kms), mu
         self.execution_error = execution_error or ExecutionError()
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.min_altitude_km = float(min_altitude_km)
+        self.r_min_km = R_EARTH_KM + self.min_altitude_km
+        self.warn_perigee_alt_km = float(warn_perigee_alt_km)
+        self.j2_check_step_s = float(j2_check_step_s)
         self.t_s = self.start_time_s
         self.next_slot = 0          # the next slot whose impulse is still to be applied
+        self.events: list[SimEvent] = []
         self.craft: dict[str, SpacecraftState] = {}
         for s in spacecraft:
             r, v = s.state_km()
-            self.craft[s.name] = SpacecraftState(s, np.asarray(r, float), np.asarray(v, float))
+            self.craft[s.name] = SpacecraftState(s, np.asarray(r, float), np.asarray(v, float),
+                                                 propellant_left_kg=s.propulsion.propellant_kg)
+        for name, sc in self.craft.items():
+            if float(np.linalg.norm(sc.r_km)) <= self.r_min_km:
+                self._mark_lost(sc, self.t_s, sc.r_km, sc.v_kms,
+                                f'it starts at or below the minimum altitude of '
+                                f'{self.min_altitude_km:g} km')
+            self._update_perigee(sc)
 
     # ------------------------------------------------------------------ schedule
     @property
     def names(self) -> list[str]:
         return list(self.craft)
+
+    @property
+    def active_names(self) -> list[str]:
+        """The spacecraft that are not lost."""
+        return [n for n, sc in self.craft.items() if not sc.lost]
 
     @property
     def end_time_s(self) -> float:
@@ -139,16 +227,29 @@ class MissionSim:
         """The slot whose time is ``t_s`` (within ``SLOT_TIME_TOL_S``), else None."""
         return slot_index_at(t_s, self.start_time_s, self.slot_s)
 
+    # ------------------------------------------------------------------ events
+    def _event(self, level: str, name: str, text: str, t_s: float | None = None) -> None:
+        self.events.append(SimEvent(self.t_s if t_s is None else t_s, level, name, text))
+
+    def pop_events(self) -> list[SimEvent]:
+        """The events recorded since the last call (oldest first), removed from ``events``."""
+        out, self.events = self.events, []
+        return out
+
     # ------------------------------------------------------------------ commands
     def submit_command(self, name: str, dv_kms, slot_time_s: float, frame_id: str) -> int:
         """Buffer a Δv for one slot; returns the slot index or raises ``CommandRejected``.
 
         A later command for the same slot replaces the earlier one (replanning).
+        A lost spacecraft's commands are all rejected.
         """
         sc = self.craft.get(name)
         if sc is None:
             raise CommandRejected(f'command for unknown spacecraft {name!r}')
         try:
+            if sc.lost:
+                raise CommandRejected(f'{name} was lost at t = {sc.lost_time_s:.1f} s '
+                                      f'({sc.lost_reason}), so its commands are refused')
             reason = self._check(dv_kms, slot_time_s, frame_id)
         except CommandRejected:
             sc.rejected += 1
@@ -180,32 +281,108 @@ class MissionSim:
         return k, dv
 
     def has_commands_for_next_slot(self) -> bool:
-        return all(self.next_slot in sc.commands for sc in self.craft.values())
+        """Every spacecraft still flying has a command for the next slot (lockstep waits)."""
+        return all(self.next_slot in sc.commands for sc in self.craft.values() if not sc.lost)
 
     def missing_commands(self) -> list[str]:
-        return [n for n, sc in self.craft.items() if self.next_slot not in sc.commands]
+        return [n for n, sc in self.craft.items()
+                if not sc.lost and self.next_slot not in sc.commands]
 
     # ------------------------------------------------------------------ time
     def advance_to(self, t_s: float) -> None:
-        """Propagate the truth to ``t_s``; never past the next slot's impulse."""
+        """Propagate the truth to ``t_s``; never past the next slot's impulse.
+
+        A spacecraft that reaches the minimum altitude on the way is lost at
+        the crossing and stays there; the others reach ``t_s``.
+        """
         if t_s > self.next_slot_time + 1e-9:
             raise ValueError('advance_to would skip a slot impulse')
         dt = t_s - self.t_s
         if dt < 0:
             raise ValueError('time does not run backwards')
         if dt > 0:
-            r = np.stack([sc.r_km for sc in self.craft.values()])
-            v = np.stack([sc.v_kms for sc in self.craft.values()])
-            r, v = propagate(r, v, dt, model=self.truth_model, mu=self.mu)
-            for j, sc in enumerate(self.craft.values()):
-                sc.r_km, sc.v_kms = r[j], v[j]
+            if self.truth_model == 'two_body':
+                self._advance_two_body(dt)
+            else:
+                n_steps = max(1, math.ceil(dt / self.j2_check_step_s - 1e-9))
+                for j in range(n_steps):
+                    t_from = self.t_s + dt * j / n_steps
+                    self._advance_j2(t_from, dt / n_steps)
+            for sc in self.craft.values():
+                if not sc.lost:
+                    self._update_perigee(sc)
         self.t_s = t_s
+
+    def _active(self) -> list[SpacecraftState]:
+        return [sc for sc in self.craft.values() if not sc.lost]
+
+    def _advance_two_body(self, dt: float) -> None:
+        active = self._active()
+        if not active:
+            return
+        r = np.stack([sc.r_km for sc in active])
+        v = np.stack([sc.v_kms for sc in active])
+        t_hit = first_descent_time_s(r, v, dt, self.r_min_km, self.mu)
+        r1, v1 = propagate(r, v, dt, model='two_body', mu=self.mu)
+        for j, sc in enumerate(active):
+            if np.isfinite(t_hit[j]):
+                rc, vc = propagate_kepler(r[j], v[j], float(t_hit[j]), self.mu)
+                self._mark_lost(sc, self.t_s + float(t_hit[j]), rc, vc, self._entry_reason())
+            else:
+                sc.r_km, sc.v_kms = r1[j], v1[j]
+
+    def _advance_j2(self, t_from: float, h: float) -> None:
+        """One check step of J2 truth from ``t_from``: propagate, then look for a crossing."""
+        active = self._active()
+        if not active:
+            return
+        r = np.stack([sc.r_km for sc in active])
+        v = np.stack([sc.v_kms for sc in active])
+        r1, v1 = propagate(r, v, h, model='j2', mu=self.mu)
+        # Candidate: the osculating orbit crosses within the step (5 % margin for the J2
+        # drift of the crossing time), or the step ends below r_min.
+        t_hit = first_descent_time_s(r, v, 1.05 * h, self.r_min_km, self.mu)
+        below_end = np.linalg.norm(r1, axis=1) <= self.r_min_km
+        for j, sc in enumerate(active):
+            if np.isfinite(t_hit[j]) or below_end[j]:
+                guess = float(t_hit[j]) if np.isfinite(t_hit[j]) else h
+                tc, rc, vc = refine_crossing_j2(r[j], v[j], guess, self.r_min_km, mu=self.mu)
+                if tc <= h + 1e-9 and float(np.linalg.norm(rc)) <= self.r_min_km + 1e-3:
+                    self._mark_lost(sc, t_from + max(tc, 0.0), rc, vc, self._entry_reason())
+                    continue
+            sc.r_km, sc.v_kms = r1[j], v1[j]
+
+    def _entry_reason(self) -> str:
+        if self.min_altitude_km == 0.0:
+            return 'its orbit reached the surface'
+        return f'its orbit reached the minimum altitude of {self.min_altitude_km:g} km'
+
+    def _mark_lost(self, sc: SpacecraftState, t_s: float, r_km, v_kms, reason: str) -> None:
+        sc.r_km, sc.v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
+        sc.lost, sc.lost_time_s, sc.lost_reason = True, float(t_s), reason
+        sc.commands.clear()
+        self._event('error', sc.spec.name,
+                    f'{sc.spec.name} lost at t = {t_s:.1f} s: {reason} '
+                    f'(altitude {float(np.linalg.norm(sc.r_km)) - R_EARTH_KM:.1f} km); '
+                    'its state is frozen and its commands are refused.', t_s)
+
+    def _update_perigee(self, sc: SpacecraftState) -> None:
+        """Record the osculating perigee altitude; a warning when it drops below the minimum."""
+        alt = float(perigee_radius_km(sc.r_km, sc.v_kms, self.mu)[0]) - R_EARTH_KM
+        sc.perigee_alt_km = alt
+        low = alt < self.warn_perigee_alt_km
+        if low and not sc.perigee_low and not sc.lost:
+            self._event('warn', sc.spec.name,
+                        f'{sc.spec.name}: osculating perigee altitude {alt:.1f} km is below the '
+                        f'planner minimum of {self.warn_perigee_alt_km:g} km.')
+        sc.perigee_low = low
 
     def apply_slot(self) -> dict[str, np.ndarray]:
         """Apply every spacecraft's command for the current slot (idle if none).
 
         Must be called at the slot's time. Returns the delivered Δv per
-        spacecraft (km/s); the slot then counts as executed.
+        spacecraft (km/s; zero for a refused burn and for a lost spacecraft);
+        the slot then counts as executed.
         """
         k = self.next_slot
         if k >= self.n_slots or abs(self.t_s - self.slot_time(k)) > 1e-9:
@@ -213,16 +390,49 @@ class MissionSim:
         delivered = {}
         for name, sc in self.craft.items():
             cmd = sc.commands.pop(k, None)
+            if sc.lost:
+                delivered[name] = np.zeros(3)
+                continue
             if cmd is None:
                 sc.missed_slots += 1
                 cmd = np.zeros(3)
-            dv = self.execution_error.apply(cmd, self.rng)
+            dv = self._burn(sc, k, np.asarray(cmd, dtype=float))
             sc.v_kms = sc.v_kms + dv
             sc.last_dv_kms = dv
             sc.dv_total_kms += float(np.linalg.norm(dv))
             delivered[name] = dv
+            self._update_perigee(sc)
         self.next_slot += 1
         return delivered
+
+    def _burn(self, sc: SpacecraftState, k: int, cmd_kms: np.ndarray) -> np.ndarray:
+        """The Δv the engine delivers for a command, with the propellant it burns."""
+        norm = float(np.linalg.norm(cmd_kms))
+        if norm == 0.0:
+            return np.zeros(3)
+        prop = sc.spec.propulsion
+        need = float(propellant_for_dv_kg(sc.mass_kg, norm, prop.isp_s))
+        if need > sc.propellant_left_kg * (1 + 1e-12):
+            sc.refused_burns += 1
+            self._event('warn', sc.spec.name,
+                        f'{sc.spec.name}: burn of {norm * 1000:.1f} m/s at slot {k} refused: '
+                        f'it needs {need:.2f} kg of propellant and {sc.propellant_left_kg:.2f} '
+                        f'kg are left (Δv {sc.dv_left_kms * 1000:.1f} m/s); flying idle.')
+            return np.zeros(3)
+        dv = self.execution_error.apply(cmd_kms, self.rng)
+        dv_norm = float(np.linalg.norm(dv))
+        need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
+        if need > sc.propellant_left_kg:
+            # The execution error asked for more than is left: the engine burns to depletion.
+            left = sc.dv_left_kms
+            self._event('warn', sc.spec.name,
+                        f'{sc.spec.name}: the tank ran dry during the burn at slot {k}, '
+                        f'{left * 1000:.1f} of {dv_norm * 1000:.1f} m/s delivered.')
+            dv = dv * (left / dv_norm)
+            sc.propellant_left_kg = 0.0
+        else:
+            sc.propellant_left_kg -= need
+        return dv
 
     def elements(self, name: str):
         sc = self.craft[name]

@@ -18,6 +18,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -25,10 +26,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
 from orbit_sim import conversions as conv
-from orbit_sim.goals import fitness, goal_from_name
+from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.node_main import run_node
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
+from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
 #: Reliable, deep enough that nothing is dropped at the demo's rates.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -42,6 +44,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 _ELEMENT_KEYS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
+_PROPULSION_KEYS = ('dry_mass_kg', 'propellant_kg', 'isp_s')
+BUNDLED = {s.name: s for s in DEFAULT_SPACECRAFT}
 
 
 class SimNode(Node):
@@ -52,20 +56,7 @@ class SimNode(Node):
         if self.get_parameter('use_sim_time').value:
             raise ValueError('orbit_sim owns /clock and must run with use_sim_time false')
         names = self.declare_parameter('spacecraft', [s.name for s in DEFAULT_SPACECRAFT]).value
-        bundled = {s.name: s for s in DEFAULT_SPACECRAFT}
-        specs = []
-        for name in names:
-            validate_name(name)
-            base = bundled.get(name)
-            vals = {}
-            for key in _ELEMENT_KEYS:
-                default = getattr(base, key) if base is not None else math.nan
-                vals[key] = float(self.declare_parameter(f'{name}.{key}', default).value)
-            missing = [k for k, v in vals.items() if math.isnan(v)]
-            if missing:
-                raise ValueError(f'spacecraft {name!r} is not bundled and its parameters '
-                                 f'{", ".join(f"{name}.{k}" for k in missing)} are not set')
-            specs.append(Spacecraft(name, **vals))
+        specs = [self._spacecraft_from_parameters(name) for name in names]
         p = self.declare_parameter
         self.state_period_s = float(p('state_period_s', 60.0).value)
         self.real_time_factor = float(p('real_time_factor', 0.0).value)
@@ -74,6 +65,8 @@ class SimNode(Node):
         self.tick_s = float(p('tick_period_s', 0.005).value)
         goal_name = str(p('goal', '').value)
         self.goal = goal_from_name(goal_name) if goal_name else None
+        min_alt_km = self._float_param('min_altitude_km', 100.0)
+        warn_perigee_km = self._float_param('min_perigee_alt_km', 200.0)
         exec_err = ExecutionError(float(p('exec_error_magnitude', 0.0).value),
                                   float(p('exec_error_pointing_deg', 0.0).value))
         if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
@@ -87,7 +80,9 @@ class SimNode(Node):
             start_time_s=float(p('start_time_s', 0.0).value),
             truth_model=str(p('truth_model', 'two_body').value),
             max_dv_kms=float(p('max_dv_mps', 1000.0).value) / 1000.0,
-            execution_error=exec_err, rng=np.random.default_rng(int(p('seed', 0).value)))
+            execution_error=exec_err, rng=np.random.default_rng(int(p('seed', 0).value)),
+            min_altitude_km=min_alt_km, warn_perigee_alt_km=warn_perigee_km)
+        self._capacity_short = self._check_propellant_against_goal()
 
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
@@ -114,7 +109,71 @@ class SimNode(Node):
             f'simulating {", ".join(self.sim.names)}: {self.sim.n_slots} slots of '
             f'{self.sim.slot_s:g} s, truth {self.sim.truth_model}, '
             f'{"lockstep" if self.lockstep else "free-running"}, real_time_factor '
-            f'{self.real_time_factor:g}')
+            f'{self.real_time_factor:g}, lost below {self.sim.min_altitude_km:g} km altitude')
+        self._log_events()
+
+    # ------------------------------------------------------------------ parameters
+    def _float_param(self, name: str, default: float) -> float:
+        """A float parameter that also takes an integer (``-p sat1.propellant_kg:=200``)."""
+        value = self.declare_parameter(
+            name, float(default), ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f'{name}={value!r} must be a number')
+        return float(value)
+
+    def _spacecraft_from_parameters(self, name: str) -> Spacecraft:
+        """``<name>.<element>`` and ``<name>.<propulsion>``, defaulting to the bundled values.
+
+        Every message names the parameter and the value that is wrong.
+        """
+        validate_name(name)
+        base = BUNDLED.get(name)
+        vals: dict[str, float] = {}
+        missing = []
+        for key in _ELEMENT_KEYS:
+            if base is None:
+                # No default: the value stays None (not set) unless the user gives it.
+                raw = self.declare_parameter(f'{name}.{key}', None,
+                                             ParameterDescriptor(dynamic_typing=True)).value
+                if raw is None:
+                    missing.append(f'{name}.{key}')
+                    continue
+                if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+                    raise ValueError(f'{name}.{key}={raw!r} must be a number')
+                vals[key] = float(raw)
+            else:
+                vals[key] = self._float_param(f'{name}.{key}', getattr(base, key))
+        if missing:
+            raise ValueError(f'spacecraft {name!r} is not bundled, so its elements must be '
+                             f'given; {", ".join(missing)} are not set')
+        for key, value in vals.items():
+            if not math.isfinite(value):
+                raise ValueError(f'{name}.{key}={value} is not a finite number')
+        prop0 = base.propulsion if base is not None else DEFAULT_PROPULSION
+        prop_vals = {key: self._float_param(f'{name}.{key}', getattr(prop0, key))
+                     for key in _PROPULSION_KEYS}
+        try:
+            propulsion = Propulsion(**prop_vals)
+        except ValueError as exc:
+            raise ValueError(f'{name}.{exc}') from None
+        return Spacecraft(name, **vals, propulsion=propulsion)
+
+    def _check_propellant_against_goal(self) -> dict[str, tuple[float, float]]:
+        """Warn at start-up for each spacecraft whose tank cannot fly the goal's textbook Δv."""
+        short = {}
+        if self.goal is None:
+            return short
+        for name, sc in self.sim.craft.items():
+            ref = dv_reference_kms(self.goal, sc.r_km, sc.v_kms)
+            cap = sc.dv_left_kms
+            if math.isfinite(ref) and cap < ref:
+                short[name] = (cap, ref)
+                prop = sc.spec.propulsion
+                self.get_logger().warning(
+                    f'{name}: {prop.propellant_kg:g} kg of propellant (dry {prop.dry_mass_kg:g} '
+                    f'kg, Isp {prop.isp_s:g} s) give {cap * 1000:.0f} m/s, less than the '
+                    f'textbook {ref * 1000:.0f} m/s of goal {self.goal.name}.')
+        return short
 
     def start(self) -> None:
         """Start the step loop (only needed with ``autostart`` false)."""
@@ -153,9 +212,13 @@ class SimNode(Node):
                 if horizon > self.sim.t_s:
                     self.sim.advance_to(horizon)
                     self._publish_clock()
+                    if self.sim.events:
+                        self._log_events()
                 break
             self.sim.advance_to(t_next)
             self._publish_clock()
+            if self.sim.events:
+                self._log_events()
             if self._at_slot():
                 self._publish_boundary()
                 continue
@@ -211,8 +274,26 @@ class SimNode(Node):
                 f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
         self._hold_since = None
         self.sim.apply_slot()
+        self._log_events()
         self._publish_diagnostics()
         return True
+
+    def _log_events(self) -> None:
+        """Log what the core recorded (refusals, losses, low perigee), one sentence each."""
+        events = self.sim.pop_events()
+        log = self.get_logger()
+        for ev in events:
+            {'error': log.error, 'warn': log.warning}.get(ev.level, log.info)(ev.text)
+            if ev.level == 'error' and self.sim.craft[ev.name].lost:
+                # A lost spacecraft's last state (at the crossing, stamped then) goes out
+                # once; after that it is no longer published.
+                sc = self.sim.craft[ev.name]
+                self.state_pubs[ev.name].publish(
+                    conv.state_to_odometry(sc.r_km, sc.v_kms, sc.lost_time_s, ev.name))
+                self.elem_pubs[ev.name].publish(
+                    conv.elements_to_msg(self.sim.elements(ev.name), sc.lost_time_s))
+        if any(ev.level == 'error' for ev in events):
+            self._publish_diagnostics()
 
     # ------------------------------------------------------------------ outputs
     def _publish_clock(self) -> None:
@@ -222,6 +303,8 @@ class SimNode(Node):
     def _publish_states(self) -> None:
         t = self.sim.t_s
         for name, sc in self.sim.craft.items():
+            if sc.lost:
+                continue
             self.state_pubs[name].publish(conv.state_to_odometry(sc.r_km, sc.v_kms, t, name))
             self.elem_pubs[name].publish(conv.elements_to_msg(self.sim.elements(name), t))
 
@@ -230,10 +313,15 @@ class SimNode(Node):
         arr.header.stamp = conv.time_msg(self.sim.t_s)
         for name, sc in self.sim.craft.items():
             st = DiagnosticStatus(name=f'orbit_sim: {name}', hardware_id=name)
-            st.level = DiagnosticStatus.WARN if sc.rejected or sc.missed_slots else \
-                DiagnosticStatus.OK
-            st.message = 'mission complete' if self.sim.complete else \
-                f'slot {self.sim.next_slot}/{self.sim.n_slots}'
+            warn = (sc.rejected or sc.missed_slots or sc.refused_burns or sc.perigee_low
+                    or name in self._capacity_short)
+            st.level = DiagnosticStatus.ERROR if sc.lost else \
+                DiagnosticStatus.WARN if warn else DiagnosticStatus.OK
+            if sc.lost:
+                st.message = f'lost at t = {sc.lost_time_s:.1f} s: {sc.lost_reason}'
+            else:
+                st.message = 'mission complete' if self.sim.complete else \
+                    f'slot {self.sim.next_slot}/{self.sim.n_slots}'
             values = {
                 'slot_index': str(self.sim.next_slot),
                 'sim_time_s': f'{self.sim.t_s:.3f}',
@@ -241,7 +329,17 @@ class SimNode(Node):
                 'dv_total_mps': f'{sc.dv_total_kms * 1000:.3f}',
                 'rejected_commands': str(sc.rejected),
                 'missed_slots': str(sc.missed_slots),
+                'mass_kg': f'{sc.mass_kg:.3f}',
+                'propellant_left_kg': f'{sc.propellant_left_kg:.3f}',
+                'propellant_used_kg': f'{sc.propellant_used_kg:.3f}',
+                'dv_left_mps': f'{sc.dv_left_kms * 1000:.1f}',
+                'refused_burns': str(sc.refused_burns),
+                'perigee_alt_km': f'{sc.perigee_alt_km:.1f}',
+                'lost': 'true' if sc.lost else 'false',
             }
+            if sc.lost:
+                values['lost_time_s'] = f'{sc.lost_time_s:.3f}'
+                values['lost_reason'] = sc.lost_reason
             if self.goal is not None:
                 values['fitness'] = f'{float(fitness(self.goal, self.sim.elements(name))):.6f}'
                 values['goal'] = self.goal.name
