@@ -132,6 +132,12 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                 'final': _el_dict(final),
                 'rejected_commands': sim.sim.craft[n].rejected,
                 'missed_slots': sim.sim.craft[n].missed_slots,
+                'propellant_used_kg': sim.sim.craft[n].propellant_used_kg,
+                'propellant_left_kg': sim.sim.craft[n].propellant_left_kg,
+                'refused_burns': sim.sim.craft[n].refused_burns,
+                'lost': sim.sim.craft[n].lost,
+                'lost_time_s': (sim.sim.craft[n].lost_time_s if sim.sim.craft[n].lost
+                                else None),
             })
         recorder.destroy_node()
         nodes.remove(recorder)
@@ -153,17 +159,24 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
 def format_result(res: dict) -> str:
     lines = [f'{"":5s} {"initial a [km]":>14s} {"e":>6s} {"i [deg]":>8s} {"RAAN":>7s} | '
              f'{"final a [km]":>12s} {"e":>7s} {"i [deg]":>8s} {"RAAN":>7s} | {"fitness":>8s} '
-             f'{"dv used":>7s} {"dv ref":>6s} {"plan s":>6s}']
+             f'{"dv used":>7s} {"dv ref":>6s} {"plan s":>6s} | {"prop used":>9s} '
+             f'{"left kg":>7s}']
     for r in res['spacecraft']:
         i, f = r['initial'], r['final']
         lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
                      f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
                      f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_bound_kms"]:6.2f} {r["plan_wall_s"]:6.2f}')
+                     f'{r["dv_bound_kms"]:6.2f} {r["plan_wall_s"]:6.2f} | '
+                     f'{r["propellant_used_kg"]:9.1f} {r["propellant_left_kg"]:7.1f}'
+                     + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
+                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else ''))
     worst = max(r['fitness'] for r in res['spacecraft'])
     lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
                  f'dv in km/s; whole run {res["wall_s"]:.1f} s')
+    lost = [r['name'] for r in res['spacecraft'] if r['lost']]
+    if lost:
+        lines.append(f'lost (reached the minimum altitude): {", ".join(lost)}')
     lines.append(f'recording: {res["mcap"]}')
     for fpath in res['figures']:
         lines.append(f'figure:    {fpath}')

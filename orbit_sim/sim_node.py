@@ -283,7 +283,13 @@ class SimNode(Node):
         events = self.sim.pop_events()
         log = self.get_logger()
         for ev in events:
-            {'error': log.error, 'warn': log.warning}.get(ev.level, log.info)(ev.text)
+            # rclpy binds a logger's severity to the call site: one call per level.
+            if ev.level == 'error':
+                log.error(ev.text)
+            elif ev.level == 'warn':
+                log.warning(ev.text)
+            else:
+                log.info(ev.text)
             if ev.level == 'error' and self.sim.craft[ev.name].lost:
                 # A lost spacecraft's last state (at the crossing, stamped then) goes out
                 # once; after that it is no longer published.

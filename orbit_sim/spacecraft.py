@@ -39,12 +39,19 @@ def exhaust_speed_kms(isp_s: ArrayLike) -> FloatArray:
 def propellant_for_dv_kg(m0_kg: ArrayLike, dv_kms: ArrayLike, isp_s: ArrayLike) -> FloatArray:
     """Propellant (kg) an impulsive burn of |Δv| = ``dv_kms`` takes from mass ``m0_kg``.
 
-    Broadcasts (batch-first: ``(N,)`` masses with ``(N,)`` or ``(N, k)`` Δv work).
-    Δm = m0 (1 − exp(−Δv / (Isp g0))); ``-expm1`` keeps small burns exact.
+    Batch-first: ``(N,)`` masses (and Isp) pair with ``(N,)`` or ``(N, k)`` Δv row by
+    row; scalars broadcast. Δm = m0 (1 − exp(−Δv / (Isp g0))); ``expm1`` keeps small
+    burns exact.
     """
-    m0 = np.asarray(m0_kg, dtype=np.float64)
     dv = np.abs(np.asarray(dv_kms, dtype=np.float64))
-    return m0 * -np.expm1(-dv / exhaust_speed_kms(isp_s))
+    m0 = _leading(np.asarray(m0_kg, dtype=np.float64), dv.ndim)
+    ve = _leading(exhaust_speed_kms(isp_s), dv.ndim)
+    return m0 * -np.expm1(-dv / ve)
+
+
+def _leading(x: FloatArray, ndim: int) -> FloatArray:
+    """Append axes so a per-row array lines up with the leading axis of an ``ndim`` array."""
+    return x.reshape(x.shape + (1,) * (ndim - x.ndim)) if 0 < x.ndim < ndim else x
 
 
 def dv_capacity_kms(m0_kg: ArrayLike, m_dry_kg: ArrayLike, isp_s: ArrayLike) -> FloatArray:

@@ -5,7 +5,7 @@ import sys
 import pytest
 
 CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
-         'orbit_sim.goals', 'orbit_sim.mission',
+         'orbit_sim.goals', 'orbit_sim.mission', 'orbit_sim.spacecraft', 'orbit_sim.safety',
          'orbit_planner.goals', 'orbit_planner.ga']
 
 

@@ -25,10 +25,17 @@ def P(name, value):
     return Parameter(name, value=value)
 
 
+# The paper's encoding burns 5-6 km/s, more than the bundled tanks hold (1.6x the textbook
+# Δv, about 2.3-3.3 km/s): with them the closed loop runs dry and misses the goal (measured
+# true fitness 0.26-0.54, 13-15 refused burns each). These tests check the loop, not the
+# tank, so they fly the paper's plans with 2000 kg of propellant (8.1 km/s).
+BIG_TANKS = [P(f'sat{k}.propellant_kg', 2000.0) for k in range(1, 5)]
+
+
 def fly(goal, sim_params=(), planner_params=(), names=None, timeout_s=240.0):
     """Run sim + one planner per spacecraft to the end; return sim core and planners."""
     with ros_context() as ctx:
-        sim_over = [P('goal', goal), *sim_params]
+        sim_over = [P('goal', goal), *BIG_TANKS, *sim_params]
         if names:
             sim_over.append(P('spacecraft', list(names)))
         sim = SimNode(context=ctx, parameter_overrides=sim_over)
@@ -115,6 +122,11 @@ def test_bad_commands_are_rejected_counted_and_the_sim_keeps_running():
     ([P('spacecraft', ['sat1', 'nosuch'])], "'nosuch' is not bundled"),
     ([P('spacecraft', ['9bad'])], 'must start with a letter'),
     ([P('truth_model', 'sgp4')], "truth_model must be 'two_body' or 'j2'"),
+    ([P('sat1.a_km', math.nan)], 'sat1.a_km=nan is not a finite number'),
+    ([P('sat1.isp_s', -3.0)], 'sat1.isp_s=-3.0 must be a finite positive number'),
+    ([P('sat1.propellant_kg', math.nan)], 'sat1.propellant_kg=nan must be a finite number >= 0'),
+    ([P('sat3.dry_mass_kg', 'heavy')], "sat3.dry_mass_kg='heavy' must be a number"),
+    ([P('min_altitude_km', -1.0)], 'min_altitude_km=-1.0 must be a finite altitude'),
 ])
 def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
     with ros_context() as ctx:
@@ -179,9 +191,10 @@ def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
     names = ['sat2', 'sat4']
     ga_args = ['-p', 'generations:=100', '-p', 'replan_generations:=10',
                '-p', 'polish_rounds:=6']
+    tanks = [a for n in names for a in ('-p', f'{n}.propellant_kg:=2000')]   # see BIG_TANKS
     procs = [start_process('orbit_sim', '--ros-args', '-p', f'spacecraft:=[{",".join(names)}]',
                            '-p', 'goal:=polar_circular', '-p', 'lockstep_timeout_s:=60.0',
-                           log=tmp_path / 'sim.log')]
+                           *tanks, log=tmp_path / 'sim.log')]
     procs += [start_process('orbit_planner', '--ros-args', '-r', f'__ns:=/{n}', *ga_args,
                             log=tmp_path / f'{n}.log') for n in names]
     done = {}
@@ -257,3 +270,158 @@ def test_free_running_real_time_factor_mode():
     # commands arrive a slot ahead. One more slot of slack for a slow first plan.
     assert sc.missed_slots <= 3, sc.missed_slots
     assert sc.dv_total_kms > 1.0
+
+
+# --------------------------------------------------------------------------- propellant, safety
+
+# Unbundled test spacecraft given by parameters. 'doomed': perigee 50 km altitude, from
+# apoapsis, descends through 100 km at t = 2554 s (between slots 2 and 3). 'leo': perigee
+# 272 km, safe until commanded.
+DOOMED_ELEMENTS = {'a_km': 7000.0, 'e': 1.0 - 6428.0 / 7000.0, 'i_deg': 51.6,
+                   'raan_deg': 10.0, 'argp_deg': 30.0, 'nu_deg': 180.0}
+LEO_ELEMENTS = {'a_km': 7000.0, 'e': 0.05, 'i_deg': 51.6, 'raan_deg': 10.0, 'argp_deg': 30.0,
+                'nu_deg': 180.0}
+
+
+def _element_params(name, elements):
+    return [P(f'{name}.{k}', v) for k, v in elements.items()]
+
+
+def _descent_oracle_s(r, v, t_max, r_min):
+    """Independent check: DOP853 with a terminal event at |r| = r_min (two-body)."""
+    from scipy.integrate import solve_ivp
+    from orbit_sim.dynamics import MU_EARTH_KM3_S2 as mu
+
+    def rhs(_t, y):
+        return np.concatenate([y[3:], -mu * y[:3] / np.linalg.norm(y[:3]) ** 3])
+
+    def event(_t, y):
+        return np.linalg.norm(y[:3]) - r_min
+    event.terminal, event.direction = True, -1
+    sol = solve_ivp(rhs, (0, t_max), np.concatenate([r, v]), method='DOP853', rtol=1e-12,
+                    atol=1e-10, events=event)
+    return float(sol.t_events[0][0])
+
+
+def test_sim_diagnostics_carry_mass_propellant_refusals_and_loss():
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1', 'doomed']), *_element_params('doomed', DOOMED_ELEMENTS),
+            P('sat1.propellant_kg', 1), P('lockstep', False), P('autostart', False),
+            P('goal', 'polar_circular')])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pub = probe.create_publisher(Vector3Stamped, '/sat1/dv_command', COMMAND_QOS)
+        diags, doomed_states = [], []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        probe.create_subscription(Odometry, '/doomed/state', doomed_states.append, STATE_QOS)
+        with executor_with(ctx, sim, probe) as ex:
+            # 1 kg cannot give the goal's 2.04 km/s: known at start-up, before any slot.
+            assert set(sim._capacity_short) == {'sat1', 'doomed'}
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
+            pub.publish(conv.dv_to_command([0.2, 0.0, 0.0], 0.0))   # 200 m/s needs 9.6 kg
+            assert spin_until(ex, lambda: 0 in sim.sim.craft['sat1'].commands, 20)
+            sim.start()
+            assert spin_until(ex, lambda: sim.finished, 60)
+
+            def last_status(name):
+                return [st for d in diags for st in d.status
+                        if st.name == f'orbit_sim: {name}'][-1]
+            assert spin_until(ex, lambda: diags and last_status('sat1').message ==
+                              'mission complete', 10)
+            s1, sd = last_status('sat1'), last_status('doomed')
+            v1 = {kv.key: kv.value for kv in s1.values}
+            vd = {kv.key: kv.value for kv in sd.values}
+            t_lost = sim.sim.craft['doomed'].lost_time_s
+            assert spin_until(ex, lambda: any(abs(conv.time_s(m.header.stamp) - t_lost) < 1e-6
+                                              for m in doomed_states), 10)
+            # Negative check: the simulator has finished, so everything it published is in
+            # the local queues; 1 s of spinning drains them (that takes milliseconds).
+            spin_until(ex, lambda: False, 1.0)
+    from diagnostic_msgs.msg import DiagnosticStatus
+    assert s1.level == DiagnosticStatus.WARN
+    assert v1['refused_burns'] == '1' and v1['lost'] == 'false'
+    assert v1['propellant_left_kg'] == '1.000' and v1['propellant_used_kg'] == '0.000'
+    assert v1['mass_kg'] == '151.000' and v1['dv_total_mps'] == '0.000'
+    assert sd.level == DiagnosticStatus.ERROR and sd.message.startswith('lost at t = 2554.0 s')
+    assert vd['lost'] == 'true' and float(vd['lost_time_s']) == pytest.approx(2554.0, abs=0.01)
+    assert 'minimum altitude of 100 km' in vd['lost_reason']
+    # Its state is no longer published after the loss: the last one is the crossing point.
+    stamps = [conv.time_s(m.header.stamp) for m in doomed_states]
+    assert stamps[-1] == pytest.approx(t_lost, abs=1e-6)
+    assert max(stamps) == stamps[-1] and len(stamps) == 2554 // 60 + 2   # every 60 s, + loss
+
+
+def test_closed_loop_a_spacecraft_commanded_into_reentry_is_lost_while_others_fly_on():
+    """A real planner flies sat2; a probe commands 'leo' retrograde into the atmosphere."""
+    n_slots = 6
+    retro_kms = 0.15
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat2', 'leo']), *_element_params('leo', LEO_ELEMENTS),
+            P('n_slots', n_slots), P('goal', 'polar_circular'), P('lockstep_timeout_s', 60.0)])
+        planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
+            P('goal', 'polar_circular'), *FAST_GA, P('n_slots', n_slots)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pub = probe.create_publisher(Vector3Stamped, '/leo/dv_command', COMMAND_QOS)
+        sent = set()
+        leo0 = {}
+
+        def on_sat2_state(msg):
+            # At every slot state, command 'leo' for that slot: retrograde at slot 0, then
+            # idle (still a command: refused once it is lost).
+            t = conv.time_s(msg.header.stamp)
+            k = round(t / 1200.0)
+            if abs(k * 1200.0 - t) > 1e-6 or k in sent:
+                return
+            sent.add(k)
+            sc = sim.sim.craft['leo']
+            if k == 0:
+                leo0['r'], leo0['v'] = sc.r_km.copy(), sc.v_kms.copy()
+            u = sc.v_kms / np.linalg.norm(sc.v_kms)
+            dv = -retro_kms * u if k == 0 else 0.0 * u
+            pub.publish(conv.dv_to_command(dv, t))
+        probe.create_subscription(Odometry, '/sat2/state', on_sat2_state, STATE_QOS)
+        with executor_with(ctx, sim, planner, probe) as ex:
+            assert spin_until(ex, lambda: sim.finished, 120), sim.sim.next_slot
+            commanded = dict(planner.commanded)
+    leo, sat2 = sim.sim.craft['leo'], sim.sim.craft['sat2']
+    r_min = 6378.137 + 100.0
+    t_oracle = _descent_oracle_s(leo0['r'], leo0['v'] - retro_kms * leo0['v'] /
+                                 np.linalg.norm(leo0['v']), 6000.0, r_min)
+    # Measured within 1e-8 s of the oracle; 1 ms margin.
+    assert leo.lost and leo.lost_time_s == pytest.approx(t_oracle, abs=1e-3)
+    assert 1200.0 < leo.lost_time_s < 3600.0           # between slot times
+    assert leo.rejected >= 1                            # commands after the loss refused
+    assert np.linalg.norm(leo.r_km) == pytest.approx(r_min, abs=1e-5)   # frozen there
+    # sat2 flew every slot its planner commanded, without waiting for the lost spacecraft.
+    assert not sat2.lost and sat2.missed_slots == 0 and sat2.rejected == 0
+    assert len(commanded) == n_slots and sat2.dv_total_kms > 0
+    assert sim.sim.complete
+
+
+def test_bad_propulsion_parameters_as_a_process_exit_2_and_a_short_tank_warns(tmp_path):
+    import time
+    for i, (arg, text) in enumerate([
+            ('sat1.isp_s:=-3', 'orbit_sim: sat1.isp_s=-3.0 must be a finite positive number'),
+            ('sat2.propellant_kg:=nan',
+             'orbit_sim: sat2.propellant_kg=nan must be a finite number >= 0'),
+            ('sat1.a_km:=nan', 'orbit_sim: sat1.a_km=nan is not a finite number')]):
+        log = tmp_path / f'bad{i}.log'
+        proc = start_process('orbit_sim', '--ros-args', '-p', arg, log=log)
+        assert proc.wait(timeout=60) == 2
+        out = log.read_text()
+        assert text in out and 'Traceback' not in out and 'not bundled' not in out, out
+        assert len(out.strip().splitlines()) == 1, out
+    # A tank that cannot cover the goal's textbook Δv: a WARN with the numbers at start-up.
+    log = tmp_path / 'short.log'
+    proc = start_process('orbit_sim', '--ros-args', '-p', 'spacecraft:=[sat1]', '-p',
+                         'sat1.propellant_kg:=10', '-p', 'goal:=polar_circular', log=log)
+    try:
+        end = time.monotonic() + 30
+        while 'textbook' not in log.read_text() and time.monotonic() < end:
+            time.sleep(0.1)            # polling a log file written by another process
+    finally:
+        assert stop_process(proc) == 0
+    assert ('[WARN]' in log.read_text() and 'sat1: 10 kg of propellant (dry 150 kg, Isp 310 s) '
+            'give 196 m/s, less than the textbook 2040 m/s of goal polar_circular'
+            in log.read_text()), log.read_text()
