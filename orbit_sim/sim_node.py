@@ -324,7 +324,8 @@ class SimNode(Node):
             st.level = DiagnosticStatus.ERROR if sc.lost else \
                 DiagnosticStatus.WARN if warn else DiagnosticStatus.OK
             if sc.lost:
-                st.message = f'lost at t = {sc.lost_time_s:.1f} s: {sc.lost_reason}'
+                st.message = f'lost at t = {sc.lost_time_s:.1f} s: {sc.lost_reason}' + \
+                    ('; mission complete' if self.sim.complete else '')
             else:
                 st.message = 'mission complete' if self.sim.complete else \
                     f'slot {self.sim.next_slot}/{self.sim.n_slots}'
