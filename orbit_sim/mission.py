@@ -308,9 +308,10 @@ class MissionSim:
                 for j in range(n_steps):
                     t_from = self.t_s + dt * j / n_steps
                     self._advance_j2(t_from, dt / n_steps)
-            for sc in self.craft.values():
-                if not sc.lost:
-                    self._update_perigee(sc)
+                # Two-body perigees change only at impulses (updated there); J2 moves them.
+                for sc in self.craft.values():
+                    if not sc.lost:
+                        self._update_perigee(sc)
         self.t_s = t_s
 
     def _active(self) -> list[SpacecraftState]:
@@ -322,8 +323,14 @@ class MissionSim:
             return
         r = np.stack([sc.r_km for sc in active])
         v = np.stack([sc.v_kms for sc in active])
-        t_hit = first_descent_time_s(r, v, dt, self.r_min_km, self.mu)
         r1, v1 = propagate(r, v, dt, model='two_body', mu=self.mu)
+        # Only an orbit whose perigee (exact, kept since the last impulse) is below r_min
+        # can cross: the check costs nothing for the others, which is the usual case.
+        t_hit = np.full(len(active), np.nan)
+        dips = [j for j, sc in enumerate(active)
+                if sc.perigee_alt_km + R_EARTH_KM < self.r_min_km]
+        if dips:
+            t_hit[dips] = first_descent_time_s(r[dips], v[dips], dt, self.r_min_km, self.mu)
         for j, sc in enumerate(active):
             if np.isfinite(t_hit[j]):
                 rc, vc = propagate_kepler(r[j], v[j], float(t_hit[j]), self.mu)

@@ -252,7 +252,7 @@ def test_free_running_real_time_factor_mode():
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat2']), P('lockstep', False), P('real_time_factor', rtf),
-            P('goal', 'polar_circular'), P('autostart', False)])
+            P('goal', 'polar_circular'), P('autostart', False), *BIG_TANKS[1:2]])
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
             *FAST_GA, P('generations', 60), P('replan_generations', 5), P('polish_rounds', 2)])
         with executor_with(ctx, sim, planner) as ex:
