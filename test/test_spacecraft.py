@@ -6,7 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
-from orbit_sim.dynamics import R_EARTH_KM, j2_acceleration, propagate_kepler
+from orbit_sim.dynamics import (R_EARTH_KM, j2_acceleration, propagate_kepler,
+                                state_from_elements)
 from orbit_sim.goals import PRESETS, dv_reference_kms
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.safety import first_descent_time_s
@@ -157,18 +158,16 @@ def test_two_body_descent_time_matches_an_integrator_event(case):
     elif case == 'next_revolution':
         # Just after the dip (outbound at 120 km): the next descent is almost a period later.
         r, v = DOOMED.state_km()
-        t_out = 3300.0
-        r, v = propagate_kepler(r, v, t_out)
+        r, v = propagate_kepler(r, v, 3300.0)
         assert np.linalg.norm(r) > R_MIN and np.dot(r, v) > 0
     else:
         e = 0.999 if case == 'near_parabolic' else 1.6
         rp = R_EARTH_KM + 40.0
         p = rp * (1 + e)
-        from orbit_sim.dynamics import state_from_elements
         # Inbound at 30 000 km: cos ν = (p/r - 1)/e with ν < 0.
         nu = -math.acos((p / 30000.0 - 1) / e)
         r, v = state_from_elements(p / (1 - e * e), e, 0.3, 0.2, 0.1, nu)
-    t_max = 7000.0 if case != 'next_revolution' else 7000.0
+    t_max = 7000.0
     t_ours = float(first_descent_time_s(r[None], v[None], t_max, R_MIN)[0])
     t_ivp = ivp_descent_time_s(r, v, t_max)
     assert math.isfinite(t_ivp)
