@@ -308,10 +308,8 @@ class MissionSim:
                 for j in range(n_steps):
                     t_from = self.t_s + dt * j / n_steps
                     self._advance_j2(t_from, dt / n_steps)
-                # Two-body perigees change only at impulses (updated there); J2 moves them.
-                for sc in self.craft.values():
-                    if not sc.lost:
-                        self._update_perigee(sc)
+            # Two-body perigees change only at impulses, where they are refreshed; J2
+            # refreshes them at the end of every check step.
         self.t_s = t_s
 
     def _active(self) -> list[SpacecraftState]:
@@ -346,10 +344,17 @@ class MissionSim:
         r = np.stack([sc.r_km for sc in active])
         v = np.stack([sc.v_kms for sc in active])
         r1, v1 = propagate(r, v, h, model='j2', mu=self.mu)
-        # Candidate: the osculating orbit crosses within the step (5 % margin for the J2
-        # drift of the crossing time), or the step ends below r_min.
-        t_hit = first_descent_time_s(r, v, 1.05 * h, self.r_min_km, self.mu)
+        # Candidate: the osculating orbit at the step's start (its perigee is known from the
+        # last step) crosses within the step, with 5 % margin for the J2 drift of the
+        # crossing time; or the step ends below r_min.
+        t_hit = np.full(len(active), np.nan)
+        dips = [j for j, sc in enumerate(active)
+                if sc.perigee_alt_km + R_EARTH_KM < self.r_min_km]
+        if dips:
+            t_hit[dips] = first_descent_time_s(r[dips], v[dips], 1.05 * h, self.r_min_km,
+                                               self.mu)
         below_end = np.linalg.norm(r1, axis=1) <= self.r_min_km
+        rp_end = perigee_radius_km(r1, v1, self.mu)
         for j, sc in enumerate(active):
             if np.isfinite(t_hit[j]) or below_end[j]:
                 guess = float(t_hit[j]) if np.isfinite(t_hit[j]) else h
@@ -358,6 +363,7 @@ class MissionSim:
                     self._mark_lost(sc, t_from + max(tc, 0.0), rc, vc, self._entry_reason())
                     continue
             sc.r_km, sc.v_kms = r1[j], v1[j]
+            self._update_perigee(sc, float(rp_end[j]))
 
     def _entry_reason(self) -> str:
         if self.min_altitude_km == 0.0:
@@ -373,9 +379,11 @@ class MissionSim:
                     f'(altitude {float(np.linalg.norm(sc.r_km)) - R_EARTH_KM:.1f} km); '
                     'its state is frozen and its commands are refused.', t_s)
 
-    def _update_perigee(self, sc: SpacecraftState) -> None:
+    def _update_perigee(self, sc: SpacecraftState, rp_km: float | None = None) -> None:
         """Record the osculating perigee altitude; a warning when it drops below the minimum."""
-        alt = float(perigee_radius_km(sc.r_km, sc.v_kms, self.mu)[0]) - R_EARTH_KM
+        if rp_km is None:
+            rp_km = float(perigee_radius_km(sc.r_km, sc.v_kms, self.mu)[0])
+        alt = rp_km - R_EARTH_KM
         sc.perigee_alt_km = alt
         low = alt < self.warn_perigee_alt_km
         if low and not sc.perigee_low and not sc.lost:
