@@ -89,6 +89,7 @@ class GAConfig:
     immigrant_keep_prob: float = 0.8  # immigrant genes copied from the best plan
     polish_rounds: int = 20           # final window local search (0 = the paper's GA)
     polish_width: int = 0             # widest window of the local search (0: ~700 plans)
+    restarts: int = 1                 # independent evolutions + polish; the best one wins
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
 
@@ -116,6 +117,7 @@ class GAConfig:
             (0.0 <= self.immigrant_keep_prob <= 1.0, 'immigrant_keep_prob must be in [0, 1]'),
             (self.polish_rounds >= 0, 'polish_rounds must be >= 0'),
             (self.polish_width >= 0, 'polish_width must be >= 0'),
+            (self.restarts >= 1, 'restarts must be >= 1'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
         for ok, msg in checks:
@@ -345,8 +347,21 @@ def random_genes(shape, rng: np.random.Generator, n_values: int = N_GENE_VALUES,
     and otherwise uniform over the impulses (sparse plans for the fuel objective)."""
     if idle_prob is None:
         return rng.integers(0, n_values, size=shape, dtype=np.int8)
-    burns = rng.integers(1, n_values, size=shape, dtype=np.int8)
-    return np.where(rng.random(shape) < idle_prob, np.int8(0), burns)
+    out = np.zeros(shape, dtype=np.int8)
+    burn = rng.random(shape) >= idle_prob
+    out[burn] = rng.integers(1, n_values, size=int(burn.sum()), dtype=np.int8)
+    return out
+
+
+def _redraw(genes: Genes, where: NDArray[np.bool_], rng: np.random.Generator, n_values: int,
+            idle_prob: float | None) -> Genes:
+    """``genes`` with the entries under ``where`` replaced by random genes (a new array)."""
+    if idle_prob is None:
+        return np.where(where, rng.integers(0, n_values, size=genes.shape, dtype=np.int8),
+                        genes)
+    out = genes.copy()
+    out[where] = random_genes(int(where.sum()), rng, n_values, idle_prob)
+    return out
 
 
 def random_population(n: int, n_slots: int, rng: np.random.Generator,
@@ -386,9 +401,9 @@ def mate(mothers: Genes, fathers: Genes, mutation_rate: float, rng: np.random.Ge
     random with probability ``mutation_rate``, even where the parents agreed.
     """
     shape = mothers.shape
-    child = np.where(mothers == fathers, mothers, random_genes(shape, rng, n_values, idle_prob))
+    child = _redraw(mothers, mothers != fathers, rng, n_values, idle_prob)
     mutate = rng.random(shape) < mutation_rate
-    return np.where(mutate, random_genes(shape, rng, n_values, idle_prob), child)
+    return _redraw(child, mutate, rng, n_values, idle_prob)
 
 
 def immigrants(parent: Genes, n: int, keep_prob: float, rng: np.random.Generator,
@@ -396,7 +411,7 @@ def immigrants(parent: Genes, n: int, keep_prob: float, rng: np.random.Generator
     """A seeded population around one plan: each gene kept with ``keep_prob``, else random."""
     parent = np.asarray(parent, dtype=np.int8).reshape(1, -1)
     keep = rng.random((n, parent.shape[1])) < keep_prob
-    return np.where(keep, parent, random_genes((n, parent.shape[1]), rng, n_values, idle_prob))
+    return _redraw(np.repeat(parent, n, axis=0), ~keep, rng, n_values, idle_prob)
 
 
 def window_neighbours(plan: Genes, width: int, *, n_values: int = N_GENE_VALUES,
@@ -567,101 +582,162 @@ def _should_stop(should_stop, deadline) -> bool:
         (deadline is not None and time.monotonic() > deadline)
 
 
+class _Populations:
+    """The two populations of one evolution and what is known of each plan."""
+
+    def __init__(self, evaluator: PlanEvaluator, pops: list[Genes]) -> None:
+        n = pops[0].shape[0]
+        ev = evaluator.evaluate(np.concatenate(pops))
+        self.pops = pops
+        self.cols = {k: [getattr(ev, k)[:n], getattr(ev, k)[n:]]
+                     for k in ('score', 'fitness', 'dv_kms', 'lex')}
+
+    def best(self, p: int, key: str = 'score') -> int:
+        return int(np.argmin(self.cols[key][p]))
+
+    def best_overall(self) -> tuple[int, int]:
+        """(population, index) of the best plan by the evolution score."""
+        s = self.cols['score']
+        p = 0 if s[0].min() <= s[1].min() else 1
+        return p, self.best(p)
+
+    def breed(self, cfg: GAConfig, rng: np.random.Generator, *, interbreed: bool,
+              use_immigrants: bool) -> list[Genes]:
+        """Select (linear ranking) and mate; population 1 mates immigrants when asked."""
+        n, n_values, idle = cfg.pop_size, cfg.n_values, cfg.idle_prob
+        probs = [rank_probabilities(self.cols['score'][0]),
+                 rank_probabilities(self.cols['score'][1])]
+        children = []
+        for p in (0, 1):
+            other = 1 - p if interbreed else p
+            fathers_pop, fathers_prob = self.pops[other], probs[other]
+            if use_immigrants and p == 1:
+                # Immigrants around population 0's best mate with population 1.
+                best0 = self.pops[0][self.best(0)]
+                fathers_pop = immigrants(best0, n, cfg.immigrant_keep_prob, rng, n_values, idle)
+                fathers_prob = np.full(n, 1.0 / n)
+            mi, fi = select_parents(probs[p], fathers_prob, n - cfg.elite, rng)
+            children.append(mate(self.pops[p][mi], fathers_pop[fi], cfg.mutation_rate, rng,
+                                 n_values, idle))
+        return children
+
+    def survive(self, evaluator: PlanEvaluator, children: list[Genes]) -> None:
+        """Evaluate the children; each population keeps its elite and its children."""
+        n_elite, n_children = evaluator.config.elite, children[0].shape[0]
+        ev = evaluator.evaluate(np.concatenate(children))
+        for p in (0, 1):
+            elite_idx = np.argsort(self.cols['score'][p], kind='stable')[:n_elite]
+            part = slice(p * n_children, (p + 1) * n_children)
+            self.pops[p] = np.concatenate([self.pops[p][elite_idx], children[p]])
+            for key, col in self.cols.items():
+                col[p] = np.concatenate([col[p][elite_idx], getattr(ev, key)[part]])
+
+
+@dataclass
+class _Evolution:
+    """What one evolution hands to the final search."""
+
+    plan: Genes
+    lex: float
+    generations: int
+    stopped: bool
+    immigrant_generations: int
+    interbreed_generations: int
+
+
+def _evolve(evaluator: PlanEvaluator, rng: np.random.Generator, seeds, logbook: list,
+            callback, stop: Callable[[], bool], gen_offset: int = 0) -> _Evolution:
+    """The paper's loop: select → mate → mutate → evaluate, generation after generation."""
+    cfg = evaluator.config
+    n, n_slots = cfg.pop_size, cfg.n_slots
+    pops = [random_population(n, n_slots, rng, cfg.n_values, cfg.idle_prob),
+            random_population(n, n_slots, rng, cfg.n_values, cfg.idle_prob)]
+    for j, seed in enumerate(seeds):
+        plan = evaluator.check(np.asarray(seed).reshape(1, -1), f'seed plan {j}')[0]
+        pops[0][j % n], pops[1][j % n] = plan, plan
+    state = _Populations(evaluator, pops)
+    best_history = min(c.min() for c in state.cols['score'])
+    stagnant = n_immigrant = n_interbred = gen = 0
+    stopped = False
+    for gen in range(1, cfg.generations + 1):
+        if stop():
+            stopped, gen = True, gen - 1
+            break
+        interbreed = gen % cfg.interbreed_every == 0
+        use_immigrants = stagnant >= cfg.stagnation_generations
+        children = state.breed(cfg, rng, interbreed=interbreed, use_immigrants=use_immigrants)
+        n_immigrant += use_immigrants
+        n_interbred += interbreed
+        if use_immigrants:
+            stagnant = 0
+        state.survive(evaluator, children)
+        best_now = min(c.min() for c in state.cols['score'])
+        if best_now < best_history - cfg.stagnation_tol:
+            best_history, stagnant = best_now, 0
+        else:
+            stagnant += 1
+        bp, bi = state.best_overall()
+        record = Generation(gen_offset + gen, float(state.cols['fitness'][bp][bi]),
+                            state.pops[bp][bi].copy(), evaluator.evaluations,
+                            (float(state.cols['score'][0].min()),
+                             float(state.cols['score'][1].min())),
+                            use_immigrants, interbreed, float(state.cols['score'][bp][bi]),
+                            float(state.cols['dv_kms'][bp][bi]))
+        logbook.append(record)
+        if callback is not None:
+            callback(record)
+    # The final choice uses the lexicographic score (= the fitness for the paper).
+    final = np.concatenate(state.pops)
+    lex = np.concatenate(state.cols['lex'])
+    best = int(np.argmin(lex))
+    return _Evolution(final[best].copy(), float(lex[best]), gen, stopped, n_immigrant,
+                      n_interbred)
+
+
 def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
            seeds: Sequence[Sequence[int]] = (),
            callback: Callable[[Generation], None] | None = None,
            should_stop: Callable[[], bool] | None = None,
            deadline: float | None = None) -> GAResult:
-    """Evolve plans for ``evaluator``'s start and goal; returns the best found.
+    """Evolve plans for ``evaluator``'s start and goal, polish the best; returns it.
 
     The settings are ``evaluator.config`` (one source). ``seeds``: warm-start
     plans (length n_slots), each placed in both populations. ``callback`` is
-    called after every generation. The run ends after ``config.generations``
-    or earlier when ``should_stop()`` is true or ``time.monotonic()`` passes
-    ``deadline``: it is anytime, always returning the best plan so far.
+    called after every generation. With ``restarts`` > 1 the evolution and its
+    polish run that many times from fresh random populations (the seeds in
+    each) and the best plan by the lexicographic score wins. The run ends after
+    the generations or earlier when ``should_stop()`` is true or
+    ``time.monotonic()`` passes ``deadline``: it is anytime, always returning
+    the best plan so far.
     """
     cfg = evaluator.config
     t_start = time.perf_counter()
-    n, n_slots, n_elite, n_values = cfg.pop_size, cfg.n_slots, cfg.elite, cfg.n_values
-    n_children = n - n_elite
-    idle = cfg.idle_prob
-    pops = [random_population(n, n_slots, rng, n_values, idle),
-            random_population(n, n_slots, rng, n_values, idle)]
-    for j, seed in enumerate(seeds):
-        plan = evaluator.check(np.asarray(seed).reshape(1, -1), f'seed plan {j}')[0]
-        pops[0][j % n], pops[1][j % n] = plan, plan
-    ev = evaluator.evaluate(np.concatenate(pops))
-    scores = [ev.score[:n], ev.score[n:]]
-    goal_fit = [ev.fitness[:n], ev.fitness[n:]]
-    dvs = [ev.dv_kms[:n], ev.dv_kms[n:]]
-    lexs = [ev.lex[:n], ev.lex[n:]]
     logbook: list[Generation] = []
-    best_history = min(scores[0].min(), scores[1].min())
-    stagnant = 0
+
+    def stop() -> bool:
+        return _should_stop(should_stop, deadline)
+
+    best: tuple[float, Genes] | None = None
+    gens = improvements = n_immigrant = n_interbred = 0
     stopped = False
-    n_immigrant = n_interbred = 0
-    gen = 0
-    for gen in range(1, cfg.generations + 1):
-        if _should_stop(should_stop, deadline):
-            stopped = True
-            gen -= 1
+    for _ in range(cfg.restarts):
+        evo = _evolve(evaluator, rng, seeds, logbook, callback, stop, gens)
+        gens += evo.generations
+        n_immigrant += evo.immigrant_generations
+        n_interbred += evo.interbreed_generations
+        plan, lex = evo.plan, evo.lex
+        if cfg.polish_rounds:
+            plan, lex, k = polish(evaluator, plan, lex, cfg.polish_rounds, should_stop=stop,
+                                  rng=rng)
+            improvements += k
+        if best is None or lex < best[0]:
+            best = (lex, plan)
+        stopped = evo.stopped or stop()
+        if stopped:
             break
-        probs = [rank_probabilities(scores[0]), rank_probabilities(scores[1])]
-        interbreed = gen % cfg.interbreed_every == 0
-        use_immigrants = stagnant >= cfg.stagnation_generations
-        children = []
-        for p in (0, 1):
-            other = 1 - p if interbreed else p
-            fathers_pop, fathers_prob = pops[other], probs[other]
-            if use_immigrants and p == 1:
-                # Immigrants around population 0's best mate with population 1.
-                best0 = pops[0][np.argmin(scores[0])]
-                fathers_pop = immigrants(best0, n, cfg.immigrant_keep_prob, rng, n_values,
-                                         idle)
-                fathers_prob = np.full(n, 1.0 / n)
-            mi, fi = select_parents(probs[p], fathers_prob, n_children, rng)
-            children.append(mate(pops[p][mi], fathers_pop[fi], cfg.mutation_rate, rng,
-                                 n_values, idle))
-        n_immigrant += use_immigrants
-        n_interbred += interbreed
-        if use_immigrants:
-            stagnant = 0
-        ev = evaluator.evaluate(np.concatenate(children))
-        for p in (0, 1):
-            elite_idx = np.argsort(scores[p], kind='stable')[:n_elite]
-            part = slice(p * n_children, (p + 1) * n_children)
-            pops[p] = np.concatenate([pops[p][elite_idx], children[p]])
-            scores[p] = np.concatenate([scores[p][elite_idx], ev.score[part]])
-            goal_fit[p] = np.concatenate([goal_fit[p][elite_idx], ev.fitness[part]])
-            dvs[p] = np.concatenate([dvs[p][elite_idx], ev.dv_kms[part]])
-            lexs[p] = np.concatenate([lexs[p][elite_idx], ev.lex[part]])
-        best_now = min(scores[0].min(), scores[1].min())
-        if best_now < best_history - cfg.stagnation_tol:
-            best_history, stagnant = best_now, 0
-        else:
-            stagnant += 1
-        bp = 0 if scores[0].min() <= scores[1].min() else 1
-        bi = int(np.argmin(scores[bp]))
-        record = Generation(gen, float(goal_fit[bp][bi]), pops[bp][bi].copy(),
-                            evaluator.evaluations, (float(scores[0].min()),
-                                                    float(scores[1].min())),
-                            use_immigrants, interbreed, float(scores[bp][bi]),
-                            float(dvs[bp][bi]))
-        logbook.append(record)
-        if callback is not None:
-            callback(record)
-    # The final choice and the polish use the lexicographic score (= fitness for paper).
-    final = np.concatenate(pops)
-    lex = np.concatenate(lexs)
-    best = int(np.argmin(lex))
-    best_plan, best_lex = final[best].copy(), float(lex[best])
-    improvements = 0
-    if cfg.polish_rounds:
-        best_plan, best_lex, improvements = polish(
-            evaluator, best_plan, best_lex, cfg.polish_rounds,
-            should_stop=lambda: _should_stop(should_stop, deadline), rng=rng)
+    best_plan = best[1]
     out = evaluator.evaluate(best_plan[None])
-    return GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gen,
+    return GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gens,
                     evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
                     float(out.dv_kms[0]), float(out.lex[0]), improvements, n_immigrant,
                     n_interbred)

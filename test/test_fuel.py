@@ -306,3 +306,20 @@ def test_reproduce_and_tradeoff_print_dv_beside_the_reference(capsys, tmp_path):
                  '--out', str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert 'sat2' in text and (tmp_path / 'tradeoff.png').stat().st_size > 10_000
+
+
+def test_sparse_random_genes_for_the_fuel_objective():
+    """idle_prob: that share of random genes is idle, the rest uniform over the impulses."""
+    rng = np.random.default_rng(7)
+    g = ga.random_genes((400, 30), rng, 73, 0.9)
+    assert abs(np.mean(g == 0) - 0.9) < 0.005             # 12000 draws: sd 0.0017
+    burns = g[g > 0]
+    counts = np.bincount(burns, minlength=73)[1:]
+    assert counts.min() > 0 and burns.max() == 72
+    # Mating keeps agreeing genes; the disagreeing ones are redrawn sparse.
+    m = np.zeros((2000, 30), dtype=np.int8)
+    f = m.copy()
+    f[:, 15:] = 5
+    child = ga.mate(m, f, 0.0, rng, 73, 0.9)
+    assert np.all(child[:, :15] == 0)
+    assert abs(np.mean(child[:, 15:] == 0) - 0.9) < 0.01

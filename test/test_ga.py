@@ -134,7 +134,9 @@ def test_anytime_callback_stop_flag_and_warm_start():
 def test_ga_reaches_paper_result_on_one_orbit():
     ev = _evaluator(sc_index=1)
     res = ga.run_ga(ev, np.random.default_rng(0))
-    assert res.feasible and res.fitness < 0.1
+    # Measured 0.0076 (the reproduce table's worst over 60 runs is 0.0097); the paper's 0.1
+    # would let a GA that barely works pass.
+    assert res.feasible and res.fitness < 0.01
     rep = ga.plan_report(ev, res.plan)
     assert rep['dv_used_kms'] == pytest.approx(rep['n_impulses'] * ev.config.dv_levels_kms[0])
     assert rep['fitness'] == pytest.approx(res.fitness)
