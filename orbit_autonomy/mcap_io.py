@@ -109,15 +109,24 @@ class McapRecorderWriter:
         if not flush_interval_s > 0:
             raise ValueError('flush_interval_s must be positive')
         self.path = Path(path)
-        if self.path.exists() and self.path.is_dir():
-            raise ValueError(f'{self.path} is a folder, not a file path')
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_dir():
+            raise ValueError(f'cannot record to {self.path}: it is a folder, not a file path')
+        if not self.path.parent.is_dir():
+            # Not created on the fly: a mistyped folder should stop the recorder at once,
+            # not scatter recordings into new folders.
+            raise ValueError(f'cannot record to {self.path}: the folder {self.path.parent} '
+                             'does not exist')
         self.compression = compression
         self.flush_interval_s = flush_interval_s
-        self._file = open(self.path, 'wb')
-        self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=_COMPRESSION[compression])
-        self._writer.start(profile='ros2', library=LIBRARY)
+        try:
+            self._file = open(self.path, 'wb')
+            self._writer = Writer(self._file, chunk_size=chunk_size,
+                                  compression=_COMPRESSION[compression])
+            self._writer.start(profile='ros2', library=LIBRARY)
+            self._file.flush()               # an unwritable target fails here, at start-up
+        except OSError as exc:
+            raise ValueError(f'cannot record to {self.path}: '
+                             f'{exc.strerror or type(exc).__name__}') from None
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
         self._lock = threading.Lock()

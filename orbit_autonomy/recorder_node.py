@@ -58,10 +58,14 @@ class RecorderNode(Node):
         topics = list(p('topics', ['']).value)
         self.topics = [t for t in topics if t] or default_topics(spacecraft)
         self.all_topics = bool(p('all_topics', False).value)
-        self.writer = McapRecorderWriter(
-            self.output, compression=str(p('compression', 'zstd').value),
-            chunk_size=int(p('chunk_size', 256 * 1024).value),
-            flush_interval_s=float(p('flush_interval_s', 1.0).value))
+        try:
+            self.writer = McapRecorderWriter(
+                self.output, compression=str(p('compression', 'zstd').value),
+                chunk_size=int(p('chunk_size', 256 * 1024).value),
+                flush_interval_s=float(p('flush_interval_s', 1.0).value))
+        except ValueError:
+            Node.destroy_node(self)     # no half-built node left behind to block the exit
+            raise
         self._subs = {}
         self.drain_max = int(p('drain_max', 1000).value)
         self.dropped_types: set[str] = set()

@@ -172,10 +172,10 @@ class ReplayNode(Node):
         super().destroy_node()
 
 
-def _play_to_end(node: ReplayNode) -> None:
+def _play_to_end(node: ReplayNode, executor, running) -> None:
     node.start(delay_s=1.0)
-    while rclpy.ok() and not node.done.is_set():
-        rclpy.spin_once(node, timeout_sec=0.1)
+    while running() and not node.done.is_set():
+        executor.spin_once(timeout_sec=0.1)
     node.get_logger().info(f'replayed {node.published} messages')
 
 

@@ -6,6 +6,7 @@ in the README ("The four orbits").
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,11 +53,20 @@ class Spacecraft:
                                    self.argp_deg * _DEG, self.nu_deg * _DEG)
 
 
+#: A ROS name token (rcl's rule for a namespace or topic part): ASCII only.
+_ROS_TOKEN = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
 def validate_name(name: str) -> None:
-    """A spacecraft name must be usable as a ROS namespace token."""
-    if not name or not (name[0].isalpha() and all(c.isalnum() or c == '_' for c in name)):
-        raise ValueError(f'spacecraft name {name!r} must start with a letter and hold only '
-                         'letters, digits and underscores (it becomes a ROS namespace)')
+    """A spacecraft name must be usable as a ROS namespace token: ``[A-Za-z][A-Za-z0-9_]*``.
+
+    ``str.isalpha`` would accept non-ASCII letters ('sät1'), which rcl rejects.
+    """
+    if not isinstance(name, str) or not _ROS_TOKEN.fullmatch(name):
+        raise ValueError(f'spacecraft name {name!r} is not a ROS name token '
+                         '[A-Za-z][A-Za-z0-9_]*: it must start with an ASCII letter and hold '
+                         'only ASCII letters, digits and underscores (it becomes a ROS '
+                         'namespace)')
 
 
 DEFAULT_SPACECRAFT: tuple[Spacecraft, ...] = (

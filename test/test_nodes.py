@@ -113,7 +113,8 @@ def test_bad_commands_are_rejected_counted_and_the_sim_keeps_running():
     ([P('sat1.e', -0.1)], 'must be in [0, 1)'),
     ([P('sat1.a_km', 6000.0)], "below the Earth's surface"),
     ([P('spacecraft', ['sat1', 'nosuch'])], "'nosuch' is not bundled"),
-    ([P('spacecraft', ['9bad'])], 'must start with a letter'),
+    ([P('spacecraft', ['9bad'])], 'must start with an ASCII letter'),
+    ([P('spacecraft', ['sät1'])], "'sät1' is not a ROS name token [A-Za-z][A-Za-z0-9_]*"),
     ([P('truth_model', 'sgp4')], "truth_model must be 'two_body' or 'j2'"),
 ])
 def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
