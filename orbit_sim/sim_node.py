@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from orbit_sim import conversions as conv
 from orbit_sim.goals import fitness, goal_from_name
@@ -100,26 +101,49 @@ class SimNode(Node):
                                      lambda msg, n=name: self._on_command(n, msg), COMMAND_QOS)
         self._next_state_t = self.sim.t_s
         self._hold_since: float | None = None     # wall time the clock started holding
-        self._last_wall = time.monotonic()
+        # Real time: sim time = anchor_sim + factor * (wall - anchor_wall). The anchor is
+        # set at start and after every lockstep hold, never per tick, so wall time a tick
+        # could not keep up with is made up by the next ones instead of being lost.
+        self._anchor_wall = time.monotonic()
+        self._anchor_sim = self.sim.t_s
         self._boundary_published = -1             # last slot whose boundary state went out
         self._last_boundary_wall = 0.0
         self._last_clock_wall = 0.0
         self.finished = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(self.tick_s, self._tick, clock=steady)
-        if not bool(p('autostart', True).value):
-            self.timer.cancel()           # start() begins the mission (the demo waits for
-                                          # its recorder to subscribe first)
+        self.running = bool(p('autostart', True).value)
+        if not self.running:
+            self.timer.cancel()           # start() or ~/start begins the mission (the demo
+                                          # waits for its recorder to subscribe first)
+        self.create_service(Trigger, '~/start', self._on_start)
         self.get_logger().info(
             f'simulating {", ".join(self.sim.names)}: {self.sim.n_slots} slots of '
             f'{self.sim.slot_s:g} s, truth {self.sim.truth_model}, '
             f'{"lockstep" if self.lockstep else "free-running"}, real_time_factor '
             f'{self.real_time_factor:g}')
 
-    def start(self) -> None:
-        """Start the step loop (only needed with ``autostart`` false)."""
-        self._last_wall = time.monotonic()
+    def start(self) -> bool:
+        """Start the step loop (only needed with ``autostart`` false); False if it runs."""
+        if self.running:
+            return False
+        self.running = True
+        self._anchor_wall, self._anchor_sim = time.monotonic(), self.sim.t_s
         self.timer.reset()
+        return True
+
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        """``~/start`` (std_srvs/Trigger): start a node launched with ``autostart:=false``."""
+        if self.finished:
+            response.success, response.message = False, 'the mission is already complete'
+        elif self.start():
+            response.success = True
+            response.message = f'mission started at sim time {self.sim.t_s:g} s'
+            self.get_logger().info(response.message)
+        else:
+            response.success, response.message = False, 'the mission is already running'
+        return response
 
     # ------------------------------------------------------------------ inputs
     def _on_command(self, name: str, msg: Vector3Stamped) -> None:
@@ -137,10 +161,8 @@ class SimNode(Node):
         """Advance sim time for at most ~50 ms of wall time, then yield to the executor."""
         wall = time.monotonic()
         budget_end = wall + 0.05
-        elapsed_wall = wall - self._last_wall
-        self._last_wall = wall
         if self.real_time_factor > 0:
-            horizon = self.sim.t_s + self.real_time_factor * elapsed_wall
+            horizon = self._anchor_sim + self.real_time_factor * (wall - self._anchor_wall)
         else:
             horizon = math.inf
         while not self.finished and time.monotonic() < budget_end:
@@ -204,6 +226,8 @@ class SimNode(Node):
             if self._hold_since is None:
                 self._hold_since = now
             if now - self._hold_since < self.lockstep_timeout_s:
+                # Real time resumes from here once the hold ends, not from before it.
+                self._anchor_wall, self._anchor_sim = now, self.sim.t_s
                 return False
             self.get_logger().warning(
                 f'slot {self.sim.next_slot}: no command from '

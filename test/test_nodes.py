@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
@@ -258,3 +258,122 @@ def test_free_running_real_time_factor_mode():
     # commands arrive a slot ahead. One more slot of slack for a slow first plan.
     assert sc.missed_slots <= 3, sc.missed_slots
     assert sc.dv_total_kms > 1.0
+
+
+def _fly_free_running_with_stalls(rtf, stall_s, every_s, state_period_s, timeout_s=60.0):
+    """A free-running sim sharing its executor with a callback that blocks ``stall_s``.
+
+    Returns (wall seconds from start to mission end, [(wall since start, sim time)]).
+    A stall is what a slow callback or a GA thread holding the GIL does to the executor;
+    catching up on it takes more than one tick's 50 ms budget at these settings.
+    """
+    import time
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1']), P('lockstep', False), P('real_time_factor', rtf),
+            P('state_period_s', state_period_s), P('autostart', False)])
+        hog = __import__('rclpy').create_node('hog', context=ctx)
+        hog.create_timer(every_s, lambda: time.sleep(stall_s))
+        samples = []
+        with executor_with(ctx, sim, hog) as ex:
+            sim.start()
+            wall0 = time.monotonic()
+            end = wall0 + timeout_s
+            while not sim.finished and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.01)
+                samples.append((time.monotonic() - wall0, sim.sim.t_s))
+            assert sim.finished, f'not finished within {timeout_s} s: t = {sim.sim.t_s}'
+            return samples[-1][0], samples
+
+
+def test_free_running_sim_time_is_factor_times_wall_time_despite_stalls():
+    """Wall time a tick cannot catch up with in its budget is made up later, not lost.
+
+    rtf 9000 with the default 60 s state period, and a 0.5 s stall every 1.0 s: catching
+    up on a stall is 75 state steps of ~2 ms here, 3x the 50 ms budget of one tick.
+    """
+    rtf, tick_s, stall_s = 9000.0, 0.005, 0.5
+    wall_s, samples = _fly_free_running_with_stalls(rtf, stall_s=stall_s, every_s=1.0,
+                                                    state_period_s=60.0)
+    ideal_s = 36000.0 / rtf
+    # Measured here: ends 4.0-4.7 s after start (ideal 4.0 s; late when the last stall
+    # falls at the end); with the anchor reset every tick (the old drift) 6.0 s. Bound:
+    # one stall, its catch-up (~0.15 s) and some load, and never early.
+    assert ideal_s - tick_s <= wall_s <= ideal_s + stall_s + 0.5, wall_s
+    # Never ahead of factor x wall time (the sample is taken after the tick ran).
+    assert all(t <= rtf * w + 1e-6 for w, t in samples)
+
+
+def test_sim_with_autostart_false_starts_through_its_start_service(tmp_path):
+    """orbit_sim as a process with autostart:=false waits; ~/start (std_srvs/Trigger) starts it."""
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from std_srvs.srv import Trigger
+    from orbit_sim.sim_node import CLOCK_QOS
+    proc = start_process('orbit_sim', '--ros-args', '-p', 'spacecraft:=[sat1]',
+                         '-p', 'autostart:=false', log=tmp_path / 'sim.log')
+    try:
+        with ros_context() as ctx:
+            probe = __import__('rclpy').create_node('probe', context=ctx)
+            clocks = []
+            probe.create_subscription(ClockMsg, '/clock', clocks.append, CLOCK_QOS)
+            client = probe.create_client(Trigger, '/orbit_sim/start')
+            with executor_with(ctx, probe) as ex:
+                assert spin_until(ex, lambda: client.service_is_ready()
+                                  and probe.count_publishers('/clock') > 0, 30)
+
+                def call():
+                    future = client.call_async(Trigger.Request())
+                    assert spin_until(ex, future.done, 10)
+                    return future.result()
+                # Not started: a running sim publishes /clock at least every 0.1 s of wall
+                # time (even while it holds), so 1.5 s without one means it waits.
+                spin_until(ex, lambda: bool(clocks), 1.5)
+                assert clocks == []
+                first = call()
+                assert first.success and first.message == 'mission started at sim time 0 s'
+                assert spin_until(ex, lambda: len(clocks) >= 3, 10)
+                second = call()
+                assert not second.success and second.message == 'the mission is already running'
+    finally:
+        code = stop_process(proc)
+    assert code == 0, (tmp_path / 'sim.log').read_text()
+
+
+def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
+    """No planner: the sim holds each slot for lockstep_timeout_s of wall time, then idles."""
+    import time
+    timeout_s = 0.6
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1', 'sat2']), P('lockstep_timeout_s', timeout_s),
+            P('autostart', False)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        diags = []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        pub = probe.create_publisher(Vector3Stamped, '/sat2/dv_command', COMMAND_QOS)
+        applied = {}                      # slot -> wall time it was applied
+        with executor_with(ctx, sim, probe) as ex:
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
+            # sat2 commands slots 0 and 1; sat1 never does.
+            pub.publish(conv.dv_to_command([0.0, 0.2, 0.0], 0.0))
+            pub.publish(conv.dv_to_command([0.0, 0.0, 0.2], 1200.0))
+            assert spin_until(ex, lambda: len(sim.sim.craft['sat2'].commands) == 2, 10)
+            sim.start()
+            t0 = time.monotonic()
+            end = t0 + 20
+            while sim.sim.next_slot < 2 and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.005)
+                applied.setdefault(sim.sim.next_slot, time.monotonic())
+            assert sim.sim.next_slot == 2
+            assert spin_until(ex, lambda: any(
+                st.hardware_id == 'sat1' and st.values and
+                {kv.key: kv.value for kv in st.values}['missed_slots'] == '2'
+                for d in diags for st in d.status), 10)
+    # Each slot waited the timeout for sat1 (measured ~0.61 s), not longer than 0.5 s more.
+    waits = [applied[1] - t0, applied[2] - applied[1]]
+    assert all(timeout_s <= w < timeout_s + 0.5 for w in waits), waits
+    s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
+    assert s1.missed_slots == 2 and s1.dv_total_kms == 0.0      # flown idle
+    assert s2.missed_slots == 0 and s2.dv_total_kms == pytest.approx(0.4)
+    warn = [st for d in diags for st in d.status if st.hardware_id == 'sat1'][-1]
+    assert warn.level == DiagnosticStatus.WARN
