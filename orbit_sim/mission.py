@@ -35,7 +35,15 @@ class CommandRejected(ValueError):
 
 @dataclass(frozen=True)
 class ExecutionError:
-    """Δv execution errors: magnitude (1-σ fraction) and pointing (1-σ degrees), seeded."""
+    """Δv execution errors: magnitude (1-σ fraction) and pointing (1-σ degrees), seeded.
+
+    The magnitude factor is lognormal with mean 1 and standard deviation
+    ``magnitude_sigma``: always positive, so an error never reverses a burn
+    (``1 + σ·N`` goes negative for large σ, e.g. 13% of draws at σ = 0.9), and
+    close to ``1 + σ·N`` for small σ. The pointing error tilts the Δv by
+    ``pointing_sigma_deg·N`` degrees about a uniformly random axis
+    perpendicular to it (RMS tilt = σ).
+    """
 
     magnitude_sigma: float = 0.0
     pointing_sigma_deg: float = 0.0
@@ -50,8 +58,13 @@ class ExecutionError:
     def active(self) -> bool:
         return self.magnitude_sigma > 0 or self.pointing_sigma_deg > 0
 
+    def magnitude_factor(self, rng: np.random.Generator) -> float:
+        """One draw of the delivered/commanded magnitude ratio: lognormal, mean 1, sd σ_m."""
+        s2 = math.log1p(self.magnitude_sigma ** 2)       # variance of the underlying normal
+        return math.exp(math.sqrt(s2) * rng.standard_normal() - 0.5 * s2)
+
     def apply(self, dv_kms: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The Δv actually delivered: scaled by (1 + σ_m·N) and tilted by σ_p·N degrees."""
+        """The Δv actually delivered: scaled by a positive factor, tilted by σ_p·N degrees."""
         norm = float(np.linalg.norm(dv_kms))
         if norm == 0.0 or not self.active:
             return np.array(dv_kms, dtype=float)
@@ -65,7 +78,7 @@ class ExecutionError:
         axis_perp = math.cos(phi) * p1 + math.sin(phi) * p2
         tilt = math.radians(self.pointing_sigma_deg) * rng.standard_normal()
         u_new = math.cos(tilt) * u + math.sin(tilt) * axis_perp
-        scale = 1.0 + self.magnitude_sigma * rng.standard_normal()
+        scale = self.magnitude_factor(rng)
         return norm * scale * u_new
 
 
