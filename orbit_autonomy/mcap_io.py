@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import sys
 import threading
 import time
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Iterator
 
 import yaml
+import zstandard
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -45,6 +47,14 @@ _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
 LIBRARY = 'orbit_autonomy mcap_io 0.1.0'
+
+
+#: What reading a cut or damaged file raises (found by cutting and flipping bytes of
+#: recordings in every compression): McapError (EndOfFile, RecordLengthLimitExceeded),
+#: ValueError (CRCValidationError, UnicodeDecodeError of a name), struct.error (a cut
+#: record header), OverflowError (a damaged length) and zstd's ZstdError. Anything else
+#: is not damage (a bug, MemoryError, an interrupt) and is not reported as such.
+_DAMAGE = (McapError, ValueError, EOFError, struct.error, OverflowError, zstandard.ZstdError)
 
 
 class NotMcapError(ValueError):
@@ -140,8 +150,12 @@ class McapRecorderWriter:
     def topics(self) -> dict[str, _Topic]:
         return dict(self._topics)
 
-    def add_topic(self, topic: str, type_name: str, offered_qos=()) -> None:
-        """Register a topic (schema from the installed .msg files); once per topic."""
+    def add_topic(self, topic: str, type_name: str, offered_qos=(), type_hash: str = '') -> None:
+        """Register a topic (schema from the installed .msg files); once per topic.
+
+        ``type_hash``: the publishers' RIHS01 hash as the graph reports it; the
+        installed type description's hash when not given.
+        """
         with self._lock:
             if topic in self._topics:
                 return
@@ -150,7 +164,7 @@ class McapRecorderWriter:
                 self._schemas[type_name] = self._writer.register_schema(
                     name=type_name, encoding='ros2msg', data=definition.encode())
             qos = [q if isinstance(q, dict) else qos_to_dict(q) for q in offered_qos]
-            thash = msgdefs.type_hash(type_name)
+            thash = type_hash or msgdefs.type_hash(type_name)
             metadata = {'offered_qos_profiles': qos_to_yaml(qos), 'topic_type_hash': thash}
             cid = self._writer.register_channel(topic=topic, message_encoding='cdr',
                                                 schema_id=self._schemas[type_name],
@@ -276,18 +290,18 @@ def _records(path: Path, result: ScanResult) -> Iterator:
             for rec in reader.records:
                 if isinstance(rec, Chunk):
                     result.compression.add(rec.compression or 'none')
+                    # lz4 reports corrupt frames as RuntimeError; only then is it damage.
+                    damage = _DAMAGE + ((RuntimeError,) if rec.compression == 'lz4' else ())
                     try:
                         inner = breakup_chunk(rec, validate_crc=True)
-                    except Exception as exc:  # a chunk whose bytes are damaged
-                        result.error = f'damaged chunk: {exc}'
+                    except damage as exc:
+                        result.error = f'damaged chunk: {type(exc).__name__}: {exc}'
                         return
                     yield from inner
                 else:
                     yield rec
-        except (McapError, ValueError, EOFError, OSError, IndexError) as exc:
+        except _DAMAGE + (OSError,) as exc:
             result.error = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
-        except Exception as exc:  # struct errors on a cut record header
-            result.error = f'{type(exc).__name__}: {exc}'
 
 
 def iter_messages(path: str | os.PathLike, result: ScanResult | None = None

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 __all__ = ['message_definition', 'type_hash', 'message_class', 'find_interface_file',
-           'MessageDefinitionError']
+           'MessageDefinitionError', 'strip_comment', 'dependencies']
 
 _PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
                'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
@@ -55,11 +55,30 @@ def find_interface_file(type_name: str, suffix: str = '.msg') -> Path:
                                  f'{", ".join(str(p) for p in _prefixes())}/share')
 
 
+def strip_comment(line: str) -> str:
+    """A .msg line without its comment: a '#' inside a quoted string value is kept."""
+    quote = None
+    escaped = False
+    for i, c in enumerate(line):
+        if escaped:
+            escaped = False
+        elif c == '\\' and quote:
+            escaped = True
+        elif quote:
+            if c == quote:
+                quote = None
+        elif c in '"\'':
+            quote = c
+        elif c == '#':
+            return line[:i]
+    return line
+
+
 def _field_types(text: str, pkg: str) -> list[str]:
     """Complex field types ('pkg/Type') used by a .msg text, in order of appearance."""
     out = []
     for raw in text.splitlines():
-        line = raw.split('#', 1)[0].strip()
+        line = strip_comment(raw).strip()
         if not line:
             continue
         ftype = line.split()[0]
@@ -92,6 +111,12 @@ def message_definition(type_name: str) -> str:
         parts.append(f'{_SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}')
         queue.extend(_field_types(text, dep_pkg))
     return '\n'.join(parts) + '\n'
+
+
+def dependencies(type_name: str) -> list[str]:
+    """Every type 'pkg/Type' the definition of ``type_name`` refers to, in schema order."""
+    text = message_definition(type_name)
+    return [line[len('MSG: '):] for line in text.splitlines() if line.startswith('MSG: ')]
 
 
 @functools.lru_cache(maxsize=None)

@@ -334,3 +334,172 @@ def test_replay_rate_multiplier_changes_wall_time(tmp_path):
     assert span[1.0] == pytest.approx(log_span, rel=0.25)
     assert span[4.0] == pytest.approx(log_span / 4, rel=0.35)
     assert np.isfinite(span[1.0] / span[4.0])
+
+
+def test_late_best_effort_publisher_is_recorded_too(tmp_path):
+    """A publisher that appears after the subscription, offering best effort, is recorded."""
+    path = tmp_path / 'late.mcap'
+    with ros_context() as ctx:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', ['/q']), _p('discovery_period_s', 0.1)])
+        src = __import__('rclpy').create_node('source', context=ctx)
+        reliable = src.create_publisher(Vector3Stamped, '/q', DEEP)
+        with executor_with(ctx, rec, src) as ex:
+            assert spin_until(ex, lambda: reliable.get_subscription_count() > 0, 20)
+            for k in range(10):
+                reliable.publish(_cmd(k))
+            assert spin_until(ex, lambda: rec.writer.message_count == 10, 10)
+            late = src.create_publisher(Vector3Stamped, '/q', QoSProfile(
+                depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+            assert spin_until(ex, lambda: late.get_subscription_count() > 0, 20)
+            assert spin_until(ex, lambda: reliable.get_subscription_count() > 0, 20)
+            for k in range(10, 20):
+                late.publish(_cmd(k))
+                reliable.publish(_cmd(k + 100))
+            assert spin_until(ex, lambda: rec.writer.message_count == 30, 10), \
+                rec.writer.message_count
+            rec.destroy_node()
+            ex.remove_node(rec)
+    got = [m.data for _, m in mcap_io.iter_messages(path)]
+    assert got[:10] == [serialize_message(_cmd(k)) for k in range(10)]
+    assert sorted(got[10:]) == sorted([serialize_message(_cmd(k)) for k in range(10, 20)] +
+                                      [serialize_message(_cmd(k + 100)) for k in range(10, 20)])
+
+
+def test_second_type_on_a_topic_is_warned_about_and_not_recorded(tmp_path, capfd):
+    path = tmp_path / 'types.mcap'
+    with ros_context() as ctx:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', ['/m']), _p('discovery_period_s', 0.1)])
+        src = __import__('rclpy').create_node('source', context=ctx)
+        first = src.create_publisher(Vector3Stamped, '/m', DEEP)
+        with executor_with(ctx, rec, src) as ex, ros_context() as other:
+            assert spin_until(ex, lambda: first.get_subscription_count() > 0, 20)
+            # Another participant: DDS refuses a second type on a topic within one.
+            stranger = __import__('rclpy').create_node('stranger', context=other)
+            stranger.create_publisher(Odometry, '/m', DEEP)
+            assert spin_until(ex, lambda: len(dict(rec.get_topic_names_and_types())
+                                                  .get('/m', [])) == 2, 10)
+            spin_until(ex, lambda: False, 0.5)     # 5 discovery periods of 0.1 s
+            first.publish(_cmd(1))
+            assert spin_until(ex, lambda: rec.writer.message_count == 1, 10)
+            rec.destroy_node()
+            ex.remove_node(rec)
+    err = capfd.readouterr().err
+    assert ('/m has publishers of nav_msgs/msg/Odometry besides geometry_msgs/msg/'
+            'Vector3Stamped: only geometry_msgs/msg/Vector3Stamped is recorded') in err, err
+    res = mcap_io.scan(path)
+    assert [c.type_name for c in res.channels.values()] == ['geometry_msgs/msg/Vector3Stamped']
+
+
+def test_with_sim_time_no_message_gets_a_zero_log_time(tmp_path):
+    """Messages before the first /clock wait for it and carry its time, not 0."""
+    path = tmp_path / 'clock.mcap'
+    with ros_context() as ctx:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', ['/z/state']), _p('use_sim_time', True),
+            _p('discovery_period_s', 0.1)])
+        src = __import__('rclpy').create_node('source', context=ctx)
+        pub = src.create_publisher(Odometry, '/z/state', DEEP)
+        clock = src.create_publisher(ClockMsg, '/clock', QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        with executor_with(ctx, rec, src) as ex:
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0
+                              and clock.get_subscription_count() > 0, 20)
+            for k in range(5):
+                pub.publish(_odom(k))
+            assert spin_until(ex, lambda: rec.waiting_for_clock == 5, 10)
+            assert rec.writer.message_count == 0            # held, not stamped 0
+            clock.publish(ClockMsg(clock=conv.time_msg(1234.5)))
+            assert spin_until(ex, lambda: rec.writer.message_count == 5, 10)
+            clock.publish(ClockMsg(clock=conv.time_msg(1300.0)))
+            assert spin_until(ex, lambda: rec.get_clock().now().nanoseconds >= 1300e9, 10)
+            pub.publish(_odom(5))
+            assert spin_until(ex, lambda: rec.writer.message_count == 6, 10)
+            rec.destroy_node()
+            ex.remove_node(rec)
+    logs = [m.log_time for _, m in mcap_io.iter_messages(path)]
+    assert logs == [1234_500_000_000] * 5 + [1300_000_000_000]
+
+
+def test_channel_type_hash_is_the_publishers_and_matches_the_installed_one(burst_file):
+    path, _ = burst_file
+    res = mcap_io.scan(path)
+    for ch in res.channels.values():
+        assert ch.metadata['topic_type_hash'] == msgdefs.type_hash(ch.type_name)
+        assert ch.metadata['topic_type_hash'].startswith('RIHS01_')
+
+
+def test_damaged_chunk_is_reported_as_damage_and_a_library_bug_is_not(tmp_path, monkeypatch):
+    path = tmp_path / 'small.mcap'
+    w = mcap_io.McapRecorderWriter(path, compression='zstd', chunk_size=2048,
+                                   flush_interval_s=100)
+    w.add_topic('/x', 'geometry_msgs/msg/Vector3Stamped')
+    for k in range(500):
+        w.write('/x', serialize_message(_cmd(k)), k, k)
+    w.close()
+    with open(path, 'rb') as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    assert len(chunks) > 3
+    third = chunks[2]                                # flip one byte in its compressed records
+    data = bytearray(path.read_bytes())
+    data[third.chunk_start_offset + third.chunk_length - 20] ^= 0xFF
+    bad = tmp_path / 'flipped.mcap'
+    bad.write_bytes(bytes(data))
+    res = mcap_io.scan(bad)
+    assert not res.complete
+    assert res.message_count == chunks[1].message_end_time + 1    # the first two chunks
+    assert res.error.startswith('damaged chunk: CRCValidationError') or \
+        res.error.startswith('damaged chunk: ZstdError'), res.error
+
+    def broken(*_a, **_k):                           # a defect in the reading library
+        raise TypeError('unexpected keyword argument')
+    monkeypatch.setattr(mcap_io, 'breakup_chunk', broken)
+    with pytest.raises(TypeError):                   # not passed off as a damaged file
+        mcap_io.scan(path)
+
+
+@pytest.mark.parametrize('line, kept', [
+    ('string NAME="a # b"  # the name', 'string NAME="a # b"  '),
+    ("string S='#' # c", "string S='#' "),
+    ('string s "say \\"#1\\"" # d', 'string s "say \\"#1\\"" '),
+    ('float64 x # plain comment', 'float64 x '),
+    ('# only a comment', ''),
+    ('int32 n', 'int32 n'),
+])
+def test_msg_comments_are_cut_outside_quotes_only(line, kept):
+    assert msgdefs.strip_comment(line) == kept
+
+
+RECORDED_TYPES = ['nav_msgs/msg/Odometry', 'std_msgs/msg/Float64MultiArray',
+                  'trajectory_msgs/msg/MultiDOFJointTrajectory', 'geometry_msgs/msg/Vector3Stamped',
+                  'diagnostic_msgs/msg/DiagnosticArray', 'rosgraph_msgs/msg/Clock']
+
+
+@pytest.mark.parametrize('type_name', RECORDED_TYPES)
+def test_definitions_of_recorded_types_match_the_installed_type_descriptions(type_name):
+    """Every dependency the schema holds is the set the installed .json description lists."""
+    desc = json.loads(msgdefs.find_interface_file(type_name, '.json').read_text())
+    installed = {t['type_name'].replace('/msg/', '/')
+                 for t in desc['type_description_msg']['referenced_type_descriptions']}
+    deps = msgdefs.dependencies(type_name)
+    assert len(deps) == len(set(deps)) and set(deps) == installed
+    text = msgdefs.message_definition(type_name)
+    for dep in deps:                                  # each one's text, verbatim
+        body = msgdefs.find_interface_file(dep).read_text().rstrip('\n')
+        assert f'{"=" * 80}\nMSG: {dep}\n{body}\n' in text
+
+
+def test_dependencies_agree_with_rosidl_adapter_on_every_installed_msg():
+    """An independent parser (rosidl_adapter, from the ROS wheels) on every .msg here."""
+    parser = pytest.importorskip('rosidl_adapter.parser', reason='rosidl_adapter is the oracle')
+    share = msgdefs.find_interface_file('std_msgs/msg/Header').parents[2]
+    files = sorted(share.glob('*/msg/*.msg'))
+    assert len(files) > 100                           # 223 in this venv
+    for f in files:
+        pkg, name = f.parts[-3], f.stem
+        spec = parser.parse_message_string(pkg, name, f.read_text())
+        theirs = [f'{fld.type.pkg_name}/{fld.type.type}' for fld in spec.fields
+                  if not fld.type.is_primitive_type()]
+        assert msgdefs._field_types(f.read_text(), pkg) == theirs, f
