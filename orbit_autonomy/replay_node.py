@@ -1,7 +1,9 @@
 """``orbit_replay``: republishes a recording's bytes onto their topics, in order and timing.
 
 Parameters: ``file`` (the .mcap), ``rate`` (×, default 1), ``start_offset_s``
-(skip that much log time), ``topics`` (filter; empty = all), ``loop``, and
+(skip that much log time, counted from the earliest log time in the file),
+``topics`` (filter; empty = all), ``loop`` (play again from the start until
+stopped), and
 ``publish_clock`` (default true): /clock is then published from the log
 times (every message, and every ``clock_period_s`` of wall time in between)
 and the recorded /clock is not replayed, so nodes with ``use_sim_time``
@@ -15,9 +17,8 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections import deque
 
-import rclpy
-import rclpy.exceptions
 import yaml
 from rclpy.node import Node
 from rclpy.time import Time
@@ -27,6 +28,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
 from orbit_sim.node_main import run_node
+
+#: How many of the latest per-message timing errors are kept.
+TIMING_WINDOW = 10000
 
 _CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -95,9 +99,14 @@ class ReplayNode(Node):
             if self.publish_clock else None
         self.published = 0
         self.passes = 0
+        self.last_clock_ns: int | None = None     # the latest /clock published
         self.done = threading.Event()
         self._stop = threading.Event()
-        self.timing_errors_s: list[float] = []
+        #: The latest ``TIMING_WINDOW`` lateness values (s), bounded on a long or looping
+        #: replay; ``timing_count`` and ``timing_max_s`` cover the whole run.
+        self.timing_errors_s: deque[float] = deque(maxlen=TIMING_WINDOW)
+        self.timing_count = 0
+        self.timing_max_s = 0.0
         self._thread = threading.Thread(target=self._play, name='replay', daemon=True)
         self.get_logger().info(f'replaying {self.file}: {len(self._pubs)} topics, '
                                f'{self.summary.duration_s:.1f} s at ×{self.rate:g}')
@@ -109,6 +118,7 @@ class ReplayNode(Node):
 
     def _publish_clock_at(self, ns: int) -> None:
         if self.clock_pub is not None:
+            self.last_clock_ns = int(ns)
             self.clock_pub.publish(ClockMsg(clock=Time(nanoseconds=int(ns)).to_msg()))
 
     def _play(self) -> None:
@@ -126,17 +136,16 @@ class ReplayNode(Node):
             self.done.set()
 
     def _play_once(self) -> None:
-        t_first = None
         wall0 = None
         last_ns = -1
-        offset_ns = int(self.start_offset_s * 1e9)
+        # The offset counts from the earliest log time in the file, which need not be
+        # the first message in file order (the summary scan found it).
+        t_start = (self.summary.start_ns or 0) + int(self.start_offset_s * 1e9)
         try:
             for ch, msg in iter_messages(self.file):
                 if self._stop.is_set():
                     return
-                if t_first is None:
-                    t_first = msg.log_time
-                if msg.log_time - t_first < offset_ns:
+                if msg.log_time < t_start:
                     continue
                 pub = self._pubs.get(ch.id)
                 if pub is None:
@@ -156,7 +165,10 @@ class ReplayNode(Node):
                     if self.clock_pub is not None and sim_ns > last_ns:
                         last_ns = min(sim_ns, msg.log_time)
                         self._publish_clock_at(last_ns)
-                self.timing_errors_s.append(time.monotonic() - target)
+                late_s = time.monotonic() - target
+                self.timing_errors_s.append(late_s)
+                self.timing_count += 1
+                self.timing_max_s = max(self.timing_max_s, late_s)
                 if msg.log_time > last_ns:
                     self._publish_clock_at(msg.log_time)
                     last_ns = msg.log_time

@@ -68,7 +68,10 @@ def _record_burst(path, n_each):
             total = 3 * n_each
             assert spin_until(ex, lambda: rec.writer.message_count >= total, 60), \
                 rec.writer.message_count
-            spin_until(ex, lambda: False, 0.3)     # nothing more may arrive
+            # Negative check: no duplicate or extra message arrives. 0.3 s is ~100x the
+            # time a message takes on loopback here, and 3 discovery periods.
+            spin_until(ex, lambda: rec.writer.message_count > total, 0.3)
+            assert rec.writer.message_count == total
             rec.destroy_node()
             ex.remove_node(rec)
     return sent
@@ -245,6 +248,14 @@ def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path
     assert not shm_files() - before               # ... and they are gone
 
 
+def _recoverable(path) -> int:
+    """Messages a reader gets back from a file that is still being written."""
+    try:
+        return sum(1 for _ in mcap_io.iter_messages(path))
+    except (mcap_io.NotMcapError, FileNotFoundError):
+        return 0
+
+
 def _kill_recorder_mid_run(path, flush_s, tmp_path):
     with ros_context() as ctx:
         src = __import__('rclpy').create_node('source', context=ctx)
@@ -258,7 +269,9 @@ def _kill_recorder_mid_run(path, flush_s, tmp_path):
                 first = [serialize_message(_odom(k)) for k in range(300)]
                 for data in first:
                     pub.publish(data)
-                spin_until(ex, lambda: False, 4 * flush_s)     # older than the interval
+                # Wait until the recorder's periodic flush has put all 300 on disk.
+                assert spin_until(ex, lambda: _recoverable(path) >= 300, 10 + 4 * flush_s,
+                                  step_s=0.05)
                 for k in range(300, 400):
                     pub.publish(_odom(k))
                 os.killpg(proc.pid, signal.SIGKILL)
@@ -288,11 +301,12 @@ def _write_replay_fixture(path, n=40, dt_ns=50_000_000):
     return sent
 
 
-def _replay(path, rate, topics=()):
+def _replay(path, rate, topics=(), extra=(), until=None):
+    """Replay ``path`` into a sink; ``until(node)`` ends it (default: the replay is done)."""
     with ros_context() as ctx:
         node = ReplayNode(context=ctx, parameter_overrides=[
-            _p('file', str(path)), _p('rate', rate)] + ([_p('topics', list(topics))]
-                                                        if topics else []))
+            _p('file', str(path)), _p('rate', rate), *extra] + (
+                [_p('topics', list(topics))] if topics else []))
         sink = __import__('rclpy').create_node('sink', context=ctx)
         got, clocks = [], []
         for t, cls in (('/r/state', Odometry), ('/r/dv_command', Vector3Stamped)):
@@ -306,15 +320,23 @@ def _replay(path, rate, topics=()):
             assert spin_until(ex, lambda: all(p.get_subscription_count()
                                               for p in node._pubs.values()), 20)
             node.start(delay_s=0.2)
-            assert spin_until(ex, lambda: node.done.is_set(), 60)
-            spin_until(ex, lambda: False, 0.3)
-        return got, clocks
+            stop = until or (lambda n: n.done.is_set())
+            assert spin_until(ex, lambda: stop(node), 60)
+            node._stop.set()
+            assert spin_until(ex, lambda: node.done.is_set(), 10)
+            n_pub = node.published
+            # Every published message arrives (reliable, on loopback) within a few ms, and
+            # the last /clock (best effort, but on loopback and not dropped at these rates).
+            assert spin_until(ex, lambda: len(got) >= n_pub, 5)
+            if node.last_clock_ns is not None:
+                spin_until(ex, lambda: clocks and clocks[-1] >= node.last_clock_ns * 1e-9, 2)
+        return got, clocks, node
 
 
 def test_replay_reproduces_topics_order_bytes_and_clock(tmp_path):
     path = tmp_path / 'fixture.mcap'
     sent = _write_replay_fixture(path)
-    got, clocks = _replay(path, rate=1.0)
+    got, clocks, _ = _replay(path, rate=1.0)
     assert [(t, d) for t, d, _ in got] == [(t, d) for t, d, _ in sent]
     # /clock follows the log times (the recorded /clock, all zeros, is not replayed).
     assert clocks == sorted(clocks) and clocks[-1] == pytest.approx(sent[-1][2] * 1e-9)
@@ -328,7 +350,7 @@ def test_replay_rate_multiplier_changes_wall_time(tmp_path):
     sent = _write_replay_fixture(path, n=30, dt_ns=100_000_000)   # 2.9 s of log time
     span = {}
     for rate in (1.0, 4.0):
-        got, _ = _replay(path, rate=rate)
+        got, _, _ = _replay(path, rate=rate)
         span[rate] = got[-1][2] - got[0][2]
     log_span = (sent[-1][2] - sent[0][2]) * 1e-9
     assert span[1.0] == pytest.approx(log_span, rel=0.25)
@@ -503,3 +525,41 @@ def test_dependencies_agree_with_rosidl_adapter_on_every_installed_msg():
         theirs = [f'{fld.type.pkg_name}/{fld.type.type}' for fld in spec.fields
                   if not fld.type.is_primitive_type()]
         assert msgdefs._field_types(f.read_text(), pkg) == theirs, f
+
+
+def test_replay_start_offset_counts_from_the_earliest_log_time(tmp_path):
+    """The first message in file order is not the earliest: the offset is from the earliest."""
+    path = tmp_path / 'order.mcap'
+    w = mcap_io.McapRecorderWriter(path, flush_interval_s=10)
+    w.add_topic('/r/state', 'nav_msgs/msg/Odometry', [DEEP])
+    times_s = [7.0] + [5.0 + 0.1 * k for k in range(40)]        # 5.0 .. 8.9 after a 7.0
+    sent = []
+    for k, t in enumerate(times_s):
+        data = serialize_message(_odom(k))
+        w.write('/r/state', data, int(t * 1e9), 1)
+        sent.append((data, t))
+    w.close()
+    got, _, node = _replay(path, rate=4.0, extra=[_p('start_offset_s', 1.5)])
+    # From 6.5 s: the 7.0 s one first (file order), then 6.5 .. 8.9 s: 26 messages.
+    expected = [d for d, t in sent if t >= 5.0 + 1.5 - 1e-9]
+    assert [d for _, d, _ in got] == expected and len(expected) == 26
+    assert node.published == 26
+
+
+def test_replay_loop_plays_again_and_keeps_timing_stats_bounded(tmp_path, monkeypatch):
+    from orbit_autonomy import replay_node
+    monkeypatch.setattr(replay_node, 'TIMING_WINDOW', 50)
+    path = tmp_path / 'fixture.mcap'
+    sent = _write_replay_fixture(path, n=40, dt_ns=5_000_000)   # 0.2 s of log time
+    got, _, node = _replay(path, rate=2.0, extra=[_p('loop', True)],
+                           until=lambda n: n.passes >= 3)
+    assert node.passes >= 3
+    # Per topic: whole passes in order, then possibly part of one more (stopped mid-pass).
+    # (Across the two topics the sink's executor may take two close messages either way.)
+    for topic in ('/r/state', '/r/dv_command'):
+        one = [d for t, d, _ in sent if t == topic]
+        theirs = [d for t, d, _ in got if t == topic]
+        assert theirs[:3 * len(one)] == one * 3
+    assert node.published == len(got) and node.timing_count == node.published
+    assert len(node.timing_errors_s) == 50                  # bounded, the latest 50
+    assert node.timing_max_s >= max(node.timing_errors_s)
