@@ -23,8 +23,9 @@ setup(
         # ROS 2 Jazzy from PyPI wheels; on a full ROS install these come from apt instead.
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
         'plot': ['matplotlib'],
-        # rosbags: independent MCAP reader; scipy: independent ODE integrator oracle.
-        'test': ['pytest', 'rosbags', 'scipy'],
+        # rosbags: independent MCAP reader; scipy: independent ODE integrator oracle;
+        # hypothesis: property tests over the whole elliptic domain (test_dynamics.py).
+        'test': ['pytest', 'rosbags', 'scipy', 'hypothesis'],
     },
     zip_safe=True,
     maintainer='orbit_autonomy developers',

@@ -104,6 +104,12 @@ def perigee_radius_km(r_km: ArrayLike, v_kms: ArrayLike,
     return h2 / mu / (1.0 + e)
 
 
+def _mod_2pi(x: FloatArray) -> FloatArray:
+    """x mod 2π in [0, 2π): np.mod rounds a tiny negative angle up to exactly 2π."""
+    m = np.mod(x, TWO_PI)
+    return np.where(m >= TWO_PI, 0.0, m)
+
+
 def elements_from_state(r_km: ArrayLike, v_kms: ArrayLike,
                         mu: float = MU_EARTH_KM3_S2) -> Elements:
     """Classical elements from inertial state (Vallado Alg. 9), batched.
@@ -122,7 +128,9 @@ def elements_from_state(r_km: ArrayLike, v_kms: ArrayLike,
         e = _norm(e_vec)
         energy = 0.5 * vn2 - mu / rn
         a = np.where(np.abs(energy) > 0, -mu / (2.0 * energy), np.inf)
-        inc = np.arccos(np.clip(h[:, 2] / hn, -1.0, 1.0))
+        # atan2 rather than arccos(h_z/|h|): arccos loses half the digits near i = 0 and π
+        # (at i = 1e-7 it was off by 1%; found by the property tests).
+        inc = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2])
         n_vec = np.stack([-h[:, 1], h[:, 0], np.zeros_like(hn)], axis=1)
 
         equatorial = (inc < ANGLE_TOL) | (np.pi - inc < ANGLE_TOL)
@@ -146,8 +154,7 @@ def elements_from_state(r_km: ArrayLike, v_kms: ArrayLike,
         nu_circ = np.where(equatorial, u_eq, u_incl)
         nu = np.where(circular, nu_circ, nu_ell)
 
-        out = Elements(a, e, inc, np.mod(raan, TWO_PI), np.mod(argp, TWO_PI),
-                       np.mod(nu, TWO_PI))
+        out = Elements(a, e, inc, _mod_2pi(raan), _mod_2pi(argp), _mod_2pi(nu))
     if single:
         return Elements(*(float(x[0]) for x in out))
     return out

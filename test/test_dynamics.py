@@ -235,3 +235,111 @@ def test_j2_integration_keeps_bad_rows_to_themselves():
     assert np.all(np.isnan(r1[1])) and np.all(np.isnan(v1[1]))
     np.testing.assert_allclose(r1[0], good_r[0], rtol=1e-9)
     np.testing.assert_allclose(r1[2], good_r[0], rtol=1e-9)
+
+
+# ------------------------------------------------------------------ property-based
+# Over the whole elliptic domain: perigee above the surface, e up to 0.95, every
+# inclination including equatorial and retrograde-equatorial, and with the
+# singular cases (circular, equatorial) hit exactly and approached.
+hyp = pytest.importorskip('hypothesis', reason='hypothesis drives the property tests')
+st = hyp.strategies
+_SMALL = st.one_of(st.just(0.0), st.floats(1e-14, 1e-9), st.floats(1e-9, 1e-4))
+_ECC = st.one_of(_SMALL, st.floats(1e-4, 0.95))
+_INC = st.one_of(_SMALL, _SMALL.map(lambda x: np.pi - x), st.just(np.pi / 2),
+                 st.floats(0.0, np.pi))
+_ANGLE = st.floats(0.0, 2 * np.pi, exclude_max=True)
+_PROPS = hyp.settings(max_examples=300, deadline=None, derandomize=True, database=None,
+                      suppress_health_check=[hyp.HealthCheck.too_slow])
+
+
+@st.composite
+def _elliptic(draw):
+    e = draw(_ECC)
+    rp = draw(st.floats(6578.0, 80000.0))           # perigee radius, km
+    return (rp / (1 - e), e, draw(_INC), draw(_ANGLE), draw(_ANGLE), draw(_ANGLE))
+
+
+def _wrap(x):
+    """Angle difference folded to (-π, π]."""
+    return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi
+
+
+@_PROPS
+@hyp.given(_elliptic())
+def test_property_state_elements_state_round_trip(orbit):
+    """state → elements → state returns the state: the singular-case conventions round-trip."""
+    r, v = dyn.state_from_elements(*orbit)
+    el = dyn.elements_from_state(r, v)
+    r2, v2 = dyn.state_from_elements(*el)
+    rn, vn = np.linalg.norm(r), np.linalg.norm(v)
+    # Measured worst over these examples: ~1e-12 relative; 1e-9 leaves room for e ~ 0.95.
+    np.testing.assert_allclose(r2, r, rtol=0, atol=1e-9 * rn)
+    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-9 * vn)
+    assert 0 <= el.e < 1 and 0 <= el.i_rad <= np.pi
+    assert all(0 <= x < 2 * np.pi for x in (el.raan_rad, el.argp_rad, el.nu_rad))
+
+
+@_PROPS
+@hyp.given(_elliptic())
+def test_property_elements_round_trip_where_they_are_defined(orbit):
+    """a, e, i always; Ω, ω, ν where defined, and the documented conventions where not.
+
+    An angle whose defining vector is small (|n| ~ sin i, |e|) is good to ~1e-16 over
+    that size; between the exact singular case and 1e-6 only the state round trip
+    (above) is checked.
+    """
+    a, e, i, raan, argp, nu = orbit
+    el = dyn.elements_from_state(*dyn.state_from_elements(*orbit))
+    assert el.a_km == pytest.approx(a, rel=1e-10)
+    assert el.e == pytest.approx(e, abs=1e-10)
+    assert el.i_rad == pytest.approx(i, abs=1e-7)
+    i_eff = min(i, np.pi - i)
+    s = 1.0 if i < np.pi / 2 else -1.0                       # sense of motion about +z
+    tol_i = 1e-12 / max(i_eff, 1e-300) + 1e-9
+    tol_e = 1e-12 / max(e, 1e-300) + 1e-9
+    if i_eff >= 1e-6:
+        assert abs(_wrap(el.raan_rad - raan)) < tol_i
+    elif i_eff == 0.0:
+        assert el.raan_rad == 0.0                            # equatorial: Ω = 0
+    if e >= 1e-6 and (i_eff >= 1e-6 or i_eff == 0.0):
+        # Inclined: ω from the node; equatorial: the longitude of periapsis ω ± Ω.
+        expected = argp if i_eff >= 1e-6 else argp + s * raan
+        assert abs(_wrap(el.argp_rad - expected)) < tol_e + tol_i
+        assert abs(_wrap(el.nu_rad - nu)) < tol_e
+    elif e == 0.0:
+        assert el.argp_rad == 0.0                            # circular: ω = 0
+        if i_eff >= 1e-6:                                    # argument of latitude
+            assert abs(_wrap(el.nu_rad - (argp + nu))) < tol_i
+        elif i_eff == 0.0:                                   # true longitude
+            assert abs(_wrap(el.nu_rad - (argp + nu + s * raan))) < 1e-9
+
+
+def _mean_anomaly(e, nu):
+    big_e = 2 * np.arctan2(np.sqrt(1 - e) * np.sin(nu / 2), np.sqrt(1 + e) * np.cos(nu / 2))
+    return big_e - e * np.sin(big_e)
+
+
+@_PROPS
+@hyp.given(_elliptic(), st.floats(-86400.0, 86400.0))
+def test_property_kepler_step_keeps_the_orbit_and_advances_mean_anomaly(orbit, dt):
+    """Energy and h are conserved; position moves to M0 + n·dt; both propagators agree."""
+    r0, v0 = dyn.state_from_elements(*orbit)
+    r1, v1 = dyn.propagate_kepler(r0, v0, dt)
+    a, e = orbit[0], orbit[1]
+    n = np.sqrt(dyn.MU_EARTH_KM3_S2 / a ** 3)
+    m1 = _mean_anomaly(e, orbit[5]) + n * dt
+    # The expected state from the advanced mean anomaly, solved independently (Newton).
+    big_e = m1 + e * np.sin(m1)
+    for _ in range(50):
+        big_e -= (big_e - e * np.sin(big_e) - m1) / (1 - e * np.cos(big_e))
+    nu1 = 2 * np.arctan2(np.sqrt(1 + e) * np.sin(big_e / 2), np.sqrt(1 - e) * np.cos(big_e / 2))
+    r_exp, v_exp = dyn.state_from_elements(a, e, orbit[2], orbit[3], orbit[4], nu1)
+    # Measured: ~1e-11 relative; a day of motion at e 0.95 amplifies round-off in M.
+    np.testing.assert_allclose(r1, r_exp, rtol=0, atol=1e-8 * np.linalg.norm(r_exp) * (1 + abs(n * dt)))
+    np.testing.assert_allclose(v1, v_exp, rtol=0, atol=1e-8 * np.linalg.norm(v_exp) * (1 + abs(n * dt)))
+    assert dyn.orbit_energy(r1, v1) == pytest.approx(dyn.orbit_energy(r0, v0), rel=1e-10)
+    np.testing.assert_allclose(dyn.angular_momentum(r1, v1), dyn.angular_momentum(r0, v0),
+                               rtol=0, atol=1e-10 * np.linalg.norm(dyn.angular_momentum(r0, v0)))
+    # The structure-of-arrays kernel (the GA's hot path) gives the same state.
+    rs = dyn.kepler_step_soa(r0.reshape(3, 1), v0.reshape(3, 1), dt, dyn.MU_EARTH_KM3_S2)
+    np.testing.assert_allclose(np.ravel(rs[0]), r1, rtol=0, atol=1e-8 * np.linalg.norm(r1) * (1 + abs(n * dt)))
