@@ -563,3 +563,48 @@ def test_replay_loop_plays_again_and_keeps_timing_stats_bounded(tmp_path, monkey
     assert node.published == len(got) and node.timing_count == node.published
     assert len(node.timing_errors_s) == 50                  # bounded, the latest 50
     assert node.timing_max_s >= max(node.timing_errors_s)
+
+
+def test_late_volatile_publisher_next_to_a_transient_local_one_is_recorded(tmp_path):
+    from rclpy.qos import DurabilityPolicy
+    path = tmp_path / 'tl.mcap'
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with ros_context() as ctx:
+        src = __import__('rclpy').create_node('source', context=ctx)
+        first = src.create_publisher(Vector3Stamped, '/l', latched)
+        first.publish(_cmd(0))                       # latched: delivered to a late reader
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', ['/l']), _p('discovery_period_s', 0.1)])
+        with executor_with(ctx, rec, src) as ex:
+            assert spin_until(ex, lambda: rec.writer.message_count == 1, 20)
+            late = src.create_publisher(Vector3Stamped, '/l', DEEP)      # volatile
+            assert spin_until(ex, lambda: late.get_subscription_count() > 0, 20)
+            late.publish(_cmd(1))
+            assert spin_until(ex, lambda: rec.writer.message_count == 2, 10)
+            rec.destroy_node()
+            ex.remove_node(rec)
+    assert [m.data for _, m in mcap_io.iter_messages(path)] == \
+        [serialize_message(_cmd(0)), serialize_message(_cmd(1))]
+
+
+def test_with_sim_time_and_no_clock_at_all_messages_get_system_time_at_the_end(tmp_path):
+    import time as _time
+    path = tmp_path / 'noclock.mcap'
+    with ros_context() as ctx:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            _p('output', str(path)), _p('topics', ['/n/state']), _p('use_sim_time', True),
+            _p('discovery_period_s', 0.1)])
+        src = __import__('rclpy').create_node('source', context=ctx)
+        pub = src.create_publisher(Odometry, '/n/state', DEEP)
+        with executor_with(ctx, rec, src) as ex:
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
+            for k in range(3):
+                pub.publish(_odom(k))
+            assert spin_until(ex, lambda: rec.waiting_for_clock == 3, 10)
+            t0 = _time.time_ns()
+            rec.destroy_node()
+            t1 = _time.time_ns()
+            ex.remove_node(rec)
+    logs = [m.log_time for _, m in mcap_io.iter_messages(path)]
+    assert len(logs) == 3 and all(t0 <= t <= t1 for t in logs)
