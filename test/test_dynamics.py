@@ -272,9 +272,9 @@ def test_property_state_elements_state_round_trip(orbit):
     el = dyn.elements_from_state(r, v)
     r2, v2 = dyn.state_from_elements(*el)
     rn, vn = np.linalg.norm(r), np.linalg.norm(v)
-    # Measured worst over these examples: ~1e-12 relative; 1e-9 leaves room for e ~ 0.95.
-    np.testing.assert_allclose(r2, r, rtol=0, atol=1e-9 * rn)
-    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-9 * vn)
+    # Measured worst over these 300 examples: 1.4e-11 (r) and 1.0e-11 (v) relative.
+    np.testing.assert_allclose(r2, r, rtol=0, atol=1e-10 * rn)
+    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-10 * vn)
     assert 0 <= el.e < 1 and 0 <= el.i_rad <= np.pi
     assert all(0 <= x < 2 * np.pi for x in (el.raan_rad, el.argp_rad, el.nu_rad))
 
@@ -334,12 +334,14 @@ def test_property_kepler_step_keeps_the_orbit_and_advances_mean_anomaly(orbit, d
         big_e -= (big_e - e * np.sin(big_e) - m1) / (1 - e * np.cos(big_e))
     nu1 = 2 * np.arctan2(np.sqrt(1 + e) * np.sin(big_e / 2), np.sqrt(1 - e) * np.cos(big_e / 2))
     r_exp, v_exp = dyn.state_from_elements(a, e, orbit[2], orbit[3], orbit[4], nu1)
-    # Measured: ~1e-11 relative; a day of motion at e 0.95 amplifies round-off in M.
-    np.testing.assert_allclose(r1, r_exp, rtol=0, atol=1e-8 * np.linalg.norm(r_exp) * (1 + abs(n * dt)))
-    np.testing.assert_allclose(v1, v_exp, rtol=0, atol=1e-8 * np.linalg.norm(v_exp) * (1 + abs(n * dt)))
+    # Round-off in M grows with the angle travelled: measured worst 1.9e-15 relative per
+    # (1 + n·|dt|) over these examples; the bound is 50x that.
+    grow = 1 + abs(n * dt)
+    np.testing.assert_allclose(r1, r_exp, rtol=0, atol=1e-13 * np.linalg.norm(r_exp) * grow)
+    np.testing.assert_allclose(v1, v_exp, rtol=0, atol=1e-13 * np.linalg.norm(v_exp) * grow)
     assert dyn.orbit_energy(r1, v1) == pytest.approx(dyn.orbit_energy(r0, v0), rel=1e-10)
     np.testing.assert_allclose(dyn.angular_momentum(r1, v1), dyn.angular_momentum(r0, v0),
                                rtol=0, atol=1e-10 * np.linalg.norm(dyn.angular_momentum(r0, v0)))
     # The structure-of-arrays kernel (the GA's hot path) gives the same state.
     rs = dyn.kepler_step_soa(r0.reshape(3, 1), v0.reshape(3, 1), dt, dyn.MU_EARTH_KM3_S2)
-    np.testing.assert_allclose(np.ravel(rs[0]), r1, rtol=0, atol=1e-8 * np.linalg.norm(r1) * (1 + abs(n * dt)))
+    np.testing.assert_allclose(np.ravel(rs[0]), r1, rtol=0, atol=1e-13 * np.linalg.norm(r1) * grow)

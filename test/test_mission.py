@@ -162,8 +162,10 @@ def _angles_and_ratios(err, dv, n, seed):
 def test_execution_error_matches_its_sigmas(mag, point_deg, dv):
     """Seeded: delivered magnitudes have mean 1 and sd σ_m; tilts have RMS σ_p.
 
-    n = 4000: the sample sd is within ~2% (1σ ~1.1%) of σ, and the RMS tilt within
-    ~2% too. A σ of 0, or a σ ignored (one fixed value for both cases), fails.
+    n = 4000, seed 11. Measured: sd within 0.3% of σ_m, RMS tilt within 1.1% of σ_p,
+    mean within 0.6 standard errors of 1. The bounds (6%, 5%, 3 standard errors) are
+    ~5 sampling sigmas (the sample sd scatters by ~1/sqrt(2n) = 1.1%). A σ of 0, or a
+    σ ignored (one fixed value for all three cases), fails.
     """
     err = ExecutionError(mag, point_deg)
     dv = np.array(dv)
@@ -172,8 +174,9 @@ def test_execution_error_matches_its_sigmas(mag, point_deg, dv):
     assert ratio.std() == pytest.approx(mag, rel=0.06)
     assert np.sqrt(np.mean(ang ** 2)) == pytest.approx(point_deg, rel=0.05)
     # The tilt axis is uniform around the commanded direction: the perpendicular parts
-    # average out, and spread equally in every direction across it (the two large
-    # eigenvalues of their second moment agree to ~5% at n = 4000; the third is ~0).
+    # average out (measured 2% of their size), and spread equally in every direction
+    # across it (the two large eigenvalues of their second moment agree to 6% here;
+    # the third is ~0). An azimuth drawn from half a radian gives a ratio near 0.
     u = dv / np.linalg.norm(dv)
     perp = out - np.outer(out @ u, u)
     assert np.linalg.norm(perp.mean(axis=0)) < 0.1 * np.linalg.norm(perp, axis=1).mean()
