@@ -99,6 +99,7 @@ class ReplayNode(Node):
             if self.publish_clock else None
         self.published = 0
         self.passes = 0
+        self.error: Exception | None = None        # what stopped the replay thread, if any
         self.last_clock_ns: int | None = None     # the latest /clock published
         self.done = threading.Event()
         self._stop = threading.Event()
@@ -131,7 +132,9 @@ class ReplayNode(Node):
                 if not self.loop:
                     break
         except Exception as exc:  # say what happened; the node stays up
-            self.get_logger().error(f'replay stopped: {exc!r}')
+            self.error = exc
+            self.get_logger().error(f'run-time failure, replay stopped: {type(exc).__name__}: '
+                                    f'{exc}')
         finally:
             self.done.set()
 
@@ -184,11 +187,13 @@ class ReplayNode(Node):
         super().destroy_node()
 
 
-def _play_to_end(node: ReplayNode, executor, running) -> None:
+def _play_to_end(node: ReplayNode, executor, running) -> int:
+    """Spin until the replay ends; exit code 1 if its thread failed (already logged)."""
     node.start(delay_s=1.0)
     while running() and not node.done.is_set():
         executor.spin_once(timeout_sec=0.1)
     node.get_logger().info(f'replayed {node.published} messages')
+    return 1 if node.error is not None else 0
 
 
 def main(args: list[str] | None = None) -> int:

@@ -124,7 +124,8 @@ def run_node(prog: str, make_node: Callable, args: list[str] | None = None, *,
     ``make_node()`` builds the node: ``ValueError``, rclpy's parameter and
     name errors and ``user_errors`` raised there are bad input (exit 2).
     ``spin(node, executor, running)`` replaces the default loop if given; it
-    must return soon after ``running()`` turns false.
+    must return soon after ``running()`` turns false, and may return a non-zero
+    exit code for a failure it has already logged (e.g. in a worker thread).
     """
     stop = _StopRequest()
     previous = {s: signal.signal(s, stop) for s in _SIGNALS}
@@ -148,7 +149,9 @@ def run_node(prog: str, make_node: Callable, args: list[str] | None = None, *,
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            (spin or _spin)(node, executor, lambda: not stop.requested and rclpy.ok())
+            result = (spin or _spin)(node, executor,
+                                     lambda: not stop.requested and rclpy.ok())
+            code = result if isinstance(result, int) else 0
         except ExternalShutdownException:
             pass
         except Exception as exc:  # a failure while running: not a configuration error

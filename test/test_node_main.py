@@ -167,3 +167,32 @@ def test_double_signal_shuts_sim_and_recorder_down_cleanly(tmp_path, first, seco
     assert res.complete, res.error
     counts = {c.topic: c.count for c in res.channels.values()}
     assert counts.get('/sat1/state', 0) >= 1 and counts.get('/clock', 0) >= 1, counts
+
+
+def test_replay_failing_while_running_exits_1(tmp_path):
+    """A looping replay whose file disappears fails its next pass: exit 1, said as such."""
+    path = tmp_path / 'gone.mcap'
+    w = mcap_io.McapRecorderWriter(path, flush_interval_s=10)
+    w.add_topic('/g/state', 'nav_msgs/msg/Odometry', [STATE_QOS])
+    for k in range(20):                                  # 20 messages over 1 s of log time
+        w.write('/g/state', serialize_message(
+            conv.state_to_odometry([7000.0, 0, 0], [0, 7.5, 0], k, 'g')), k * 50_000_000, 1)
+    w.close()
+    log = tmp_path / 'replay.log'
+    proc = start_process('orbit_replay', '--ros-args', '-p', f'file:={path}',
+                         '-p', 'loop:=true', log=log)
+    try:
+        with ros_context() as ctx:
+            probe = __import__('rclpy').create_node('probe', context=ctx)
+            got = []
+            probe.create_subscription(Odometry, '/g/state', got.append, STATE_QOS)
+            with executor_with(ctx, probe) as ex:
+                assert spin_until(ex, lambda: got, 30)   # the first pass is playing
+                path.unlink()                            # the next pass cannot open it
+                code = proc.wait(timeout=20)
+    finally:
+        stop_process(proc)
+    text = log.read_text()
+    assert code == 1, text
+    assert 'run-time failure, replay stopped: FileNotFoundError' in text, text
+    assert 'Traceback' not in text
