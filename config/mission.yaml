@@ -27,9 +27,8 @@ orbit_sim:
   ros__parameters:
     goal: polar_circular         # polar_circular | sma_circular | raan_circular | custom
     dv_mps: 200.0
-    n_slots: 30
-    slot_s: 1200.0
-    mission_start_s: 0.0
+    # The slot grid (mission_start_s, n_slots, slot_s) comes from orbit_sim's /mission;
+    # setting it here overrides it, and a disagreement is an ERROR on /diagnostics.
     pop_size: 100
     generations: 200
     elite: 20
@@ -39,5 +38,5 @@ orbit_sim:
     replan_generations: 40
     min_perigee_alt_km: 200.0
     plan_deadline_s: 10.0
-    command_margin_s: 0.0
+    command_margin_s: 120.0      # sim s; only when the simulator's clock does not hold
     seed: 0

@@ -24,7 +24,7 @@ DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
 
 def default_topics(spacecraft) -> list[str]:
     """/clock, /diagnostics and every spacecraft's state, elements, plan and command."""
-    out = ['/clock', '/diagnostics']
+    out = ['/clock', '/diagnostics', '/mission']
     for sc in spacecraft:
         out += [f'/{sc}/{t}' for t in ('state', 'elements', 'plan', 'dv_command')]
     return out

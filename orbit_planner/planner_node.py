@@ -1,23 +1,13 @@
 """``orbit_planner``: the onboard GA planner for one spacecraft, run in its namespace.
 
-Subscribes to ``state`` (nav_msgs/Odometry, use_sim_time); publishes ``plan``
-(trajectory_msgs/MultiDOFJointTrajectory), ``dv_command``
-(geometry_msgs/Vector3Stamped) and progress on ``/diagnostics``.
-
-Timing, per slot k at t_k (the simulator publishes the state at every slot
-time, before the impulse):
-
-* at the first slot state it sees, it plans the remaining slots from that
-  state and commands slot k at once;
-* at every slot state k it then commands slot k+1, one slot ahead: with
-  ``replan`` it first predicts the state at t_{k+1} from the measured state and
-  its own command for slot k (onboard two-body model) and replans slots
-  k+1.. warm-started with the rest of the current plan.
-
-The GA runs in a worker thread, so the node keeps serving its subscriptions,
-parameters and shutdown. It is anytime: a plan stops early at
-``plan_deadline_s`` of wall time, or once sim time passes the slot it is for
-minus ``command_margin_s``, and the best plan so far is used.
+A thin adapter over ``orbit_planner.autonomy.OnboardCycle`` (the cycle itself:
+predict, replan, command one slot ahead, skip stale slots, never command an
+infeasible plan). This node declares the parameters, learns the slot grid
+from the simulator's latched ``/mission``, converts messages, runs the cycle
+in a worker thread (so the node keeps serving its subscriptions, parameters
+and shutdown) and publishes what the cycle returns: ``dv_command``
+(geometry_msgs/Vector3Stamped), ``plan`` (trajectory_msgs/MultiDOFJointTrajectory)
+and ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -32,19 +22,25 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from orbit_planner.ga import DIRECTIONS, GAConfig, PlanEvaluator, plan_report, run_ga
+from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
+                                    SlotGrid)
+from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_sim import conversions as conv
-from orbit_sim.dynamics import propagate_kepler
+from orbit_sim import interface as iface
 from orbit_sim.mission import slot_index_at
 from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
-from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS
 
 _TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+_LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
+           Level.ERROR: DiagnosticStatus.ERROR}
+#: The grid used when neither /mission nor a parameter gives it (the bundled mission).
+DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
 
 
 def goal_from_parameters(name: str, targets: dict[str, float], weights: dict[str, float]) -> Goal:
@@ -58,15 +54,23 @@ def goal_from_parameters(name: str, targets: dict[str, float], weights: dict[str
     return Goal('custom', used, {k: weights[k] for k in used})
 
 
+def grid_mismatch(override: dict, info: iface.MissionInfo) -> list[str]:
+    """Human-readable differences between the planner's grid parameters and the simulator's."""
+    sim = {'mission_start_s': info.start_time_s, 'slot_s': info.slot_s, 'n_slots': info.n_slots}
+    return [f'{k} {override[k]:g} (simulator: {sim[k]:g})' for k in override
+            if abs(override[k] - sim[k]) > 1e-9]
+
+
 class PlannerNode(Node):
-    """Plans and commands one spacecraft's 30 slots (parameters in ``__init__``)."""
+    """Plans and commands one spacecraft's slots (parameters in ``__init__``)."""
 
     def __init__(self, **kwargs) -> None:
-        kwargs.setdefault('parameter_overrides', [])
-        if not any(p.name == 'use_sim_time' for p in kwargs['parameter_overrides']):
-            kwargs['parameter_overrides'] = list(kwargs['parameter_overrides']) + [
-                Parameter('use_sim_time', Parameter.Type.BOOL, True)]
         super().__init__('orbit_planner', **kwargs)
+        # use_sim_time defaults to true for the planner, but only as a default: the
+        # command line (-p use_sim_time:=false) and constructor overrides still win.
+        # rclpy declares it before we can, so look at what was given.
+        if 'use_sim_time' not in self._parameter_overrides:
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
         p = self.declare_parameter
         ns = self.get_namespace().strip('/')
         self.craft = str(p('spacecraft', ns.split('/')[-1] if ns else '').value)
@@ -81,7 +85,6 @@ class PlannerNode(Node):
         weights = {k: float(p(f'weight_{k}', 1.0).value) for k in _TARGETS}
         self.goal = goal_from_parameters(goal_name, targets, weights)
         self.base_config = GAConfig(
-            n_slots=int(p('n_slots', 30).value), slot_s=float(p('slot_s', 1200.0).value),
             dv_kms=float(p('dv_mps', 200.0).value) / 1000.0,
             pop_size=int(p('pop_size', 100).value),
             elite=int(p('elite', 20).value),
@@ -89,38 +92,123 @@ class PlannerNode(Node):
             mutation_rate=float(p('mutation_rate', 0.02).value),
             polish_rounds=int(p('polish_rounds', 20).value),
             min_perigee_alt_km=float(p('min_perigee_alt_km', 200.0).value))
-        self.replan = bool(p('replan', True).value)
-        self.replan_generations = int(p('replan_generations', 40).value)
-        self.mission_start_s = float(p('mission_start_s', 0.0).value)
-        self.plan_deadline_s = float(p('plan_deadline_s', 10.0).value)
-        self.command_margin_s = float(p('command_margin_s', 0.0).value)
-        self.seed = int(p('seed', 0).value)
-        self.backend = str(p('backend', 'auto').value)
-        if self.replan_generations < 0 or not self.plan_deadline_s > 0:
-            raise ValueError('replan_generations must be >= 0 and plan_deadline_s > 0')
-        # Fails now, with one sentence, for an unknown or unavailable backend.
+        self.cycle_config = CycleConfig(
+            replan=bool(p('replan', True).value),
+            replan_generations=int(p('replan_generations', 40).value),
+            plan_deadline_s=float(p('plan_deadline_s', 10.0).value),
+            command_margin_s=float(p('command_margin_s', CycleConfig.command_margin_s).value),
+            seed=int(p('seed', 0).value), backend=str(p('backend', 'auto').value))
+        # The slot grid comes from the simulator's /mission; these parameters, when set,
+        # override it (and a disagreement is reported as an ERROR).
+        grid_params = {'mission_start_s': float(p('mission_start_s', math.nan).value),
+                       'slot_s': float(p('slot_s', math.nan).value),
+                       'n_slots': float(p('n_slots', 0).value)}
+        self.grid_override = {k: v for k, v in grid_params.items()
+                              if not (math.isnan(v) or (k == 'n_slots' and v == 0))}
+        self.mission_wait_s = float(p('mission_wait_s', 2.0).value)
+        if not (math.isfinite(self.mission_wait_s) and self.mission_wait_s >= 0):
+            raise ValueError(f'mission_wait_s must be >= 0, not {self.mission_wait_s}')
+        self.backend = self.cycle_config.backend
+        # Fails now, with one sentence, for a bad grid override or backend.
+        self._grid_from(None)
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), self.goal,
                       self.base_config, backend=self.backend)
 
-        self.plan_pub = self.create_publisher(MultiDOFJointTrajectory, 'plan', STATE_QOS)
-        self.cmd_pub = self.create_publisher(Vector3Stamped, 'dv_command', COMMAND_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
-        self.create_subscription(Odometry, 'state', self._on_state, STATE_QOS)
+        self.plan_pub = self.create_publisher(MultiDOFJointTrajectory, iface.PLAN,
+                                              iface.STATE_QOS)
+        self.cmd_pub = self.create_publisher(Vector3Stamped, iface.COMMAND, iface.COMMAND_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
+                                              iface.STATE_QOS)
+        self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS)
+        self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
+                                 iface.MISSION_QOS)
 
+        self.mission: iface.MissionInfo | None = None
+        self.grid: SlotGrid | None = None
+        self.cycle: OnboardCycle | None = None
+        self.grid_errors: list[str] = []
+        self._pending: list[tuple] = []           # states that arrived before the grid
+        self._pending_since: float | None = None
         self._jobs: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._handled: set[int] = set()
-        self.plan: np.ndarray | None = None       # genes for slots plan_start..n_slots-1
-        self.plan_start = 0
-        self.commanded: dict[int, int] = {}       # slot → gene sent
-        self.history: list[dict] = []             # one entry per GA run (for demo and tests)
         self.busy = False
         self.ready = False                        # kernels warmed up
         self._last_progress = 0.0
+        if len(self.grid_override) == 3:          # fully given: no need to wait for /mission
+            self._set_grid(self._grid_from(None))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.1, self._check_mission_wait, clock=steady)
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}', daemon=True)
         self._worker.start()
         self.get_logger().info(f'planning {self.craft} for goal {self.goal.name}, replan '
-                               f'{"on" if self.replan else "off"}')
+                               f'{"on" if self.cycle_config.replan else "off"}')
+
+    # ------------------------------------------------------------------ views for callers
+    @property
+    def history(self) -> list[dict]:
+        return self.cycle.history if self.cycle else []
+
+    @property
+    def commanded(self) -> dict:
+        return self.cycle.commanded if self.cycle else {}
+
+    @property
+    def plan(self):
+        return self.cycle.plan if self.cycle else None
+
+    # ------------------------------------------------------------------ the slot grid
+    def _grid_from(self, info: iface.MissionInfo | None) -> SlotGrid:
+        base = DEFAULT_GRID if info is None else SlotGrid(info.start_time_s, info.slot_s,
+                                                          info.n_slots)
+        o = self.grid_override
+        return SlotGrid(o.get('mission_start_s', base.start_time_s), o.get('slot_s', base.slot_s),
+                        int(o.get('n_slots', base.n_slots)))
+
+    def _set_grid(self, grid: SlotGrid) -> None:
+        self.grid = grid
+        self.cycle = OnboardCycle(
+            self.goal, self.base_config, grid, self.cycle_config, sim_now=self._sim_now,
+            clock_holds=lambda: self.mission is not None and self.mission.lockstep,
+            should_stop=self._stop.is_set, on_progress=self._on_progress)
+        pending, self._pending = self._pending, []
+        for r, v, t in pending:
+            self._route(r, v, t)
+
+    def _on_mission(self, msg: DiagnosticStatus) -> None:
+        try:
+            info = iface.msg_to_mission(msg)
+        except ValueError as exc:
+            self._grid_error(f'ignored the mission description: {exc}')
+            return
+        self.mission = info
+        if self.craft not in info.spacecraft:
+            self.get_logger().warning(f'the simulator does not fly {self.craft} '
+                                      f'(it flies {", ".join(info.spacecraft)})')
+        diff = grid_mismatch(self.grid_override, info)
+        if self.grid is not None and not diff:
+            sim_grid = SlotGrid(info.start_time_s, info.slot_s, info.n_slots)
+            if sim_grid != self.grid:
+                diff = [f'grid {self.grid} (simulator: {sim_grid})']
+        if diff:
+            self._grid_error('slot grid disagrees with the simulator: ' + '; '.join(diff)
+                             + '; using the planner\'s parameters')
+        if self.grid is None:
+            self._set_grid(self._grid_from(info))
+
+    def _check_mission_wait(self) -> None:
+        """No /mission within mission_wait_s of the first state: fall back, with a warning."""
+        if self.grid is None and self._pending_since is not None and \
+                time.monotonic() - self._pending_since > self.mission_wait_s:
+            grid = self._grid_from(None)
+            self.get_logger().warning(f'no mission description on {iface.MISSION_TOPIC} within '
+                                      f'{self.mission_wait_s:g} s; using the slot grid {grid}')
+            self._set_grid(grid)
+
+    def _grid_error(self, text: str) -> None:
+        self.grid_errors.append(text)
+        self.get_logger().error(text)
+        self._publish(Report(-1, Level.ERROR, text))
 
     # ------------------------------------------------------------------ input
     def _on_state(self, msg: Odometry) -> None:
@@ -132,14 +220,22 @@ class PlannerNode(Node):
         if not conv.finite(r, v, [t]):
             self.get_logger().error('ignored a non-finite state.')
             return
-        k = slot_index_at(t, self.mission_start_s, self.base_config.slot_s)
-        if k is None or not 0 <= k < self.base_config.n_slots or k in self._handled:
+        if self.grid is None:
+            if self._pending_since is None:
+                self._pending_since = time.monotonic()
+            self._pending = (self._pending + [(r, v, t)])[-200:]
+            return
+        self._route(r, v, t)
+
+    def _route(self, r, v, t) -> None:
+        k = slot_index_at(t, self.grid.start_time_s, self.grid.slot_s)
+        if k is None or not 0 <= k < self.grid.n_slots or k in self._handled:
             return
         self._handled.add(k)
         self._jobs.put((k, r, v))
 
     def slot_time(self, k: int) -> float:
-        return self.mission_start_s + k * self.base_config.slot_s
+        return self.grid.time_s(k)
 
     # ------------------------------------------------------------------ worker
     def _warm_up(self) -> None:
@@ -170,7 +266,8 @@ class PlannerNode(Node):
                     break
             try:
                 self.busy = True
-                self._handle_slot(k, r, v)
+                for out in self.cycle.handle_slot(k, r, v):
+                    self._publish(out)
             except Exception as exc:  # keep the node alive; say what happened
                 self.get_logger().error(f'planning for slot {k} failed: {exc!r}')
             finally:
@@ -179,98 +276,34 @@ class PlannerNode(Node):
     def _sim_now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _handle_slot(self, k: int, r_km, v_kms) -> None:
-        n = self.base_config.n_slots
-        first = self.plan is None
-        if k not in self.commanded:
-            if self._sim_now() > self.slot_time(k) + 1e-6:
-                # Slot k is already past (free-running sim): it flew idle; plan from k+1.
-                self.commanded[k] = 0
-                self.get_logger().warning(f'slot {k} passed before a command was ready; '
-                                          'assuming idle and planning from the next slot')
-            else:
-                # First plan (or slot k's command was missed): plan k.. and command k now.
-                self._run_plan(k, r_km, v_kms, self.base_config.generations,
-                               seeds=self._tail(k))
-                self._send_command(k)
-                first = False
-        if k + 1 >= n:
-            return
-        if first or self.replan:
-            # Predict slot k+1 from the measured state and our command k (onboard two-body).
-            dv = self._gene_dv(self.commanded[k])
-            r1, v1 = propagate_kepler(np.asarray(r_km), np.asarray(v_kms) + dv,
-                                      self.base_config.slot_s, self.base_config.mu)
-            if conv.finite(r1, v1):
-                gens = self.base_config.generations if first else self.replan_generations
-                self._run_plan(k + 1, r1, v1, gens, seeds=[] if first else self._tail(k + 1))
-        self._send_command(k + 1)
+    # ------------------------------------------------------------------ output
+    def _publish(self, out) -> None:
+        if isinstance(out, Command):
+            self.cmd_pub.publish(conv.dv_to_command(out.dv_kms, out.t_s))
+        elif isinstance(out, PlanOut):
+            self.plan_pub.publish(conv.plan_to_msg(self.craft, out.t_s, out.slot_s, out.dv_kms,
+                                                   out.positions_km))
+        elif isinstance(out, Report):
+            if out.level == Level.ERROR:
+                self.get_logger().error(out.message)
+            elif out.level == Level.WARN:
+                self.get_logger().warning(out.message)
+            self._publish_diag(out)
 
-    def _tail(self, k: int) -> list[np.ndarray]:
-        """The current plan's genes from slot k on (the warm start), if any."""
-        if self.plan is None or k < self.plan_start:
-            return []
-        tail = self.plan[k - self.plan_start:]
-        return [tail] if tail.size == self.base_config.n_slots - k else []
+    def _on_progress(self, rep: Report) -> None:
+        if time.monotonic() - self._last_progress > 0.5:
+            self._last_progress = time.monotonic()
+            self._publish_diag(rep)
 
-    def _gene_dv(self, gene: int) -> np.ndarray:
-        return DIRECTIONS[gene] * self.base_config.dv_kms
-
-    def _run_plan(self, k: int, r_km, v_kms, generations: int, seeds) -> None:
-        cfg = replace(self.base_config, n_slots=self.base_config.n_slots - k,
-                      generations=generations)
-        ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.backend)
-        t_slot = self.slot_time(k)
-        wall_start = time.monotonic()
-        wall_deadline = wall_start + self.plan_deadline_s
-
-        def should_stop() -> bool:
-            if self._stop.is_set() or time.monotonic() > wall_deadline:
-                return True
-            now = self._sim_now()
-            return now > t_slot - self.command_margin_s + 1e-6 and now > 0
-
-        def progress(g) -> None:
-            if time.monotonic() - self._last_progress > 0.5:
-                self._last_progress = time.monotonic()
-                self._publish_diag(k, 'planning', generation=g.generation,
-                                   best_fitness=g.best_fitness, evaluations=g.evaluations,
-                                   wall_s=time.monotonic() - wall_start)
-
-        rng = np.random.default_rng([self.seed, k])
-        res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
-        rep = plan_report(ev, res.plan)
-        self.plan, self.plan_start = res.plan.copy(), k
-        self.history.append({'slot': k, 'fitness': res.fitness, 'generations': res.generations,
-                             'evaluations': res.evaluations, 'wall_s': res.wall_s,
-                             'stopped_early': res.stopped_early,
-                             'dv_bound_kms': rep['dv_bound_kms'],
-                             'logbook': [(g.generation, g.best_fitness) for g in res.logbook]})
-        r_pred, _ = ev.trajectory(res.plan)
-        self.plan_pub.publish(conv.plan_to_msg(self.craft, t_slot, cfg.slot_s,
-                                               ev.impulses_kms(res.plan[None])[0], r_pred[:-1]))
-        curve = ','.join(f'{g.best_fitness:.6g}' for g in res.logbook)
-        self._publish_diag(k, 'planned', generation=res.generations, best_fitness=res.fitness,
-                           evaluations=res.evaluations, wall_s=res.wall_s,
-                           stopped_early=res.stopped_early, fitness_by_generation=curve)
-        if res.stopped_early:
-            self.get_logger().warning(f'plan for slot {k} stopped early after '
-                                      f'{res.generations} generations; using the best so far')
-
-    def _send_command(self, k: int) -> None:
-        gene = int(self.plan[k - self.plan_start])
-        self.commanded[k] = gene
-        self.cmd_pub.publish(conv.dv_to_command(self._gene_dv(gene), self.slot_time(k)))
-
-    def _publish_diag(self, k: int, state: str, **values) -> None:
+    def _publish_diag(self, rep: Report) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(name=f'orbit_planner: {self.craft}', hardware_id=self.craft,
-                              level=DiagnosticStatus.OK, message=f'{state} slot {k}')
-        st.values = [KeyValue(key='slot_index', value=str(k)), KeyValue(key='goal',
-                                                                       value=self.goal.name)]
+                              level=_LEVELS[rep.level], message=rep.message)
+        st.values = [KeyValue(key='slot_index', value=str(rep.slot)),
+                     KeyValue(key='goal', value=self.goal.name)]
         st.values += [KeyValue(key=key, value=f'{val:.6g}' if isinstance(val, float) else str(val))
-                      for key, val in values.items()]
+                      for key, val in rep.values.items()]
         arr.status.append(st)
         self.diag_pub.publish(arr)
 

@@ -20,27 +20,18 @@ from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
 from orbit_sim import conversions as conv
 from orbit_sim.goals import fitness, goal_from_name
+# Topic names and QoS live in orbit_sim.interface; re-exported here for older imports.
+from orbit_sim.interface import (CLOCK_QOS, COMMAND_QOS, MISSION_QOS, MISSION_TOPIC,
+                                 STATE_QOS, MissionInfo, mission_to_msg)
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.node_main import run_node
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 
-#: Reliable, deep enough that nothing is dropped at the demo's rates.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-#: /clock as rosgraph publishes it: best effort, latest only.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
 _ELEMENT_KEYS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
 
 
@@ -90,6 +81,11 @@ class SimNode(Node):
             execution_error=exec_err, rng=np.random.default_rng(int(p('seed', 0).value)))
 
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        # The slot grid's one source of truth: planners learn it from this latched message.
+        self.mission_pub = self.create_publisher(DiagnosticStatus, MISSION_TOPIC, MISSION_QOS)
+        self.mission_pub.publish(mission_to_msg(MissionInfo(
+            self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
+            self.lockstep, self.real_time_factor)))
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:

@@ -1,0 +1,348 @@
+"""The planner's onboard cycle, free of ROS: predict, replan, command one slot ahead, report.
+
+``OnboardCycle`` is what ``orbit_planner`` runs for one spacecraft. It is fed
+the measured state at each slot time (the simulator publishes it before the
+slot's impulse) and returns what to publish, in order, as it becomes ready:
+
+* ``Command``: the Δv for one slot (ECI, km/s), one slot ahead;
+* ``PlanOut``: the Δv per remaining slot and the predicted position at each;
+* ``Report``: diagnostics values with a ``Level`` (OK, WARN, ERROR).
+
+Per slot state k (``handle_slot``):
+
+1. **stale?** If slot k has no command yet and the sim clock is already past
+   it (a free-running simulator), it flew idle; planning starts from k+1.
+2. **plan k** (first state, or slot k's command was missed) and command it.
+3. **predict** slot k+1's state from the measured state and command k with
+   the onboard two-body model, **replan** slots k+1.. warm-started with the
+   rest of the current plan, and **command** slot k+1.
+
+Safety (issue #9): a plan the GA reports infeasible is never commanded; that
+slot flies idle (a zero Δv is still sent so a lockstep simulator does not
+wait), the report is ERROR, and the next slot plans again from scratch.
+
+``fly_closed_loop`` drives a ``orbit_sim.mission.MissionSim`` with one cycle
+per spacecraft in lockstep: every slot's command exists before the slot is
+applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from enum import IntEnum
+from typing import Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan_report, run_ga
+from orbit_planner.goals import Goal
+from orbit_sim.dynamics import propagate_kepler
+
+__all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle',
+           'fly_closed_loop', 'ClosedLoopResult']
+
+
+class Level(IntEnum):
+    """Diagnostics level, numbered as diagnostic_msgs/DiagnosticStatus."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+
+
+@dataclass(frozen=True)
+class SlotGrid:
+    """Slot k is at ``start_time_s + k·slot_s``, for k in 0..n_slots-1."""
+
+    start_time_s: float = 0.0
+    slot_s: float = 1200.0
+    n_slots: int = 30
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0):
+            raise ValueError(f'start_time_s must be >= 0, not {self.start_time_s}')
+        if not (math.isfinite(self.slot_s) and self.slot_s > 0):
+            raise ValueError(f'slot_s must be a positive number of seconds, not {self.slot_s}')
+        if self.n_slots < 1:
+            raise ValueError(f'n_slots must be at least 1, not {self.n_slots}')
+
+    def time_s(self, k: int) -> float:
+        return self.start_time_s + k * self.slot_s
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    """How the cycle plans and when it stops a plan early (wall and sim time)."""
+
+    replan: bool = True
+    replan_generations: int = 40
+    plan_deadline_s: float = math.inf    # wall time per GA run; inf in campaigns (determinism)
+    # Sim seconds before a slot at which its plan stops, so the command arrives in time
+    # when the simulator does not hold its clock (see README "The planner's cycle").
+    command_margin_s: float = 120.0
+    seed: int = 0
+    backend: str = 'auto'
+
+    def __post_init__(self) -> None:
+        if self.replan_generations < 0:
+            raise ValueError(f'replan_generations must be >= 0, not {self.replan_generations}')
+        if not self.plan_deadline_s > 0:
+            raise ValueError(f'plan_deadline_s must be > 0, not {self.plan_deadline_s}')
+        if not (math.isfinite(self.command_margin_s) and self.command_margin_s >= 0):
+            raise ValueError(f'command_margin_s must be >= 0, not {self.command_margin_s}')
+
+
+@dataclass(frozen=True)
+class Command:
+    """Δv for one slot: ``dv_kms`` (3,) in ECI, to be applied at ``t_s``."""
+
+    slot: int
+    t_s: float
+    dv_kms: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlanOut:
+    """A plan from slot ``first_slot``: Δv ``(n, 3)`` km/s and predicted positions ``(n, 3)`` km."""
+
+    first_slot: int
+    t_s: float
+    slot_s: float
+    dv_kms: NDArray[np.float64]
+    positions_km: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Report:
+    """One diagnostics status: level, a one-line message and named values."""
+
+    slot: int
+    level: Level
+    message: str
+    values: dict = field(default_factory=dict)
+
+
+Output = Command | PlanOut | Report
+
+
+class OnboardCycle:
+    """One spacecraft's onboard cycle over a slot grid (see the module docstring).
+
+    ``sim_now`` returns the current sim time (s); ``clock_holds`` says whether the
+    simulator holds its clock at a slot until the command arrives (lockstep): then
+    no plan is stopped on sim time. ``should_stop`` ends any GA run early
+    (shutdown). ``on_progress`` receives a ``Report`` per GA generation; the caller
+    decides how often to publish it.
+    """
+
+    def __init__(self, goal: Goal, ga_config: GAConfig, grid: SlotGrid,
+                 config: CycleConfig = CycleConfig(), *,
+                 sim_now: Callable[[], float] | None = None,
+                 clock_holds: Callable[[], bool] | None = None,
+                 should_stop: Callable[[], bool] | None = None,
+                 on_progress: Callable[[Report], None] | None = None) -> None:
+        self.goal, self.config = goal, config
+        self.grid = grid
+        self.ga_config = replace(ga_config, n_slots=grid.n_slots, slot_s=grid.slot_s)
+        self.sim_now = sim_now
+        self.clock_holds = clock_holds or (lambda: sim_now is None)
+        self.should_stop = should_stop or (lambda: False)
+        self.on_progress = on_progress
+        self.plan: NDArray[np.int8] | None = None    # genes for slots plan_start..n_slots-1
+        self.plan_dv_kms: NDArray[np.float64] | None = None
+        self.plan_feasible = False
+        self.plan_start = 0
+        self.commanded: dict[int, NDArray[np.float64]] = {}   # slot → ECI Δv sent (km/s)
+        self.history: list[dict] = []                # one entry per GA run
+        self.missed_slots = 0
+        # Fails now, with one sentence, for an unknown or unavailable backend.
+        PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
+                      self.ga_config, backend=config.backend)
+
+    # ------------------------------------------------------------------ the cycle
+    def handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
+        """Outputs for the measured state at slot k, yielded as soon as each is ready."""
+        n = self.grid.n_slots
+        if not 0 <= k < n:
+            return
+        r_km, v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
+        fresh = self.plan is None or not self.plan_feasible   # no plan to warm-start from
+        missed = False
+        if k not in self.commanded:
+            if self.sim_now is not None and self.sim_now() > self.grid.time_s(k) + 1e-6:
+                # Slot k is already past (free-running sim): it flew idle; plan from k+1.
+                self.commanded[k] = np.zeros(3)
+                self.missed_slots += 1
+                missed = True
+                yield Report(k, Level.WARN, f'slot {k} passed before a command was ready; '
+                             'assuming idle and planning from the next slot',
+                             {'missed_slots': self.missed_slots})
+            else:
+                # First plan (or slot k's command was missed): plan k.. and command k now.
+                res = self.plan_from(k, r_km, v_kms, self.ga_config.generations,
+                                     seeds=[] if fresh else self.tail(k))
+                yield from self._plan_outputs(k, res)
+                yield self.choose_command(k)
+                fresh = not self.plan_feasible
+        if k + 1 >= n:
+            return
+        if fresh or self.config.replan:
+            r1, v1 = self.predict(r_km, v_kms, self.commanded[k])
+            if np.all(np.isfinite(r1)) and np.all(np.isfinite(v1)):
+                gens = self.ga_config.generations if fresh else self.config.replan_generations
+                res = self.plan_from(k + 1, r1, v1, gens, seeds=[] if fresh else self.tail(k + 1))
+                yield from self._plan_outputs(k + 1, res, missed=missed)
+        yield self.choose_command(k + 1)
+
+    # ------------------------------------------------------------------ steps
+    def predict(self, r_km, v_kms, dv_kms) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State one slot later after applying ``dv_kms`` now (onboard two-body model)."""
+        return propagate_kepler(np.asarray(r_km, float), np.asarray(v_kms, float) + dv_kms,
+                                self.grid.slot_s, self.ga_config.mu)
+
+    def tail(self, k: int) -> list[NDArray[np.int8]]:
+        """The current plan's genes from slot k on (the warm start), if any."""
+        if self.plan is None or k < self.plan_start:
+            return []
+        tail = self.plan[k - self.plan_start:]
+        return [tail] if tail.size == self.grid.n_slots - k else []
+
+    def plan_from(self, k: int, r_km, v_kms, generations: int, seeds) -> tuple:
+        """Run the GA for slots k.. from the predicted state at slot k; keeps the result."""
+        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations)
+        ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
+        t_slot = self.grid.time_s(k)
+        wall_start = time.monotonic()
+        wall_deadline = wall_start + self.config.plan_deadline_s
+        margin = self.config.command_margin_s
+
+        def should_stop() -> bool:
+            if self.should_stop() or time.monotonic() > wall_deadline:
+                return True
+            if self.sim_now is None or self.clock_holds():
+                return False
+            now = self.sim_now()
+            return now > t_slot - margin + 1e-6 and now > 0
+
+        def progress(g: Generation) -> None:
+            if self.on_progress is not None:
+                self.on_progress(Report(k, Level.OK, f'planning slot {k}', {
+                    'generation': g.generation, 'best_fitness': g.best_fitness,
+                    'evaluations': g.evaluations, 'wall_s': time.monotonic() - wall_start}))
+
+        rng = np.random.default_rng([self.config.seed, k])
+        res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
+        rep = plan_report(ev, res.plan)
+        self.plan, self.plan_start = res.plan.copy(), k
+        self.plan_dv_kms = ev.impulses_kms(res.plan[None])[0]
+        self.plan_feasible = bool(res.feasible)
+        r_pred, _ = ev.trajectory(res.plan)
+        self.history.append({'slot': k, 'fitness': res.fitness, 'feasible': res.feasible,
+                             'generations': res.generations, 'evaluations': res.evaluations,
+                             'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
+                             'dv_bound_kms': rep['dv_bound_kms'],
+                             'logbook': [(g.generation, g.best_fitness) for g in res.logbook]})
+        return res, r_pred[:-1]
+
+    def choose_command(self, k: int) -> Command:
+        """Slot k's Δv from the current plan; zero (idle) if that plan is infeasible."""
+        if self.plan is None or not self.plan_feasible or k < self.plan_start:
+            dv = np.zeros(3)
+        else:
+            dv = np.array(self.plan_dv_kms[k - self.plan_start], dtype=float)
+        self.commanded[k] = dv
+        return Command(k, self.grid.time_s(k), dv)
+
+    def report(self, k: int, res: GAResult, *, missed: bool = False) -> Report:
+        """The plan's diagnostics: ERROR infeasible, WARN stopped early or slot missed, else OK."""
+        if not res.feasible:
+            level, msg = Level.ERROR, (f'no feasible plan for slot {k}: flying idle and '
+                                       'planning again at the next slot')
+        elif res.stopped_early or missed:
+            level = Level.WARN
+            msg = (f'planned slot {k}: ' + ('stopped early after '
+                   f'{res.generations} generations, using the best so far' if res.stopped_early
+                   else 'a slot was missed before it'))
+        else:
+            level, msg = Level.OK, f'planned slot {k}'
+        curve = ','.join(f'{g.best_fitness:.6g}' for g in res.logbook)
+        return Report(k, level, msg, {
+            'generation': res.generations, 'best_fitness': res.fitness,
+            'feasible': bool(res.feasible), 'evaluations': res.evaluations,
+            'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
+            'missed_slots': self.missed_slots, 'fitness_by_generation': curve})
+
+    def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
+        res, r_pred = planned
+        if res.feasible:
+            yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
+                          r_pred)
+        yield self.report(k, res, missed=missed)
+
+
+# --------------------------------------------------------------------------- the ROS-free loop
+
+@dataclass
+class ClosedLoopResult:
+    """What one ROS-free mission produced: commands per spacecraft and every report."""
+
+    commands: dict[str, dict[int, NDArray[np.float64]]]
+    reports: dict[str, list[Report]]
+    rejected: dict[str, list[str]]
+
+
+def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
+                    state_period_s: float = 60.0) -> ClosedLoopResult:
+    """Fly ``sim`` (a fresh ``MissionSim``) to its end with one cycle per spacecraft, lockstep.
+
+    At each slot time every cycle gets its spacecraft's true state and its
+    commands are submitted before the slot is applied. The truth is advanced
+    in steps of ``state_period_s`` between slots, as the simulator node does
+    (it publishes a state at each), so both hosts take the same truth steps.
+    """
+    if set(cycles) - set(sim.names):
+        raise ValueError(f'cycles for unknown spacecraft {sorted(set(cycles) - set(sim.names))}')
+    if not (math.isfinite(state_period_s) and state_period_s > 0):
+        raise ValueError('state_period_s must be a positive number of seconds')
+    commands = {n: {} for n in cycles}
+    reports = {n: [] for n in cycles}
+    rejected = {n: [] for n in cycles}
+    next_state_t = sim.t_s
+    while True:
+        # Advance the truth as the node's step loop does: to the next state or slot time.
+        while True:
+            t_next = min(next_state_t, sim.next_slot_time, sim.end_time_s)
+            if t_next > sim.t_s + 1e-9:
+                sim.advance_to(t_next)
+            if abs(sim.t_s - next_state_t) < 1e-9:
+                next_state_t += state_period_s
+            if sim.next_slot < sim.n_slots and abs(sim.t_s - sim.next_slot_time) < 1e-9:
+                break
+            if sim.t_s >= sim.end_time_s - 1e-9:
+                return ClosedLoopResult(commands, reports, rejected)
+        k = sim.next_slot
+        for name, cyc in cycles.items():
+            sc = sim.craft[name]
+            if getattr(sc, 'lost', False):
+                continue
+            for out in cyc.handle_slot(k, sc.r_km.copy(), sc.v_kms.copy()):
+                if isinstance(out, Command):
+                    commands[name][out.slot] = out.dv_kms
+                    try:
+                        sim.submit_command(name, out.dv_kms, out.t_s, 'eci')
+                    except ValueError as exc:     # CommandRejected: counted by the sim
+                        rejected[name].append(str(exc))
+                elif isinstance(out, Report):
+                    reports[name].append(out)
+        sim.apply_slot()
+
+
+def cycles_for(names: Sequence[str], goal: Goal, ga_config: GAConfig, grid: SlotGrid,
+               config: CycleConfig) -> dict[str, OnboardCycle]:
+    """One cycle per spacecraft with the same settings (lockstep, no sim-time stops)."""
+    return {n: OnboardCycle(goal, ga_config, grid, config) for n in names}
+
+
+__all__ += ['cycles_for']

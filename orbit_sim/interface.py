@@ -1,0 +1,113 @@
+"""The ROS interface every node shares: topic names, QoS profiles, the mission description.
+
+One module so that a publisher and its subscribers cannot drift apart (before,
+the planner imported its QoS from ``sim_node``). Message ↔ array conversions
+of the per-slot data stay in ``orbit_sim.conversions``; the mission
+description, which only exists on the wire, is converted here.
+
+``/mission`` (diagnostic_msgs/DiagnosticStatus, latched: reliable,
+TRANSIENT_LOCAL, depth 1) is published once by the simulator. Its ``values``
+are named fields: ``start_time_s``, ``slot_s``, ``n_slots`` (the slot grid,
+slot k at start_time_s + k·slot_s), ``spacecraft`` (comma-separated names),
+``lockstep`` (``true`` when the clock holds at a slot until every command
+arrives) and ``real_time_factor``. Planners learn the grid from it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'MISSION_TOPIC',
+           'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'state_topic', 'elements_topic', 'plan_topic',
+           'command_topic', 'MissionInfo', 'mission_to_msg', 'msg_to_mission']
+
+CLOCK_TOPIC = '/clock'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+MISSION_TOPIC = '/mission'
+#: Relative names, resolved in the planner's namespace (/<sc>/state, …).
+STATE = 'state'
+ELEMENTS = 'elements'
+PLAN = 'plan'
+COMMAND = 'dv_command'
+
+
+def state_topic(name: str) -> str:
+    return f'/{name}/{STATE}'
+
+
+def elements_topic(name: str) -> str:
+    return f'/{name}/{ELEMENTS}'
+
+
+def plan_topic(name: str) -> str:
+    return f'/{name}/{PLAN}'
+
+
+def command_topic(name: str) -> str:
+    return f'/{name}/{COMMAND}'
+
+
+#: Reliable, deep enough that nothing is dropped at the demo's rates.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: /clock as rosgraph publishes it: best effort, latest only.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+#: Latched: a node that starts later still gets the one mission description.
+MISSION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_MISSION_NAME = 'orbit_sim: mission'
+
+
+@dataclass(frozen=True)
+class MissionInfo:
+    """The simulator's mission description: the slot grid and how its clock runs."""
+
+    start_time_s: float
+    slot_s: float
+    n_slots: int
+    spacecraft: tuple[str, ...]
+    lockstep: bool
+    real_time_factor: float
+
+
+def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
+    """The /mission message: named values, times exact in ``repr`` (round-trip floats)."""
+    values = {'start_time_s': repr(float(info.start_time_s)), 'slot_s': repr(float(info.slot_s)),
+              'n_slots': str(int(info.n_slots)), 'spacecraft': ','.join(info.spacecraft),
+              'lockstep': 'true' if info.lockstep else 'false',
+              'real_time_factor': repr(float(info.real_time_factor))}
+    return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
+                            message=f'{info.n_slots} slots of {info.slot_s:g} s from '
+                                    f'{info.start_time_s:g} s',
+                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
+    """MissionInfo from a /mission message; ValueError naming the bad or missing field."""
+    vals = {kv.key: kv.value for kv in msg.values}
+    try:
+        info = MissionInfo(float(vals['start_time_s']), float(vals['slot_s']),
+                           int(vals['n_slots']),
+                           tuple(n for n in vals.get('spacecraft', '').split(',') if n),
+                           vals.get('lockstep', 'false') == 'true',
+                           float(vals.get('real_time_factor', 'nan')))
+    except KeyError as exc:
+        raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
+    except ValueError as exc:
+        raise ValueError(f'mission description has a bad value: {exc}') from None
+    if not (math.isfinite(info.start_time_s) and math.isfinite(info.slot_s)
+            and info.slot_s > 0 and info.n_slots >= 1):
+        raise ValueError(f'mission description has an invalid slot grid: {info.n_slots} slots '
+                         f'of {info.slot_s} s from {info.start_time_s} s')
+    return info
