@@ -1,4 +1,4 @@
-"""``orbit_autonomy``: demo, reproduce, bench, info, plot.
+"""``orbit_autonomy``: demo, reproduce, campaign, bench, info, plot.
 
 Argument wiring only; each verb's work lives in its own module and is
 imported lazily, so ``orbit_autonomy info`` does not load matplotlib and
@@ -51,6 +51,11 @@ def _build_parser() -> argparse.ArgumentParser:
     i.add_argument('mcap', help='path to a .mcap file')
     i.add_argument('--json', action='store_true')
 
+    c = sub.add_parser('campaign', help='Monte Carlo campaign of dispersed closed-loop missions '
+                                        '(ROS-free loop, in-process or on Dask)')
+    from orbit_autonomy.campaign_args import add_arguments
+    add_arguments(c)
+
     pl = sub.add_parser('plot', help="draw the paper's figures from an MCAP recording")
     pl.add_argument('mcap', help='path to a .mcap file')
     pl.add_argument('--out', default=None, help='folder for the PNGs (default: beside the file)')
@@ -74,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == 'plot':
             from orbit_autonomy.plots import main_plot
             return main_plot(args)
+        if args.verb == 'campaign':
+            from orbit_autonomy.campaign import main_campaign
+            return main_campaign(args)
         if args.verb == 'demo':
             from orbit_autonomy.demo import main_demo
             return main_demo(args)

@@ -1,0 +1,47 @@
+"""The ``campaign`` verb's options: light (argparse only), so building the CLI loads no numba.
+
+The dispersion defaults live here and ``orbit_autonomy.campaign.Dispersions``
+takes them, so the help text and the code cannot disagree.
+"""
+from __future__ import annotations
+
+#: 1-σ dispersions of the initial orbit (km, -, degrees, degrees, degrees, degrees).
+SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp_deg': 5.0,
+                  'nu_deg': 5.0}
+
+
+def add_arguments(c) -> None:
+    """The ``campaign`` verb's options (wired in ``orbit_autonomy.cli``)."""
+    c.add_argument('--runs', type=int, default=100, help='missions to fly (default 100)')
+    c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
+    c.add_argument('--out', default='runs/campaign', help='folder of results.jsonl and figures')
+    c.add_argument('--resume', action='store_true', help='continue the results file in --out')
+    c.add_argument('--workers', type=int, default=None,
+                   help='Dask LocalCluster worker processes (default: one per core; 0 = in '
+                        'this process, no Dask)')
+    c.add_argument('--scheduler', default=None, help='tcp://HOST:PORT of an existing Dask '
+                                                     'scheduler')
+    c.add_argument('--threads', type=int, default=1, help='numba threads per worker (1)')
+    c.add_argument('--scenario', default='paper',
+                   help="'paper' (the four bundled orbits) or a parameters file like "
+                        'config/mission.yaml')
+    c.add_argument('--spacecraft', nargs='+', default=None, help='subset of the scenario')
+    c.add_argument('--goal', default='polar_circular')
+    c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
+    c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
+    c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')
+    for k, sigma in SIGMA_DEFAULTS.items():
+        c.add_argument(f'--sigma-{k.replace("_", "-")}', dest=f'sigma_{k}', type=float,
+                       default=sigma, help=f'1-σ dispersion of {k} (default {sigma:g})')
+    c.add_argument('--no-replan', action='store_true', help='fly every first plan open loop')
+    c.add_argument('--compare-open-loop', action='store_true',
+                   help='also fly every run open loop (same dispersions and errors)')
+    c.add_argument('--tolerance', type=float, default=0.01,
+                   help='success = true final fitness at or below this (0.01)')
+    c.add_argument('--generations', type=int, default=None)
+    c.add_argument('--replan-generations', type=int, default=None)
+    c.add_argument('--pop-size', type=int, default=None)
+    c.add_argument('--polish-rounds', type=int, default=None)
+    c.add_argument('--no-plots', action='store_true')
+    c.add_argument('--no-progress', action='store_true')
+    c.add_argument('--json', action='store_true', help='print the summary as JSON')

@@ -1,0 +1,173 @@
+"""The planner's ROS-free onboard cycle (orbit_planner/autonomy.py) and its closed loop."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
+                                    SlotGrid, fly_closed_loop)
+from orbit_planner.ga import GAConfig, PlanEvaluator
+from orbit_planner.goals import goal_from_name
+from orbit_sim.dynamics import propagate_kepler
+from orbit_sim.goals import fitness
+from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+
+GOAL = goal_from_name('polar_circular')
+
+
+@pytest.fixture(autouse=True, scope='module')
+def one_numba_thread():
+    """One kernel thread, as a campaign worker runs: on a shared 2-core machine the
+    parallel kernel's threads wait for each other and the loop runs 2-3x slower."""
+    try:
+        import numba
+    except ImportError:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(before)
+SMALL_GA = GAConfig(pop_size=24, elite=5, generations=40, polish_rounds=2)
+GRID = SlotGrid()
+
+
+def small_cycle(**kw) -> OnboardCycle:
+    cfg = kw.pop('config', CycleConfig(replan_generations=6))
+    return OnboardCycle(GOAL, kw.pop('ga', SMALL_GA), kw.pop('grid', GRID), cfg, **kw)
+
+
+def fly(names=('sat2',), *, ga=SMALL_GA, config=CycleConfig(replan_generations=6),
+        truth='two_body', exec_error=ExecutionError(), seed=0):
+    sim = MissionSim([s for s in DEFAULT_SPACECRAFT if s.name in names], truth_model=truth,
+                     execution_error=exec_error, rng=np.random.default_rng(seed))
+    cycles = {n: OnboardCycle(GOAL, ga, GRID, config) for n in sim.names}
+    res = fly_closed_loop(sim, cycles, state_period_s=GRID.slot_s)
+    return sim, cycles, res
+
+
+def test_first_slot_plans_commands_it_then_commands_the_next_one_ahead():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle()
+    outs = list(cyc.handle_slot(0, r, v))
+    kinds = [type(o).__name__ for o in outs]
+    # plan 0.., its report, command 0; then the replan from k+1, its report, command 1.
+    assert kinds == ['PlanOut', 'Report', 'Command', 'PlanOut', 'Report', 'Command']
+    cmd0, cmd1 = outs[2], outs[5]
+    assert (cmd0.slot, cmd0.t_s, cmd1.slot, cmd1.t_s) == (0, 0.0, 1, 1200.0)
+    # Slot 1 was planned from the state predicted with the commanded ECI vector of slot 0.
+    plan1 = outs[3]
+    r1, _ = propagate_kepler(r, v + cmd0.dv_kms, 1200.0)
+    np.testing.assert_allclose(plan1.positions_km[0], r1, rtol=0, atol=1e-9)
+    # The command is the evaluator's impulse for that slot of the current plan.
+    ev = PlanEvaluator(r1, propagate_kepler(r, v + cmd0.dv_kms, 1200.0)[1], GOAL,
+                       replace(cyc.ga_config, n_slots=29))
+    np.testing.assert_array_equal(plan1.dv_kms, ev.impulses_kms(cyc.plan[None])[0])
+    np.testing.assert_array_equal(cmd1.dv_kms, plan1.dv_kms[0])
+    assert plan1.dv_kms.shape == (29, 3) and outs[4].level == Level.OK
+
+
+def test_an_infeasible_plan_is_never_commanded_flies_idle_and_replans_each_slot():
+    # A minimum perigee above every reachable orbit: the GA can only return infeasible plans.
+    ga = GAConfig(pop_size=12, elite=2, generations=4, polish_rounds=1,
+                  min_perigee_alt_km=60000.0)
+    sim, cycles, res = fly(ga=ga, config=CycleConfig(replan=False, replan_generations=1))
+    cyc = cycles['sat2']
+    assert len(res.commands['sat2']) == 30
+    assert all(np.all(dv == 0.0) for dv in res.commands['sat2'].values())
+    assert sim.craft['sat2'].dv_total_kms == 0.0 and sim.craft['sat2'].missed_slots == 0
+    errors = [r for r in res.reports['sat2'] if r.level == Level.ERROR]
+    # Planned again at every slot (even with replan off) with the full budget: 30 plans.
+    assert len(errors) == len(cyc.history) == 30
+    assert all(h['generations'] == 4 and not h['feasible'] for h in cyc.history)
+    assert 'no feasible plan' in errors[0].message
+
+
+def test_a_stale_slot_is_flown_idle_and_planning_starts_from_the_next():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle(sim_now=lambda: 30.0, clock_holds=lambda: False)   # slot 0 was at 0 s
+    outs = list(cyc.handle_slot(0, r, v))
+    reports = [o for o in outs if isinstance(o, Report)]
+    assert reports[0].level == Level.WARN and 'slot 0 passed' in reports[0].message
+    assert np.all(cyc.commanded[0] == 0) and cyc.missed_slots == 1
+    assert [c.slot for c in outs if isinstance(c, Command)] == [1]
+    # The plan after a missed slot is a fresh full plan, reported as WARN.
+    assert cyc.history[0]['slot'] == 1 and cyc.history[0]['generations'] == SMALL_GA.generations
+    assert reports[-1].level == Level.WARN
+
+
+def test_plan_deadline_stops_a_plan_early_and_reports_warn():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    ga = GAConfig(pop_size=24, elite=5, generations=100000, polish_rounds=0)
+    cyc = small_cycle(ga=ga, config=CycleConfig(plan_deadline_s=0.3, replan=False))
+    outs = list(cyc.handle_slot(0, r, v))
+    h = cyc.history[0]
+    # 100000 generations would take minutes; the deadline ends it (measured ~0.3 s).
+    assert h['stopped_early'] and 1 <= h['generations'] < 100000 and h['wall_s'] < 3.0
+    rep = next(o for o in outs if isinstance(o, Report))
+    assert rep.level == Level.WARN and 'stopped early' in rep.message
+
+
+def test_sim_time_margin_stops_only_when_the_clock_does_not_hold():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    now = [1200.0 - 100.0]               # inside the 120 s margin before slot 1
+    held = small_cycle(sim_now=lambda: now[0], clock_holds=lambda: True)
+    free = small_cycle(sim_now=lambda: now[0], clock_holds=lambda: False)
+    # Both have slot 0 commanded already (as if planned a slot earlier).
+    for cyc in (held, free):
+        cyc.commanded[0] = np.zeros(3)
+        list(cyc.handle_slot(0, r, v))
+    assert not held.history[0]['stopped_early'] and held.history[0]['generations'] == 40
+    assert free.history[0]['stopped_early'] and free.history[0]['generations'] == 0
+
+
+def test_lockstep_loop_commands_every_slot_before_it_is_applied_and_is_deterministic():
+    ga = GAConfig(pop_size=16, elite=3, generations=30, polish_rounds=1)
+    sim_a, cyc_a, res_a = fly(names=('sat2', 'sat4'), ga=ga)
+    sim_b, _, res_b = fly(names=('sat2', 'sat4'), ga=ga)
+    for n in ('sat2', 'sat4'):
+        sc = sim_a.craft[n]
+        assert sc.missed_slots == 0 and sc.rejected == 0 and not res_a.rejected[n]
+        assert sorted(res_a.commands[n]) == list(range(30))
+        # Two-body truth, no errors: the truth received exactly the commanded Δv.
+        total = sum(float(np.linalg.norm(dv)) for dv in res_a.commands[n].values())
+        assert sc.dv_total_kms == pytest.approx(total, rel=1e-12)
+        np.testing.assert_array_equal(sc.r_km, sim_b.craft[n].r_km)
+        assert all(np.array_equal(res_a.commands[n][k], res_b.commands[n][k]) for k in range(30))
+        assert float(fitness(GOAL, sim_a.elements(n))) < 0.02   # measured 0.003-0.008
+
+
+def test_replanning_beats_open_loop_with_j2_and_execution_errors():
+    """Median and worst over 3 seeds × 2 spacecraft, same errors and first plans."""
+    ga = GAConfig(pop_size=30, elite=6, generations=80, polish_rounds=3)
+    err = ExecutionError(0.02, 1.0)
+    fits = {}
+    for replan in (True, False):
+        vals = []
+        for seed in range(3):
+            sim, _, _ = fly(names=('sat2', 'sat4'), ga=ga, truth='j2', exec_error=err,
+                            seed=seed, config=CycleConfig(replan=replan, replan_generations=8,
+                                                          seed=seed))
+            vals += [float(fitness(GOAL, sim.elements(n))) for n in sim.names]
+        fits[replan] = np.array(vals)
+    med_r, med_o = np.median(fits[True]), np.median(fits[False])
+    worst_r, worst_o = fits[True].max(), fits[False].max()
+    # Measured: replan median 0.0060, worst 0.0085; open loop median 0.0166, worst 0.0320.
+    # Measured: replan median 0.0045, worst 0.0080; open loop median 0.0145, worst 0.0187
+    # (seeded, so these repeat; the margins absorb platform rounding, not chance).
+    assert med_r < 0.0065 and worst_r < 0.011, fits[True]
+    assert med_o > 0.011 and worst_o > 0.015, fits[False]
+    assert med_r < 0.5 * med_o and worst_r < 0.6 * worst_o, (fits[True], fits[False])
+
+
+def test_bad_cycle_settings_are_one_sentence():
+    with pytest.raises(ValueError, match='command_margin_s must be >= 0'):
+        CycleConfig(command_margin_s=-1.0)
+    with pytest.raises(ValueError, match='plan_deadline_s must be > 0'):
+        CycleConfig(plan_deadline_s=0.0)
+    with pytest.raises(ValueError, match='slot_s must be a positive'):
+        SlotGrid(0.0, math.nan, 30)
+    with pytest.raises(ValueError, match='backend must be'):
+        small_cycle(config=CycleConfig(backend='cuda'))
