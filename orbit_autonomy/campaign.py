@@ -306,12 +306,14 @@ class _ResultsFile:
 
 def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
                  workers: int | None = None, scheduler: str | None = None, threads: int = 1,
-                 progress: bool = False, on_run: Callable[[int], None] | None = None) -> dict:
+                 progress: bool = False, on_run: Callable[[int], None] | None = None,
+                 client=None) -> dict:
     """Run the campaign into ``out``/results.jsonl; returns {'rows', 'summary', 'path', ...}.
 
     ``workers=0`` runs in this process; otherwise Dask (``scheduler`` address or a
     LocalCluster of ``workers`` processes, default one per core). ``on_run(i)``
     is called after each finished run is on disk (tests use it to interrupt).
+    ``client``: an existing ``dask.distributed.Client`` to use (left open).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -342,9 +344,10 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
                    dynamic_ncols=True, desc='campaign')
     t0 = time.perf_counter()
     interrupted = False
-    client = cluster = None
+    own_client = client is None
+    cluster = None
     try:
-        if workers == 0 and scheduler is None:
+        if workers == 0 and scheduler is None and client is None:
             for i in todo:
                 rows = run_one(cfg, i, threads=threads)
                 results.add(rows)
@@ -354,7 +357,8 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
                 if on_run:
                     on_run(i)
         elif todo:
-            client, cluster = _dask_client(workers, scheduler, threads)
+            if client is None:
+                client, cluster = _dask_client(workers, scheduler, threads)
             from dask.distributed import as_completed
             futures = client.map(run_one, [cfg] * len(todo), todo, threads=threads, pure=False)
             for fut in as_completed(futures):
@@ -371,7 +375,7 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
         results.close()
         if bar:
             bar.close()
-        if client is not None:
+        if client is not None and own_client:
             client.close()
         if cluster is not None:
             cluster.close()

@@ -1,0 +1,163 @@
+"""Monte Carlo campaigns: determinism across hosts, nothing lost on interruption, the summary."""
+import json
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from orbit_autonomy import cli
+from orbit_autonomy.campaign import (RESULTS_NAME, TIMING_FIELDS, CampaignConfig, read_results,
+                                     run_campaign, run_one, summarize)
+from orbit_planner.ga import GAConfig
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+
+from rosutil import start_process
+
+# Small GA budgets: a run of one spacecraft takes a fraction of a second.
+TINY_GA = GAConfig(pop_size=12, elite=2, generations=12, polish_rounds=1)
+TINY = CampaignConfig(runs=5, seed=7, fleet=DEFAULT_SPACECRAFT[1:2], truth_model='two_body',
+                      ga=TINY_GA, replan_generations=3, compare_open_loop=True)
+TINY_ARGS = ['campaign', '--runs', '5', '--seed', '7', '--spacecraft', 'sat2', '--no-j2',
+             '--generations', '12', '--pop-size', '12', '--polish-rounds', '1',
+             '--replan-generations', '3', '--compare-open-loop', '--no-plots', '--no-progress']
+
+
+def outcome(rows):
+    """The rows without their wall times (which differ between identical runs)."""
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
+
+
+@pytest.fixture(scope='module')
+def uninterrupted(tmp_path_factory):
+    return run_campaign(TINY, tmp_path_factory.mktemp('full'), workers=0)
+
+
+def test_rows_carry_the_outcome_and_flags(uninterrupted):
+    rows = uninterrupted['rows']
+    assert len(rows) == 5 * 2 and [r['run'] for r in rows[:4]] == [0, 0, 1, 1]
+    r = rows[0]
+    assert r['seed'] == [7, 0] and r['mode'] == 'replan' and r['spacecraft'] == 'sat2'
+    assert {'d_a_km', 'd_e', 'd_i_deg', 'final', 'fitness', 'dv_used_kms', 'dv_ref_kms',
+            'plan_wall_s', 'infeasible_plans', 'missed_slots', 'success'} <= set(r)
+    # Replanning: one plan per slot; open loop: the first plan only.
+    assert r['plans'] == 30 and rows[1]['plans'] == 1
+    assert all(x['missed_slots'] == 0 and x['rejected_commands'] == 0 for x in rows)
+    # Dispersed: each run starts from its own orbit, the same in both modes (paired).
+    assert rows[0]['d_a_km'] == rows[1]['d_a_km'] != rows[2]['d_a_km']
+    assert rows[0]['initial'] == rows[1]['initial']
+
+
+def test_run_i_depends_only_on_campaign_seed_and_i(uninterrupted):
+    again = run_one(TINY, 3)
+    assert outcome(again) == outcome([r for r in uninterrupted['rows'] if r['run'] == 3])
+    other = run_one(CampaignConfig(**{**TINY.__dict__, 'seed': 8}), 3)
+    assert other[0]['d_a_km'] != again[0]['d_a_km']
+
+
+def test_dask_local_cluster_with_two_workers_gives_the_in_process_rows(uninterrupted, tmp_path):
+    from orbit_autonomy.campaign import _dask_client
+    client, cluster = _dask_client(2, None, 1)
+    try:
+        # Each worker's kernel pool was limited before it started (no oversubscription).
+        env = client.run(lambda: os.environ.get('NUMBA_NUM_THREADS'))
+        assert len(env) == 2 and set(env.values()) == {'1'}
+        res = run_campaign(TINY, tmp_path, client=client)
+        pids = client.run(os.getpid)
+    finally:
+        client.close()
+        cluster.close()
+    assert os.getpid() not in pids.values()          # the runs ran in other processes
+    assert outcome(res['rows']) == outcome(uninterrupted['rows'])
+    assert res['summary'] == uninterrupted['summary']
+
+
+def test_interrupted_campaign_keeps_finished_runs_and_resume_equals_uninterrupted(
+        uninterrupted, tmp_path):
+    def ctrl_c_after_two(i):
+        if i == 1:
+            raise KeyboardInterrupt
+    part = run_campaign(TINY, tmp_path, workers=0, on_run=ctrl_c_after_two)
+    assert part['interrupted'] and part['runs_done'] == 2
+    _, rows = read_results(tmp_path / RESULTS_NAME)
+    assert sorted({r['run'] for r in rows}) == [0, 1]
+    seen = []
+    res = run_campaign(TINY, tmp_path, workers=0, resume=True, on_run=seen.append)
+    assert seen == [2, 3, 4]                           # finished runs are not redone
+    assert outcome(res['rows']) == outcome(uninterrupted['rows'])
+    assert res['summary'] == uninterrupted['summary']
+
+
+def test_killed_process_keeps_finished_runs_and_resume_completes(uninterrupted, tmp_path,
+                                                                   capsys):
+    out = tmp_path / 'c'
+    path = out / RESULTS_NAME
+    proc = start_process('orbit_autonomy', *TINY_ARGS, '--workers', '0', '--out', str(out),
+                         log=tmp_path / 'log')
+
+    def finished_runs():
+        if not path.exists():
+            return 0
+        _, rows = read_results(path)
+        return len({r['run'] for r in rows if r['mode'] == 'open_loop'})
+    deadline = time.monotonic() + 60
+    while finished_runs() < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)                              # polling the file, not synchronising
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    kept = finished_runs()
+    assert 2 <= kept <= 5, (tmp_path / 'log').read_text()[-2000:]
+    with open(path, 'a') as fh:                       # a write torn by the kill
+        fh.write('{"run": 4, "mode": "replan", "spac')
+    assert cli.main([*TINY_ARGS, '--workers', '0', '--out', str(out), '--resume',
+                     '--json']) == 0
+    summary = json.loads(capsys.readouterr().out)['summary']
+    assert summary == json.loads(json.dumps(uninterrupted['summary']))
+    _, rows = read_results(path)
+    assert outcome(sorted(rows, key=lambda r: (r['run'], r['mode'] != 'replan'))) == \
+        outcome(uninterrupted['rows'])
+
+
+def test_summary_percentiles_and_success_rate_on_known_rows():
+    cfg = CampaignConfig(runs=4, fleet=DEFAULT_SPACECRAFT[:1])
+    rows = [{'run': i, 'mode': 'replan', 'spacecraft': 'sat1', 'fitness': f, 'success': f <= 0.01,
+             'dv_used_kms': dv, 'dv_ref_kms': 2.0, 'infeasible_plans': 0, 'missed_slots': 0,
+             'rejected_commands': 0}
+            for i, (f, dv) in enumerate([(0.004, 4.0), (0.008, 5.0), (0.012, 6.0),
+                                         (0.002, 3.0)])]
+    s = summarize(rows, cfg)['replan']
+    assert s['success_rate'] == 0.75 and s['spacecraft_runs'] == 4
+    # numpy's linear percentiles of [0.002, 0.004, 0.008, 0.012]: p50 0.006, p95 0.0114.
+    assert s['fitness']['p50'] == pytest.approx(0.006) and s['fitness']['worst'] == 0.012
+    assert s['fitness']['p95'] == pytest.approx(0.0114)
+    assert s['dv_ratio']['p50'] == pytest.approx(2.25) and s['dv_used_kms']['worst'] == 6.0
+    assert summarize(list(reversed(rows)), cfg) == summarize(rows, cfg)
+
+
+@pytest.mark.parametrize('extra, message', [
+    (['--runs', '0'], '--runs must be at least 1'),
+    (['--spacecraft', 'sat9'], 'unknown spacecraft sat9'),
+    (['--goal', 'geo'], "unknown goal 'geo'"),
+    (['--workers', '-1'], '--workers must be >= 0'),
+    (['--sigma-a-km', 'nan'], 'dispersion sigma of a_km must be finite'),
+    (['--scenario', 'nosuch.yaml'], "neither 'paper' nor a parameters file"),
+    (['--resume'], 'nothing to resume'),
+])
+def test_bad_campaign_input_is_one_sentence_and_exit_2(extra, message, tmp_path, capsys):
+    code = cli.main([*TINY_ARGS, '--workers', '0', '--out', str(tmp_path / 'x'), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and 'Traceback' not in err, err
+
+
+def test_an_existing_results_file_is_never_overwritten(uninterrupted, tmp_path, capsys):
+    out = os.path.dirname(uninterrupted['path'])
+    before = open(uninterrupted['path']).read()
+    assert cli.main([*TINY_ARGS, '--workers', '0', '--out', out]) == 2
+    assert 'exists; pass --resume' in capsys.readouterr().err
+    assert open(uninterrupted['path']).read() == before
+    # Resuming with other settings through the API is refused, naming the setting.
+    with pytest.raises(ValueError, match=r'other settings \(seed\)'):
+        run_campaign(CampaignConfig(**{**TINY.__dict__, 'seed': 8}), out, resume=True, workers=0)
+    assert open(uninterrupted['path']).read() == before
