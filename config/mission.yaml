@@ -38,5 +38,5 @@ orbit_sim:
     replan_generations: 40
     min_perigee_alt_km: 200.0
     plan_deadline_s: 10.0
-    command_margin_s: 120.0      # sim s; only when the simulator's clock does not hold
+    command_margin_s: 300.0      # sim s; only when the simulator clock does not hold
     seed: 0

@@ -17,6 +17,10 @@ Per slot state k (``handle_slot``):
    the onboard two-body model, **replan** slots k+1.. warm-started with the
    rest of the current plan, and **command** slot k+1.
 
+Each command is yielded as soon as its plan exists, before the plan's
+trajectory and report are computed: in real time the command is what can
+be late.
+
 Safety (issue #9): a plan the GA reports infeasible is never commanded; that
 slot flies idle (a zero Δv is still sent so a lockstep simulator does not
 wait), the report is ERROR, and the next slot plans again from scratch.
@@ -81,7 +85,7 @@ class CycleConfig:
     plan_deadline_s: float = math.inf    # wall time per GA run; inf in campaigns (determinism)
     # Sim seconds before a slot at which its plan stops, so the command arrives in time
     # when the simulator does not hold its clock (see README "The planner's cycle").
-    command_margin_s: float = 120.0
+    command_margin_s: float = 300.0
     seed: int = 0
     backend: str = 'auto'
 
@@ -181,10 +185,10 @@ class OnboardCycle:
                              {'missed_slots': self.missed_slots})
             else:
                 # First plan (or slot k's command was missed): plan k.. and command k now.
-                res = self.plan_from(k, r_km, v_kms, self.ga_config.generations,
-                                     seeds=[] if fresh else self.tail(k))
-                yield from self._plan_outputs(k, res)
-                yield self.choose_command(k)
+                planned = self.plan_from(k, r_km, v_kms, self.ga_config.generations,
+                                         seeds=[] if fresh else self.tail(k))
+                yield self.choose_command(k)            # first: the command is what is late
+                yield from self._plan_outputs(k, planned)
                 fresh = not self.plan_feasible
         if k + 1 >= n:
             return
@@ -192,8 +196,11 @@ class OnboardCycle:
             r1, v1 = self.predict(r_km, v_kms, self.commanded[k])
             if np.all(np.isfinite(r1)) and np.all(np.isfinite(v1)):
                 gens = self.ga_config.generations if fresh else self.config.replan_generations
-                res = self.plan_from(k + 1, r1, v1, gens, seeds=[] if fresh else self.tail(k + 1))
-                yield from self._plan_outputs(k + 1, res, missed=missed)
+                planned = self.plan_from(k + 1, r1, v1, gens,
+                                         seeds=[] if fresh else self.tail(k + 1))
+                yield self.choose_command(k + 1)
+                yield from self._plan_outputs(k + 1, planned, missed=missed)
+                return
         yield self.choose_command(k + 1)
 
     # ------------------------------------------------------------------ steps
@@ -234,17 +241,20 @@ class OnboardCycle:
 
         rng = np.random.default_rng([self.config.seed, k])
         res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
-        rep = plan_report(ev, res.plan)
         self.plan, self.plan_start = res.plan.copy(), k
         self.plan_dv_kms = ev.impulses_kms(res.plan[None])[0]
         self.plan_feasible = bool(res.feasible)
-        r_pred, _ = ev.trajectory(res.plan)
         self.history.append({'slot': k, 'fitness': res.fitness, 'feasible': res.feasible,
                              'generations': res.generations, 'evaluations': res.evaluations,
                              'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
-                             'dv_bound_kms': rep['dv_bound_kms'],
                              'logbook': [(g.generation, g.best_fitness) for g in res.logbook]})
-        return res, r_pred[:-1]
+        return res, ev
+
+    def describe(self, planned: tuple) -> NDArray[np.float64]:
+        """After the command is out: the plan's predicted positions and its Δv reference."""
+        res, ev = planned
+        self.history[-1]['dv_bound_kms'] = plan_report(ev, res.plan)['dv_bound_kms']
+        return ev.trajectory(res.plan)[0][:-1]
 
     def choose_command(self, k: int) -> Command:
         """Slot k's Δv from the current plan; zero (idle) if that plan is infeasible."""
@@ -275,7 +285,8 @@ class OnboardCycle:
             'missed_slots': self.missed_slots, 'fitness_by_generation': curve})
 
     def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
-        res, r_pred = planned
+        res = planned[0]
+        r_pred = self.describe(planned)
         if res.feasible:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)

@@ -53,12 +53,12 @@ def test_first_slot_plans_commands_it_then_commands_the_next_one_ahead():
     cyc = small_cycle()
     outs = list(cyc.handle_slot(0, r, v))
     kinds = [type(o).__name__ for o in outs]
-    # plan 0.., its report, command 0; then the replan from k+1, its report, command 1.
-    assert kinds == ['PlanOut', 'Report', 'Command', 'PlanOut', 'Report', 'Command']
-    cmd0, cmd1 = outs[2], outs[5]
+    # plan 0.., command 0 at once, then its plan and report; the same for slot 1 (replan).
+    assert kinds == ['Command', 'PlanOut', 'Report', 'Command', 'PlanOut', 'Report']
+    cmd0, cmd1 = outs[0], outs[3]
     assert (cmd0.slot, cmd0.t_s, cmd1.slot, cmd1.t_s) == (0, 0.0, 1, 1200.0)
     # Slot 1 was planned from the state predicted with the commanded ECI vector of slot 0.
-    plan1 = outs[3]
+    plan1 = outs[4]
     r1, _ = propagate_kepler(r, v + cmd0.dv_kms, 1200.0)
     np.testing.assert_allclose(plan1.positions_km[0], r1, rtol=0, atol=1e-9)
     # The command is the evaluator's impulse for that slot of the current plan.
@@ -66,7 +66,7 @@ def test_first_slot_plans_commands_it_then_commands_the_next_one_ahead():
                        replace(cyc.ga_config, n_slots=29))
     np.testing.assert_array_equal(plan1.dv_kms, ev.impulses_kms(cyc.plan[None])[0])
     np.testing.assert_array_equal(cmd1.dv_kms, plan1.dv_kms[0])
-    assert plan1.dv_kms.shape == (29, 3) and outs[4].level == Level.OK
+    assert plan1.dv_kms.shape == (29, 3) and outs[5].level == Level.OK
 
 
 def test_an_infeasible_plan_is_never_commanded_flies_idle_and_replans_each_slot():
@@ -112,7 +112,7 @@ def test_plan_deadline_stops_a_plan_early_and_reports_warn():
 
 def test_sim_time_margin_stops_only_when_the_clock_does_not_hold():
     r, v = DEFAULT_SPACECRAFT[1].state_km()
-    now = [1200.0 - 100.0]               # inside the 120 s margin before slot 1
+    now = [1200.0 - 100.0]               # inside the default 300 s margin before slot 1
     held = small_cycle(sim_now=lambda: now[0], clock_holds=lambda: True)
     free = small_cycle(sim_now=lambda: now[0], clock_holds=lambda: False)
     # Both have slot 0 commanded already (as if planned a slot earlier).
