@@ -74,7 +74,7 @@ def test_demo_rejects_bad_arguments(tmp_path, capsys):
 
 
 def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
-    """Replay the demo's /sat1/state (with /clock from the log) into a fresh planner."""
+    """Replay the demo's /sat1/state and /mission (with /clock from the log) into a planner."""
     from rclpy.parameter import Parameter
     from orbit_autonomy.replay_node import ReplayNode
     from orbit_planner.planner_node import PlannerNode
@@ -82,7 +82,7 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
     with ros_context() as ctx:
         replay = ReplayNode(context=ctx, parameter_overrides=[
             Parameter('file', value=demo_result['mcap']), Parameter('rate', value=4000.0),
-            Parameter('topics', value=['/sat1/state'])])
+            Parameter('topics', value=['/sat1/state', '/mission'])])
         planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=[
             Parameter('generations', value=40), Parameter('pop_size', value=30),
             Parameter('elite', value=6), Parameter('replan_generations', value=5),
@@ -97,3 +97,5 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
     # It planned from the recorded slot states: slot 0 or 1 first, then replans onward
     # (on a loaded machine it skips slots it is too late for, as in real time).
     assert slots and slots[0] <= 1 and len(slots) >= 5 and slots == sorted(set(slots)), slots
+    # The slot grid came from the recorded mission description.
+    assert planner.mission is not None and planner.mission.n_slots == 30
