@@ -80,6 +80,55 @@ def bench_ga(repeats: int = 5) -> list:
     return rows
 
 
+def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
+    """One ROS-free four-spacecraft mission, then campaign throughput on Dask LocalClusters.
+
+    The mission: the demo's settings (default GA, replanning) with J2 truth and
+    execution errors, one numba thread (as a campaign worker runs). Throughput:
+    ``runs`` dispersed missions per worker count, wall time from submission to
+    the last row on disk (cluster start-up excluded).
+    """
+    import tempfile
+
+    from orbit_autonomy.campaign import CampaignConfig, _dask_client, run_campaign, run_one
+    cfg = CampaignConfig(runs=runs)
+    run_one(cfg, 0)                                   # load the compiled kernels first
+    t0 = time.perf_counter()
+    rows = run_one(cfg, 1)
+    mission_s = time.perf_counter() - t0
+    rates = {}
+    for k in worker_counts:
+        client, cluster = _dask_client(k, None, 1)
+        try:
+            client.run(run_one, CampaignConfig(runs=1), 0)     # warm every worker
+            with tempfile.TemporaryDirectory() as tmp:
+                res = run_campaign(cfg, tmp, client=client)
+            rates[k] = res['runs_this_session'] / res['wall_s'] * 60.0
+        finally:
+            client.close()
+            cluster.close()
+    return {'mission_s': mission_s, 'plan_wall_s': [r['plan_wall_s'] for r in rows],
+            'runs_per_min': rates, 'runs': runs}
+
+
+def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
+    r1 = b['runs_per_min'].get(1)
+    lines = [f'  one ROS-free 4-spacecraft mission (J2, exec errors, replanning, default GA): '
+             f'{b["mission_s"]:.1f} s wall (goal <= 2 s); summed plan wall per spacecraft '
+             + ', '.join(f'{w:.1f}' for w in b['plan_wall_s']) + ' s']
+    for k, rate in b['runs_per_min'].items():
+        lines.append(f'  {k} worker{"s" if k > 1 else " "}: {rate:6.2f} runs/min over {b["runs"]} '
+                     f'runs' + (f' (scaling efficiency {rate / (k * r1):.0%})' if r1 and k > 1
+                                else ''))
+    if r1:
+        eff = min(1.0, b['runs_per_min'].get(2, 2 * r1) / (2 * r1))
+        lines.append(f'  projected {cores} cores: {cores * r1 * eff:.0f} runs/min = {cores} '
+                     f'workers x {r1:.2f} runs/min x {eff:.0%} efficiency (assumes one '
+                     'single-threaded worker per core, each as fast as one here, the 2-worker '
+                     'efficiency holding, Dask overhead negligible against seconds per run)')
+    return lines
+
+
 def main_bench(args) -> int:
     print('== propagation: impulse + 1200 s Kepler step (goal: <= 300 ns/step at batch >= 400)')
     prop = bench_propagation(repeats=args.repeats)
@@ -92,6 +141,11 @@ def main_bench(args) -> int:
               f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
               f'{row["median_fitness"]:.4f}')
+    if not getattr(args, 'skip_campaign', False):
+        print('== campaign: ROS-free closed loop (orbit_planner.autonomy + orbit_sim.mission), '
+              'Dask LocalCluster, 1 numba thread per worker')
+        for line in format_campaign_bench(bench_campaign(runs=getattr(args, 'campaign_runs', 4))):
+            print(line)
     if not args.skip_ros:
         from orbit_autonomy.bench_ros import main_bench_ros
         main_bench_ros(args)
