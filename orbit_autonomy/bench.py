@@ -93,9 +93,9 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
     from orbit_autonomy.campaign import CampaignConfig, _dask_client, run_campaign, run_one
     cfg = CampaignConfig(runs=runs)
     run_one(cfg, 0)                                   # load the compiled kernels first
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rows = run_one(cfg, 1)
-    mission_s = time.perf_counter() - t0
+    mission_s, mission_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     rates = {}
     for k in worker_counts:
         client, cluster = _dask_client(k, None, 1)
@@ -107,14 +107,15 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
         finally:
             client.close()
             cluster.close()
-    return {'mission_s': mission_s, 'plan_wall_s': [r['plan_wall_s'] for r in rows],
+    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s, 'plan_wall_s': [r['plan_wall_s'] for r in rows],
             'runs_per_min': rates, 'runs': runs}
 
 
 def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
     r1 = b['runs_per_min'].get(1)
     lines = [f'  one ROS-free 4-spacecraft mission (J2, exec errors, replanning, default GA): '
-             f'{b["mission_s"]:.1f} s wall (goal <= 2 s); summed plan wall per spacecraft '
+             f'{b["mission_s"]:.1f} s wall (goal <= 2 s), {b["mission_cpu_s"]:.1f} s of CPU; '
+             'summed plan wall per spacecraft '
              + ', '.join(f'{w:.1f}' for w in b['plan_wall_s']) + ' s']
     for k, rate in b['runs_per_min'].items():
         lines.append(f'  {k} worker{"s" if k > 1 else " "}: {rate:6.2f} runs/min over {b["runs"]} '
@@ -126,6 +127,8 @@ def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
                      f'workers x {r1:.2f} runs/min x {eff:.0%} efficiency (assumes one '
                      'single-threaded worker per core, each as fast as one here, the 2-worker '
                      'efficiency holding, Dask overhead negligible against seconds per run)')
+    lines.append(f'  projected {cores} idle cores from CPU time: {cores * 60 / b["mission_cpu_s"]:.0f} '
+                 f'runs/min ({b["mission_cpu_s"]:.1f} CPU s per run; no other load)')
     return lines
 
 

@@ -276,7 +276,7 @@ def _complete_runs(cfg: CampaignConfig, rows: Iterable[dict]) -> dict[int, list[
     for r in rows:
         by_run.setdefault(int(r['run']), []).append(r)
     return {i: rs for i, rs in by_run.items()
-            if {(r['mode'], r['spacecraft']) for r in rs} == want and i < cfg.runs}
+            if {(r['mode'], r['spacecraft']) for r in rs} == want}
 
 
 class _ResultsFile:
@@ -285,7 +285,8 @@ class _ResultsFile:
     def __init__(self, path: Path, cfg: CampaignConfig, kept: dict[int, list[dict]]) -> None:
         tmp = path.with_suffix('.tmp')
         with open(tmp, 'w', encoding='utf-8') as fh:
-            fh.write(json.dumps({'campaign': cfg.header(), 'version': FORMAT_VERSION}) + '\n')
+            fh.write(json.dumps({'campaign': cfg.header(), 'runs': cfg.runs,
+                                 'version': FORMAT_VERSION}) + '\n')
             for i in sorted(kept):
                 fh.write(''.join(json.dumps(r) + '\n' for r in kept[i]))
             fh.flush()
@@ -398,7 +399,7 @@ def _dask_client(workers: int | None, scheduler: str | None, threads: int):
     with dask.config.set({f'distributed.nanny.pre-spawn-environ.{k_}': v
                           for k_, v in env.items()}):
         cluster = LocalCluster(n_workers=k, threads_per_worker=1, processes=True,
-                               host='127.0.0.1', dashboard_address=None,
+                               host='127.0.0.1', dashboard_address='127.0.0.1:0',
                                silence_logs=40)   # logging.ERROR: progress stays readable
     return Client(cluster), cluster
 
@@ -499,7 +500,7 @@ def make_campaign_figures(rows: Sequence[dict], cfg: CampaignConfig, out: Path) 
 
 # --------------------------------------------------------------------------- CLI
 
-def config_from_args(args) -> CampaignConfig:
+def config_from_args(args, runs: int) -> CampaignConfig:
     fleet = load_scenario(args.scenario, args.spacecraft)
     ga = GAConfig()
     over = {k: getattr(args, k) for k in ('generations', 'pop_size', 'polish_rounds')
@@ -509,7 +510,7 @@ def config_from_args(args) -> CampaignConfig:
     ga = replace(ga, **over)
     disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in _ELEMENTS})
     return CampaignConfig(
-        runs=args.runs, seed=args.seed, fleet=fleet, goal=args.goal,
+        runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,
         truth_model='two_body' if args.no_j2 else 'j2',
         exec_error_magnitude=args.exec_error_magnitude,
         exec_error_pointing_deg=args.exec_error_pointing_deg, dispersions=disp, ga=ga,
@@ -524,14 +525,15 @@ def main_campaign(args) -> int:
         raise ValueError('--workers must be >= 0')
     if args.threads < 1:
         raise ValueError('--threads must be >= 1')
-    cfg = config_from_args(args)
+    cfg = config_from_args(args, runs=args.runs if args.runs is not None else 100)
     if args.resume:
         path = Path(args.out) / RESULTS_NAME
         if path.exists():
             header, _ = read_results(path)
             if header is not None:
                 # The file's settings win on resume; only --runs may extend it.
-                cfg = config_from_header(header['campaign'], args.runs)
+                cfg = config_from_header(header['campaign'],
+                                         max(int(header.get('runs', 1)), args.runs or 1))
     res = run_campaign(cfg, args.out, resume=args.resume, workers=args.workers,
                        scheduler=args.scheduler, threads=args.threads,
                        progress=not args.no_progress)

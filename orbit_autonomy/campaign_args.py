@@ -12,7 +12,8 @@ SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp
 
 def add_arguments(c) -> None:
     """The ``campaign`` verb's options (wired in ``orbit_autonomy.cli``)."""
-    c.add_argument('--runs', type=int, default=100, help='missions to fly (default 100)')
+    c.add_argument('--runs', type=int, default=None,
+                   help='missions to fly (default 100; with --resume, the file\'s count)')
     c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
     c.add_argument('--out', default='runs/campaign', help='folder of results.jsonl and figures')
     c.add_argument('--resume', action='store_true', help='continue the results file in --out')

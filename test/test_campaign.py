@@ -161,3 +161,18 @@ def test_an_existing_results_file_is_never_overwritten(uninterrupted, tmp_path, 
     with pytest.raises(ValueError, match=r'other settings \(seed\)'):
         run_campaign(CampaignConfig(**{**TINY.__dict__, 'seed': 8}), out, resume=True, workers=0)
     assert open(uninterrupted['path']).read() == before
+
+
+def test_resume_without_options_takes_the_files_settings_and_loses_nothing(uninterrupted,
+                                                                          tmp_path, capsys):
+    import shutil
+    out = tmp_path / 'copy'
+    out.mkdir()
+    shutil.copy(uninterrupted['path'], out / RESULTS_NAME)
+    # No --runs, no GA options: the defaults (100 runs, full GA) must not override the file.
+    assert cli.main(['campaign', '--out', str(out), '--resume', '--workers', '0', '--no-plots',
+                     '--no-progress', '--json']) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res['runs_done'] == 5 and res['runs'] == 5
+    _, rows = read_results(out / RESULTS_NAME)
+    assert outcome(rows) == outcome(uninterrupted['rows'])
