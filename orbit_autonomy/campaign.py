@@ -336,6 +336,12 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
     elif resume:
         raise ValueError(f'nothing to resume: {path} does not exist')
     todo = [i for i in range(cfg.runs) if i not in kept]
+    own_client = client is None
+    cluster = None
+    in_process = workers == 0 and scheduler is None and client is None
+    if todo and not in_process and client is None:
+        # Before the results file is touched: an unreachable scheduler changes nothing.
+        client, cluster = _dask_client(workers, scheduler, threads)
     results = _ResultsFile(path, cfg, kept)
     all_rows = [r for i in sorted(kept) for r in kept[i]]
     bar = None
@@ -345,10 +351,8 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
                    dynamic_ncols=True, desc='campaign')
     t0 = time.perf_counter()
     interrupted = False
-    own_client = client is None
-    cluster = None
     try:
-        if workers == 0 and scheduler is None and client is None:
+        if in_process:
             for i in todo:
                 rows = run_one(cfg, i, threads=threads)
                 results.add(rows)
@@ -358,8 +362,6 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
                 if on_run:
                     on_run(i)
         elif todo:
-            if client is None:
-                client, cluster = _dask_client(workers, scheduler, threads)
             from dask.distributed import as_completed
             futures = client.map(run_one, [cfg] * len(todo), todo, threads=threads, pure=False)
             for fut in as_completed(futures):
@@ -392,7 +394,12 @@ def _dask_client(workers: int | None, scheduler: str | None, threads: int):
     import dask
     from dask.distributed import Client, LocalCluster
     if scheduler:
-        return Client(scheduler, timeout='20s'), None
+        try:
+            # dask's connect timeout (distributed.comm.timeouts.connect, 30 s by default).
+            return Client(scheduler, timeout=dask.config.get('distributed.comm.timeouts.connect')
+                          ), None
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f'cannot reach the Dask scheduler at {scheduler} ({exc})') from None
     k = workers or os.cpu_count() or 1
     # Set before the worker processes start: numba and OpenMP read these at import.
     env = {'NUMBA_NUM_THREADS': str(threads), 'OMP_NUM_THREADS': str(threads)}

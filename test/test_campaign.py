@@ -176,3 +176,14 @@ def test_resume_without_options_takes_the_files_settings_and_loses_nothing(unint
     assert res['runs_done'] == 5 and res['runs'] == 5
     _, rows = read_results(out / RESULTS_NAME)
     assert outcome(rows) == outcome(uninterrupted['rows'])
+
+
+def test_an_unreachable_scheduler_is_one_sentence_and_writes_nothing(tmp_path, capsys):
+    import dask
+    # Port 9 (discard) on loopback: nothing listens there; dask retries until its timeout.
+    with dask.config.set({'distributed.comm.timeouts.connect': '2s'}):
+        code = cli.main([*TINY_ARGS, '--scheduler', 'tcp://127.0.0.1:9', '--out',
+                         str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and 'cannot reach the Dask scheduler at tcp://127.0.0.1:9' in err, err
+    assert not (tmp_path / RESULTS_NAME).exists()
