@@ -21,11 +21,13 @@ finished run, and ``resume`` continues from the file.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import sys
 import time
+import typing
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
@@ -118,13 +120,36 @@ class CampaignConfig:
         return d
 
 
+def _from_json(cls, d: dict):
+    """A (frozen) dataclass from its ``asdict`` JSON: nested dataclasses rebuilt, lists as tuples."""
+    hints = typing.get_type_hints(cls)
+    unknown = set(d) - {f.name for f in fields(cls)}
+    if unknown:
+        raise TypeError(f'{cls.__name__} has no field {", ".join(sorted(unknown))}')
+    kw = {}
+    for f in fields(cls):
+        if f.name not in d:
+            continue
+        v, t = d[f.name], hints.get(f.name)
+        if isinstance(v, dict) and dataclasses.is_dataclass(t):
+            v = _from_json(t, v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[f.name] = v
+    return cls(**kw)
+
+
 def config_from_header(header: dict, runs: int) -> CampaignConfig:
+    """The campaign a results file was written with (its header), for ``--resume``."""
     h = dict(header)
-    h['fleet'] = tuple(Spacecraft(**s) for s in h['fleet'])
-    h['dispersions'] = Dispersions(**h['dispersions'])
-    # JSON has lists where the dataclasses hold tuples (e.g. GA impulse levels).
-    h['ga'] = GAConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in h['ga'].items()})
-    return CampaignConfig(runs=runs, **h)
+    try:
+        h['fleet'] = tuple(_from_json(Spacecraft, s) for s in h['fleet'])
+        h['dispersions'] = _from_json(Dispersions, h['dispersions'])
+        h['ga'] = _from_json(GAConfig, h['ga'])
+        return CampaignConfig(runs=runs, **h)
+    except (TypeError, KeyError) as exc:
+        raise ValueError(f'the results file was written by another version ({exc}); '
+                         'start a new campaign') from None
 
 
 def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple[Spacecraft, ...]:

@@ -187,3 +187,12 @@ def test_an_unreachable_scheduler_is_one_sentence_and_writes_nothing(tmp_path, c
     err = capsys.readouterr().err
     assert code == 2 and 'cannot reach the Dask scheduler at tcp://127.0.0.1:9' in err, err
     assert not (tmp_path / RESULTS_NAME).exists()
+
+
+def test_the_results_header_rebuilds_the_same_campaign():
+    from orbit_autonomy.campaign import config_from_header
+    cfg = CampaignConfig(runs=3, seed=4, compare_open_loop=True, tolerance=0.02)
+    header = json.loads(json.dumps(cfg.header()))       # as read back from the file
+    assert config_from_header(header, 3) == cfg
+    with pytest.raises(ValueError, match='written by another version'):
+        config_from_header({**header, 'ga': {**header['ga'], 'no_such_field': 1}}, 3)
