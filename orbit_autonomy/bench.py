@@ -107,7 +107,8 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
         finally:
             client.close()
             cluster.close()
-    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s, 'plan_wall_s': [r['plan_wall_s'] for r in rows],
+    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s,
+            'plan_wall_s': [r['plan_wall_s'] for r in rows],
             'runs_per_min': rates, 'runs': runs}
 
 
@@ -127,8 +128,9 @@ def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
                      f'workers x {r1:.2f} runs/min x {eff:.0%} efficiency (assumes one '
                      'single-threaded worker per core, each as fast as one here, the 2-worker '
                      'efficiency holding, Dask overhead negligible against seconds per run)')
-    lines.append(f'  projected {cores} idle cores from CPU time: {cores * 60 / b["mission_cpu_s"]:.0f} '
-                 f'runs/min ({b["mission_cpu_s"]:.1f} CPU s per run; no other load)')
+    lines.append(f'  projected {cores} idle cores from CPU time: '
+                 f'{cores * 60 / b["mission_cpu_s"]:.0f} runs/min '
+                 f'({b["mission_cpu_s"]:.1f} CPU s per run; no other load)')
     return lines
 
 

@@ -121,7 +121,7 @@ class CampaignConfig:
 
 
 def _from_json(cls, d: dict):
-    """A (frozen) dataclass from its ``asdict`` JSON: nested dataclasses rebuilt, lists as tuples."""
+    """A dataclass from its ``asdict`` JSON: nested dataclasses rebuilt, lists as tuples."""
     hints = typing.get_type_hints(cls)
     unknown = set(d) - {f.name for f in fields(cls)}
     if unknown:

@@ -2,10 +2,8 @@
 import json
 import os
 import signal
-import sys
 import time
 
-import numpy as np
 import pytest
 
 from orbit_autonomy import cli
