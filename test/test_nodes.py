@@ -18,7 +18,10 @@ from rosutil import executor_with, ros_context, spin_until, start_process, stop_
 
 # Smaller GA budgets than the defaults keep the suite quick; the goal is the paper's < 0.1.
 FAST_GA = [Parameter('generations', value=120), Parameter('replan_generations', value=15),
-           Parameter('polish_rounds', value=8)]
+           Parameter('polish_rounds', value=8),
+           # Lockstep missions are deterministic unless a wall-time deadline cuts a plan:
+           # a plan took up to 6.8 s on the loaded machine, against the default 10 s.
+           Parameter('plan_deadline_s', value=120.0)]
 
 
 def P(name, value):
@@ -49,7 +52,9 @@ def test_closed_loop_four_spacecraft_two_body_lockstep(goal):
     for name in sim.names:
         sc = sim.craft[name]
         true_fit = float(fitness(g, sim.elements(name)))
-        assert true_fit < 0.1, f'{name}: true final fitness {true_fit:.4f}'
+        # Measured (sat1..sat4): polar 0.0043 0.0032 0.0034 0.0055, sma 0.0031 0.0033
+        # 0.0025 0.0022, raan 0.0050 0.0041 0.0051 0.0022; worst 0.0055 → 0.009 bound.
+        assert true_fit < 0.009, f'{name}: true final fitness {true_fit:.4f}'
         assert sc.rejected == 0 and sc.missed_slots == 0
     # The truth flew exactly the commanded impulses (no execution error).
     assert all(len(p['commanded']) == 30 for p in planners)
@@ -62,8 +67,9 @@ def test_closed_loop_j2_and_execution_errors_with_replanning():
                                     P('exec_error_pointing_deg', 1.0), P('seed', 3)],
                         planner_params=[P('replan', True)])
     g = goal_from_name('polar_circular')
+    # Measured: 0.0072, 0.0037, 0.0114, 0.0062 (seed 3); 1.5x the worst.
     for name in sim.names:
-        assert float(fitness(g, sim.elements(name))) < 0.1
+        assert float(fitness(g, sim.elements(name))) < 0.017
     # Replanning ran after every executed slot except the last.
     assert all(len(p['history']) == 30 for p in planners)
 
