@@ -40,7 +40,7 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 def default_topics(spacecraft) -> list[str]:
     """/clock, /diagnostics and every spacecraft's state, elements, plan and command."""
-    out = ['/clock', '/diagnostics']
+    out = ['/clock', '/diagnostics', '/mission']
     for sc in spacecraft:
         out += [f'/{sc}/{t}' for t in ('state', 'elements', 'plan', 'dv_command')]
     return out

@@ -21,29 +21,20 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from orbit_sim import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+# Topic names and QoS live in orbit_sim.interface; re-exported here for older imports.
+from orbit_sim.interface import (CLOCK_QOS, COMMAND_QOS, MISSION_QOS, MISSION_TOPIC,
+                                 STATE_QOS, MissionInfo, mission_to_msg)
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.node_main import run_node
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
-#: Reliable, deep enough that nothing is dropped at the demo's rates.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-#: /clock as rosgraph publishes it: best effort, latest only.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
 _ELEMENT_KEYS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
 _PROPULSION_KEYS = ('dry_mass_kg', 'propellant_kg', 'isp_s')
 BUNDLED = {s.name: s for s in DEFAULT_SPACECRAFT}
@@ -86,6 +77,11 @@ class SimNode(Node):
         self._capacity_short = self._check_propellant_against_goal()
 
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        # The slot grid's one source of truth: planners learn it from this latched message.
+        self.mission_pub = self.create_publisher(DiagnosticStatus, MISSION_TOPIC, MISSION_QOS)
+        self.mission_pub.publish(mission_to_msg(MissionInfo(
+            self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
+            self.lockstep, self.real_time_factor)))
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
