@@ -34,14 +34,15 @@ orbit_sim:
 /**/orbit_planner:
   ros__parameters:
     goal: polar_circular         # polar_circular | sma_circular | raan_circular | custom
-    dv_mps: 200.0
+    # fuel: VNB frame, 50/100/200/400 m/s along axes and diagonals, reach goal_tolerance with
+    # the least dv; paper: the paper's inertial +-x/y/z at 200 m/s and the fitness alone.
+    profile: fuel
+    # Single settings over the profile (unset = the profile's): frame (eci | vnb),
+    # dv_levels_mps ([50.0, 100.0]), directions (axes | diagonal), objective (paper | fuel),
+    # goal_tolerance, pop_size, elite, generations, polish_rounds, mutation_rate.
+    # Propellant: dry_mass_kg, propellant_kg, isp_s (default: the bundled spacecraft's).
     # The slot grid (mission_start_s, n_slots, slot_s) comes from orbit_sim's /mission;
     # setting it here overrides it, and a disagreement is an ERROR on /diagnostics.
-    pop_size: 100
-    generations: 200
-    elite: 20
-    mutation_rate: 0.02
-    polish_rounds: 20
     replan: true
     replan_generations: 40
     min_perigee_alt_km: 200.0

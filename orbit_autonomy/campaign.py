@@ -37,6 +37,7 @@ import numpy as np
 from orbit_autonomy.campaign_args import SIGMA_DEFAULTS
 from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
 from orbit_planner.ga import GAConfig
+from orbit_planner.profiles import ga_config, parse_levels_mps
 from orbit_sim.dynamics import R_EARTH_KM
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.mission import ExecutionError, MissionSim
@@ -237,7 +238,10 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
                   for n in sim.names}
         ccfg = CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
                            seed=planner_seed)
-        cycles = {n: OnboardCycle(goal, cfg.ga, grid, ccfg) for n in sim.names}
+        # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
+        cycles = {n: OnboardCycle(goal, replace(cfg.ga, dv_budget_kms=float(
+                      sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg)
+                  for n in sim.names}
         # One truth step per slot (the node steps 60 s to publish states; same physics,
         # J2 then differs at the integrator's tolerance, see README "Campaigns").
         res = fly_closed_loop(sim, cycles, state_period_s=grid.slot_s)
@@ -534,12 +538,15 @@ def make_campaign_figures(rows: Sequence[dict], cfg: CampaignConfig, out: Path) 
 
 def config_from_args(args, runs: int) -> CampaignConfig:
     fleet = load_scenario(args.scenario, args.spacecraft)
-    ga = GAConfig()
+    levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
     over = {k: getattr(args, k) for k in ('generations', 'pop_size', 'polish_rounds')
             if getattr(args, k) is not None}
     if 'pop_size' in over:
         over['elite'] = max(1, over['pop_size'] // 5)
-    ga = replace(ga, **over)
+    # The demo's planner: the fuel profile unless told otherwise.
+    ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
+                   directions=args.directions, objective=args.objective,
+                   goal_tolerance=args.goal_tolerance, **over)
     disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in _ELEMENTS})
     return CampaignConfig(
         runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,

@@ -39,6 +39,15 @@ def add_arguments(c) -> None:
                    help='also fly every run open loop (same dispersions and errors)')
     c.add_argument('--tolerance', type=float, default=0.01,
                    help='success = true final fitness at or below this (0.01)')
+    c.add_argument('--profile', choices=('paper', 'fuel'), default=None,
+                   help='planner settings (default: fuel, as the demo)')
+    c.add_argument('--frame', choices=('eci', 'vnb'), default=None)
+    c.add_argument('--dv-levels', default=None, metavar='M_S,...',
+                   help='impulse magnitudes in m/s, comma-separated')
+    c.add_argument('--directions', choices=('axes', 'diagonal'), default=None)
+    c.add_argument('--objective', choices=('paper', 'fuel'), default=None)
+    c.add_argument('--goal-tolerance', type=float, default=None,
+                   help="the fitness the planner's fuel objective aims for (0.01)")
     c.add_argument('--generations', type=int, default=None)
     c.add_argument('--replan-generations', type=int, default=None)
     c.add_argument('--pop-size', type=int, default=None)

@@ -47,8 +47,7 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--no-replan', action='store_true', help='fly the first plan open loop')
     d.add_argument('--seed', type=int, default=0)
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
-    d.add_argument('--generations', type=int, default=None, help='GA generations per plan')
-    d.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
+    add_plan_options(d, 'fuel')
     d.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     d.add_argument('--json', action='store_true', help='print the result as one JSON object')
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from rclpy.parameter import Parameter
 
+from orbit_planner.profiles import describe
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 
 _DEG = 180.0 / math.pi
@@ -40,8 +41,14 @@ def _el_dict(el) -> dict:
 def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool = False,
              replan: bool = True, seed: int = 0, out: str | Path = 'runs',
              generations: int | None = None, pop_size: int | None = None,
-             plots: bool = True, progress=None, timeout_s: float = 600.0) -> dict:
-    """Fly the mission; return the result table as a dict (see ``--json``)."""
+             planner: dict | None = None, plots: bool = True, progress=None,
+             timeout_s: float = 600.0) -> dict:
+    """Fly the mission; return the result table as a dict (see ``--json``).
+
+    ``planner``: planner node parameters for the plan encoding and objective
+    (``profile``, ``frame``, ``dv_levels_mps``, ``directions``, ``objective``,
+    ``goal_tolerance``); the planner's own defaults (the ``fuel`` profile) otherwise.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -73,7 +80,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         initial = {n: sim.sim.elements(n) for n in names}
         bounds = {n: dv_reference_kms(g, sim.sim.craft[n].r_km, sim.sim.craft[n].v_kms)
                   for n in names}
-        ga = [Parameter('goal', value=goal), Parameter('seed', value=seed),
+        ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
+        ga += [Parameter('goal', value=goal), Parameter('seed', value=seed),
               Parameter('replan', value=replan)]
         if generations is not None:
             ga.append(Parameter('generations', value=generations))
@@ -82,6 +90,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                    Parameter('elite', value=max(1, pop_size // 5))]
         planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
                     for n in names]
+        planners_config = planners[0].base_config
         recorder = RecorderNode(context=ctx, parameter_overrides=[
             Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
             Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
@@ -126,6 +135,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                 'fitness': float(fitness(g, final)),
                 'dv_used_kms': sim.sim.craft[n].dv_total_kms,
                 'dv_bound_kms': bounds[n],
+                'dv_ratio': sim.sim.craft[n].dv_total_kms / bounds[n],
                 'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
                 'plans': len(p.history),
                 'initial': _el_dict(initial[n]),
@@ -153,27 +163,30 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     return {'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
             'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
-                         'seed': seed}}
+                         'seed': seed, 'planner': describe(planners_config),
+                         'planner_parameters': dict(planner or {})}}
 
 
 def format_result(res: dict) -> str:
     lines = [f'{"":5s} {"initial a [km]":>14s} {"e":>6s} {"i [deg]":>8s} {"RAAN":>7s} | '
              f'{"final a [km]":>12s} {"e":>7s} {"i [deg]":>8s} {"RAAN":>7s} | {"fitness":>8s} '
-             f'{"dv used":>7s} {"dv ref":>6s} {"plan s":>6s} | {"prop used":>9s} '
+             f'{"dv used":>7s} {"dv ref":>6s} {"ratio":>5s} {"plan s":>6s} | {"prop kg":>7s} '
              f'{"left kg":>7s}']
     for r in res['spacecraft']:
         i, f = r['initial'], r['final']
         lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
                      f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
                      f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_bound_kms"]:6.2f} {r["plan_wall_s"]:6.2f} | '
-                     f'{r["propellant_used_kg"]:9.1f} {r["propellant_left_kg"]:7.1f}'
+                     f'{r["dv_bound_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
+                     f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
                      + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
                      + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else ''))
     worst = max(r['fitness'] for r in res['spacecraft'])
+    ratio = max(r['dv_ratio'] for r in res['spacecraft'])
     lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
-                 f'dv in km/s; whole run {res["wall_s"]:.1f} s')
+                 f'worst dv/dv_ref {ratio:.2f}; dv in km/s; whole run {res["wall_s"]:.1f} s')
+    lines.append(f'planner: {res["settings"]["planner"]}')
     lost = [r['name'] for r in res['spacecraft'] if r['lost']]
     if lost:
         lines.append(f'lost (reached the minimum altitude): {", ".join(lost)}')
@@ -181,6 +194,26 @@ def format_result(res: dict) -> str:
     for fpath in res['figures']:
         lines.append(f'figure:    {fpath}')
     return '\n'.join(lines)
+
+
+def planner_parameters(args) -> dict:
+    """Planner node parameters from the shared --profile/--frame/... options, checked first
+    (one sentence for a bad value, before any node starts)."""
+    from orbit_autonomy.reproduce import config_from_args
+    config_from_args(args, 'fuel')
+    out = {'profile': args.profile or 'fuel'}
+    if args.frame:
+        out['frame'] = args.frame
+    if args.dv_levels is not None:
+        from orbit_planner.profiles import parse_levels_mps
+        out['dv_levels_mps'] = [x * 1000.0 for x in parse_levels_mps(args.dv_levels)]
+    if args.directions:
+        out['directions'] = args.directions
+    if args.objective:
+        out['objective'] = args.objective
+    if args.tolerance is not None:
+        out['goal_tolerance'] = float(args.tolerance)
+    return out
 
 
 def main_demo(args) -> int:
@@ -193,7 +226,8 @@ def main_demo(args) -> int:
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
-                   plots=not args.no_plots, progress=progress)
+                   planner=planner_parameters(args), plots=not args.no_plots,
+                   progress=progress)
     if args.json:
         json.dump(res, sys.stdout)
         print()

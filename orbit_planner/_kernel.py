@@ -14,7 +14,7 @@ import numpy as np
 
 from orbit_sim import _jit
 
-__all__ = ['AVAILABLE', 'evaluate_plans']
+__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan']
 
 AVAILABLE = _jit.AVAILABLE
 
@@ -22,6 +22,39 @@ if AVAILABLE:
     import numba
 
     _kepler = _jit._kepler
+
+    @numba.njit(cache=True, inline='always')
+    def _impulse(x, y, z, vx, vy, vz, a1, a2, a3, vnb):
+        """The inertial Δv of table entry (a1, a2, a3) at this state."""
+        if not vnb:
+            return a1, a2, a3
+        # V = v/|v|, N = (r × v)/|r × v|, B = V × N (orbit_sim.frames).
+        vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ux, uy, uz = vx / vn, vy / vn, vz / vn
+        hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+        hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+        nx, ny, nz = hx / hn, hy / hn, hz / hn
+        bx, by, bz = uy * nz - uz * ny, uz * nx - ux * nz, ux * ny - uy * nx
+        return (a1 * ux + a2 * nx + a3 * bx, a1 * uy + a2 * ny + a3 * by,
+                a1 * uz + a2 * nz + a3 * bz)
+
+    @numba.njit(cache=True, nogil=True)
+    def _fly_plan(r0, v0, dv_table, vnb, genes, slot_s, mu, out_r, out_v, out_dv):
+        x, y, z = r0[0], r0[1], r0[2]
+        vx, vy, vz = v0[0], v0[1], v0[2]
+        for k in range(genes.shape[0]):
+            out_r[k, 0], out_r[k, 1], out_r[k, 2] = x, y, z
+            out_v[k, 0], out_v[k, 1], out_v[k, 2] = vx, vy, vz
+            g = genes[k]
+            dx, dy, dz = 0.0, 0.0, 0.0
+            if g != 0:
+                dx, dy, dz = _impulse(x, y, z, vx, vy, vz, dv_table[g, 0], dv_table[g, 1],
+                                      dv_table[g, 2], vnb)
+            out_dv[k, 0], out_dv[k, 1], out_dv[k, 2] = dx, dy, dz
+            x, y, z, vx, vy, vz, _, _ = _kepler(x, y, z, vx + dx, vy + dy, vz + dz, slot_s, mu)
+        n = genes.shape[0]
+        out_r[n, 0], out_r[n, 1], out_r[n, 2] = x, y, z
+        out_v[n, 0], out_v[n, 1], out_v[n, 2] = vx, vy, vz
 
     @numba.njit(cache=True, parallel=True, nogil=True)
     def _evaluate_plans(r0, v0, start, dv_table, vnb, genes, slot_s, mu, rp_min,
@@ -34,22 +67,11 @@ if AVAILABLE:
             for k in range(start[j], n_slots):
                 g = genes[j, k]
                 if g != 0:
-                    a1, a2, a3 = dv_table[g, 0], dv_table[g, 1], dv_table[g, 2]
-                    if vnb:
-                        # V = v/|v|, N = (r × v)/|r × v|, B = V × N (orbit_sim.frames).
-                        vn = math.sqrt(vx * vx + vy * vy + vz * vz)
-                        ux, uy, uz = vx / vn, vy / vn, vz / vn
-                        hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
-                        hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-                        nx, ny, nz = hx / hn, hy / hn, hz / hn
-                        bx, by, bz = uy * nz - uz * ny, uz * nx - ux * nz, ux * ny - uy * nx
-                        vx += a1 * ux + a2 * nx + a3 * bx
-                        vy += a1 * uy + a2 * ny + a3 * by
-                        vz += a1 * uz + a2 * nz + a3 * bz
-                    else:
-                        vx += a1
-                        vy += a2
-                        vz += a3
+                    dx, dy, dz = _impulse(x, y, z, vx, vy, vz, dv_table[g, 0], dv_table[g, 1],
+                                          dv_table[g, 2], vnb)
+                    vx += dx
+                    vy += dy
+                    vz += dz
                 if k == n_slots - 1:
                     break
                 x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, slot_s, mu)
@@ -85,3 +107,16 @@ def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km:
     _evaluate_plans(r0, v0, start, np.ascontiguousarray(dv_table, dtype=np.float64), bool(vnb),
                     genes, float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
     return out_r, out_v, out_ok
+
+
+def fly_plan(r0, v0, dv_table, genes, slot_s: float, mu: float, *, vnb: bool = False):
+    """One plan flown with the compiled Kepler step: states at every slot boundary
+    ``(n + 1, 3)`` (row k before slot k's impulse) and the inertial Δv per slot ``(n, 3)``."""
+    genes = np.ascontiguousarray(genes, dtype=np.int8).reshape(-1)
+    n = genes.size
+    out_r, out_v, out_dv = np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.empty((n, 3))
+    _fly_plan(np.ascontiguousarray(r0, dtype=np.float64).reshape(3),
+              np.ascontiguousarray(v0, dtype=np.float64).reshape(3),
+              np.ascontiguousarray(dv_table, dtype=np.float64), bool(vnb), genes,
+              float(slot_s), float(mu), out_r, out_v, out_dv)
+    return out_r, out_v, out_dv

@@ -161,6 +161,7 @@ class OnboardCycle:
         self.commanded: dict[int, NDArray[np.float64]] = {}   # slot → ECI Δv sent (km/s)
         self.history: list[dict] = []                # one entry per GA run
         self.missed_slots = 0
+        self._warned_budget = False
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -216,9 +217,23 @@ class OnboardCycle:
         tail = self.plan[k - self.plan_start:]
         return [tail] if tail.size == self.grid.n_slots - k else []
 
+    def dv_budget_kms(self, k: int) -> float:
+        """Δv the tank still holds for slots k..: the start budget less the commands before k.
+
+        Impulsive burns add up in Δv (the rocket equation), so this is exact for the
+        commands; the truth's execution errors make the real tank differ a little.
+        """
+        spent = sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items() if j < k)
+        return max(self.ga_config.dv_budget_kms - spent, 0.0)
+
     def plan_from(self, k: int, r_km, v_kms, generations: int, seeds) -> tuple:
         """Run the GA for slots k.. from the predicted state at slot k; keeps the result."""
-        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations)
+        # A warm-started replan evolves once and stops its search at the first empty sample
+        # of transfer moves: the plan it starts from was searched already.
+        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations,
+                      dv_budget_kms=self.dv_budget_kms(k))
+        if seeds:
+            cfg = replace(cfg, restarts=1, transfer_tries=1)
         ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
         t_slot = self.grid.time_s(k)
         wall_start = time.monotonic()
@@ -245,6 +260,7 @@ class OnboardCycle:
         self.plan_dv_kms = ev.impulses_kms(res.plan[None])[0]
         self.plan_feasible = bool(res.feasible)
         self.history.append({'slot': k, 'fitness': res.fitness, 'feasible': res.feasible,
+                             'dv_kms': res.dv_kms, 'dv_budget_kms': cfg.dv_budget_kms,
                              'generations': res.generations, 'evaluations': res.evaluations,
                              'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
                              'logbook': [(g.generation, g.best_fitness) for g in res.logbook]})
@@ -285,8 +301,14 @@ class OnboardCycle:
             'missed_slots': self.missed_slots, 'fitness_by_generation': curve})
 
     def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
-        res = planned[0]
+        res, ev = planned
         r_pred = self.describe(planned)
+        need, have = self.history[-1]['dv_bound_kms'], ev.config.dv_budget_kms
+        if need > have and not self._warned_budget:
+            self._warned_budget = True
+            yield Report(k, Level.WARN, f'the propellant left gives {have * 1000:.0f} m/s, less '
+                         f'than the textbook {need * 1000:.0f} m/s of goal {self.goal.name}',
+                         {'dv_budget_mps': have * 1000, 'dv_bound_mps': need * 1000})
         if res.feasible:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)

@@ -90,6 +90,8 @@ class GAConfig:
     polish_rounds: int = 20           # final window local search (0 = the paper's GA)
     polish_width: int = 0             # widest window of the local search (0: ~700 plans)
     restarts: int = 1                 # independent evolutions + polish; the best one wins
+    transfer_tries: int = 4           # fuel polish: samples of transfer moves in a row that
+                                      # may bring nothing before it stops
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
 
@@ -118,6 +120,7 @@ class GAConfig:
             (self.polish_rounds >= 0, 'polish_rounds must be >= 0'),
             (self.polish_width >= 0, 'polish_width must be >= 0'),
             (self.restarts >= 1, 'restarts must be >= 1'),
+            (self.transfer_tries >= 1, 'transfer_tries must be >= 1'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
         for ok, msg in checks:
@@ -199,7 +202,25 @@ class PlanEvaluator:
         genes = self.check(genes)
         if not self.vnb:
             return self._dv_table[genes]
+        if self.backend == 'numba' and genes.shape[0] == 1:
+            return self._fly_one(genes[0])[2][None]
         return self._fly_numpy(genes)[2]
+
+    def _fly_one(self, plan: Genes):
+        """(states at every slot boundary, velocities, inertial Δv per slot) of one plan."""
+        cfg = self.config
+        if self.backend == 'numba':
+            return _kernel.fly_plan(self.r0, self.v0, self._dv_table, plan, cfg.slot_s, cfg.mu,
+                                    vnb=self.vnb)
+        dv = self.impulses_kms(plan[None])[0]
+        r = np.empty((plan.size + 1, 3))
+        v = np.empty((plan.size + 1, 3))
+        r[0], v[0] = self.r0, self.v0
+        for k in range(plan.size):
+            r3, v3, _, _ = kepler_step_soa(r[k][:, None], (v[k] + dv[k])[:, None],
+                                           cfg.slot_s, cfg.mu)
+            r[k + 1], v[k + 1] = r3[:, 0], v3[:, 0]
+        return r, v, dv
 
     # ------------------------------------------------------------------ evaluation
     def _fly_numpy(self, genes: Genes):
@@ -313,15 +334,7 @@ class PlanEvaluator:
         Row k is the state at slot k's time, before its impulse; the last row
         is the state one slot after the last impulse.
         """
-        plan = self.check(plan)[0]
-        dv = self.impulses_kms(plan[None])[0]
-        r = np.empty((plan.size + 1, 3))
-        v = np.empty((plan.size + 1, 3))
-        r[0], v[0] = self.r0, self.v0
-        for k in range(plan.size):
-            r3, v3, _, _ = kepler_step_soa(r[k][:, None], (v[k] + dv[k])[:, None],
-                                           self.config.slot_s, self.config.mu)
-            r[k + 1], v[k + 1] = r3[:, 0], v3[:, 0]
+        r, v, _ = self._fly_one(self.check(plan)[0])
         return r, v
 
     def prefix_states(self, plan: Genes):
@@ -484,7 +497,7 @@ def _max_window(n_values: int, max_batch: int = 700) -> int:
 def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int, *,
            max_width: int | None = None, should_stop: Callable[[], bool] | None = None,
            rng: np.random.Generator | None = None, transfer_sample: int = 3000,
-           transfer_tries: int = 4) -> tuple[Genes, float, int]:
+           transfer_tries: int | None = None) -> tuple[Genes, float, int]:
     """Greedy best-improvement local search on the lexicographic score.
 
     A round evaluates a neighbourhood as one batch and moves to its best plan
@@ -494,12 +507,13 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     every improvement. With the ``fuel`` objective the last neighbourhood is
     ``transfer_neighbours``, too large to evaluate whole: each round takes a
     random ``transfer_sample`` of it (from ``rng``), and the search ends after
-    ``transfer_tries`` samples in a row bring nothing. For ``paper`` the score
+    ``transfer_tries`` (default ``config.transfer_tries``) samples in a row bring nothing. For ``paper`` the score
     is the goal fitness; for ``fuel`` it is lexicographic (tolerance first,
     then Δv). Deterministic for a given ``rng``. Returns the plan, its score
     and the number of improving rounds.
     """
     cfg = evaluator.config
+    transfer_tries = transfer_tries or cfg.transfer_tries
     best, best_score = np.asarray(plan, dtype=np.int8).copy(), float(plan_score)
     width_max = max_width or cfg.polish_width or _max_window(cfg.n_values)
     steps: list = [('window', w) for w in range(1, width_max + 1)]

@@ -30,11 +30,14 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
                                     SlotGrid)
 from orbit_planner.ga import GAConfig, PlanEvaluator
-from orbit_planner.goals import PRESETS, Goal, goal_from_name
+from orbit_planner.goals import PRESETS, Goal, dv_reference_kms, goal_from_name
+from orbit_planner.profiles import describe, ga_config, parse_levels_mps
 from orbit_sim import conversions as conv
 from orbit_sim import interface as iface
 from orbit_sim.mission import slot_index_at
 from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
 _TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
@@ -52,6 +55,37 @@ def goal_from_parameters(name: str, targets: dict[str, float], weights: dict[str
         raise ValueError("goal 'custom' needs at least one target_* parameter "
                          f'({", ".join("target_" + k for k in _TARGETS)})')
     return Goal('custom', used, {k: weights[k] for k in used})
+
+
+def ga_config_from_parameters(p) -> GAConfig:
+    """The GA settings: a profile (``fuel`` by default), then single-setting overrides.
+
+    ``p`` is ``Node.declare_parameter``. An unset override (empty string, empty list,
+    NaN or 0 for the counts) keeps the profile's value.
+    """
+    profile = str(p('profile', 'fuel').value)
+    levels = list(p('dv_levels_mps', [0.0]).value)
+    tol = float(p('goal_tolerance', math.nan).value)
+    counts = {k: int(p(k, 0).value) for k in ('pop_size', 'elite', 'generations',
+                                                'polish_rounds')}
+    mutation = float(p('mutation_rate', math.nan).value)
+    return ga_config(
+        profile, frame=str(p('frame', '').value) or None,
+        dv_levels_kms=parse_levels_mps(levels) if levels != [0.0] else None,
+        directions=str(p('directions', '').value) or None,
+        objective=str(p('objective', '').value) or None,
+        goal_tolerance=None if math.isnan(tol) else tol,
+        mutation_rate=None if math.isnan(mutation) else mutation,
+        min_perigee_alt_km=float(p('min_perigee_alt_km', 200.0).value),
+        **{k: (v or None) for k, v in counts.items()})
+
+
+def propulsion_from_parameters(p, craft: str) -> Propulsion:
+    """The spacecraft's propulsion: the bundled one for a bundled name, else sat1's class."""
+    bundled = {s.name: s.propulsion for s in DEFAULT_SPACECRAFT}.get(craft, DEFAULT_PROPULSION)
+    return Propulsion(float(p('dry_mass_kg', bundled.dry_mass_kg).value),
+                      float(p('propellant_kg', bundled.propellant_kg).value),
+                      float(p('isp_s', bundled.isp_s).value))
 
 
 def grid_mismatch(override: dict, info: iface.MissionInfo) -> list[str]:
@@ -84,14 +118,8 @@ class PlannerNode(Node):
         targets = {k: float(p(f'target_{k}', math.nan).value) for k in _TARGETS}
         weights = {k: float(p(f'weight_{k}', 1.0).value) for k in _TARGETS}
         self.goal = goal_from_parameters(goal_name, targets, weights)
-        self.base_config = GAConfig(
-            dv_kms=float(p('dv_mps', 200.0).value) / 1000.0,
-            pop_size=int(p('pop_size', 100).value),
-            elite=int(p('elite', 20).value),
-            generations=int(p('generations', 200).value),
-            mutation_rate=float(p('mutation_rate', 0.02).value),
-            polish_rounds=int(p('polish_rounds', 20).value),
-            min_perigee_alt_km=float(p('min_perigee_alt_km', 200.0).value))
+        self.base_config = ga_config_from_parameters(p)
+        self.propulsion = propulsion_from_parameters(p, self.craft)
         self.cycle_config = CycleConfig(
             replan=bool(p('replan', True).value),
             replan_generations=int(p('replan_generations', 40).value),
@@ -141,8 +169,11 @@ class PlannerNode(Node):
         self.create_timer(0.1, self._check_mission_wait, clock=steady)
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}', daemon=True)
         self._worker.start()
-        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name}, replan '
-                               f'{"on" if self.cycle_config.replan else "off"}')
+        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name} ('
+                               f'{describe(self.base_config)}), replan '
+                               f'{"on" if self.cycle_config.replan else "off"}, propellant '
+                               f'{self.propulsion.propellant_kg:g} kg = '
+                               f'{self.propulsion.dv_capacity_kms() * 1000:.0f} m/s')
 
     # ------------------------------------------------------------------ views for callers
     @property
@@ -168,7 +199,9 @@ class PlannerNode(Node):
     def _set_grid(self, grid: SlotGrid) -> None:
         self.grid = grid
         self.cycle = OnboardCycle(
-            self.goal, self.base_config, grid, self.cycle_config, sim_now=self._sim_now,
+            self.goal, replace(self.base_config,
+                               dv_budget_kms=float(self.propulsion.dv_capacity_kms())),
+            grid, self.cycle_config, sim_now=self._sim_now,
             clock_holds=lambda: self.mission is not None and self.mission.lockstep,
             should_stop=self._stop.is_set, on_progress=self._on_progress)
         pending, self._pending = self._pending, []

@@ -69,6 +69,13 @@ def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.einsum('ij,ij->i', a, b)
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of ``(N, 3)`` arrays (np.cross costs ~20 µs of set-up a call)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
 def _norm(a: FloatArray) -> FloatArray:
     return np.sqrt(_dot(a, a))
 
@@ -122,7 +129,7 @@ def elements_from_state(r_km: ArrayLike, v_kms: ArrayLike,
         rn = _norm(r)
         vn2 = _dot(v, v)
         rv = _dot(r, v)
-        h = np.cross(r, v)
+        h = _cross(r, v)
         hn = _norm(h)
         e_vec = ((vn2 - mu / rn)[:, None] * r - rv[:, None] * v) / mu
         e = _norm(e_vec)
@@ -141,15 +148,15 @@ def elements_from_state(r_km: ArrayLike, v_kms: ArrayLike,
         raan = np.where(equatorial, 0.0, np.arctan2(n_vec[:, 1], n_vec[:, 0]))
 
         # Argument of periapsis: from the node (inclined) or from +x (equatorial).
-        argp_incl = np.arctan2(_dot(np.cross(n_vec, e_vec), h) / hn, _dot(n_vec, e_vec))
+        argp_incl = np.arctan2(_dot(_cross(n_vec, e_vec), h) / hn, _dot(n_vec, e_vec))
         argp_eq = np.arctan2(sense * e_vec[:, 1], e_vec[:, 0])
         argp = np.where(equatorial, argp_eq, argp_incl)
         argp = np.where(circular, 0.0, argp)
 
         # True anomaly, signed by the direction of motion about h.
-        nu_ell = np.arctan2(_dot(np.cross(e_vec, r), h) / hn, _dot(e_vec, r))
+        nu_ell = np.arctan2(_dot(_cross(e_vec, r), h) / hn, _dot(e_vec, r))
         # Circular: argument of latitude (inclined) or true longitude (equatorial).
-        u_incl = np.arctan2(_dot(np.cross(n_vec, r), h) / hn, _dot(n_vec, r))
+        u_incl = np.arctan2(_dot(_cross(n_vec, r), h) / hn, _dot(n_vec, r))
         u_eq = np.arctan2(sense * r[:, 1], r[:, 0])
         nu_circ = np.where(equatorial, u_eq, u_incl)
         nu = np.where(circular, nu_circ, nu_ell)

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from orbit_sim.dynamics import _cross
+
 __all__ = ['FRAMES', 'vnb_basis', 'vnb_to_eci', 'eci_to_vnb']
 
 #: Frames a plan can be encoded in: the inertial frame (the paper) or local VNB.
@@ -27,9 +29,9 @@ def vnb_basis(r_km: ArrayLike, v_kms: ArrayLike) -> NDArray[np.float64]:
     r, v = np.atleast_2d(r), np.atleast_2d(v)
     with np.errstate(all='ignore'):
         vhat = v / np.linalg.norm(v, axis=1, keepdims=True)
-        h = np.cross(r, v)
+        h = _cross(r, v)
         nhat = h / np.linalg.norm(h, axis=1, keepdims=True)
-        bhat = np.cross(vhat, nhat)
+        bhat = _cross(vhat, nhat)
     basis = np.stack([vhat, nhat, bhat], axis=1)
     return basis[0] if single else basis
 

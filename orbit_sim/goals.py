@@ -163,7 +163,7 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
                 best = np.minimum(best, 2 * v_slow * np.sin(theta / 2))
                 continue
             v_c = np.sqrt(mu / r_target)
-            same = np.isclose(r_target, r_burn, rtol=1e-9)
+            same = np.abs(r_target - r_burn) <= 1e-9 * np.abs(r_burn)
             direct = np.sqrt(v_now**2 + v_c**2 - 2 * v_now * v_c * np.cos(theta))
             # Transfer ellipse from r_burn to r_target, then circularise + turn at r_target.
             a_t = 0.5 * (r_burn + r_target)

@@ -13,6 +13,7 @@ from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.goals import fitness
 from orbit_sim.mission import ExecutionError, MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.spacecraft import Propulsion
 
 GOAL = goal_from_name('polar_circular')
 
@@ -40,9 +41,14 @@ def small_cycle(**kw) -> OnboardCycle:
 
 
 def fly(names=('sat2',), *, ga=SMALL_GA, config=CycleConfig(replan_generations=6),
-        truth='two_body', exec_error=ExecutionError(), seed=0):
-    sim = MissionSim([s for s in DEFAULT_SPACECRAFT if s.name in names], truth_model=truth,
-                     execution_error=exec_error, rng=np.random.default_rng(seed))
+        truth='two_body', exec_error=ExecutionError(), seed=0, tank_kg=2000.0):
+    """The ROS-free loop; ``tank_kg`` of propellant each (the paper's encoding used here
+    burns 5-6 km/s, more than the bundled tanks hold: these tests check the cycle)."""
+    crafts = [replace(s, propulsion=Propulsion(s.propulsion.dry_mass_kg, tank_kg,
+                                               s.propulsion.isp_s))
+              for s in DEFAULT_SPACECRAFT if s.name in names]
+    sim = MissionSim(crafts, truth_model=truth, execution_error=exec_error,
+                     rng=np.random.default_rng(seed))
     cycles = {n: OnboardCycle(GOAL, ga, GRID, config) for n in sim.names}
     res = fly_closed_loop(sim, cycles, state_period_s=GRID.slot_s)
     return sim, cycles, res
@@ -184,3 +190,18 @@ def test_the_ros_free_loop_imports_no_ros(module):
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, f'{module} pulls in ROS modules: {out.stdout} {out.stderr}'
+
+
+def test_the_cycle_plans_within_the_tank_and_warns_when_it_is_short():
+    """A 0.6 km/s budget (polar for sat2 needs 1.413 textbook): never more commanded, one WARN."""
+    ga = replace(SMALL_GA, dv_budget_kms=0.6)
+    sim, cycles, res = fly(names=('sat2',), ga=ga)
+    cyc = cycles['sat2']
+    total = sum(float(np.linalg.norm(dv)) for dv in res.commands['sat2'].values())
+    assert 0.0 < total <= 0.6 + 1e-9
+    # Each plan had what was left: the budget falls by what was commanded before it.
+    budgets = [h['dv_budget_kms'] for h in cyc.history]
+    assert budgets[0] == pytest.approx(0.6) and all(b2 <= b1 + 1e-12 for b1, b2 in
+                                                     zip(budgets, budgets[1:]))
+    warns = [r for r in res.reports['sat2'] if r.level == Level.WARN and 'propellant' in r.message]
+    assert len(warns) == 1 and 'less than the textbook 1413 m/s' in warns[0].message

@@ -20,7 +20,8 @@ TINY = CampaignConfig(runs=5, seed=7, fleet=DEFAULT_SPACECRAFT[1:2], truth_model
                       ga=TINY_GA, replan_generations=3, compare_open_loop=True)
 TINY_ARGS = ['campaign', '--runs', '5', '--seed', '7', '--spacecraft', 'sat2', '--no-j2',
              '--generations', '12', '--pop-size', '12', '--polish-rounds', '1',
-             '--replan-generations', '3', '--compare-open-loop', '--no-plots', '--no-progress']
+             '--replan-generations', '3', '--compare-open-loop', '--no-plots', '--no-progress',
+             '--profile', 'paper']       # TINY's GA: the paper's settings, a small budget
 
 
 def outcome(rows):

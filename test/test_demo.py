@@ -21,8 +21,15 @@ def test_demo_result_has_four_spacecraft_and_files(demo_result):
     res = demo_result
     assert [r['name'] for r in res['spacecraft']] == ['sat1', 'sat2', 'sat3', 'sat4']
     for r in res['spacecraft']:
-        assert 0 <= r['fitness'] < 0.5 and r['dv_used_kms'] > 0 and r['dv_bound_kms'] > 0
+        # Measured (seed 1, 60 generations, pop 40): 0.0019 0.0080 0.0027 0.0038, Δv/dv_ref
+        # 1.20 1.35 1.16 1.26: the planner's tolerance (0.01) and the 1.5 goal are the bounds.
+        assert 0 <= r['fitness'] < 0.01 and r['dv_ratio'] < 1.5, r
+        assert r['dv_used_kms'] > 0 and r['dv_bound_kms'] > 0
         assert r['plan_wall_s'] > 0 and r['rejected_commands'] == 0 and r['missed_slots'] == 0
+        # The default fuel profile fits the bundled tank: nothing refused, propellant left.
+        assert r['refused_burns'] == 0 and r['propellant_left_kg'] > 0 and not r['lost']
+        assert r['dv_ratio'] == pytest.approx(r['dv_used_kms'] / r['dv_bound_kms'])
+    assert res['settings']['planner'].startswith('frame vnb, diagonal')
     assert res['mcap'].endswith('mission.mcap')
     assert [f.split('/')[-1] for f in res['figures']] == list(FIGURES)
     json.dumps(res)  # the --json form is plain JSON
@@ -56,7 +63,10 @@ def test_figures_are_pngs_drawn_from_the_recording(demo_result, tmp_path):
     assert [p.name for p in paths] == list(FIGURES)
     data = read_recording(demo_result['mcap'])
     assert set(data['curves']) == {'sat1', 'sat2', 'sat3', 'sat4'}
-    assert all(len(c) == 60 for c in data['curves'].values())   # one point per generation
+    # One point per generation: the fuel profile's two evolutions of 60 each, fewer when
+    # the planner's 10 s wall deadline cut the first plan short (a loaded machine).
+    assert all(10 <= len(c) <= 120 for c in data['curves'].values()), \
+        [len(c) for c in data['curves'].values()]
     assert len(data['elements']['sat2']) == len(data['states']['sat2'])
 
 

@@ -11,14 +11,14 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.planner_node import PlannerNode
 from orbit_sim import conversions as conv
-from orbit_sim.goals import fitness, goal_from_name
+from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS, SimNode
 
 from rosutil import executor_with, ros_context, spin_until, start_process, stop_process
 
 # Smaller GA budgets than the defaults keep the suite quick; the goal is the paper's < 0.1.
-FAST_GA = [Parameter('generations', value=120), Parameter('replan_generations', value=15),
-           Parameter('polish_rounds', value=8),
+FAST_GA = [Parameter('generations', value=60), Parameter('replan_generations', value=15),
+           Parameter('polish_rounds', value=40),
            # Lockstep missions are deterministic unless a wall-time deadline cuts a plan:
            # a plan took up to 6.8 s on the loaded machine, against the default 10 s.
            Parameter('plan_deadline_s', value=120.0)]
@@ -30,15 +30,17 @@ def P(name, value):
 
 # The paper's encoding burns 5-6 km/s, more than the bundled tanks hold (1.6x the textbook
 # Δv, about 2.3-3.3 km/s): with them the closed loop runs dry and misses the goal (measured
-# true fitness 0.26-0.54, 13-15 refused burns each). These tests check the loop, not the
-# tank, so they fly the paper's plans with 2000 kg of propellant (8.1 km/s).
+# true fitness 0.26-0.54, 13-15 refused burns each). Tests that fly the paper's profile
+# give the simulator 2000 kg of propellant (8.1 km/s); the default fuel profile fits the
+# bundled tanks.
 BIG_TANKS = [P(f'sat{k}.propellant_kg', 2000.0) for k in range(1, 5)]
+PAPER_PLANNER = [P('profile', 'paper'), P('propellant_kg', 2000.0)]
 
 
 def fly(goal, sim_params=(), planner_params=(), names=None, timeout_s=240.0):
     """Run sim + one planner per spacecraft to the end; return sim core and planners."""
     with ros_context() as ctx:
-        sim_over = [P('goal', goal), *BIG_TANKS, *sim_params]
+        sim_over = [P('goal', goal), *sim_params]
         if names:
             sim_over.append(P('spacecraft', list(names)))
         sim = SimNode(context=ctx, parameter_overrides=sim_over)
@@ -59,10 +61,14 @@ def test_closed_loop_four_spacecraft_two_body_lockstep(goal):
     for name in sim.names:
         sc = sim.craft[name]
         true_fit = float(fitness(g, sim.elements(name)))
-        # Measured (sat1..sat4): polar 0.0043 0.0032 0.0034 0.0055, sma 0.0031 0.0033
-        # 0.0025 0.0022, raan 0.0050 0.0041 0.0051 0.0022; worst 0.0055 → 0.009 bound.
-        assert true_fit < 0.009, f'{name}: true final fitness {true_fit:.4f}'
-        assert sc.rejected == 0 and sc.missed_slots == 0
+        ratio = sc.dv_total_kms / dv_reference_kms(g, *sc.spec.state_km())
+        # The fuel profile (the default), bundled tanks. Measured (sat1..sat4): polar
+        # 0.0075 0.0049 0.0034 0.0022, sma 0.0048 0.0053 0.0025 0.0013, raan 0.0040 0.0006
+        # 0.0081 0.0036: within the planner's 0.01 tolerance, which is the bound. Δv/dv_ref
+        # measured 1.05-1.35 (worst raan sat3) → 1.5, the issue's goal for single plans.
+        assert true_fit < 0.01, f'{name}: true final fitness {true_fit:.4f}'
+        assert ratio < 1.5, f'{name}: dv {sc.dv_total_kms:.2f} km/s is {ratio:.2f} x dv_ref'
+        assert sc.rejected == 0 and sc.missed_slots == 0 and sc.refused_burns == 0
     # The truth flew exactly the commanded impulses (no execution error).
     assert all(len(p['commanded']) == 30 for p in planners)
     assert sim.complete and sim.t_s == pytest.approx(36000.0)
@@ -74,9 +80,14 @@ def test_closed_loop_j2_and_execution_errors_with_replanning():
                                     P('exec_error_pointing_deg', 1.0), P('seed', 3)],
                         planner_params=[P('replan', True)])
     g = goal_from_name('polar_circular')
-    # Measured: 0.0072, 0.0037, 0.0114, 0.0062 (seed 3); 1.5x the worst.
+    # Measured (fuel profile, seed 3): fitness 0.0069 0.0078 0.0040 0.0078, Δv/dv_ref 1.15
+    # 1.31 1.17 1.27; the issue's closed-loop goal is < 0.02 and <= 1.6 x: bounds 1.5x the
+    # worst fitness and the goal's 1.6.
     for name in sim.names:
-        assert float(fitness(g, sim.elements(name))) < 0.017
+        sc = sim.craft[name]
+        assert float(fitness(g, sim.elements(name))) < 0.012
+        assert sc.dv_total_kms < 1.6 * dv_reference_kms(g, *sc.spec.state_km())
+        assert sc.refused_burns == 0
     # Replanning ran after every executed slot except the last.
     assert all(len(p['history']) == 30 for p in planners)
 
@@ -142,6 +153,42 @@ def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
         assert message in str(info.value)
 
 
+@pytest.mark.parametrize('overrides, message', [
+    ([P('frame', 'lvlh')], "frame must be one of eci, vnb, not 'lvlh'"),
+    ([P('dv_levels_mps', [-5.0])], 'impulse levels must be finite and > 0 m/s, got -5'),
+    ([P('objective', 'cheap')], "unknown objective 'cheap'"),
+    ([P('profile', 'cheap')], "unknown profile 'cheap'"),
+    ([P('goal_tolerance', -0.5)], 'goal_tolerance must be finite and > 0, got -0.5'),
+    ([P('isp_s', -3.0)], 'isp_s'),
+    ([P('propellant_kg', math.nan)], 'propellant_kg'),
+])
+def test_bad_planner_plan_parameters_stop_start_up_with_one_sentence(overrides, message):
+    with ros_context() as ctx:
+        with pytest.raises(ValueError) as info:
+            PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=overrides)
+        assert message in str(info.value) and '\n' not in str(info.value)
+
+
+def test_planner_profiles_and_its_tank_through_parameters():
+    with ros_context() as ctx:
+        fuel = PlannerNode(context=ctx, namespace='/sat1')
+        paper = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
+            P('profile', 'paper'), P('objective', 'fuel'), P('goal_tolerance', 0.02),
+            P('propellant_kg', 100.0)])
+        try:
+            f, p = fuel.base_config, paper.base_config
+            assert (f.frame, f.directions, f.objective, f.dv_levels_kms) == \
+                ('vnb', 'diagonal', 'fuel', (0.05, 0.1, 0.2, 0.4))
+            assert (p.frame, p.dv_levels_kms, p.objective, p.goal_tolerance) == \
+                ('eci', (0.2,), 'fuel', 0.02)
+            # sat1's bundled tank: 290 kg on a 150 kg bus at 310 s → 3.27 km/s.
+            assert fuel.propulsion.dv_capacity_kms() == pytest.approx(3.27, abs=0.005)
+            assert paper.propulsion.propellant_kg == 100.0
+        finally:
+            fuel.destroy_node()
+            paper.destroy_node()
+
+
 def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
     proc = start_process('orbit_sim', '--ros-args', '-p', 'sat2.e:=1.5', log=tmp_path / 'log')
     assert proc.wait(timeout=60) == 2
@@ -183,7 +230,10 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
             t0, offs, dv, pos = conv.msg_to_plan(plans[0])
             assert t0 == 0.0 and offs.tolist() == [1200.0 * k for k in range(30)]
             assert pos[0] == pytest.approx(r * 1.5)
-            np.testing.assert_allclose(np.linalg.norm(dv, axis=1)[np.any(dv != 0, axis=1)], 0.2)
+            # The default fuel profile: every burn is one of its levels (m/s on the wire).
+            mags = np.linalg.norm(dv, axis=1)[np.any(dv != 0, axis=1)]
+            assert mags.size and np.all(np.min(np.abs(mags[:, None] - np.array(
+                [0.05, 0.1, 0.2, 0.4])), axis=1) < 1e-9), mags
             # Progress while the GA runs, then the finished plan, on /diagnostics.
             assert spin_until(ex, lambda: any(st.message.startswith('planned') for d in diags
                                               for st in d.status), 10)
@@ -196,12 +246,11 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
 def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
     """orbit_sim and one orbit_planner per spacecraft as console scripts, as a user runs them."""
     names = ['sat2', 'sat4']
-    ga_args = ['-p', 'generations:=100', '-p', 'replan_generations:=10',
-               '-p', 'polish_rounds:=6']
-    tanks = [a for n in names for a in ('-p', f'{n}.propellant_kg:=2000')]   # see BIG_TANKS
+    ga_args = ['-p', 'generations:=50', '-p', 'replan_generations:=10',
+               '-p', 'polish_rounds:=20']
     procs = [start_process('orbit_sim', '--ros-args', '-p', f'spacecraft:=[{",".join(names)}]',
                            '-p', 'goal:=polar_circular', '-p', 'lockstep_timeout_s:=60.0',
-                           *tanks, log=tmp_path / 'sim.log')]
+                           log=tmp_path / 'sim.log')]
     procs += [start_process('orbit_planner', '--ros-args', '-r', f'__ns:=/{n}', *ga_args,
                             log=tmp_path / f'{n}.log') for n in names]
     done = {}
@@ -221,7 +270,8 @@ def test_nodes_as_separate_processes_close_the_loop_over_dds(tmp_path):
         codes = [stop_process(p) for p in procs]
     logs = {f.name: f.read_text()[-2000:] for f in tmp_path.glob('*.log')}
     assert ok, f'mission did not complete over DDS: {done} {logs}'
-    assert all(f < 0.1 for f in done.values()), done
+    # Measured 0.0054 and 0.0030: within the planner's 0.01 tolerance, the bound.
+    assert all(f < 0.01 for f in done.values()), done
     assert codes == [0, 0, 0], (codes, logs)
 
 
@@ -261,8 +311,11 @@ def test_free_running_real_time_factor_mode(margin):
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat2']), P('lockstep', False), P('real_time_factor', rtf),
             P('goal', 'polar_circular'), P('autostart', False), *BIG_TANKS[1:2]])
+        # The paper's profile: this test is about timing in real time, and its cheaper
+        # plans leave the most slack at 0.4 s of wall time per slot.
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
-            *FAST_GA, P('generations', 60), P('replan_generations', 5), P('polish_rounds', 2),
+            *FAST_GA, *PAPER_PLANNER, P('generations', 60), P('replan_generations', 5),
+            P('polish_rounds', 2),
             *([] if margin is None else [P('command_margin_s', margin)])])
         with executor_with(ctx, sim, planner) as ex:
             # Start once the planner's kernels are loaded (~1 s = 2.5 slots at this factor).
