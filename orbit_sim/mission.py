@@ -328,12 +328,19 @@ class MissionSim:
     def _active(self) -> list[SpacecraftState]:
         return [sc for sc in self.craft.values() if not sc.lost]
 
-    def _advance_two_body(self, dt: float) -> None:
+    def _active_states(self):
+        """(spacecraft not lost, their positions (N, 3), velocities (N, 3)), or None."""
         active = self._active()
         if not active:
+            return None
+        return (active, np.stack([sc.r_km for sc in active]),
+                np.stack([sc.v_kms for sc in active]))
+
+    def _advance_two_body(self, dt: float) -> None:
+        batch = self._active_states()
+        if batch is None:
             return
-        r = np.stack([sc.r_km for sc in active])
-        v = np.stack([sc.v_kms for sc in active])
+        active, r, v = batch
         r1, v1 = propagate(r, v, dt, model='two_body', mu=self.mu)
         # Only an orbit whose perigee (exact, kept since the last impulse) is below r_min
         # can cross: the check costs nothing for the others, which is the usual case.
@@ -351,11 +358,10 @@ class MissionSim:
 
     def _advance_j2(self, t_from: float, h: float) -> None:
         """One check step of J2 truth from ``t_from``: propagate, then look for a crossing."""
-        active = self._active()
-        if not active:
+        batch = self._active_states()
+        if batch is None:
             return
-        r = np.stack([sc.r_km for sc in active])
-        v = np.stack([sc.v_kms for sc in active])
+        active, r, v = batch
         r1, v1 = propagate(r, v, h, model='j2', mu=self.mu)
         # Candidate: the osculating orbit at the step's start (its perigee is known from the
         # last step) crosses within the step, with 5 % margin for the J2 drift of the

@@ -179,19 +179,6 @@ def test_bad_cycle_settings_are_one_sentence():
         small_cycle(config=CycleConfig(backend='cuda'))
 
 
-@pytest.mark.parametrize('module', ['orbit_planner.autonomy', 'orbit_autonomy.campaign'])
-def test_the_ros_free_loop_imports_no_ros(module):
-    import subprocess
-    import sys
-    code = (f'import sys, {module}; '
-            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
-            '("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs", "diagnostic_msgs")); '
-            'print(",".join(bad)); sys.exit(1 if bad else 0)')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, f'{module} pulls in ROS modules: {out.stdout} {out.stderr}'
-
-
 def test_the_cycle_plans_within_the_tank_and_warns_when_it_is_short():
     """A 0.6 km/s budget (polar for sat2 needs 1.413 textbook): never more commanded, one WARN."""
     ga = replace(SMALL_GA, dv_budget_kms=0.6)

@@ -7,14 +7,16 @@ import pytest
 CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
          'orbit_sim.goals', 'orbit_sim.mission', 'orbit_sim.frames', 'orbit_sim.spacecraft',
          'orbit_sim.safety', 'orbit_planner.goals', 'orbit_planner.ga',
-         'orbit_planner.encoding', 'orbit_planner._kernel', 'orbit_planner.profiles']
+         'orbit_planner.encoding', 'orbit_planner._kernel', 'orbit_planner.profiles',
+         # Not cores, but the ROS-free closed loop: campaigns run where no ROS is installed.
+         'orbit_planner.autonomy', 'orbit_autonomy.campaign']
 
 
 @pytest.mark.parametrize('module', CORES)
 def test_core_module_does_not_import_rclpy(module):
     code = (f'import sys, {module}; '
             'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
-            '("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs")); '
+            '("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs", "diagnostic_msgs")); '
             'print(",".join(bad)); sys.exit(1 if bad else 0)')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120)
