@@ -502,11 +502,16 @@ def make_campaign_figures(rows: Sequence[dict], cfg: CampaignConfig, out: Path) 
             ('fitness', 'true final fitness', 'campaign_fitness.png', True),
             ('dv_used_kms', 'Δv used [km/s]', 'campaign_dv.png', False)):
         fig, (ax_h, ax_c) = plt.subplots(1, 2, figsize=(11, 4.2))
+        every = np.array([r[key] for r in rows], dtype=float)
+        if every.size == 0:
+            plt.close(fig)
+            continue
+        bins = (np.geomspace(max(every.min(), 1e-5), every.max() * 1.01, 40) if logx
+                else np.linspace(every.min(), every.max() + 1e-9, 40))   # shared by the modes
         for mode in cfg.modes:
             vals = np.sort([r[key] for r in rows if r['mode'] == mode])
             if vals.size == 0:
                 continue
-            bins = np.geomspace(max(vals.min(), 1e-5), vals.max() * 1.01, 30) if logx else 30
             ax_h.hist(vals, bins=bins, alpha=0.55, label=f'{mode} ({vals.size})')
             ax_c.step(vals, np.arange(1, vals.size + 1) / vals.size, where='post', label=mode)
         for ax in (ax_h, ax_c):
