@@ -707,15 +707,18 @@ def test_planner_custom_goal_and_plan_deadline_through_parameters():
 def test_ros_closed_loop_and_ros_free_loop_agree():
     """Same seeds, lockstep: the same commands and the same true final states."""
     from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
-    from orbit_planner.ga import GAConfig
     from orbit_sim.mission import ExecutionError, MissionSim
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = ['sat4']
     ga = dict(generations=30, replan_generations=5, polish_rounds=2, pop_size=20, elite=4)
     sim_params = [P('spacecraft', names), P('truth_model', 'j2'), P('seed', 5),
                   P('exec_error_magnitude', 0.02), P('exec_error_pointing_deg', 1.0)]
+    # mission_wait_s: under load /mission can take longer than the default 2 s to arrive;
+    # the planner would then fall back to its own grid without knowing that the simulator
+    # holds its clock, and stop plans on sim time (as it must in real time).
     planner_params = [P(k, v) for k, v in ga.items()] + [P('seed', 11),
-                                                         P('plan_deadline_s', 120.0)]
+                                                         P('plan_deadline_s', 120.0),
+                                                         P('mission_wait_s', 30.0)]
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=sim_params)
         planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=[
@@ -725,9 +728,24 @@ def test_ros_closed_loop_and_ros_free_loop_agree():
     ros = sim.sim
     free = MissionSim([s for s in DEFAULT_SPACECRAFT if s.name in names], truth_model='j2',
                       execution_error=ExecutionError(0.02, 1.0), rng=np.random.default_rng(5))
-    cfg = GAConfig(pop_size=20, elite=4, generations=30, polish_rounds=2)
-    cycles = {n: OnboardCycle(goal_from_name('polar_circular'), cfg, SlotGrid(),
-                              CycleConfig(replan_generations=5, seed=11)) for n in names}
+    # The planner node's own GA settings (the fuel profile with these overrides, and its
+    # tank's Δv budget), so both hosts plan with the same configuration.
+    cfg = planners[0].cycle.ga_config
+    assert cfg.objective == 'fuel' and cfg.pop_size == 20 and cfg.dv_budget_kms < 3.0
+
+    class OverTheWire(OnboardCycle):
+        """The ROS-free cycle fed the state as the node gets it: through Odometry in m.
+
+        km → m → km can move a coordinate by an ulp, and the fuel objective's near-ties
+        (equal Δv, fitness apart by ~1e-5) can then pick another plan: the hosts agree bit
+        for bit on the same measured inputs, which this gives both."""
+
+        def handle_slot(self, k, r_km, v_kms):
+            r, v, _ = conv.odometry_to_state(conv.state_to_odometry(r_km, v_kms, 0.0, 'x'))
+            return super().handle_slot(k, r, v)
+
+    cycles = {n: OverTheWire(goal_from_name('polar_circular'), cfg, SlotGrid(),
+                             CycleConfig(replan_generations=5, seed=11)) for n in names}
     res = fly_closed_loop(free, cycles, state_period_s=60.0)
     for n, p in zip(names, planners):
         assert ros.craft[n].missed_slots == 0 and ros.craft[n].rejected == 0
