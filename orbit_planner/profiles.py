@@ -19,7 +19,8 @@ from typing import Any, Mapping, Sequence
 
 from orbit_planner.ga import GAConfig
 
-__all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'describe']
+__all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'describe',
+           'settings_of']
 
 PROFILES: dict[str, dict[str, Any]] = {
     'paper': {'frame': 'eci', 'dv_levels_kms': (0.2,), 'directions': 'axes',
