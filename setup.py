@@ -17,8 +17,10 @@ setup(
     python_requires='>=3.10',
     # numba: compiles the GA's fused plan-evaluation loop (orbit_sim/_jit.py); the
     # numpy path stays the reference and the fallback (ORBIT_AUTONOMY_NO_JIT=1).
+    # dask[distributed]: the campaigns' engine (LocalCluster or an existing scheduler);
+    # tqdm: their progress bar with run rate and ETA.
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'mcap>=1.1', 'pyyaml',
-                      'zstandard', 'lz4'],
+                      'zstandard', 'lz4', 'dask[distributed]>=2024.1', 'tqdm'],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; on a full ROS install these come from apt instead.
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
