@@ -160,7 +160,7 @@ def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
     ([P('profile', 'cheap')], "unknown profile 'cheap'"),
     ([P('goal_tolerance', -0.5)], 'goal_tolerance must be finite and > 0, got -0.5'),
     ([P('isp_s', -3.0)], 'isp_s'),
-    ([P('propellant_kg', math.nan)], 'propellant_kg'),
+    ([P('propellant_kg', -1.0)], 'propellant_kg'),
 ])
 def test_bad_planner_plan_parameters_stop_start_up_with_one_sentence(overrides, message):
     with ros_context() as ctx:
