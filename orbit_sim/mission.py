@@ -336,6 +336,17 @@ class MissionSim:
         return (active, np.stack([sc.r_km for sc in active]),
                 np.stack([sc.v_kms for sc in active]))
 
+    def _descent_times(self, active, r, v, horizon_s: float) -> np.ndarray:
+        """Two-body time (s) at which each orbit first reaches r_min within ``horizon_s``,
+        NaN if it does not; only orbits whose perigee is below r_min are solved."""
+        t_hit = np.full(len(active), np.nan)
+        dips = [j for j, sc in enumerate(active)
+                if sc.perigee_alt_km + R_EARTH_KM < self.r_min_km]
+        if dips:
+            t_hit[dips] = first_descent_time_s(r[dips], v[dips], horizon_s, self.r_min_km,
+                                               self.mu)
+        return t_hit
+
     def _advance_two_body(self, dt: float) -> None:
         batch = self._active_states()
         if batch is None:
@@ -344,11 +355,7 @@ class MissionSim:
         r1, v1 = propagate(r, v, dt, model='two_body', mu=self.mu)
         # Only an orbit whose perigee (exact, kept since the last impulse) is below r_min
         # can cross: the check costs nothing for the others, which is the usual case.
-        t_hit = np.full(len(active), np.nan)
-        dips = [j for j, sc in enumerate(active)
-                if sc.perigee_alt_km + R_EARTH_KM < self.r_min_km]
-        if dips:
-            t_hit[dips] = first_descent_time_s(r[dips], v[dips], dt, self.r_min_km, self.mu)
+        t_hit = self._descent_times(active, r, v, dt)
         for j, sc in enumerate(active):
             if np.isfinite(t_hit[j]):
                 rc, vc = propagate_kepler(r[j], v[j], float(t_hit[j]), self.mu)
@@ -366,12 +373,7 @@ class MissionSim:
         # Candidate: the osculating orbit at the step's start (its perigee is known from the
         # last step) crosses within the step, with 5 % margin for the J2 drift of the
         # crossing time; or the step ends below r_min.
-        t_hit = np.full(len(active), np.nan)
-        dips = [j for j, sc in enumerate(active)
-                if sc.perigee_alt_km + R_EARTH_KM < self.r_min_km]
-        if dips:
-            t_hit[dips] = first_descent_time_s(r[dips], v[dips], 1.05 * h, self.r_min_km,
-                                               self.mu)
+        t_hit = self._descent_times(active, r, v, 1.05 * h)
         below_end = np.linalg.norm(r1, axis=1) <= self.r_min_km
         rp_end = perigee_radius_km(r1, v1, self.mu)
         for j, sc in enumerate(active):
