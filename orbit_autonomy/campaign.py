@@ -92,6 +92,7 @@ class CampaignConfig:
     ga: GAConfig = field(default_factory=GAConfig)
     replan_generations: int = CycleConfig.replan_generations
     replan: bool = True
+    replan_when: str = CycleConfig.replan_when
     compare_open_loop: bool = False
     tolerance: float = 0.01
 
@@ -106,7 +107,7 @@ class CampaignConfig:
         ExecutionError(self.exec_error_magnitude, self.exec_error_pointing_deg)
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'--tolerance must be a positive number, not {self.tolerance}')
-        CycleConfig(replan_generations=self.replan_generations)
+        CycleConfig(replan_generations=self.replan_generations, replan_when=self.replan_when)
 
     @property
     def modes(self) -> tuple[str, ...]:
@@ -237,7 +238,7 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
         dv_ref = {n: dv_reference_kms(goal, sim.craft[n].r_km, sim.craft[n].v_kms)
                   for n in sim.names}
         ccfg = CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
-                           seed=planner_seed)
+                           replan_when=cfg.replan_when, seed=planner_seed)
         # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
         cycles = {n: OnboardCycle(goal, replace(cfg.ga, dv_budget_kms=float(
                       sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg)
@@ -255,7 +256,7 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
                    'initial': _el(initial[n]), 'final': _el(final),
                    'fitness': f, 'success': bool(f <= cfg.tolerance),
                    'dv_used_kms': float(sc.dv_total_kms), 'dv_ref_kms': float(dv_ref[n]),
-                   'plans': len(cyc.history),
+                   'plans': len(cyc.history), 'kept_slots': int(cyc.kept_slots),
                    'infeasible_plans': sum(not h['feasible'] for h in cyc.history),
                    'stopped_early_plans': sum(bool(h['stopped_early']) for h in cyc.history),
                    'missed_slots': int(sc.missed_slots), 'rejected_commands': int(sc.rejected),
@@ -560,8 +561,8 @@ def config_from_args(args, runs: int) -> CampaignConfig:
         exec_error_pointing_deg=args.exec_error_pointing_deg, dispersions=disp, ga=ga,
         replan_generations=(args.replan_generations if args.replan_generations is not None
                             else CycleConfig.replan_generations),
-        replan=not args.no_replan, compare_open_loop=args.compare_open_loop,
-        tolerance=args.tolerance)
+        replan=not args.no_replan, replan_when=args.replan_when,
+        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance)
 
 
 def main_campaign(args) -> int:

@@ -35,6 +35,9 @@ def add_arguments(c) -> None:
         c.add_argument(f'--sigma-{k.replace("_", "-")}', dest=f'sigma_{k}', type=float,
                        default=sigma, help=f'1-σ dispersion of {k} (default {sigma:g})')
     c.add_argument('--no-replan', action='store_true', help='fly every first plan open loop')
+    c.add_argument('--replan-when', choices=('auto', 'needed', 'every_slot'), default='auto',
+                   help="replan only when the plan's prediction leaves the goal tolerance "
+                        "('needed'), at every slot, or 'auto': needed for the fuel objective")
     c.add_argument('--compare-open-loop', action='store_true',
                    help='also fly every run open loop (same dispersions and errors)')
     c.add_argument('--tolerance', type=float, default=0.01,

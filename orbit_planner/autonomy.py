@@ -76,11 +76,19 @@ class SlotGrid:
         return self.start_time_s + k * self.slot_s
 
 
+#: When the cycle replans (``CycleConfig.replan_when``).
+REPLAN_WHEN = ('auto', 'needed', 'every_slot')
+
+
 @dataclass(frozen=True)
 class CycleConfig:
     """How the cycle plans and when it stops a plan early (wall and sim time)."""
 
     replan: bool = True
+    # 'needed': keep the plan while its prediction from the measured state still meets the
+    # goal tolerance (and stays feasible), replan otherwise; 'every_slot': always replan;
+    # 'auto': 'needed' for the fuel objective, 'every_slot' for the paper's (see keep_plan).
+    replan_when: str = 'auto'
     replan_generations: int = 40
     plan_deadline_s: float = math.inf    # wall time per GA run; inf in campaigns (determinism)
     # Sim seconds before a slot at which its plan stops, so the command arrives in time
@@ -90,6 +98,9 @@ class CycleConfig:
     backend: str = 'auto'
 
     def __post_init__(self) -> None:
+        if self.replan_when not in REPLAN_WHEN:
+            raise ValueError(f'replan_when must be one of {", ".join(REPLAN_WHEN)}, '
+                             f'not {self.replan_when!r}')
         if self.replan_generations < 0:
             raise ValueError(f'replan_generations must be >= 0, not {self.replan_generations}')
         if not self.plan_deadline_s > 0:
@@ -161,6 +172,7 @@ class OnboardCycle:
         self.commanded: dict[int, NDArray[np.float64]] = {}   # slot → ECI Δv sent (km/s)
         self.history: list[dict] = []                # one entry per GA run
         self.missed_slots = 0
+        self.kept_slots = 0                          # slots flown on a kept plan (no GA)
         self._warned_budget = False
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
@@ -196,6 +208,11 @@ class OnboardCycle:
         if fresh or self.config.replan:
             r1, v1 = self.predict(r_km, v_kms, self.commanded[k])
             if np.all(np.isfinite(r1)) and np.all(np.isfinite(v1)):
+                kept = None if fresh else self.keep_plan(k + 1, r1, v1)
+                if kept is not None:
+                    yield self.choose_command(k + 1)
+                    yield kept
+                    return
                 gens = self.ga_config.generations if fresh else self.config.replan_generations
                 planned = self.plan_from(k + 1, r1, v1, gens,
                                          seeds=[] if fresh else self.tail(k + 1))
@@ -209,6 +226,40 @@ class OnboardCycle:
         """State one slot later after applying ``dv_kms`` now (onboard two-body model)."""
         return propagate_kepler(np.asarray(r_km, float), np.asarray(v_kms, float) + dv_kms,
                                 self.grid.slot_s, self.ga_config.mu)
+
+    def keep_plan(self, k: int, r_km, v_kms) -> Report | None:
+        """Keep the current plan from slot k if it still meets the goal from this state.
+
+        With ``replan_when='needed'`` the rest of the plan is flown once with the
+        onboard model from the predicted state at slot k: if it stays feasible
+        and within the goal tolerance, it is kept (its VNB impulses resolved at
+        the new state) and no GA runs. Returns the report, or None to replan.
+
+        ``auto`` keeps plans for the fuel objective only. Its contract is "within
+        the tolerance at the least Δv": a plan that still meets the tolerance is
+        the cheapest one known, and a replan would spend ~0.3 s of CPU to find
+        the same. The paper's objective is "as low as possible", so every new
+        state is used to lower it (kept paper plans drift up to the tolerance).
+        """
+        tail = self.tail(k)
+        when = self.config.replan_when
+        if when == 'auto':
+            when = 'needed' if self.ga_config.objective == 'fuel' else 'every_slot'
+        if when != 'needed' or not tail:
+            return None
+        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k,
+                      dv_budget_kms=self.dv_budget_kms(k))
+        ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
+        out = ev.evaluate(tail[0][None])
+        fit = float(out.fitness[0])
+        if not (out.feasible[0] and fit <= cfg.goal_tolerance):
+            return None
+        self.plan, self.plan_start = tail[0].copy(), k
+        self.plan_dv_kms = ev.impulses_kms(tail[0][None])[0]
+        self.kept_slots += 1
+        return Report(k, Level.OK, f'kept the plan for slot {k}: predicted fitness {fit:.4g}',
+                      {'best_fitness': fit, 'feasible': True, 'kept': True,
+                       'dv_kms': float(out.dv_kms[0]), 'kept_slots': self.kept_slots})
 
     def tail(self, k: int) -> list[NDArray[np.int8]]:
         """The current plan's genes from slot k on (the warm start), if any."""

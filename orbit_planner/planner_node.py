@@ -122,6 +122,7 @@ class PlannerNode(Node):
         self.propulsion = propulsion_from_parameters(p, self.craft)
         self.cycle_config = CycleConfig(
             replan=bool(p('replan', True).value),
+            replan_when=str(p('replan_when', CycleConfig.replan_when).value),
             replan_generations=int(p('replan_generations', 40).value),
             plan_deadline_s=float(p('plan_deadline_s', 10.0).value),
             command_margin_s=float(p('command_margin_s', CycleConfig.command_margin_s).value),

@@ -192,3 +192,32 @@ def test_the_cycle_plans_within_the_tank_and_warns_when_it_is_short():
                                                      zip(budgets, budgets[1:]))
     warns = [r for r in res.reports['sat2'] if r.level == Level.WARN and 'propellant' in r.message]
     assert len(warns) == 1 and 'less than the textbook 1413 m/s' in warns[0].message
+
+
+#: A small fuel-objective GA (VNB, four levels): a first plan in ~1 s here.
+SMALL_FUEL = GAConfig(frame='vnb', dv_levels_kms=(0.05, 0.1, 0.2, 0.4), objective='fuel',
+                      idle_prob=0.9, fuel_weight=0.5, pop_size=30, elite=6, generations=40,
+                      polish_rounds=40, polish_width=1)
+
+
+def test_fuel_plans_are_kept_while_they_meet_the_tolerance_and_replanned_when_not():
+    """replan_when 'auto' = 'needed' for the fuel objective: no GA while the plan's
+    prediction from the measured state meets the tolerance; a replan when it does not."""
+    cfg = CycleConfig(replan_generations=8)
+    sim, cycles, res = fly(ga=SMALL_FUEL, config=cfg)
+    cyc = cycles['sat2']
+    # Perfect execution, two-body truth: the first plan holds to the end, no GA after it.
+    assert cyc.history[0]['fitness'] <= SMALL_FUEL.goal_tolerance
+    assert (len(cyc.history), cyc.kept_slots) == (1, 29)
+    kept = [r for r in res.reports['sat2'] if r.values.get('kept')]
+    assert len(kept) == 29 and all(r.level == Level.OK for r in kept)
+    # Large execution errors (5 %, 3°): the prediction leaves the tolerance twice, and
+    # each time the GA replans. Measured: plans at slots 0, 16, 19; final fitness 0.0086
+    # (the last burns' errors are never corrected, hence a margin over the tolerance).
+    sim, cycles, _ = fly(ga=SMALL_FUEL, config=cfg, exec_error=ExecutionError(0.05, 3.0))
+    cyc = cycles['sat2']
+    assert 2 <= len(cyc.history) <= 6 and cyc.kept_slots == 30 - len(cyc.history)
+    assert float(fitness(GOAL, sim.elements('sat2'))) < 0.0105
+    # The paper's objective replans every slot under 'auto'.
+    assert OnboardCycle(GOAL, SMALL_GA, GRID, cfg).keep_plan(1, *DEFAULT_SPACECRAFT[1].state_km()) \
+        is None
