@@ -14,9 +14,11 @@ import numpy as np
 
 from orbit_sim import _jit
 
-__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan']
+__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state']
 
 AVAILABLE = _jit.AVAILABLE
+#: The compiled twin of ``orbit_sim.dynamics.elements_from_state`` (the final orbits' elements).
+elements_from_state = _jit.elements_from_state
 
 if AVAILABLE:
     import numba

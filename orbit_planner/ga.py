@@ -289,7 +289,7 @@ class PlanEvaluator:
         cfg = self.config
         dv = self.dv_used_kms(genes)
         with np.errstate(all='ignore'):
-            el = elements_from_state(r, v, cfg.mu)
+            el = self.elements(r, v)
             ok = ok & (el.e < 1.0) & (el.a_km * (1.0 - el.e) >= self.rp_min_km)
             ok &= dv <= cfg.dv_budget_kms * (1 + 1e-12)
             fit = np.minimum(fitness(self.goal, el), _FEASIBLE_CAP)
@@ -308,6 +308,12 @@ class PlanEvaluator:
         score = np.where(ok, score, INFEASIBLE + excess)
         lex = np.where(ok, lex, INFEASIBLE + excess)
         return Evaluation(fit, ok, el, dv, score, lex)
+
+    def elements(self, r_km: NDArray[np.float64], v_kms: NDArray[np.float64]) -> Elements:
+        """Elements of ``(M, 3)`` states, with the evaluator's backend (numpy is the reference)."""
+        if self.backend == 'numba':
+            return _kernel.elements_from_state(r_km, v_kms, self.config.mu)
+        return elements_from_state(r_km, v_kms, self.config.mu)
 
     def scores(self, fit: NDArray[np.float64], dv_kms: NDArray[np.float64],
                dv_to_go_kms: NDArray[np.float64] | None = None):
@@ -345,7 +351,7 @@ class PlanEvaluator:
         """
         r, v = self.trajectory(plan)
         with np.errstate(all='ignore'):
-            el = elements_from_state(r, v, self.config.mu)
+            el = self.elements(r, v)
             good = (el.e < 1.0) & (el.a_km * (1.0 - el.e) >= self.rp_min_km)
         # The orbit in force during slot k-1 → k is the one seen at row k.
         ok = np.concatenate([[True], np.logical_and.accumulate(good[1:])])

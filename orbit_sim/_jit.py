@@ -18,9 +18,9 @@ import os
 
 import numpy as np
 
-from orbit_sim.dynamics import solve_kepler_markley
+from orbit_sim.dynamics import ANGLE_TOL, ECC_TOL, Elements, solve_kepler_markley
 
-__all__ = ['AVAILABLE', 'kepler_step_batch']
+__all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state']
 
 AVAILABLE = False
 if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
@@ -70,6 +70,52 @@ if AVAILABLE:
         return (f * x + g * vx, f * y + g * vy, f * z + g * vz,
                 fdot * x + gdot * vx, fdot * y + gdot * vy, fdot * z + gdot * vz, a, ecc)
 
+    @numba.njit(cache=True, inline='always')
+    def _mod_2pi(x):
+        m = x % _TWO_PI
+        return 0.0 if m >= _TWO_PI else m
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _elements(r, v, mu, out):
+        """``orbit_sim.dynamics.elements_from_state`` for scalars, the same equations and
+        conventions (equatorial, circular); row j of ``out`` is a, e, i, Ω, ω, ν."""
+        for j in range(r.shape[0]):
+            x, y, z = r[j, 0], r[j, 1], r[j, 2]
+            vx, vy, vz = v[j, 0], v[j, 1], v[j, 2]
+            rn = math.sqrt(x * x + y * y + z * z)
+            vn2 = vx * vx + vy * vy + vz * vz
+            rv = x * vx + y * vy + z * vz
+            hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+            c1 = vn2 - mu / rn
+            ex, ey, ez = (c1 * x - rv * vx) / mu, (c1 * y - rv * vy) / mu, (c1 * z - rv * vz) / mu
+            e = math.sqrt(ex * ex + ey * ey + ez * ez)
+            energy = 0.5 * vn2 - mu / rn
+            a = -mu / (2.0 * energy) if abs(energy) > 0 else math.inf
+            inc = math.atan2(math.hypot(hx, hy), hz)
+            nx, ny = -hy, hx                                  # node vector (nz = 0)
+            equatorial = inc < ANGLE_TOL or math.pi - inc < ANGLE_TOL
+            circular = e < ECC_TOL
+            sense = 1.0 if hz >= 0 else -1.0
+            raan = 0.0 if equatorial else math.atan2(ny, nx)
+            if circular:
+                argp = 0.0
+            elif equatorial:
+                argp = math.atan2(sense * ey, ex)
+            else:                                          # (n × e) · h / |h|, n · e
+                argp = math.atan2((ny * ez * hx - nx * ez * hy + (nx * ey - ny * ex) * hz) / hn,
+                                  nx * ex + ny * ey)
+            if not circular:                               # (e × r) · h / |h|, e · r
+                cx, cy, cz = ey * z - ez * y, ez * x - ex * z, ex * y - ey * x
+                nu = math.atan2((cx * hx + cy * hy + cz * hz) / hn, ex * x + ey * y + ez * z)
+            elif equatorial:
+                nu = math.atan2(sense * y, x)
+            else:                                          # (n × r) · h / |h|, n · r
+                nu = math.atan2((ny * z * hx - nx * z * hy + (nx * y - ny * x) * hz) / hn,
+                                nx * x + ny * y)
+            out[j, 0], out[j, 1], out[j, 2] = a, e, inc
+            out[j, 3], out[j, 4], out[j, 5] = _mod_2pi(raan), _mod_2pi(argp), _mod_2pi(nu)
+
     @numba.njit(cache=True, parallel=True, nogil=True)
     def _kepler_step_batch(r, v, dt, mu, out_r, out_v):
         for j in numba.prange(r.shape[0]):
@@ -87,3 +133,13 @@ def kepler_step_batch(r_km, v_kms, dt_s: float, mu: float):
     out_v = np.empty_like(v)
     _kepler_step_batch(r, v, float(dt_s), float(mu), out_r, out_v)
     return out_r, out_v
+
+
+def elements_from_state(r_km, v_kms, mu: float) -> Elements:
+    """Compiled ``orbit_sim.dynamics.elements_from_state`` for ``(N, 3)`` states: ``(N,)``
+    arrays in an ``Elements``. The numpy function is the reference (tests: 1e-12 rad)."""
+    r = np.ascontiguousarray(r_km, dtype=np.float64).reshape(-1, 3)
+    v = np.ascontiguousarray(v_kms, dtype=np.float64).reshape(-1, 3)
+    out = np.empty((r.shape[0], 6))
+    _elements(r, v, float(mu), out)
+    return Elements(*out.T)

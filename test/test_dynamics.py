@@ -345,3 +345,33 @@ def test_property_kepler_step_keeps_the_orbit_and_advances_mean_anomaly(orbit, d
     # The structure-of-arrays kernel (the GA's hot path) gives the same state.
     rs = dyn.kepler_step_soa(r0.reshape(3, 1), v0.reshape(3, 1), dt, dyn.MU_EARTH_KM3_S2)
     np.testing.assert_allclose(np.ravel(rs[0]), r1, rtol=0, atol=1e-13 * np.linalg.norm(r1) * grow)
+
+
+def test_compiled_elements_match_numpy_on_every_branch():
+    """orbit_sim._jit.elements_from_state (the GA's) against the numpy reference, on
+    inclined, equatorial (prograde and retrograde), circular and non-finite states."""
+    from orbit_sim import _jit
+    if not _jit.AVAILABLE:
+        pytest.skip('numba kernel unavailable or disabled (ORBIT_AUTONOMY_NO_JIT=1): the '
+                    'compiled elements were not checked against numpy')
+    rng = np.random.default_rng(4)
+    n = 3000
+    a, e = rng.uniform(6700.0, 40000.0, n), rng.uniform(0.0, 0.9, n)
+    inc = rng.uniform(0.0, np.pi, n)
+    e[:300] = 0.0                                   # circular
+    inc[300:600], inc[600:700], inc[700:800] = 0.0, np.pi, 1e-13   # equatorial
+    r, v = dyn.state_from_elements(a, e, inc, rng.uniform(0, 2 * np.pi, n),
+                                   rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 2 * np.pi, n))
+    r[5] = np.nan
+    ref = dyn.elements_from_state(r, v, MU)
+    got = _jit.elements_from_state(r, v, MU)
+    for name, x, y in zip(ref._fields, ref, got):
+        x, y = np.asarray(x), np.asarray(y)
+        assert np.array_equal(np.isfinite(x), np.isfinite(y)), name
+        ok = np.isfinite(x)
+        diff = np.abs(x[ok] - y[ok])
+        if name.endswith('_rad') and name != 'i_rad':
+            diff = np.minimum(diff, 2 * np.pi - diff)      # 0 and 2π are the same angle
+        scale = np.maximum(1.0, np.abs(x[ok])) if name == 'a_km' else 1.0
+        # Measured: 3e-15 relative in a, 7e-14 rad in ω and ν (near-circular rows).
+        assert np.max(diff / scale) < 1e-12, name
