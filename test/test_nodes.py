@@ -50,8 +50,8 @@ def fly(goal, sim_params=(), planner_params=(), names=None, timeout_s=240.0):
         with executor_with(ctx, sim, *planners) as ex:
             assert spin_until(ex, lambda: sim.finished, timeout_s), \
                 f'mission did not finish; at slot {sim.sim.next_slot}'
-            return sim.sim, [{'history': p.history, 'commanded': dict(p.commanded)}
-                             for p in planners]
+            return sim.sim, [{'history': p.history, 'commanded': dict(p.commanded),
+                              'kept': p.cycle.kept_slots} for p in planners]
 
 
 @pytest.mark.parametrize('goal', ['polar_circular', 'sma_circular', 'raan_circular'])
@@ -80,16 +80,18 @@ def test_closed_loop_j2_and_execution_errors_with_replanning():
                                     P('exec_error_pointing_deg', 1.0), P('seed', 3)],
                         planner_params=[P('replan', True)])
     g = goal_from_name('polar_circular')
-    # Measured (fuel profile, seed 3): fitness 0.0069 0.0078 0.0040 0.0078, Δv/dv_ref 1.15
-    # 1.31 1.17 1.27; the issue's closed-loop goal is < 0.02 and <= 1.6 x: bounds 1.5x the
+    # Measured (fuel profile, seed 3, replan when needed): fitness 0.0075 0.0043 0.0075
+    # 0.0049 (every-slot replanning gave 0.0069 0.0078 0.0040 0.0078); the issue's closed-loop goal is < 0.02 and <= 1.6 x: bounds 1.5x the
     # worst fitness and the goal's 1.6.
     for name in sim.names:
         sc = sim.craft[name]
         assert float(fitness(g, sim.elements(name))) < 0.012
         assert sc.dv_total_kms < 1.6 * dv_reference_kms(g, *sc.spec.state_km())
         assert sc.refused_burns == 0
-    # Replanning ran after every executed slot except the last.
-    assert all(len(p['history']) == 30 for p in planners)
+    # Every slot after the first was either kept (its prediction met the tolerance) or
+    # replanned, and the errors made at least one spacecraft replan. Measured: plans 2 2 1 2.
+    assert all(len(p['history']) + p['kept'] == 30 for p in planners)
+    assert any(len(p['history']) > 1 for p in planners)
 
 
 def test_bad_commands_are_rejected_counted_and_the_sim_keeps_running():
