@@ -18,9 +18,10 @@ import os
 
 import numpy as np
 
-from orbit_sim.dynamics import ANGLE_TOL, ECC_TOL, Elements, solve_kepler_markley
+from orbit_sim.dynamics import (_DP_A, _DP_B4, _DP_B5, ANGLE_TOL, ECC_TOL, J2_EARTH, R_EARTH_KM,
+                                Elements, solve_kepler_markley)
 
-__all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state']
+__all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state', 'integrate_cowell']
 
 AVAILABLE = False
 if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
@@ -116,6 +117,81 @@ if AVAILABLE:
             out[j, 0], out[j, 1], out[j, 2] = a, e, inc
             out[j, 3], out[j, 4], out[j, 5] = _mod_2pi(raan), _mod_2pi(argp), _mod_2pi(nu)
 
+    @numba.njit(cache=True, inline='always', error_model='numpy')
+    def _deriv(y, mu, with_j2, out):
+        """dy/dt of (N, 6) states: point mass (+ J2, Curtis eq. 12.30), as dynamics._deriv."""
+        kj2 = 1.5 * J2_EARTH * mu * R_EARTH_KM ** 2
+        for j in range(y.shape[0]):
+            x, yy, z = y[j, 0], y[j, 1], y[j, 2]
+            r2 = x * x + yy * yy + z * z
+            rn = math.sqrt(r2)
+            rn3 = rn ** 3
+            ax, ay, az = -mu * x / rn3, -mu * yy / rn3, -mu * z / rn3
+            if with_j2:
+                k = kj2 / (r2 * r2 * rn)
+                zz = 5.0 * z * z / r2
+                ax += k * x * (zz - 1.0)
+                ay += k * yy * (zz - 1.0)
+                az += k * z * (zz - 3.0)
+            out[j, 0], out[j, 1], out[j, 2] = y[j, 3], y[j, 4], y[j, 5]
+            out[j, 3], out[j, 4], out[j, 5] = ax, ay, az
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _cowell(y, t_end, h, mu, with_j2, rtol, atol, max_steps, a_tab, b5, b4):
+        """dynamics.integrate_cowell's loop (Dormand–Prince 5(4), one step size for the
+        batch, the same controller); returns the steps taken, or -1 past max_steps."""
+        n = y.shape[0]
+        k = np.empty((7, n, 6))
+        yi = np.empty((n, 6))
+        y5 = np.empty((n, 6))
+        direction = 1.0 if t_end >= 0 else -1.0
+        t = 0.0
+        steps = 0
+        while direction * (t_end - t) > 1e-12 * max(1.0, abs(t_end)):
+            if direction * (t + h - t_end) > 0:
+                h = t_end - t
+            _deriv(y, mu, with_j2, k[0])
+            for stage in range(1, 7):
+                for j in range(n):
+                    for c in range(6):
+                        acc = 0.0
+                        for q in range(stage):
+                            if a_tab[stage, q] != 0.0:
+                                acc += a_tab[stage, q] * k[q, j, c]
+                        yi[j, c] = y[j, c] + h * acc
+                _deriv(yi, mu, with_j2, k[stage])
+            worst = 0.0
+            for j in range(n):
+                ms = 0.0
+                for c in range(6):
+                    acc5 = 0.0
+                    acc_err = 0.0
+                    for q in range(7):
+                        if b5[q] != 0.0:
+                            acc5 += b5[q] * k[q, j, c]
+                        acc_err += (b5[q] - b4[q]) * k[q, j, c]
+                    y5[j, c] = y[j, c] + h * acc5
+                    scale = atol + rtol * max(abs(y[j, c]), abs(y5[j, c]))
+                    ratio = h * acc_err / scale
+                    ms += ratio * ratio
+                ms /= 6.0
+                if not ms <= worst:           # NaN propagates, as np.max does
+                    worst = ms
+            err_norm = math.sqrt(worst)
+            if err_norm <= 1.0 or not math.isfinite(err_norm):
+                t += h
+                y[:, :] = y5
+            factor = 0.9 * err_norm ** -0.2 if err_norm > 0 else 5.0
+            h *= min(max(factor, 0.2), 5.0) if math.isfinite(factor) else 0.2
+            steps += 1
+            if steps > max_steps:
+                return -1
+        return steps
+
+    _A_TAB = np.zeros((7, 6))
+    for _i, _row in enumerate(_DP_A):
+        _A_TAB[_i, :len(_row)] = _row
+
     @numba.njit(cache=True, parallel=True, nogil=True)
     def _kepler_step_batch(r, v, dt, mu, out_r, out_v):
         for j in numba.prange(r.shape[0]):
@@ -143,3 +219,13 @@ def elements_from_state(r_km, v_kms, mu: float) -> Elements:
     out = np.empty((r.shape[0], 6))
     _elements(r, v, float(mu), out)
     return Elements(*out.T)
+
+
+def integrate_cowell(yf, t_end: float, h: float, mu: float, j2: bool, rtol: float,
+                     atol_km: float, max_steps: int) -> None:
+    """Compiled loop of ``orbit_sim.dynamics.integrate_cowell`` on finite ``(N, 6)`` states,
+    in place. The numpy loop is the reference (tests: 1e-9 km over a slot)."""
+    steps = _cowell(yf, float(t_end), float(h), float(mu), bool(j2), float(rtol),
+                    float(atol_km), int(max_steps), _A_TAB, _DP_B5, _DP_B4)
+    if steps < 0:
+        raise RuntimeError('integrate_cowell exceeded max_steps')

@@ -417,33 +417,14 @@ def _deriv(y: FloatArray, mu: float, with_j2: bool) -> FloatArray:
     return np.concatenate([y[:, 3:], acc], axis=1)
 
 
-def integrate_cowell(r_km: ArrayLike, v_kms: ArrayLike, dt_s: float, *,
-                     j2: bool = True, mu: float = MU_EARTH_KM3_S2,
-                     rtol: float = 1e-11, atol_km: float = 1e-7,
-                     max_steps: int = 1_000_000) -> tuple[FloatArray, FloatArray]:
-    """Cowell integration (Dormand–Prince 5(4), adaptive) of two-body (+ J2) motion.
-
-    The whole batch shares one step size, controlled by the worst row; rows
-    that are not finite are carried as NaN without steering the step.
-    """
-    r, single = _as_batch(r_km)
-    v, _ = _as_batch(v_kms)
-    y = np.concatenate([r, v], axis=1)
-    finite = np.all(np.isfinite(y), axis=1)
-    y = np.where(finite[:, None], y, np.nan)
-    t_end = float(dt_s)
+def _cowell_numpy(yf: FloatArray, t_end: float, h: float, mu: float, j2: bool, rtol: float,
+                  atol_km: float, max_steps: int) -> FloatArray:
+    """The Dormand–Prince loop of ``integrate_cowell`` on finite ``(N, 6)`` states."""
     direction = 1.0 if t_end >= 0 else -1.0
     t = 0.0
-    if np.any(finite):
-        rn = _norm(r[finite])
-        period_guess = TWO_PI * np.sqrt(np.min(rn) ** 3 / mu)
-        h = direction * min(abs(t_end), period_guess / 200.0) if t_end else 0.0
-    else:
-        h = t_end
-    yf = y[finite]
     steps = 0
     with np.errstate(all='ignore'):
-        while yf.size and direction * (t_end - t) > 1e-12 * max(1.0, abs(t_end)):
+        while direction * (t_end - t) > 1e-12 * max(1.0, abs(t_end)):
             if direction * (t + h - t_end) > 0:
                 h = t_end - t
             k = [_deriv(yf, mu, j2)]
@@ -462,6 +443,46 @@ def integrate_cowell(r_km: ArrayLike, v_kms: ArrayLike, dt_s: float, *,
             steps += 1
             if steps > max_steps:
                 raise RuntimeError('integrate_cowell exceeded max_steps')
+    return yf
+
+
+def integrate_cowell(r_km: ArrayLike, v_kms: ArrayLike, dt_s: float, *,
+                     j2: bool = True, mu: float = MU_EARTH_KM3_S2,
+                     rtol: float = 1e-11, atol_km: float = 1e-7,
+                     max_steps: int = 1_000_000,
+                     backend: str = 'auto') -> tuple[FloatArray, FloatArray]:
+    """Cowell integration (Dormand–Prince 5(4), adaptive) of two-body (+ J2) motion.
+
+    The whole batch shares one step size, controlled by the worst row; rows
+    that are not finite are carried as NaN without steering the step.
+    ``backend`` ``'numpy'`` runs the loop below (the reference); ``'auto'`` runs
+    the same loop compiled (``orbit_sim._jit``, ~50x faster) when numba is there.
+    """
+    if backend not in ('auto', 'numpy'):
+        raise ValueError(f"backend must be 'auto' or 'numpy', not {backend!r}")
+    r, single = _as_batch(r_km)
+    v, _ = _as_batch(v_kms)
+    y = np.concatenate([r, v], axis=1)
+    finite = np.all(np.isfinite(y), axis=1)
+    y = np.where(finite[:, None], y, np.nan)
+    t_end = float(dt_s)
+    direction = 1.0 if t_end >= 0 else -1.0
+    if np.any(finite):
+        rn = _norm(r[finite])
+        period_guess = TWO_PI * np.sqrt(np.min(rn) ** 3 / mu)
+        h = direction * min(abs(t_end), period_guess / 200.0) if t_end else 0.0
+    else:
+        h = t_end
+    yf = y[finite]
+    if yf.size:
+        jit = None
+        if backend == 'auto':
+            from orbit_sim import _jit as jit      # it imports this module: import late
+        if jit is not None and jit.AVAILABLE:
+            yf = np.ascontiguousarray(yf)
+            jit.integrate_cowell(yf, t_end, h, mu, j2, rtol, atol_km, max_steps)
+        else:
+            yf = _cowell_numpy(yf, t_end, h, mu, j2, rtol, atol_km, max_steps)
     y[finite] = yf
     if single:
         return y[0, :3], y[0, 3:]

@@ -375,3 +375,26 @@ def test_compiled_elements_match_numpy_on_every_branch():
         scale = np.maximum(1.0, np.abs(x[ok])) if name == 'a_km' else 1.0
         # Measured: 3e-15 relative in a, 7e-14 rad in ω and ν (near-circular rows).
         assert np.max(diff / scale) < 1e-12, name
+
+
+def test_compiled_cowell_matches_the_numpy_loop():
+    """The J2 truth's compiled Dormand–Prince loop against the numpy one (the reference),
+    forwards and backwards, with a non-finite row carried as NaN."""
+    from orbit_sim import _jit
+    if not _jit.AVAILABLE:
+        pytest.skip('numba kernel unavailable or disabled (ORBIT_AUTONOMY_NO_JIT=1): the '
+                    'compiled J2 integrator was not checked against numpy')
+    rng = np.random.default_rng(2)
+    r, v = dyn.state_from_elements(rng.uniform(6800, 30000, 5), rng.uniform(0, 0.5, 5),
+                                   rng.uniform(0, 3, 5), 1.0, 2.0, rng.uniform(0, 6, 5))
+    r[3] = np.nan
+    for dt, tol_km in ((1200.0, 1e-10), (-1200.0, 1e-10), (36000.0, 1e-8)):
+        for j2 in (True, False):
+            ref = dyn.integrate_cowell(r, v, dt, j2=j2, backend='numpy')
+            got = dyn.integrate_cowell(r, v, dt, j2=j2)
+            assert np.array_equal(np.isnan(ref[0]), np.isnan(got[0]))
+            # Measured: 5e-12 km after a slot, 8e-10 km after 10 h (summation order).
+            assert np.nanmax(np.abs(ref[0] - got[0])) < tol_km, (dt, j2)
+            assert np.nanmax(np.abs(ref[1] - got[1])) < tol_km * 1e-2, (dt, j2)
+    with pytest.raises(ValueError, match="backend must be 'auto' or 'numpy'"):
+        dyn.integrate_cowell(r, v, 60.0, backend='cuda')
