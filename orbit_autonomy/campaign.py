@@ -226,6 +226,8 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     goal = goal_from_name(cfg.goal)
     grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
     rows = []
+    # The modes fly the same first plans (same state, seed and settings): computed once.
+    caches: dict[str, dict] = {sc.name: {} for sc in fleet}
     for mode in cfg.modes:
         t0 = time.perf_counter()
         # The same exec-error stream in every mode: paired comparison of the same run.
@@ -241,7 +243,8 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
                            replan_when=cfg.replan_when, seed=planner_seed)
         # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
         cycles = {n: OnboardCycle(goal, replace(cfg.ga, dv_budget_kms=float(
-                      sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg)
+                      sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg,
+                      plan_cache=caches[n])
                   for n in sim.names}
         # One truth step per slot (the node steps 60 s to publish states; same physics,
         # J2 then differs at the integrator's tolerance, see README "Campaigns").

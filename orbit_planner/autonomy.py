@@ -157,8 +157,12 @@ class OnboardCycle:
                  sim_now: Callable[[], float] | None = None,
                  clock_holds: Callable[[], bool] | None = None,
                  should_stop: Callable[[], bool] | None = None,
-                 on_progress: Callable[[Report], None] | None = None) -> None:
+                 on_progress: Callable[[Report], None] | None = None,
+                 plan_cache: dict | None = None) -> None:
         self.goal, self.config = goal, config
+        #: Finished GA runs by their inputs, shared by cycles that fly the same spacecraft
+        #: (a campaign's replanning and open-loop runs share their first plan).
+        self.plan_cache = plan_cache
         self.grid = grid
         self.ga_config = replace(ga_config, n_slots=grid.n_slots, slot_s=grid.slot_s)
         self.sim_now = sim_now
@@ -305,8 +309,19 @@ class OnboardCycle:
                     'generation': g.generation, 'best_fitness': g.best_fitness,
                     'evaluations': g.evaluations, 'wall_s': time.monotonic() - wall_start}))
 
-        rng = np.random.default_rng([self.config.seed, k])
-        res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
+        key = None
+        if self.plan_cache is not None:
+            # The GA is deterministic for these inputs unless a stop cuts it short.
+            key = (repr(self.goal), repr(cfg), self.config.seed, self.config.backend, k,
+                   np.asarray(r_km, float).tobytes(), np.asarray(v_kms, float).tobytes(),
+                   tuple(np.asarray(x, np.int8).tobytes() for x in seeds))
+        if key is not None and key in self.plan_cache:
+            res = self.plan_cache[key]
+        else:
+            rng = np.random.default_rng([self.config.seed, k])
+            res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
+            if key is not None and not res.stopped_early:
+                self.plan_cache[key] = res
         self.plan, self.plan_start = res.plan.copy(), k
         self.plan_dv_kms = ev.impulses_kms(res.plan[None])[0]
         self.plan_feasible = bool(res.feasible)

@@ -221,3 +221,24 @@ def test_fuel_plans_are_kept_while_they_meet_the_tolerance_and_replanned_when_no
     # The paper's objective replans every slot under 'auto'.
     assert OnboardCycle(GOAL, SMALL_GA, GRID, cfg).keep_plan(1, *DEFAULT_SPACECRAFT[1].state_km()) \
         is None
+
+
+def test_a_shared_plan_cache_computes_a_first_plan_once_and_changes_nothing():
+    """A campaign's replanning and open-loop runs of one spacecraft share their first plan."""
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cache = {}
+    first = small_cycle(plan_cache=cache)
+    out_first = list(first.handle_slot(0, r, v))
+    n_cached = len(cache)                          # slot 0's plan and slot 1's replan
+    second = small_cycle(config=CycleConfig(replan=False), plan_cache=cache)
+    out_second = list(second.handle_slot(0, r, v))
+    alone = small_cycle(config=CycleConfig(replan=False))
+    out_alone = list(alone.handle_slot(0, r, v))
+    assert n_cached == 2 and len(cache) == 2        # nothing new: slot 0 came from the cache
+    # The very same run (its wall time too, which a second GA run would not repeat) ...
+    assert second.history[0] == first.history[0]
+    assert alone.history[0]['wall_s'] != first.history[0]['wall_s']
+    # ... and the same commands as a cycle without the cache.
+    cmds = [[o.dv_kms.tolist() for o in outs if isinstance(o, Command)]
+            for outs in (out_second, out_alone)]
+    assert cmds[0] == cmds[1] and len(cmds[0]) == 2
