@@ -66,21 +66,31 @@ if AVAILABLE:
             x, y, z = r0[j, 0], r0[j, 1], r0[j, 2]
             vx, vy, vz = v0[j, 0], v0[j, 1], v0[j, 2]
             ok = True
+            # Two-body motion between impulses: a run of idle slots is one Kepler step of
+            # their summed length (sparse fuel plans take ~6 steps, not 30). The orbit, so
+            # its perigee, only changes at an impulse: one check per coast is the same test.
+            coast_s = 0.0
             for k in range(start[j], n_slots):
                 g = genes[j, k]
                 if g != 0:
+                    if coast_s > 0.0:
+                        x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, coast_s, mu)
+                        coast_s = 0.0
+                        if not a * (1.0 - ecc) >= rp_min:
+                            ok = False
+                            break
                     dx, dy, dz = _impulse(x, y, z, vx, vy, vz, dv_table[g, 0], dv_table[g, 1],
                                           dv_table[g, 2], vnb)
                     vx += dx
                     vy += dy
                     vz += dz
-                if k == n_slots - 1:
-                    break
-                x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, slot_s, mu)
-                if not a * (1.0 - ecc) >= rp_min:
-                    ok = False
-                    x = y = z = vx = vy = vz = math.nan
-                    break
+                if k < n_slots - 1:
+                    coast_s += slot_s
+            if ok and coast_s > 0.0:
+                x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, coast_s, mu)
+                ok = a * (1.0 - ecc) >= rp_min
+            if not ok:
+                x = y = z = vx = vy = vz = math.nan
             out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
             out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
             out_ok[j] = ok
