@@ -34,10 +34,11 @@ OBJECTIVE_SETTINGS: dict[str, dict[str, Any]] = {
     # The paper's GA: uniform random genes; the window search up to ~700 plans a window.
     'paper': {'idle_prob': None, 'polish_rounds': 20, 'polish_width': 0},
     # Sparse random plans (most genes idle), a Δv penalty of 0.5 per Δv_ref while evolving,
-    # a longer lexicographic local search of single-gene and transfer moves, and two
-    # evolutions of 100 generations (the paper's 200 in all) of which the better one wins.
+    # a longer lexicographic local search of single-gene and transfer moves, and three
+    # evolutions of 67 generations (about the paper's 200 in all) of which the best one
+    # wins (two of 100 left one run of 60 at 1.504 x dv_ref; three: worst 1.452).
     'fuel': {'idle_prob': 0.9, 'fuel_weight': 0.5, 'polish_rounds': 200, 'polish_width': 0,
-             'restarts': 2, 'generations': 100},
+             'restarts': 3, 'generations': 67},
 }
 
 
