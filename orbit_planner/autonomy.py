@@ -32,6 +32,7 @@ applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
@@ -162,9 +163,46 @@ class OnboardCycle:
         self.history: list[dict] = []                # one entry per GA run
         self.missed_slots = 0
         self._warned_budget = False
+        self._pending: dict = {}                      # retarget(): applied at the next plan
+        self._pending_lock = threading.Lock()
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
+
+    # ------------------------------------------------------------------ run-time changes
+    def retarget(self, goal: Goal | None = None, ga_config: GAConfig | None = None,
+                 config: CycleConfig | None = None) -> None:
+        """Take a new goal and/or settings from the next plan on (safe from another thread).
+
+        A new goal makes the next slot plan afresh for it (full generations, no
+        warm start from the old goal's plan): commands already sent are flown,
+        the slots after them are replanned. The Δv budget and the slot grid stay.
+        """
+        with self._pending_lock:
+            for key, value in (('goal', goal), ('ga_config', ga_config), ('config', config)):
+                if value is not None:
+                    self._pending[key] = value
+
+    def _take_pending(self) -> bool:
+        """Apply what ``retarget`` left; True if the goal changed."""
+        with self._pending_lock:
+            pending, self._pending = self._pending, {}
+        if 'ga_config' in pending:
+            self.ga_config = replace(pending['ga_config'], n_slots=self.grid.n_slots,
+                                     slot_s=self.grid.slot_s,
+                                     dv_budget_kms=self.ga_config.dv_budget_kms)
+        if 'config' in pending:
+            self.config = replace(pending['config'], backend=self.config.backend)
+        goal = pending.get('goal')
+        if goal is None or goal == self.goal:
+            return False
+        self.goal = goal
+        self._warned_budget = False
+        return True
+
+    def discard_command(self, k: int) -> None:
+        """Forget slot k's command: it was never sent (the node was deactivated)."""
+        self.commanded.pop(k, None)
 
     # ------------------------------------------------------------------ the cycle
     def handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
@@ -173,7 +211,12 @@ class OnboardCycle:
         if not 0 <= k < n:
             return
         r_km, v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
-        fresh = self.plan is None or not self.plan_feasible   # no plan to warm-start from
+        retargeted = self._take_pending()
+        # No plan to warm-start from (or one for another goal): plan afresh.
+        fresh = self.plan is None or not self.plan_feasible or retargeted
+        if retargeted:
+            yield Report(k, Level.OK, f'new goal {self.goal.name}: replanning the slots after '
+                         f'slot {k} for it', {'goal': self.goal.name})
         missed = False
         if k not in self.commanded:
             if self.sim_now is not None and self.sim_now() > self.grid.time_s(k) + 1e-6:
@@ -203,6 +246,36 @@ class OnboardCycle:
                 yield from self._plan_outputs(k + 1, planned, missed=missed)
                 return
         yield self.choose_command(k + 1)
+
+    def replan_now(self, t_s: float, r_km, v_kms) -> Iterator[Output]:
+        """Replan from a state measured at ``t_s`` (any time): the slots not yet commanded.
+
+        The state is carried to the first such slot with the onboard model and the
+        commands already sent (they are flown as sent). Yields the plan and its
+        report (not a command: the next slot's state sends that); nothing if no
+        slot is left.
+        """
+        retargeted = self._take_pending()
+        n = self.grid.n_slots
+        k0 = next((j for j in range(n) if self.grid.time_s(j) >= t_s - 1e-6), n)
+        k = max(max(self.commanded, default=-1) + 1, k0)
+        if k >= n:
+            yield Report(-1, Level.WARN, 'no slot is left to plan')
+            return
+        r, v, t = np.asarray(r_km, float), np.asarray(v_kms, float), float(t_s)
+        for j in range(k0, k + 1):
+            tj = self.grid.time_s(j)
+            if tj > t:
+                r, v = propagate_kepler(r, v, tj - t, self.ga_config.mu)
+                t = tj
+            if j < k:
+                v = v + self.commanded.get(j, np.zeros(3))
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(v))):
+            yield Report(k, Level.ERROR, f'cannot predict the state at slot {k}')
+            return
+        planned = self.plan_from(k, r, v, self.ga_config.generations,
+                                 seeds=[] if retargeted else self.tail(k))
+        yield from self._plan_outputs(k, planned)
 
     # ------------------------------------------------------------------ steps
     def predict(self, r_km, v_kms, dv_kms) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

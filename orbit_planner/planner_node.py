@@ -23,69 +23,27 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
                                     SlotGrid)
 from orbit_planner.ga import GAConfig, PlanEvaluator
-from orbit_planner.goals import PRESETS, Goal, dv_reference_kms, goal_from_name
-from orbit_planner.profiles import describe, ga_config, parse_levels_mps
+from orbit_planner.goals import Goal
+from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
+from orbit_planner.profiles import describe
 from orbit_sim import conversions as conv
 from orbit_sim import interface as iface
 from orbit_sim.mission import slot_index_at
 from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
-from orbit_sim.scenario import DEFAULT_SPACECRAFT
-from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
+from orbit_sim.node_params import declare, describe_builtin, guard, merged_values
 
-_TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
 #: The grid used when neither /mission nor a parameter gives it (the bundled mission).
 DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
-
-
-def goal_from_parameters(name: str, targets: dict[str, float], weights: dict[str, float]) -> Goal:
-    """A preset by name, or ``custom`` from the target_* parameters (NaN = unused)."""
-    if name != 'custom':
-        return goal_from_name(name)
-    used = {k: v for k, v in targets.items() if not math.isnan(v)}
-    if not used:
-        raise ValueError("goal 'custom' needs at least one target_* parameter "
-                         f'({", ".join("target_" + k for k in _TARGETS)})')
-    return Goal('custom', used, {k: weights[k] for k in used})
-
-
-def ga_config_from_parameters(p) -> GAConfig:
-    """The GA settings: a profile (``fuel`` by default), then single-setting overrides.
-
-    ``p`` is ``Node.declare_parameter``. An unset override (empty string, empty list,
-    NaN or 0 for the counts) keeps the profile's value.
-    """
-    profile = str(p('profile', 'fuel').value)
-    levels = list(p('dv_levels_mps', [0.0]).value)
-    tol = float(p('goal_tolerance', math.nan).value)
-    counts = {k: int(p(k, 0).value) for k in ('pop_size', 'elite', 'generations',
-                                                'polish_rounds')}
-    mutation = float(p('mutation_rate', math.nan).value)
-    return ga_config(
-        profile, frame=str(p('frame', '').value) or None,
-        dv_levels_kms=parse_levels_mps(levels) if levels != [0.0] else None,
-        directions=str(p('directions', '').value) or None,
-        objective=str(p('objective', '').value) or None,
-        goal_tolerance=None if math.isnan(tol) else tol,
-        mutation_rate=None if math.isnan(mutation) else mutation,
-        min_perigee_alt_km=float(p('min_perigee_alt_km', 200.0).value),
-        **{k: (v or None) for k, v in counts.items()})
-
-
-def propulsion_from_parameters(p, craft: str) -> Propulsion:
-    """The spacecraft's propulsion: the bundled one for a bundled name, else sat1's class."""
-    bundled = {s.name: s.propulsion for s in DEFAULT_SPACECRAFT}.get(craft, DEFAULT_PROPULSION)
-    return Propulsion(float(p('dry_mass_kg', bundled.dry_mass_kg).value),
-                      float(p('propellant_kg', bundled.propellant_kg).value),
-                      float(p('isp_s', bundled.isp_s).value))
 
 
 def grid_mismatch(override: dict, info: iface.MissionInfo) -> list[str]:
@@ -95,8 +53,15 @@ def grid_mismatch(override: dict, info: iface.MissionInfo) -> list[str]:
             if abs(override[k] - sim[k]) > 1e-9]
 
 
-class PlannerNode(Node):
-    """Plans and commands one spacecraft's slots (parameters in ``__init__``)."""
+class PlannerNode(LifecycleNode):
+    """Plans and commands one spacecraft's slots: a managed (lifecycle) node.
+
+    Parameters are declared in ``__init__`` (from ``orbit_planner.params``); with
+    ``autostart`` (default) the node configures and activates itself, so
+    ``ros2 run`` just works. Configure creates the topics, ``~/replan`` and the GA
+    worker; deactivate is the operator's autonomy-off switch (no commands, the
+    running GA stops); activate again replans from the next slot.
+    """
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_planner', **kwargs)
@@ -105,75 +70,160 @@ class PlannerNode(Node):
         # rclpy declares it before we can, so look at what was given.
         if 'use_sim_time' not in self._parameter_overrides:
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        p = self.declare_parameter
+        describe_builtin(self)
+        first = declare(self, PLANNER_PARAMS[:1])
         ns = self.get_namespace().strip('/')
-        self.craft = str(p('spacecraft', ns.split('/')[-1] if ns else '').value)
+        self.craft = str(first['spacecraft'] or (ns.split('/')[-1] if ns else ''))
         if not self.craft:
             raise ValueError('orbit_planner needs a namespace (-r __ns:=/sat1) or the '
                              'spacecraft parameter')
-        goal_name = str(p('goal', 'polar_circular').value)
-        if goal_name != 'custom' and goal_name not in PRESETS:
-            raise ValueError(f'unknown goal {goal_name!r}; expected custom or one of '
-                             f'{", ".join(sorted(PRESETS))}')
-        targets = {k: float(p(f'target_{k}', math.nan).value) for k in _TARGETS}
-        weights = {k: float(p(f'weight_{k}', 1.0).value) for k in _TARGETS}
-        self.goal = goal_from_parameters(goal_name, targets, weights)
-        self.base_config = ga_config_from_parameters(p)
-        self.propulsion = propulsion_from_parameters(p, self.craft)
-        self.cycle_config = CycleConfig(
-            replan=bool(p('replan', True).value),
-            replan_generations=int(p('replan_generations', 40).value),
-            plan_deadline_s=float(p('plan_deadline_s', 10.0).value),
-            command_margin_s=float(p('command_margin_s', CycleConfig.command_margin_s).value),
-            seed=int(p('seed', 0).value), backend=str(p('backend', 'auto').value))
+        self.specs = planner_specs(self.craft)
+        values = {**first, **declare(self, self.specs[1:])}
+        settings = settings_from(values)
+        self.goal = settings.goal
+        self.base_config = settings.ga_config
+        self.propulsion = settings.propulsion
+        self.cycle_config = settings.cycle_config
         # The slot grid comes from the simulator's /mission; these parameters, when set,
         # override it (and a disagreement is reported as an ERROR).
-        grid_params = {'mission_start_s': float(p('mission_start_s', math.nan).value),
-                       'slot_s': float(p('slot_s', math.nan).value),
-                       'n_slots': float(p('n_slots', 0).value)}
+        grid_params = {'mission_start_s': values['mission_start_s'],
+                       'slot_s': values['slot_s'], 'n_slots': float(values['n_slots'])}
         self.grid_override = {k: v for k, v in grid_params.items()
                               if not (math.isnan(v) or (k == 'n_slots' and v == 0))}
-        self.mission_wait_s = float(p('mission_wait_s', 2.0).value)
-        if not (math.isfinite(self.mission_wait_s) and self.mission_wait_s >= 0):
-            raise ValueError(f'mission_wait_s must be >= 0, not {self.mission_wait_s}')
+        self.mission_wait_s = float(values['mission_wait_s'])
         self.backend = self.cycle_config.backend
         # Fails now, with one sentence, for a bad grid override or backend.
         self._grid_from(None)
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), self.goal,
                       self.base_config, backend=self.backend)
-
-        self.plan_pub = self.create_publisher(MultiDOFJointTrajectory, iface.PLAN,
-                                              iface.STATE_QOS)
-        self.cmd_pub = self.create_publisher(Vector3Stamped, iface.COMMAND, iface.COMMAND_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
-                                              iface.STATE_QOS)
-        self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS)
-        self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
-                                 iface.MISSION_QOS)
+        guard(self, self.specs, consistent=settings_from, applied=self._on_parameters_set)
 
         self.mission: iface.MissionInfo | None = None
         self.grid: SlotGrid | None = None
         self.cycle: OnboardCycle | None = None
         self.grid_errors: list[str] = []
+        self.active = False
+        self._active_lock = threading.Lock()
+        self._latest_state: tuple | None = None   # (r_km, v_kms, t_s): for ~/replan
+        self._worker: threading.Thread | None = None
+        self._entities: list = []
+        self._reset()
+        self.ready = False                        # kernels warmed up
+        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name} ('
+                               f'{describe(self.base_config)}), replan '
+                               f'{"on" if self.cycle_config.replan else "off"}, propellant '
+                               f'{self.propulsion.propellant_kg:g} kg = '
+                               f'{self.propulsion.dv_capacity_kms() * 1000:.0f} m/s')
+        if values['autostart']:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    def _reset(self) -> None:
+        """The per-mission state: empty until the grid is known."""
+        self.grid, self.cycle = None, None
         self._pending: list[tuple] = []           # states that arrived before the grid
         self._pending_since: float | None = None
         self._jobs: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._handled: set[int] = set()
         self.busy = False
-        self.ready = False                        # kernels warmed up
         self._last_progress = 0.0
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Topics, ~/replan and the GA worker (the plan is latched for late joiners)."""
+        self._reset()
+        self.plan_pub = self.create_lifecycle_publisher(MultiDOFJointTrajectory, iface.PLAN,
+                                                        iface.PLAN_QOS)
+        self.cmd_pub = self.create_lifecycle_publisher(Vector3Stamped, iface.COMMAND,
+                                                       iface.COMMAND_QOS)
+        # Diagnostics stay on while inactive: they say that autonomy is off.
+        self.diag_pub = self.create_publisher(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
+                                              iface.STATE_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._entities = [
+            self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS),
+            self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
+                                     iface.MISSION_QOS),
+            self.create_timer(0.1, self._check_mission_wait, clock=steady),
+            self.create_service(Trigger, '~/replan', self._on_replan)]
         if len(self.grid_override) == 3:          # fully given: no need to wait for /mission
             self._set_grid(self._grid_from(None))
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.1, self._check_mission_wait, clock=steady)
-        self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}', daemon=True)
+        self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}',
+                                        daemon=True)
         self._worker.start()
-        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name} ('
-                               f'{describe(self.base_config)}), replan '
-                               f'{"on" if self.cycle_config.replan else "off"}, propellant '
-                               f'{self.propulsion.propellant_kg:g} kg = '
-                               f'{self.propulsion.dv_capacity_kms() * 1000:.0f} m/s')
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._active_lock:
+            self.active = True
+        self.get_logger().info(f'{self.craft}: autonomy on (planning from the next slot)')
+        result = super().on_activate(state)
+        self._publish_diag(Report(-1, Level.OK, 'active: autonomy on'))
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._active_lock:
+            self.active = False                   # the worker sends nothing from now on
+        self.get_logger().warning(f'{self.craft}: autonomy off (no commands until activated)')
+        self._publish_diag(Report(-1, Level.WARN, 'inactive: autonomy off, no commands'))
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._active_lock:
+            self.active = False
+        self._teardown()
+        return super().on_shutdown(state)
+
+    def _teardown(self) -> None:
+        """Stop the worker and destroy what configure created."""
+        self._stop.set()
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
+            self._worker = None
+        for e in self._entities:
+            kind = type(e).__name__
+            {'Subscription': self.destroy_subscription, 'Timer': self.destroy_timer,
+             'Service': self.destroy_service}[kind](e)
+        self._entities = []
+        for pub in ('plan_pub', 'cmd_pub'):
+            if hasattr(self, pub):
+                self.destroy_lifecycle_publisher(getattr(self, pub))
+                delattr(self, pub)
+        if hasattr(self, 'diag_pub'):
+            self.destroy_publisher(self.diag_pub)
+            del self.diag_pub
+        self._reset()
+
+    # ------------------------------------------------------------------ parameters
+    def _on_parameters_set(self, changed: dict) -> None:
+        """Run-time parameter changes (already checked): they take effect at the next plan."""
+        s = settings_from(merged_values(self, self.specs))
+        self.base_config, self.cycle_config = s.ga_config, s.cycle_config
+        self.get_logger().info(f'set {", ".join(f"{k}={v!r}" for k, v in changed.items())}: '
+                               'takes effect at the next plan')
+        self.retarget(s.goal)
+
+    def retarget(self, goal: Goal) -> None:
+        """The one place the planner's goal changes: from the next slot on.
+
+        Also hands the current GA and cycle settings to the cycle. Called after a
+        parameter set; other goal sources (a fleet assignment) call it too.
+        """
+        if goal != self.goal:
+            self.get_logger().info(f'{self.craft}: new goal {goal.name}, retargeting from '
+                                   'the next slot')
+        self.goal = goal
+        if self.cycle is not None:
+            self.cycle.retarget(goal, self._cycle_ga_config(), self.cycle_config)
+
+    def _cycle_ga_config(self) -> GAConfig:
+        return replace(self.base_config,
+                       dv_budget_kms=float(self.propulsion.dv_capacity_kms()))
 
     # ------------------------------------------------------------------ views for callers
     @property
@@ -199,11 +249,10 @@ class PlannerNode(Node):
     def _set_grid(self, grid: SlotGrid) -> None:
         self.grid = grid
         self.cycle = OnboardCycle(
-            self.goal, replace(self.base_config,
-                               dv_budget_kms=float(self.propulsion.dv_capacity_kms())),
-            grid, self.cycle_config, sim_now=self._sim_now,
+            self.goal, self._cycle_ga_config(), grid, self.cycle_config, sim_now=self._sim_now,
             clock_holds=lambda: self.mission is not None and self.mission.lockstep,
-            should_stop=self._stop.is_set, on_progress=self._on_progress)
+            should_stop=lambda: self._stop.is_set() or not self.active,
+            on_progress=self._on_progress)
         pending, self._pending = self._pending, []
         for r, v, t in pending:
             self._route(r, v, t)
@@ -261,14 +310,63 @@ class PlannerNode(Node):
         self._route(r, v, t)
 
     def _route(self, r, v, t) -> None:
+        self._latest_state = (r, v, t)
         k = slot_index_at(t, self.grid.start_time_s, self.grid.slot_s)
         if k is None or not 0 <= k < self.grid.n_slots or k in self._handled:
             return
+        if not self.active:
+            return           # autonomy off: the slot is not handled (it may be, once active)
         self._handled.add(k)
-        self._jobs.put((k, r, v))
+        self._jobs.put(('slot', k, r, v))
 
     def slot_time(self, k: int) -> float:
         return self.grid.time_s(k)
+
+    # ------------------------------------------------------------------ ~/replan
+    def _on_replan(self, _request: Trigger.Request, response: Trigger.Response
+                   ) -> Trigger.Response:
+        """``~/replan`` (std_srvs/Trigger): replan now from the latest state; answer the fitness.
+
+        Blocks this node's executor until the plan is done (one GA run, at most
+        plan_deadline_s of wall time): the answer carries the plan's fitness.
+        """
+        why = ('the planner is not active' if not self.active else
+               'no slot grid yet (no /mission)' if self.cycle is None else
+               'no state received yet' if self._latest_state is None else '')
+        if why:
+            response.success, response.message = False, f'cannot replan: {why}'
+            return response
+        done = threading.Event()
+        result: dict = {}
+        self._jobs.put(('replan', done, result))
+        if not done.wait(self.cycle_config.plan_deadline_s + 30.0):
+            response.success, response.message = False, 'the replan did not finish in time'
+            return response
+        response.success = bool(result.get('success'))
+        response.message = result.get('message', '')
+        return response
+
+    def _replan(self, done: threading.Event, result: dict) -> None:
+        """In the worker: ~/replan's plan from the latest state (no command is sent)."""
+        r, v, t = self._latest_state
+        n_before = len(self.cycle.history)
+        try:
+            for out in self.cycle.replan_now(t, r, v):
+                if not self.active:
+                    break
+                self._publish(out)
+        finally:
+            if len(self.cycle.history) > n_before:
+                h = self.cycle.history[-1]
+                result['success'] = bool(h['feasible'])
+                result['message'] = (f'replanned slots {h["slot"]}..{self.grid.n_slots - 1} '
+                                     f'from the state at t = {t:g} s: fitness '
+                                     f'{h["fitness"]:.6g}, dv {h["dv_kms"] * 1000:.1f} m/s'
+                                     + ('' if h['feasible'] else ' (infeasible: not flown)'))
+                result['fitness'] = h['fitness']
+            else:
+                result['success'], result['message'] = False, 'no slot is left to plan'
+            done.set()
 
     # ------------------------------------------------------------------ worker
     def _warm_up(self) -> None:
@@ -281,6 +379,20 @@ class PlannerNode(Node):
         rr, vv, ok = ev.prefix_states(plan)
         ev.evaluate_from(plan[None], start, rr[start], vv[start], ok[start])
 
+    def _next_job(self):
+        """The next job; of several queued slot states only the newest (behind in real time)."""
+        job = self._jobs.get(timeout=0.1)
+        while job[0] == 'slot':
+            try:
+                nxt = self._jobs.get_nowait()
+            except queue.Empty:
+                break
+            if nxt[0] != 'slot':
+                self._jobs.put(nxt)            # a replan request: after this slot
+                break
+            job = nxt
+        return job
+
     def _work(self) -> None:
         try:
             self._warm_up()
@@ -289,22 +401,32 @@ class PlannerNode(Node):
         self.ready = True
         while not self._stop.is_set():
             try:
-                k, r, v = self._jobs.get(timeout=0.1)
+                job = self._next_job()
             except queue.Empty:
                 continue
-            while True:                        # behind (real time)? take the newest slot
-                try:
-                    k, r, v = self._jobs.get_nowait()
-                except queue.Empty:
-                    break
             try:
                 self.busy = True
-                for out in self.cycle.handle_slot(k, r, v):
-                    self._publish(out)
+                if job[0] == 'replan':
+                    self._replan(*job[1:])
+                else:
+                    self._fly_slot(*job[1:])
             except Exception as exc:  # keep the node alive; say what happened
-                self.get_logger().error(f'planning for slot {k} failed: {exc!r}')
+                self.get_logger().error(f'planning ({job[0]}) failed: {exc!r}')
             finally:
                 self.busy = False
+
+    def _fly_slot(self, k: int, r, v) -> None:
+        """The cycle's outputs for slot k; stops (sending nothing more) once deactivated."""
+        outputs = self.cycle.handle_slot(k, r, v)
+        for out in outputs:
+            with self._active_lock:
+                if not self.active:
+                    if isinstance(out, Command):
+                        self.cycle.discard_command(out.slot)
+                    outputs.close()
+                    self._handled.discard(k)   # handled again if activated at this slot
+                    return
+                self._publish(out)
 
     def _sim_now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -334,7 +456,8 @@ class PlannerNode(Node):
         st = DiagnosticStatus(name=f'orbit_planner: {self.craft}', hardware_id=self.craft,
                               level=_LEVELS[rep.level], message=rep.message)
         st.values = [KeyValue(key='slot_index', value=str(rep.slot)),
-                     KeyValue(key='goal', value=self.goal.name)]
+                     KeyValue(key='goal', value=self.goal.name),
+                     KeyValue(key='active', value='true' if self.active else 'false')]
         st.values += [KeyValue(key=key, value=f'{val:.6g}' if isinstance(val, float) else str(val))
                       for key, val in rep.values.items()]
         arr.status.append(st)
@@ -342,7 +465,8 @@ class PlannerNode(Node):
 
     def destroy_node(self) -> None:
         self._stop.set()
-        self._worker.join(timeout=5.0)
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
         super().destroy_node()
 
 

@@ -20,13 +20,16 @@ from dataclasses import dataclass
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'MISSION_TOPIC',
-           'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'state_topic', 'elements_topic', 'plan_topic',
-           'command_topic', 'MissionInfo', 'mission_to_msg', 'msg_to_mission']
+__all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'PLAN_QOS', 'ORBITS_QOS',
+           'MISSION_TOPIC', 'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'ORBITS_TOPIC', 'state_topic',
+           'elements_topic', 'plan_topic', 'command_topic', 'MissionInfo', 'mission_to_msg',
+           'msg_to_mission']
 
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 MISSION_TOPIC = '/mission'
+#: visualization_msgs/MarkerArray of the whole fleet (orbit_markers), frame ``eci``, metres.
+ORBITS_TOPIC = '/orbits'
 #: Relative names, resolved in the planner's namespace (/<sc>/state, …).
 STATE = 'state'
 ELEMENTS = 'elements'
@@ -65,6 +68,16 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 MISSION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The plan is latched (as nav2 latches its maps): a viewer, ``ros2 topic echo`` or the
+#: recorder that joins late gets the current plan at once.
+PLAN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Markers are latched too: a viewer that opens late draws the fleet at once.
+ORBITS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _MISSION_NAME = 'orbit_sim: mission'
 

@@ -18,7 +18,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -32,6 +31,8 @@ from orbit_sim.interface import (CLOCK_QOS, COMMAND_QOS, MISSION_QOS, MISSION_TO
                                  STATE_QOS, MissionInfo, mission_to_msg)
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.node_main import run_node
+from orbit_sim.node_params import declare, describe_builtin, descriptor, guard
+from orbit_sim.parameters import SIM_PARAMS, ParamSpec, craft_specs
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
@@ -47,33 +48,25 @@ class SimNode(Node):
         super().__init__('orbit_sim', **kwargs)
         if self.get_parameter('use_sim_time').value:
             raise ValueError('orbit_sim owns /clock and must run with use_sim_time false')
-        names = self.declare_parameter('spacecraft', [s.name for s in DEFAULT_SPACECRAFT]).value
+        describe_builtin(self)
+        names = declare(self, SIM_PARAMS[:1])['spacecraft']
         specs = [self._spacecraft_from_parameters(name) for name in names]
-        p = self.declare_parameter
-        self.state_period_s = float(p('state_period_s', 60.0).value)
-        self.real_time_factor = float(p('real_time_factor', 0.0).value)
-        self.lockstep = bool(p('lockstep', True).value)
-        self.lockstep_timeout_s = float(p('lockstep_timeout_s', 30.0).value)
-        self.tick_s = float(p('tick_period_s', 0.005).value)
-        goal_name = str(p('goal', '').value)
-        self.goal = goal_from_name(goal_name) if goal_name else None
-        min_alt_km = self._float_param('min_altitude_km', 100.0)
-        warn_perigee_km = self._float_param('min_perigee_alt_km', 200.0)
-        exec_err = ExecutionError(float(p('exec_error_magnitude', 0.0).value),
-                                  float(p('exec_error_pointing_deg', 0.0).value))
-        if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
-            raise ValueError('state_period_s must be a positive number of sim seconds')
-        if not (math.isfinite(self.real_time_factor) and self.real_time_factor >= 0):
-            raise ValueError('real_time_factor must be >= 0 (0 runs as fast as possible)')
-        if not (self.lockstep_timeout_s > 0 and self.tick_s > 0):
-            raise ValueError('lockstep_timeout_s and tick_period_s must be positive')
+        v = declare(self, SIM_PARAMS[1:])
+        self.state_period_s = v['state_period_s']
+        self.real_time_factor = v['real_time_factor']
+        self.lockstep = v['lockstep']
+        self.lockstep_timeout_s = v['lockstep_timeout_s']
+        self.tick_s = v['tick_period_s']
+        self.goal = goal_from_name(v['goal']) if v['goal'] else None
+        exec_err = ExecutionError(v['exec_error_magnitude'], v['exec_error_pointing_deg'])
         self.sim = MissionSim(
-            specs, slot_s=float(p('slot_s', 1200.0).value), n_slots=int(p('n_slots', 30).value),
-            start_time_s=float(p('start_time_s', 0.0).value),
-            truth_model=str(p('truth_model', 'two_body').value),
-            max_dv_kms=float(p('max_dv_mps', 1000.0).value) / 1000.0,
-            execution_error=exec_err, rng=np.random.default_rng(int(p('seed', 0).value)),
-            min_altitude_km=min_alt_km, warn_perigee_alt_km=warn_perigee_km)
+            specs, slot_s=v['slot_s'], n_slots=v['n_slots'], start_time_s=v['start_time_s'],
+            truth_model=v['truth_model'], max_dv_kms=v['max_dv_mps'] / 1000.0,
+            execution_error=exec_err, rng=np.random.default_rng(v['seed']),
+            min_altitude_km=v['min_altitude_km'], warn_perigee_alt_km=v['min_perigee_alt_km'])
+        # Run-time sets: lockstep_timeout_s and goal (scoring) change; the rest is read-only.
+        guard(self, [*SIM_PARAMS, *(c for n in names for c in craft_specs(n, {}))],
+              applied=self._on_parameters_set)
         self._capacity_short = self._check_propellant_against_goal()
 
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
@@ -103,7 +96,7 @@ class SimNode(Node):
         self.finished = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(self.tick_s, self._tick, clock=steady)
-        self.running = bool(p('autostart', True).value)
+        self.running = bool(v['autostart'])
         if not self.running:
             self.timer.cancel()           # start() or ~/start begins the mission (the demo
                                           # waits for its recorder to subscribe first)
@@ -116,10 +109,18 @@ class SimNode(Node):
         self._log_events()
 
     # ------------------------------------------------------------------ parameters
-    def _float_param(self, name: str, default: float) -> float:
+    def _on_parameters_set(self, changed: dict) -> None:
+        """A run-time set (checked already): the hold timeout, or the goal that is scored."""
+        if 'lockstep_timeout_s' in changed:
+            self.lockstep_timeout_s = float(changed['lockstep_timeout_s'])
+        if 'goal' in changed:
+            self.goal = goal_from_name(changed['goal']) if changed['goal'] else None
+            self._capacity_short = self._check_propellant_against_goal()
+        self.get_logger().info('set ' + ', '.join(f'{k}={v!r}' for k, v in changed.items()))
+
+    def _float_param(self, name: str, default: float, spec: ParamSpec) -> float:
         """A float parameter that also takes an integer (``-p sat1.propellant_kg:=200``)."""
-        value = self.declare_parameter(
-            name, float(default), ParameterDescriptor(dynamic_typing=True)).value
+        value = self.declare_parameter(name, float(default), descriptor(spec)).value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f'{name}={value!r} must be a number')
         return float(value)
@@ -131,13 +132,14 @@ class SimNode(Node):
         """
         validate_name(name)
         base = BUNDLED.get(name)
+        cspecs = {s.name.split('.', 1)[1]: s for s in craft_specs(name, {})}
         vals: dict[str, float] = {}
         missing = []
         for key in _ELEMENT_KEYS:
             if base is None:
                 # No default: the value stays None (not set) unless the user gives it.
                 raw = self.declare_parameter(f'{name}.{key}', None,
-                                             ParameterDescriptor(dynamic_typing=True)).value
+                                             descriptor(cspecs[key])).value
                 if raw is None:
                     missing.append(f'{name}.{key}')
                     continue
@@ -145,7 +147,8 @@ class SimNode(Node):
                     raise ValueError(f'{name}.{key}={raw!r} must be a number')
                 vals[key] = float(raw)
             else:
-                vals[key] = self._float_param(f'{name}.{key}', getattr(base, key))
+                vals[key] = self._float_param(f'{name}.{key}', getattr(base, key),
+                                              cspecs[key])
         if missing:
             raise ValueError(f'spacecraft {name!r} is not bundled, so its elements must be '
                              f'given; {", ".join(missing)} are not set')
@@ -153,7 +156,7 @@ class SimNode(Node):
             if not math.isfinite(value):
                 raise ValueError(f'{name}.{key}={value} is not a finite number')
         prop0 = base.propulsion if base is not None else DEFAULT_PROPULSION
-        prop_vals = {key: self._float_param(f'{name}.{key}', getattr(prop0, key))
+        prop_vals = {key: self._float_param(f'{name}.{key}', getattr(prop0, key), cspecs[key])
                      for key in _PROPULSION_KEYS}
         try:
             propulsion = Propulsion(**prop_vals)

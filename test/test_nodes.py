@@ -139,12 +139,12 @@ def test_bad_commands_are_rejected_counted_and_the_sim_keeps_running():
     ([P('spacecraft', ['sat1', 'nosuch'])], "'nosuch' is not bundled"),
     ([P('spacecraft', ['9bad'])], 'must start with an ASCII letter'),
     ([P('spacecraft', ['sät1'])], "'sät1' is not a ROS name token [A-Za-z][A-Za-z0-9_]*"),
-    ([P('truth_model', 'sgp4')], "truth_model must be 'two_body' or 'j2'"),
+    ([P('truth_model', 'sgp4')], "truth_model must be one of two_body, j2, not 'sgp4'"),
     ([P('sat1.a_km', math.nan)], 'sat1.a_km=nan is not a finite number'),
     ([P('sat1.isp_s', -3.0)], 'sat1.isp_s=-3.0 must be a finite positive number'),
     ([P('sat1.propellant_kg', math.nan)], 'sat1.propellant_kg=nan must be a finite number >= 0'),
     ([P('sat3.dry_mass_kg', 'heavy')], "sat3.dry_mass_kg='heavy' must be a number"),
-    ([P('min_altitude_km', -1.0)], 'min_altitude_km=-1.0 must be a finite altitude'),
+    ([P('min_altitude_km', -1.0)], 'min_altitude_km = -1 is out of range: 0 to 100000 km'),
 ])
 def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
     with ros_context() as ctx:
@@ -155,10 +155,13 @@ def test_bad_sim_parameters_stop_start_up_with_one_sentence(overrides, message):
 
 @pytest.mark.parametrize('overrides, message', [
     ([P('frame', 'lvlh')], "frame must be one of eci, vnb, not 'lvlh'"),
-    ([P('dv_levels_mps', [-5.0])], 'impulse levels must be finite and > 0 m/s, got -5'),
-    ([P('objective', 'cheap')], "unknown objective 'cheap'"),
-    ([P('profile', 'cheap')], "unknown profile 'cheap'"),
-    ([P('goal_tolerance', -0.5)], 'goal_tolerance must be finite and > 0, got -0.5'),
+    ([P('dv_levels_mps', [-5.0])], 'dv_levels_mps = -5 is out of range: 0 to 100000 m/s'),
+    ([P('dv_levels_mps', [0.0, 50.0])], 'impulse levels must be finite and > 0 m/s, got 0'),
+    ([P('objective', 'cheap')], "objective must be one of paper, fuel, not 'cheap'"),
+    ([P('profile', 'cheap')], "profile must be one of paper, fuel, not 'cheap'"),
+    ([P('goal_tolerance', -0.5)], 'goal_tolerance = -0.5 is out of range: 1e-09 to 10'),
+    ([P('generations', -5)], 'generations = -5 is out of range: 1 to 100000, or 0 = not set'),
+    ([P('pop_size', 10), P('elite', 10)], 'elite must be in [0, pop_size)'),
     ([P('isp_s', -3.0)], 'isp_s'),
     ([P('propellant_kg', -1.0)], 'propellant_kg'),
 ])
@@ -198,12 +201,13 @@ def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
     proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p', 'goal:=geo',
                          log=tmp_path / 'log2')
     assert proc.wait(timeout=60) == 2
-    assert "unknown goal 'geo'" in (tmp_path / 'log2').read_text()
+    assert "goal must be one of custom, polar_circular, raan_circular, sma_circular, not " \
+        "'geo'" in (tmp_path / 'log2').read_text()
     proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p',
                          'backend:=cuda', log=tmp_path / 'log3')
     assert proc.wait(timeout=60) == 2
     text = (tmp_path / 'log3').read_text()
-    assert "orbit_planner: backend must be 'auto', 'numpy' or 'numba'" in text
+    assert "orbit_planner: backend must be one of auto, numba, numpy, not 'cuda'" in text
     assert 'Traceback' not in text
 
 

@@ -1,0 +1,172 @@
+"""The planner node's parameters and what they build (pure, no rclpy).
+
+``PLANNER_PARAMS`` is the one table the node declares from, checks sets
+against, and the README renders. ``settings_from`` turns a full set of values
+into the goal, GA settings and cycle settings, raising ``ValueError`` with one
+sentence for a combination that cannot work, so a bad start-up value and a bad
+``ros2 param set`` are refused with the same words.
+
+What may change at run time takes effect at the next plan (``RUNTIME``): the
+goal and its targets (a new goal retargets the spacecraft from the next slot),
+the GA settings, ``replan`` and the cycle's deadlines. The spacecraft, its
+tank, the slot grid and the backend are fixed at start-up (read-only).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from orbit_planner.autonomy import CycleConfig
+from orbit_planner.ga import GAConfig
+from orbit_planner.goals import PRESETS, Goal, goal_from_name
+from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
+from orbit_sim.parameters import ParamSpec, with_default
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
+
+__all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_from',
+           'goal_from_values', 'ga_config_from_values', 'propulsion_from_values',
+           'planner_specs']
+
+TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+_NAN = math.nan
+_RO = dict(read_only=True)
+_TARGET_RANGES = {'a_km': (6378.137, 1e7, 'km', 'semi-major axis'),
+                  'e': (0.0, 0.999999, '1', 'eccentricity'),
+                  'i_deg': (0.0, 180.0, 'deg', 'inclination'),
+                  'raan_deg': (-360.0, 360.0, 'deg', 'right ascension of the ascending node'),
+                  'argp_deg': (-360.0, 360.0, 'deg', 'argument of perigee')}
+
+PLANNER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec('spacecraft', '', "the spacecraft planned for ('' = the last namespace part)",
+              doc_default="'' (namespace)", **_RO),
+    ParamSpec('goal', 'polar_circular', 'goal preset, or custom (from the target_* '
+              'parameters); a change retargets from the next slot',
+              choices=('custom', *sorted(PRESETS))),
+    *(ParamSpec(f'target_{k}', _NAN, f'custom goal: target {text} (NaN = not a term)', unit,
+                (lo, hi), unset=_NAN) for k, (lo, hi, unit, text) in _TARGET_RANGES.items()),
+    *(ParamSpec(f'weight_{k}', 1.0, f'custom goal: weight of the target_{k} term', '1',
+                (0.0, 1e6)) for k in TARGETS),
+    ParamSpec('profile', 'fuel', 'planner profile: the plan encoding and objective',
+              choices=tuple(PROFILES)),
+    ParamSpec('frame', '', "impulse frame ('' = the profile's)", choices=('eci', 'vnb'),
+              unset=''),
+    ParamSpec('dv_levels_mps', [0.0], "impulse sizes ([0.0] = the profile's)", 'm/s',
+              (0.0, 1e5), doc_default='[0.0] (profile)'),
+    ParamSpec('directions', '', "impulse directions ('' = the profile's)",
+              choices=('axes', 'diagonal'), unset=''),
+    ParamSpec('objective', '', "objective ('' = the profile's)", choices=('paper', 'fuel'),
+              unset=''),
+    ParamSpec('goal_tolerance', _NAN, "fuel objective: fitness to reach (NaN = the profile's)",
+              '1', (1e-9, 10.0), unset=_NAN),
+    ParamSpec('pop_size', 0, "GA plans per population (0 = the profile's)", '', (4, 100000),
+              integer_range=True, unset=0),
+    ParamSpec('elite', 0, "GA plans kept per population, < pop_size (0 = the profile's)", '',
+              (1, 100000), integer_range=True, unset=0),
+    ParamSpec('generations', 0, "GA generations of a fresh plan (0 = the profile's)", '',
+              (1, 100000), integer_range=True, unset=0),
+    ParamSpec('polish_rounds', 0, "local-search rounds (0 = the profile's)", '', (1, 100000),
+              integer_range=True, unset=0),
+    ParamSpec('mutation_rate', _NAN, "GA mutation rate per gene (NaN = the profile's)", '1',
+              (0.0, 1.0), unset=_NAN),
+    ParamSpec('min_perigee_alt_km', 200.0, 'plans below this perigee altitude are infeasible',
+              'km', (0.0, 1e5)),
+    ParamSpec('dry_mass_kg', DEFAULT_PROPULSION.dry_mass_kg, 'dry mass (the Δv budget)', 'kg',
+              (1e-3, 1e7), doc_default='bundled', **_RO),
+    ParamSpec('propellant_kg', DEFAULT_PROPULSION.propellant_kg, 'propellant at start (the '
+              'Δv budget)', 'kg', (0.0, 1e7), doc_default='bundled', **_RO),
+    ParamSpec('isp_s', DEFAULT_PROPULSION.isp_s, 'specific impulse (the Δv budget)', 's',
+              (1.0, 1e5), doc_default='bundled', **_RO),
+    ParamSpec('replan', True, 'replan the remaining slots after every slot'),
+    ParamSpec('replan_generations', 40, 'GA generations of a warm-started replan', '',
+              (0, 100000), integer_range=True),
+    ParamSpec('plan_deadline_s', 10.0, 'wall seconds one GA run may take', 's', (0.001, 1e6)),
+    ParamSpec('command_margin_s', CycleConfig.command_margin_s, 'free-running sim: sim '
+              'seconds before a slot at which its plan stops', 's', (0.0, 1e7)),
+    ParamSpec('seed', 0, 'seed of the GA (slot k plans with [seed, k])', '', (0, 2**31 - 1),
+              integer_range=True),
+    ParamSpec('backend', 'auto', 'GA kernel', choices=('auto', 'numba', 'numpy'), **_RO),
+    ParamSpec('mission_start_s', _NAN, 'slot grid override: sim time of slot 0 (NaN = from '
+              '/mission)', 's', (0.0, 1e12), unset=_NAN, **_RO),
+    ParamSpec('slot_s', _NAN, 'slot grid override: seconds between slots (NaN = from '
+              '/mission)', 's', (1.0, 1e7), unset=_NAN, **_RO),
+    ParamSpec('n_slots', 0, 'slot grid override: number of slots (0 = from /mission)', '',
+              (1, 100000), integer_range=True, unset=0, **_RO),
+    ParamSpec('mission_wait_s', 2.0, 'wall seconds to wait for /mission before the bundled '
+              'grid', 's', (0.0, 3600.0), **_RO),
+    ParamSpec('autostart', True, 'configure and activate at start-up (false: wait for '
+              'lifecycle transitions)', **_RO),
+)
+
+#: Parameters that take effect at the next plan when set at run time.
+RUNTIME = frozenset(s.name for s in PLANNER_PARAMS if not s.read_only)
+
+
+def planner_specs(craft: str) -> list[ParamSpec]:
+    """The table with ``craft``'s bundled tank as the propulsion defaults."""
+    bundled = {s.name: s.propulsion for s in DEFAULT_SPACECRAFT}.get(craft, DEFAULT_PROPULSION)
+    out = []
+    for s in PLANNER_PARAMS:
+        if s.name in ('dry_mass_kg', 'propellant_kg', 'isp_s'):
+            s = with_default(s, getattr(bundled, s.name))
+        out.append(s)
+    return out
+
+
+def goal_from_values(v: Mapping[str, Any]) -> Goal:
+    """A preset by name, or ``custom`` from the target_* values (NaN = unused)."""
+    name = str(v.get('goal', 'polar_circular'))
+    if name != 'custom':
+        return goal_from_name(name)
+    used = {k: float(v[f'target_{k}']) for k in TARGETS
+            if not math.isnan(float(v.get(f'target_{k}', _NAN)))}
+    if not used:
+        raise ValueError("goal 'custom' needs at least one target_* parameter "
+                         f'({", ".join("target_" + k for k in TARGETS)})')
+    return Goal('custom', used, {k: float(v.get(f'weight_{k}', 1.0)) for k in used})
+
+
+def ga_config_from_values(v: Mapping[str, Any]) -> GAConfig:
+    """The GA settings: the profile, then single-setting overrides (unset keeps the profile's)."""
+    levels = [float(x) for x in v.get('dv_levels_mps', [0.0])]
+    tol = float(v.get('goal_tolerance', _NAN))
+    mutation = float(v.get('mutation_rate', _NAN))
+    counts = {k: int(v.get(k, 0)) for k in ('pop_size', 'elite', 'generations', 'polish_rounds')}
+    return ga_config(
+        str(v.get('profile', 'fuel')), frame=str(v.get('frame', '')) or None,
+        dv_levels_kms=parse_levels_mps(levels) if levels != [0.0] else None,
+        directions=str(v.get('directions', '')) or None,
+        objective=str(v.get('objective', '')) or None,
+        goal_tolerance=None if math.isnan(tol) else tol,
+        mutation_rate=None if math.isnan(mutation) else mutation,
+        min_perigee_alt_km=float(v.get('min_perigee_alt_km', 200.0)),
+        **{k: (n or None) for k, n in counts.items()})
+
+
+def propulsion_from_values(v: Mapping[str, Any]) -> Propulsion:
+    return Propulsion(float(v['dry_mass_kg']), float(v['propellant_kg']), float(v['isp_s']))
+
+
+def cycle_config_from_values(v: Mapping[str, Any]) -> CycleConfig:
+    return CycleConfig(replan=bool(v['replan']),
+                       replan_generations=int(v['replan_generations']),
+                       plan_deadline_s=float(v['plan_deadline_s']),
+                       command_margin_s=float(v['command_margin_s']),
+                       seed=int(v['seed']), backend=str(v['backend']))
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """What a full set of planner parameter values builds."""
+
+    goal: Goal
+    ga_config: GAConfig
+    cycle_config: CycleConfig
+    propulsion: Propulsion
+
+
+def settings_from(v: Mapping[str, Any]) -> PlannerSettings:
+    """The planner's settings from its parameter values; ValueError (one sentence) if bad."""
+    return PlannerSettings(goal_from_values(v), ga_config_from_values(v),
+                           cycle_config_from_values(v), propulsion_from_values(v))
