@@ -12,22 +12,26 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     python_requires='>=3.10',
     # numba: compiles the GA's fused plan-evaluation loop (orbit_sim/_jit.py); the
     # numpy path stays the reference and the fallback (ORBIT_AUTONOMY_NO_JIT=1).
     # dask[distributed]: the campaigns' engine (LocalCluster or an existing scheduler);
     # tqdm: their progress bar with run rate and ETA.
+    # foxglove-sdk: the Foxglove WebSocket server of orbit_foxglove_bridge and the layout
+    # builder (no foxglove_bridge package is installable here).
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'mcap>=1.1', 'pyyaml',
-                      'zstandard', 'lz4', 'dask[distributed]>=2024.1', 'tqdm'],
+                      'zstandard', 'lz4', 'dask[distributed]>=2024.1', 'tqdm',
+                      'foxglove-sdk>=0.30'],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; on a full ROS install these come from apt instead.
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
         'plot': ['matplotlib'],
         # rosbags: independent MCAP reader; scipy: independent ODE integrator oracle;
-        # hypothesis: property tests over the whole elliptic domain (test_dynamics.py).
-        'test': ['pytest', 'rosbags', 'scipy', 'hypothesis'],
+        # hypothesis: property tests over the whole elliptic domain (test_dynamics.py);
+        # websockets: the Foxglove client of the bridge test.
+        'test': ['pytest', 'rosbags', 'scipy', 'hypothesis', 'websockets'],
     },
     zip_safe=True,
     maintainer='orbit_autonomy developers',
@@ -39,6 +43,8 @@ setup(
             'orbit_planner = orbit_planner.planner_node:main',
             'orbit_recorder = orbit_autonomy.recorder_node:main',
             'orbit_replay = orbit_autonomy.replay_node:main',
+            'orbit_markers = orbit_sim.markers_node:main',
+            'orbit_foxglove_bridge = orbit_autonomy.foxglove_bridge:main',
             'orbit_autonomy = orbit_autonomy.cli:main',
         ],
     },

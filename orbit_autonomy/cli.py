@@ -50,6 +50,13 @@ def _build_parser() -> argparse.ArgumentParser:
     add_plan_options(d, 'fuel')
     d.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     d.add_argument('--json', action='store_true', help='print the result as one JSON object')
+    d.add_argument('--foxglove', action='store_true',
+                   help='serve the mission live to Foxglove (WebSocket on 127.0.0.1)')
+    d.add_argument('--foxglove-port', type=int, default=8765,
+                   help='port of the Foxglove WebSocket server (default 8765; 0 = any)')
+    d.add_argument('--foxglove-host', default='127.0.0.1',
+                   help='address to bind (default 127.0.0.1; another address exposes the '
+                        'mission to that network)')
 
     r = sub.add_parser('reproduce', help="the paper's results table: 4 orbits x 3 goals x N seeds")
     r.add_argument('--seeds', type=int, default=5)

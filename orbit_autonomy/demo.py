@@ -42,12 +42,15 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              replan: bool = True, seed: int = 0, out: str | Path = 'runs',
              generations: int | None = None, pop_size: int | None = None,
              planner: dict | None = None, plots: bool = True, progress=None,
-             timeout_s: float = 600.0) -> dict:
+             timeout_s: float = 600.0, foxglove_port: int | None = None,
+             foxglove_host: str = '127.0.0.1', on_foxglove=None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
     (``profile``, ``frame``, ``dv_levels_mps``, ``directions``, ``objective``,
     ``goal_tolerance``); the planner's own defaults (the ``fuel`` profile) otherwise.
+    ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
+    free one); ``on_foxglove(bridge)`` is called once the server listens.
     """
     import rclpy
     from rclpy.context import Context
@@ -55,6 +58,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
 
     from orbit_autonomy.recorder_node import RecorderNode, default_topics
     from orbit_planner.planner_node import PlannerNode
+    from orbit_sim.markers_node import MarkersNode
     from orbit_sim.sim_node import SimNode
 
     g = goal_from_name(goal)
@@ -94,7 +98,18 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         recorder = RecorderNode(context=ctx, parameter_overrides=[
             Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
             Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
-        nodes = [sim, *planners, recorder]
+        markers = MarkersNode(context=ctx, parameter_overrides=[
+            Parameter('spacecraft', value=names)])
+        nodes = [sim, *planners, markers, recorder]
+        if foxglove_port is not None:
+            from orbit_autonomy.foxglove_bridge import FoxgloveBridgeNode
+            bridge = FoxgloveBridgeNode(context=ctx, parameter_overrides=[
+                Parameter('port', value=int(foxglove_port)),
+                Parameter('host', value=foxglove_host),
+                Parameter('spacecraft', value=names), Parameter('discovery_period_s', value=0.1)])
+            nodes.append(bridge)
+            if on_foxglove is not None:
+                on_foxglove(bridge)
         ex = SingleThreadedExecutor(context=ctx)
         for n in nodes:
             ex.add_node(n)
@@ -227,7 +242,12 @@ def main_demo(args) -> int:
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,
-                   progress=progress)
+                   progress=progress,
+                   foxglove_port=args.foxglove_port if args.foxglove else None,
+                   foxglove_host=args.foxglove_host,
+                   on_foxglove=lambda b: progress(
+                       f'foxglove: open ws://{b.host}:{b.port} in Foxglove (Open connection > '
+                       'Foxglove WebSocket), layout config/foxglove_layout.json'))
     if args.json:
         json.dump(res, sys.stdout)
         print()

@@ -30,7 +30,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import McapRecorderWriter
+from orbit_autonomy.params import RECORDER_PARAMS
 from orbit_sim.node_main import run_node
+from orbit_sim.node_params import declare, describe_builtin
 
 DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
 #: /clock as rosgraph publishes it (best effort matches every publisher of it).
@@ -39,8 +41,9 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 
 def default_topics(spacecraft) -> list[str]:
-    """/clock, /diagnostics and every spacecraft's state, elements, plan and command."""
-    out = ['/clock', '/diagnostics', '/mission']
+    """/clock, /diagnostics, /mission, /orbits and every spacecraft's state, elements, plan
+    and command."""
+    out = ['/clock', '/diagnostics', '/mission', '/orbits']
     for sc in spacecraft:
         out += [f'/{sc}/{t}' for t in ('state', 'elements', 'plan', 'dv_command')]
     return out
@@ -67,18 +70,15 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_recorder', **kwargs)
-        p = self.declare_parameter
-        stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
-        self.output = str(p('output', f'recording_{stamp}.mcap').value)
-        spacecraft = list(p('spacecraft', DEFAULT_SPACECRAFT).value)
-        topics = list(p('topics', ['']).value)
-        self.topics = [t for t in topics if t] or default_topics(spacecraft)
-        self.all_topics = bool(p('all_topics', False).value)
+        describe_builtin(self)
+        v = declare(self, RECORDER_PARAMS)
+        self.output = v['output'] or datetime.now().strftime('recording_%Y%m%d_%H%M%S.mcap')
+        self.topics = [t for t in v['topics'] if t] or default_topics(v['spacecraft'])
+        self.all_topics = v['all_topics']
         try:
             self.writer = McapRecorderWriter(
-                self.output, compression=str(p('compression', 'zstd').value),
-                chunk_size=int(p('chunk_size', 256 * 1024).value),
-                flush_interval_s=float(p('flush_interval_s', 1.0).value))
+                self.output, compression=v['compression'], chunk_size=v['chunk_size'],
+                flush_interval_s=v['flush_interval_s'])
         except ValueError:
             Node.destroy_node(self)     # no half-built node left behind to block the exit
             raise
@@ -86,13 +86,13 @@ class RecorderNode(Node):
         self._sub_qos: dict[str, QoSProfile] = {}
         self._types: dict[str, str] = {}
         self._type_conflicts: set[str] = set()
-        self.drain_max = int(p('drain_max', 1000).value)
+        self.drain_max = v['drain_max']
         self.dropped_types: set[str] = set()
         # With use_sim_time, messages that arrive before the first /clock wait for it.
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._clock_ns: int | None = None
         self._waiting: list[tuple[str, bytes, int | None]] = []
-        self.max_waiting = int(p('max_waiting_for_clock', 100000).value)
+        self.max_waiting = v['max_waiting_for_clock']
         self._warned_waiting = False
         if self._sim_time:
             self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
@@ -100,7 +100,7 @@ class RecorderNode(Node):
         # Both on wall time: with use_sim_time a ROS-time timer would not fire before the
         # first /clock (nothing would be discovered) and would fire per sim second after.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(float(p('discovery_period_s', 0.5).value), self._discover,
+        self.create_timer(v['discovery_period_s'], self._discover,
                           clock=steady)
         self.create_timer(min(0.25, self.writer.flush_interval_s / 2), self.writer.maybe_flush,
                           clock=steady)

@@ -27,7 +27,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
+from orbit_autonomy.params import REPLAY_PARAMS
 from orbit_sim.node_main import run_node
+from orbit_sim.node_params import declare, describe_builtin
 
 #: How many of the latest per-message timing errors are kept.
 TIMING_WINDOW = 10000
@@ -63,14 +65,15 @@ class ReplayNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_replay', **kwargs)
-        p = self.declare_parameter
-        self.file = str(p('file', '').value)
-        self.rate = float(p('rate', 1.0).value)
-        self.start_offset_s = float(p('start_offset_s', 0.0).value)
-        self.topic_filter = [t for t in p('topics', ['']).value if t]
-        self.loop = bool(p('loop', False).value)
-        self.publish_clock = bool(p('publish_clock', True).value)
-        self.clock_period_s = float(p('clock_period_s', 0.05).value)
+        describe_builtin(self)
+        v = declare(self, REPLAY_PARAMS)
+        self.file = v['file']
+        self.rate = v['rate']
+        self.start_offset_s = v['start_offset_s']
+        self.topic_filter = [t for t in v['topics'] if t]
+        self.loop = v['loop']
+        self.publish_clock = v['publish_clock']
+        self.clock_period_s = v['clock_period_s']
         if not self.file:
             raise ValueError('orbit_replay needs the file parameter (-p file:=RUN.mcap)')
         if not (self.rate > 0):

@@ -141,3 +141,39 @@ def msg_to_plan(msg: MultiDOFJointTrajectory) -> tuple[float, np.ndarray, np.nda
 
 def finite(*arrays) -> bool:
     return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+def markers_to_msg(geoms, t_s: float):
+    """visualization_msgs/MarkerArray from ``orbit_sim.markers.MarkerGeom`` rows (km → m).
+
+    Frame ``eci``, metres as every other topic; ``lifetime`` 0 (until replaced).
+    """
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+    kinds = {'sphere': Marker.SPHERE, 'line_strip': Marker.LINE_STRIP, 'arrow': Marker.ARROW}
+    arr = MarkerArray()
+    stamp = time_msg(t_s)
+    for g in geoms:
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_ID
+        m.ns, m.id = g.ns, int(g.id)
+        if g.kind == 'delete':
+            m.action = Marker.DELETE
+            arr.markers.append(m)
+            continue
+        m.action = Marker.ADD
+        m.type = kinds[g.kind]
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = (float(x) * _KM for x in g.scale_km)
+        m.color = ColorRGBA(r=float(g.rgba[0]), g=float(g.rgba[1]), b=float(g.rgba[2]),
+                            a=float(g.rgba[3]))
+        if g.kind == 'sphere':
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = \
+                (float(x) * _KM for x in g.points_km[0])
+        else:
+            m.points = [Point(x=float(p[0]) * _KM, y=float(p[1]) * _KM, z=float(p[2]) * _KM)
+                        for p in g.points_km]
+        arr.markers.append(m)
+    return arr

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 __all__ = ['ParamSpec', 'check', 'check_all', 'markdown_table', 'type_name', 'with_default',
-           'SIM_PARAMS', 'SIM_CRAFT_PARAMS', 'craft_specs']
+           'SIM_PARAMS', 'SIM_CRAFT_PARAMS', 'MARKERS_PARAMS', 'craft_specs']
 
 
 @dataclass(frozen=True)
@@ -229,3 +229,17 @@ def craft_specs(name: str, defaults: Mapping[str, Any] | None) -> list[ParamSpec
         d = None if defaults is None else defaults.get(key)
         out.append(replace(s, name=f'{name}.{key}', default=d))
     return out
+
+
+# --------------------------------------------------------------------------- orbit_markers
+
+MARKERS_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec('spacecraft', [''], "spacecraft to draw ([''] = those /mission names)",
+              doc_default="[''] (from /mission)", **_RO),
+    ParamSpec('period_s', 600.0, 'sim seconds between marker updates (and at every plan)', 's',
+              (0.0, 1e7), **_RO),
+    ParamSpec('orbit_points', 180, 'points of each osculating-orbit line strip', '', (8, 100000),
+              integer_range=True, **_RO),
+    ParamSpec('path_points_per_slot', 8, 'points per slot of each predicted path', '',
+              (1, 1000), integer_range=True, **_RO),
+)
