@@ -192,3 +192,74 @@ def test_the_cycle_plans_within_the_tank_and_warns_when_it_is_short():
                                                      zip(budgets, budgets[1:]))
     warns = [r for r in res.reports['sat2'] if r.level == Level.WARN and 'propellant' in r.message]
     assert len(warns) == 1 and 'less than the textbook 1413 m/s' in warns[0].message
+
+
+# --------------------------------------------------------------------------- run-time changes
+
+def test_retarget_takes_the_new_goal_at_the_next_slot_and_plans_afresh():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle()
+    list(cyc.handle_slot(0, r, v))
+    sma = goal_from_name('sma_circular')
+    cyc.retarget(sma, replace(SMALL_GA, generations=17))
+    assert cyc.goal == GOAL                      # pending until the next slot
+    r1, v1 = cyc.predict(r, v, cyc.commanded[0])
+    outs = list(cyc.handle_slot(1, r1, v1))
+    assert cyc.goal == sma
+    first = outs[0]
+    assert isinstance(first, Report) and first.message.startswith('new goal sma_circular')
+    # Slot 1 was commanded before (one slot ahead) and stays as sent; the plan from slot 2
+    # is fresh for the new goal: the full (new) generations, not replan_generations (6).
+    assert [o.slot for o in outs if isinstance(o, Command)] == [2]
+    assert cyc.history[-1]['slot'] == 2 and cyc.history[-1]['generations'] == 17
+    # Its fitness is the new goal's on the plan's own final orbit (a fuel-free paper
+    # objective: fitness = goal fitness).
+    plan = next(o for o in outs if isinstance(o, PlanOut))
+    rr, vv = propagate_kepler(r1, v1 + cyc.commanded[1], GRID.slot_s)
+    for k in range(plan.dv_kms.shape[0]):
+        vv = vv + plan.dv_kms[k]
+        if k < plan.dv_kms.shape[0] - 1:
+            rr, vv = propagate_kepler(rr, vv, GRID.slot_s)
+    from orbit_sim.dynamics import elements_from_state
+    f_new = float(fitness(sma, elements_from_state(rr, vv)))
+    assert cyc.history[-1]['fitness'] == pytest.approx(f_new, rel=1e-6)
+    # Retargeting to the same goal changes nothing (a warm-started replan follows).
+    cyc.retarget(sma)
+    r2, v2 = cyc.predict(r1, v1, cyc.commanded[1])
+    outs = list(cyc.handle_slot(2, r2, v2))
+    assert not any(isinstance(o, Report) and o.message.startswith('new goal') for o in outs)
+    assert cyc.history[-1]['generations'] <= 6
+
+
+def test_replan_now_plans_after_the_last_command_from_a_state_between_slots():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle()
+    list(cyc.handle_slot(0, r, v))           # commands 0 and 1
+    # A state measured 300 s after slot 0 (after its burn): carried to slot 1, burnt with
+    # command 1, carried to slot 2, where the new plan starts.
+    r_a, v_a = propagate_kepler(r, v + cyc.commanded[0], 300.0)
+    outs = list(cyc.replan_now(300.0, r_a, v_a))
+    assert not any(isinstance(o, Command) for o in outs)
+    plan = next(o for o in outs if isinstance(o, PlanOut))
+    assert plan.first_slot == 2 and cyc.plan_start == 2
+    r1, v1 = propagate_kepler(r_a, v_a, 900.0)
+    r2, _ = propagate_kepler(r1, v1 + cyc.commanded[1], GRID.slot_s)
+    # Measured: equal to 1e-9 km (two Kepler steps of 900 + 1200 s against 300 + 900 + 1200).
+    np.testing.assert_allclose(plan.positions_km[0], r2, atol=1e-6)
+    assert cyc.history[-1]['generations'] == SMALL_GA.generations
+    # After the last slot's command nothing is left to plan.
+    cyc.commanded.update({k: np.zeros(3) for k in range(30)})
+    outs = list(cyc.replan_now(300.0, r_a, v_a))
+    assert len(outs) == 1 and outs[0].level == Level.WARN
+
+
+def test_discard_command_forgets_an_unsent_command():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle()
+    list(cyc.handle_slot(0, r, v))
+    cyc.discard_command(1)
+    assert sorted(cyc.commanded) == [0]
+    # Slot 1's state then plans and commands slot 1 itself (as after reactivation).
+    r1, v1 = cyc.predict(r, v, cyc.commanded[0])
+    outs = list(cyc.handle_slot(1, r1, v1))
+    assert [o.slot for o in outs if isinstance(o, Command)] == [1, 2]
