@@ -17,7 +17,8 @@ from pathlib import Path
 from orbit_sim.interface import DIAGNOSTICS_TOPIC, ORBITS_TOPIC, elements_topic
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
-__all__ = ['fleet_radius_m', 'camera_distance_m', 'build_layout', 'layout_json', 'LAYOUT_PATH', 'FOVY_DEG']
+__all__ = ['fleet_radius_m', 'camera_distance_m', 'build_layout', 'layout_json', 'LAYOUT_PATH',
+           'FOVY_DEG']
 
 LAYOUT_PATH = Path(__file__).resolve().parent.parent / 'config' / 'foxglove_layout.json'
 FOVY_DEG = 45.0

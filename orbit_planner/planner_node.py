@@ -6,8 +6,14 @@ infeasible plan). This node declares the parameters, learns the slot grid
 from the simulator's latched ``/mission``, converts messages, runs the cycle
 in a worker thread (so the node keeps serving its subscriptions, parameters
 and shutdown) and publishes what the cycle returns: ``dv_command``
-(geometry_msgs/Vector3Stamped), ``plan`` (trajectory_msgs/MultiDOFJointTrajectory)
-and ``/diagnostics``.
+(geometry_msgs/Vector3Stamped), ``plan`` (trajectory_msgs/MultiDOFJointTrajectory,
+latched) and ``/diagnostics``.
+
+A managed node: ``autostart`` (default) configures and activates it at once;
+deactivating it is the autonomy-off switch. ``~/replan`` (std_srvs/Trigger)
+replans now. Parameters come from ``orbit_planner.params``: bad or inconsistent
+sets are refused with the reason, and those that may change take effect at
+the next plan (a new goal retargets the spacecraft from the next slot).
 """
 from __future__ import annotations
 
@@ -28,8 +34,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
-                                    SlotGrid)
+from orbit_planner.autonomy import Command, Level, OnboardCycle, PlanOut, Report, SlotGrid
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
@@ -212,7 +217,9 @@ class PlannerNode(LifecycleNode):
         """The one place the planner's goal changes: from the next slot on.
 
         Also hands the current GA and cycle settings to the cycle. Called after a
-        parameter set; other goal sources (a fleet assignment) call it too.
+        parameter set (with the goal the parameters describe); other goal sources
+        (a fleet assignment) call it too. A later parameter set rebuilds the goal
+        from the parameters again.
         """
         if goal != self.goal:
             self.get_logger().info(f'{self.craft}: new goal {goal.name}, retargeting from '

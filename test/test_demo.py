@@ -11,10 +11,15 @@ from orbit_autonomy.plots import FIGURES, make_figures, read_recording
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
 
+BRIDGES = []
+
+
 @pytest.fixture(scope='module')
 def demo_result(tmp_path_factory):
+    """The demo as `orbit_autonomy demo --foxglove --foxglove-port 0` runs it."""
     out = tmp_path_factory.mktemp('runs')
-    return run_demo(out=out, generations=60, pop_size=40, seed=1)
+    return run_demo(out=out, generations=60, pop_size=40, seed=1, foxglove_port=0,
+                    on_foxglove=BRIDGES.append)
 
 
 def test_demo_result_has_four_spacecraft_and_files(demo_result):
@@ -43,13 +48,28 @@ def test_demo_recording_read_by_independent_reader(demo_result):
         for conn, _t, raw in reader.messages(
                 connections=[c for c in reader.connections if c.topic == '/sat1/state']):
             last = reader.deserialize(raw, conn.msgtype)
-    expected = {'/clock', '/diagnostics'} | {f'/sat{k}/{t}' for k in range(1, 5)
-                                             for t in ('state', 'elements', 'plan', 'dv_command')}
+    expected = {'/clock', '/diagnostics', '/mission', '/orbits'} | {
+        f'/sat{k}/{t}' for k in range(1, 5) for t in ('state', 'elements', 'plan', 'dv_command')}
     assert expected <= set(topics)
     assert all(topics[t] > 0 for t in expected)
     assert topics['/sat1/dv_command'] == 30            # one command per slot
     assert topics['/sat1/state'] >= 601                # every 60 s over 10 h, plus the end
     assert last.header.stamp.sec == 36000              # the final state is in the file
+    # /orbits: at every plan (31 per spacecraft at most) and every 600 s of states.
+    assert 60 <= topics['/orbits'] <= 4 * 31 + 61, topics['/orbits']
+
+
+def test_demo_served_every_recorded_topic_to_foxglove(demo_result):
+    (bridge,) = BRIDGES
+    assert bridge.host == '127.0.0.1' and bridge.port > 0
+    from mcap.reader import make_reader
+    with open(demo_result['mcap'], 'rb') as f:
+        summary = make_reader(f).get_summary()
+    recorded = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    # Same topics, same type names (the schema names Foxglove resolves) as the recording.
+    assert bridge.types == recorded
+    # No client was connected: the channels still took every message (nothing sinks them).
+    assert bridge.forwarded > 4 * 601
 
 
 def test_figures_are_pngs_drawn_from_the_recording(demo_result, tmp_path):

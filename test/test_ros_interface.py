@@ -15,7 +15,6 @@ from geometry_msgs.msg import Vector3Stamped
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -381,3 +380,18 @@ def test_foxglove_bridge_port_taken_is_one_sentence():
             assert '\n' not in str(info.value)
         finally:
             a.destroy_node()
+
+
+def test_bridge_and_markers_as_processes_refuse_bad_parameters_in_one_sentence(tmp_path):
+    """As `ros2 run` starts them (module form: the console scripts may not be installed)."""
+    import subprocess
+    import sys
+    for module, args, text in [
+            ('orbit_autonomy.foxglove_bridge', ['-p', 'port:=70000'],
+             'orbit_foxglove_bridge: port = 70000 is out of range: 0 to 65535'),
+            ('orbit_sim.markers_node', ['-p', 'orbit_points:=3'],
+             'orbit_markers: orbit_points = 3 is out of range: 8 to 100000')]:
+        proc = subprocess.run([sys.executable, '-m', module, '--ros-args', *args],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, proc.stderr
+        assert text in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr
