@@ -194,7 +194,8 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
     """The autonomy-off switch through the standard change_state service."""
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
-            P('spacecraft', ['sat2']), P('n_slots', 8), P('lockstep_timeout_s', 0.3)])
+            P('spacecraft', ['sat2']), P('n_slots', 8), P('lockstep_timeout_s', 60.0),
+            P('autostart', False)])
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=SMALL)
         probe = __import__('rclpy').create_node('probe', context=ctx)
         sent = []                                     # (slot, wall time)
@@ -204,36 +205,46 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
                                    time.monotonic())), iface.COMMAND_QOS)
         change = probe.create_client(ChangeState, '/sat2/orbit_planner/change_state')
         get = probe.create_client(GetState, '/sat2/orbit_planner/get_state')
+
+        def transition(tid):
+            assert call(ex, change, ChangeState.Request(transition=Transition(id=tid))).success
+            return call(ex, get, GetState.Request()).current_state.label
+
         with executor_with(ctx, sim, planner, probe) as ex:
             assert call(ex, get, GetState.Request()).current_state.label == 'active'
-            assert spin_until(ex, lambda: sim.sim.next_slot >= 2, 60)
-            res = call(ex, change, ChangeState.Request(
-                transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
-            assert res.success
+            # The probe hears every command: start once it and the sim are matched.
+            assert spin_until(ex, lambda: planner.cmd_pub.get_subscription_count() >= 2, 20)
+            sim.start()
+            # 1. Off while the GA computes the command the (patient) sim holds for, then on
+            # again at once: that slot is planned again and commanded, not lost.
+            assert spin_until(ex, lambda: sim.sim.next_slot >= 1 and planner.busy, 60)
+            k_hold = sim.sim.next_slot
+            assert transition(Transition.TRANSITION_DEACTIVATE) == 'inactive'
+            assert spin_until(ex, lambda: not planner.busy, 20)   # the GA stopped
+            assert transition(Transition.TRANSITION_ACTIVATE) == 'active'
+            assert spin_until(ex, lambda: sim.sim.next_slot > k_hold, 30)
+            assert sim.sim.craft['sat2'].missed_slots == 0
+            # 2. Off with an impatient sim (0.3 s holds, set at run time): slots fly idle.
+            assert set_param(ex, probe, '/orbit_sim', 'lockstep_timeout_s', 0.3).successful
+            assert transition(Transition.TRANSITION_DEACTIVATE) == 'inactive'
             t_off = time.monotonic()
-            assert call(ex, get, GetState.Request()).current_state.label == 'inactive'
-            # Autonomy off: the lockstep sim flies slots idle after its 0.3 s timeout.
             k_off = sim.sim.next_slot
             assert spin_until(ex, lambda: sim.sim.next_slot >= k_off + 3, 30)
-            # No command was sent after the transition returned (at most the one in flight
-            # within DDS's delivery, ms; the sim's 3 timeouts are >= 0.9 s later).
+            # No command was sent after the transition returned (0.1 s allows for one in
+            # flight in DDS, ms; the sim's three 0.3 s timeouts come later).
             late = [k for k, t in sent if t > t_off + 0.1]
             assert not late, late
             idle = sim.sim.craft['sat2'].missed_slots
             assert idle >= 2
-            # Back to a patient hold (a run-time set), so the first plan after activation
-            # is waited for, then autonomy on.
+            # Back to a patient hold, then autonomy on: it plans from the next slot state.
             assert set_param(ex, probe, '/orbit_sim', 'lockstep_timeout_s', 60.0).successful
-            res = call(ex, change, ChangeState.Request(
-                transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
-            assert res.success
+            assert transition(Transition.TRANSITION_ACTIVATE) == 'active'
             k_on = sim.sim.next_slot
             assert spin_until(ex, lambda: sim.finished, 120)
     # Active again: commands for every slot from the one it was activated at, planned anew.
     after = sorted({k for k, t in sent if t > t_off + 0.1})
     assert after and after[0] <= k_on + 1 and after[-1] == 7
-    plans_after = [h for h in planner.history if h['slot'] >= k_on]
-    assert plans_after
+    assert [h for h in planner.history if h['slot'] >= k_on]
     # Slots flown idle while off are not retried: the grid moved on.
     assert sim.sim.craft['sat2'].missed_slots <= idle + 1
 
