@@ -1,8 +1,9 @@
 """``orbit_autonomy demo``: the four-spacecraft mission in one process, recorded and plotted.
 
-The simulator, one planner per spacecraft and the MCAP recorder are the
-same node classes users run separately, composed on one in-process
-executor (a private context; discovery on loopback). Sim time runs as fast
+The simulator, one planner per spacecraft, the markers node and the MCAP
+recorder (and with ``--foxglove`` the Foxglove bridge) are the same node
+classes users run separately, composed on one in-process executor (a
+private context; discovery on loopback). Sim time runs as fast
 as the planners allow (lockstep).
 """
 from __future__ import annotations

@@ -101,6 +101,12 @@ def test_demo_rejects_bad_arguments(tmp_path, capsys):
     assert cli.main(['demo', '--goal', 'geo', '--out', str(tmp_path)]) == 2
     assert "unknown goal 'geo'" in capsys.readouterr().err
     assert cli.main(['reproduce', '--seeds', '0']) == 2
+    # A bad Foxglove port: one sentence and exit 2, after the nodes are torn down.
+    assert cli.main(['demo', '--foxglove', '--foxglove-port', '70000', '--out',
+                     str(tmp_path), '--no-plots']) == 2
+    err = capsys.readouterr().err
+    assert 'orbit_autonomy demo: port = 70000 is out of range: 0 to 65535' in err, err
+    assert 'Traceback' not in err
 
 
 def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):

@@ -249,6 +249,33 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
     assert sim.sim.craft['sat2'].missed_slots <= idle + 1
 
 
+def test_autostart_false_waits_unconfigured_for_the_transitions():
+    with ros_context() as ctx:
+        planner = PlannerNode(context=ctx, namespace='/sat1',
+                              parameter_overrides=[P('autostart', False)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        change = probe.create_client(ChangeState, '/sat1/orbit_planner/change_state')
+        get = probe.create_client(GetState, '/sat1/orbit_planner/get_state')
+        with executor_with(ctx, planner, probe) as ex:
+            assert call(ex, get, GetState.Request()).current_state.label == 'unconfigured'
+            # Nothing is offered before configure: no plan topic, no ~/replan, no worker.
+            assert probe.count_publishers('/sat1/plan') == 0 and planner._worker is None
+            for tid, label in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
+                               (Transition.TRANSITION_ACTIVATE, 'active'),
+                               (Transition.TRANSITION_DEACTIVATE, 'inactive'),
+                               (Transition.TRANSITION_CLEANUP, 'unconfigured')):
+                req = ChangeState.Request(transition=Transition(id=tid))
+                assert call(ex, change, req).success
+                assert call(ex, get, GetState.Request()).current_state.label == label
+                if label == 'inactive' and tid == Transition.TRANSITION_CONFIGURE:
+                    assert spin_until(ex, lambda: probe.count_publishers('/sat1/plan') == 1, 10)
+                    ans = call(ex, probe.create_client(Trigger, '/sat1/orbit_planner/replan'),
+                               Trigger.Request())
+                    assert not ans.success and ans.message == \
+                        'cannot replan: the planner is not active'
+            assert planner._worker is None and not planner.active
+
+
 # --------------------------------------------------------------------------- retarget
 
 def test_a_goal_set_at_run_time_retargets_and_the_true_orbit_meets_it():
