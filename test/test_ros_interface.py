@@ -298,12 +298,14 @@ def test_a_goal_set_at_run_time_retargets_and_the_true_orbit_meets_it():
     el = sim.sim.elements('sat2')
     sc = sim.sim.craft['sat2']
     f_new = float(fitness(goal_from_name('sma_circular'), el))
-    # Measured (ROS-free, same budget): 0.0050, a 15034 km, e 0.0028, i 83.5°. The goal's
-    # tolerance (0.01) is the bound.
+    # Measured: fitness 0.0050, a 15034 km, e 0.0028, i 83.7° at the end, Δv 1.6 km/s (the
+    # ROS-free loop with this budget: the same fitness to 1e-14). The goal's tolerance (0.01)
+    # is the bound.
     assert f_new < 0.01, (f_new, el)
     assert abs(el.a_km - 15000.0) < 150.0
-    # The first half flew towards polar (i rose from 75°), then the plan changed goal.
-    assert i_at_switch > 76.0
+    # The first half flew towards polar (i from 75°; measured 81.4° at the switch), then
+    # the plan changed goal.
+    assert i_at_switch > 78.0
     assert any(h['slot'] >= 15 for h in planner.history)
     assert sc.refused_burns == 0 and sc.rejected == 0
 
