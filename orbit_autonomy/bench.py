@@ -89,7 +89,7 @@ def bench_ga(repeats: int = 5) -> list:
 def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
     """One ROS-free four-spacecraft mission, then campaign throughput on Dask LocalClusters.
 
-    The mission: the demo's settings (default GA, replanning) with J2 truth and
+    The mission: the demo's settings (fuel profile, replanning when needed) with J2 truth and
     execution errors, one numba thread (as a campaign worker runs). Throughput:
     ``runs`` dispersed missions per worker count, wall time from submission to
     the last row on disk (cluster start-up excluded).
@@ -120,8 +120,8 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
 
 def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
     r1 = b['runs_per_min'].get(1)
-    lines = [f'  one ROS-free 4-spacecraft mission (J2, exec errors, replanning, default GA): '
-             f'{b["mission_s"]:.1f} s wall (goal <= 2 s), {b["mission_cpu_s"]:.1f} s of CPU; '
+    lines = [f'  one ROS-free 4-spacecraft mission (fuel profile, J2, exec errors, replanning '
+             f'when needed): {b["mission_s"]:.1f} s wall (goal <= 2 s), {b["mission_cpu_s"]:.1f} s of CPU; '
              'summed plan wall per spacecraft '
              + ', '.join(f'{w:.1f}' for w in b['plan_wall_s']) + ' s']
     for k, rate in b['runs_per_min'].items():

@@ -89,7 +89,8 @@ class CampaignConfig:
     exec_error_magnitude: float = 0.02
     exec_error_pointing_deg: float = 1.0
     dispersions: Dispersions = field(default_factory=Dispersions)
-    ga: GAConfig = field(default_factory=GAConfig)
+    # The demo's planner (the CLI's default too): the fuel profile.
+    ga: GAConfig = field(default_factory=lambda: ga_config('fuel'))
     replan_generations: int = CycleConfig.replan_generations
     replan: bool = True
     replan_when: str = CycleConfig.replan_when
