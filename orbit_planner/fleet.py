@@ -1,0 +1,432 @@
+"""Fleet negotiation without a coordinator: share cost rows, all solve the same assignment.
+
+Pure (numpy and the standard library), deterministic, no threads and no
+rclpy: ``FleetMember`` is a state machine that takes ``FleetMessage`` values
+and the time (``now_s``, passed in) and returns the messages to broadcast.
+The ROS adapter (``orbit_planner.fleet_link``) only moves them over a topic.
+
+**Protocol** (every spacecraft runs the same code):
+
+1. Every member broadcasts, every ``period_s``, a heartbeat carrying its own
+   cost row (Δv to each plane, ``orbit_planner.constellation``), the member set
+   it currently sees, and ``proposal``: a hash of (design, members, their rows).
+2. A member's view is itself plus every sender heard within
+   ``heartbeat_timeout_s``; a member expected (``expected``, from ``/mission``)
+   but never heard holds the negotiation open until ``join_timeout_s`` after
+   the start, then is dropped as silent.
+3. A member **closes** when nothing is pending and every other member in its
+   view has sent the same proposal hash as its own: equal hashes mean equal
+   member sets and equal rows, hence the same matrix, and ``solve_assignment``
+   is deterministic, so all get the same assignment. It then broadcasts
+   ``phase = closed`` with the assignment (every ``closed_period_s``) and never
+   changes it.
+4. A member that receives a closed message adopts it (closed results are
+   final; it is unassigned if it is not in the closed member set). So no two
+   members close on different assignments unless the fleet is partitioned for
+   longer than the heartbeat timeout (then both sides see the other as dead);
+   the hash on every message and on ``/diagnostics`` shows the disagreement.
+
+**Rules**: an unreachable plane has an infinite cost and is never assigned
+while an assignment with more reachable pairs exists; a dropped (silent or
+dead) member's plane stays vacant: the other N−1 take the optimum over the
+same N planes (the operator's design is not re-spread); a late joiner, heard
+after closing, does not reopen the negotiation: it adopts the closed
+assignment, in which it has no plane.
+
+**Guarantees**, with all messages eventually delivered: agreement (all members
+close with the same assignment) and optimality (the least total estimated Δv,
+lexicographically after the number of reachable pairs; checked against
+``scipy.optimize.linear_sum_assignment``). With loss, the periodic heartbeats
+retransmit: agreement comes once every member has had one message from
+every other after the views settled.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['FleetMessage', 'Agreement', 'FleetMember', 'solve_assignment', 'proposal_hash',
+           'COLLECT', 'CLOSED', 'UNASSIGNED']
+
+COLLECT = 'collect'
+CLOSED = 'closed'
+#: The plane of a member that has none (unreachable, a spare, or a late joiner).
+UNASSIGNED = -1
+
+
+# --------------------------------------------------------------------------- assignment
+
+def solve_assignment(costs_kms) -> tuple[tuple[int, ...], float]:
+    """Optimal assignment of rows (spacecraft) to columns (planes); deterministic.
+
+    ``costs_kms`` is ``(M, N)``, inf for an unreachable pair. Returns the plane
+    of each row (``UNASSIGNED`` for none) and the total cost of the assigned
+    pairs. First the number of reachable pairs is maximised, then the total
+    cost minimised: an infinite entry is replaced by a cost larger than the sum
+    of every finite entry, and a pair that still lands on one is unassigned.
+    Rectangular matrices are padded with zero-cost dummy columns or rows.
+    The Hungarian method with potentials (Kuhn–Munkres, O(n³)) in plain Python:
+    the fleet's matrices are at most a few dozen wide.
+    """
+    c = np.asarray(costs_kms, dtype=np.float64)
+    if c.ndim != 2 or c.shape[0] == 0 or c.shape[1] == 0:
+        raise ValueError(f'the cost matrix must be (spacecraft, planes), not {c.shape}')
+    if np.any(np.isnan(c)) or np.any(c < 0):
+        raise ValueError('costs must be >= 0 (inf for unreachable), not NaN or negative')
+    m, n = c.shape
+    finite = np.isfinite(c)
+    big = 1.0 + float(c[finite].sum()) if finite.any() else 1.0
+    size = max(m, n)
+    a = np.zeros((size, size))
+    a[:m, :n] = np.where(finite, c, big)
+    col_of_row = _hungarian(a.tolist())
+    plan = tuple(int(col_of_row[i]) if col_of_row[i] < n and finite[i, col_of_row[i]]
+                 else UNASSIGNED for i in range(m))
+    total = float(sum(c[i, k] for i, k in enumerate(plan) if k != UNASSIGNED))
+    return plan, total
+
+
+def _hungarian(a: list[list[float]]) -> list[int]:
+    """Column of each row in a minimum-cost perfect matching of the square matrix ``a``."""
+    n = len(a)
+    inf = math.inf
+    u, v = [0.0] * (n + 1), [0.0] * (n + 1)
+    p, way = [0] * (n + 1), [0] * (n + 1)      # p[j]: row matched to column j (1-based)
+    for i in range(1, n + 1):
+        p[0], j0 = i, 0
+        minv, used = [inf] * (n + 1), [False] * (n + 1)
+        while True:
+            used[j0] = True
+            i0, delta, j1 = p[j0], inf, 0
+            for j in range(1, n + 1):
+                if not used[j]:
+                    cur = a[i0 - 1][j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j], way[j] = cur, j0
+                    if minv[j] < delta:
+                        delta, j1 = minv[j], j
+            for j in range(n + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while j0:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+    out = [0] * n
+    for j in range(1, n + 1):
+        out[p[j] - 1] = j - 1
+    return out
+
+
+def proposal_hash(config: str, members: Sequence[str], rows: Sequence[Sequence[float]]) -> str:
+    """Hash of what an assignment is computed from: design, sorted members, exact rows."""
+    text = config + ';' + ';'.join(
+        f'{name}:' + ','.join(float(x).hex() for x in row) for name, row in zip(members, rows))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- messages
+
+@dataclass(frozen=True)
+class FleetMessage:
+    """One broadcast on the fleet topic (``orbit_sim.interface.FLEET_TOPIC``).
+
+    ``costs_kms`` is the sender's own row (inf: unreachable); ``members`` the
+    member set it sees (sorted); ``proposal`` the hash of the matrix it would
+    solve (or, closed, the one it solved); ``assignment`` the plane of each of
+    ``members`` once closed (empty before); ``total_cost_kms`` its total.
+    """
+
+    sender: str
+    stamp_s: float
+    round: int
+    config: str
+    phase: str
+    costs_kms: tuple[float, ...]
+    members: tuple[str, ...]
+    proposal: str
+    assignment: tuple[int, ...] = ()
+    total_cost_kms: float = math.nan
+
+    def __post_init__(self) -> None:
+        if self.phase not in (COLLECT, CLOSED):
+            raise ValueError(f'fleet message phase must be collect or closed, not {self.phase!r}')
+        if not self.sender:
+            raise ValueError('fleet message without a sender')
+        if self.phase == CLOSED and len(self.assignment) != len(self.members):
+            raise ValueError(f'closed fleet message from {self.sender} has '
+                             f'{len(self.assignment)} planes for {len(self.members)} members')
+        if any(not (x >= 0) for x in self.costs_kms):   # NaN or negative
+            raise ValueError(f'fleet message from {self.sender} has a bad cost row')
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """A closed negotiation: who flies which plane, and how it was reached."""
+
+    members: tuple[str, ...]
+    assignment: tuple[int, ...]        # plane per member, UNASSIGNED for none
+    total_cost_kms: float
+    proposal: str
+    closed_at_s: float
+    rounds: int                        # this member's broadcasts until it closed
+    adopted: bool                      # taken from another member's closed message
+
+    def plane_of(self, name: str) -> int:
+        return self.assignment[self.members.index(name)] if name in self.members else UNASSIGNED
+
+
+@dataclass
+class _Peer:
+    row: tuple[float, ...]
+    last_heard_s: float
+    proposal: str
+    phase: str
+
+
+@dataclass
+class FleetMember:
+    """One spacecraft's side of the negotiation (see the module docstring).
+
+    ``costs_kms`` is this member's row; ``expected`` the names the fleet should
+    have (this member included or not); ``now_s`` the start time.
+    """
+
+    name: str
+    config: str
+    costs_kms: Sequence[float]
+    expected: Iterable[str]
+    now_s: float
+    period_s: float = 0.2
+    heartbeat_timeout_s: float = 2.0
+    join_timeout_s: float = 5.0
+    closed_period_s: float = 1.0
+    peers: dict[str, _Peer] = field(default_factory=dict)
+    agreement: Agreement | None = None
+    late_joiners: set[str] = field(default_factory=set)
+    disagreements: list[str] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+    sent: int = 0
+    received: int = 0
+
+    def __post_init__(self) -> None:
+        self.costs_kms = tuple(float(x) for x in self.costs_kms)
+        if not self.costs_kms or any(not (x >= 0) for x in self.costs_kms):
+            raise ValueError(f'{self.name}: the cost row must be non-empty, >= 0 or inf')
+        for key in ('period_s', 'heartbeat_timeout_s', 'join_timeout_s', 'closed_period_s'):
+            val = getattr(self, key)
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f'{key} must be a positive number of seconds, not {val}')
+        if self.heartbeat_timeout_s <= self.period_s:
+            raise ValueError('heartbeat_timeout_s must be longer than period_s')
+        self.expected = frozenset(self.expected) - {self.name}
+        self.start_s = float(self.now_s)
+        self._next_send_s = self.start_s
+        self._last_proposal = ''
+
+    # ------------------------------------------------------------------ the view
+    @property
+    def closed(self) -> bool:
+        return self.agreement is not None
+
+    def members(self, now_s: float) -> tuple[str, ...]:
+        """Self plus every peer heard within the heartbeat timeout, sorted."""
+        alive = {n for n, p in self.peers.items()
+                 if now_s - p.last_heard_s <= self.heartbeat_timeout_s}
+        return tuple(sorted(alive | {self.name}))
+
+    def pending(self, now_s: float) -> tuple[str, ...]:
+        """Expected members never heard while the join timeout has not passed."""
+        if now_s - self.start_s > self.join_timeout_s:
+            return ()
+        return tuple(sorted(n for n in self.expected if n not in self.peers))
+
+    def dropped(self, now_s: float) -> tuple[str, ...]:
+        """Expected or heard members not in the view: silent, dead, or not yet timed in."""
+        return tuple(sorted((set(self.expected) | set(self.peers)) - set(self.members(now_s))
+                            - set(self.pending(now_s))))
+
+    def row_of(self, name: str) -> tuple[float, ...]:
+        return self.costs_kms if name == self.name else self.peers[name].row
+
+    def matrix(self, members: Sequence[str]) -> NDArray[np.float64]:
+        return np.array([self.row_of(n) for n in members], dtype=np.float64)
+
+    def proposal(self, now_s: float) -> str:
+        members = self.members(now_s)
+        return proposal_hash(self.config, members, [self.row_of(n) for n in members])
+
+    # ------------------------------------------------------------------ input and time
+    def receive(self, msg: FleetMessage, now_s: float) -> list[FleetMessage]:
+        """Take one message; returns what to broadcast now (a proposal that changed)."""
+        self.received += 1
+        if msg.sender == self.name:
+            return []
+        if msg.config != self.config:
+            self._reject(f'{msg.sender} negotiates another constellation design '
+                         f'({msg.config}, ours {self.config})')
+            return []
+        if len(msg.costs_kms) != len(self.costs_kms):
+            self._reject(f'{msg.sender} sent {len(msg.costs_kms)} costs for '
+                         f'{len(self.costs_kms)} planes')
+            return []
+        if self.closed:
+            if msg.sender not in self.agreement.members:
+                self.late_joiners.add(msg.sender)
+            elif msg.phase == CLOSED and msg.proposal != self.agreement.proposal:
+                self.disagreements.append(f'{msg.sender} closed on {msg.proposal}, '
+                                          f'we on {self.agreement.proposal}')
+            self._heard(msg, now_s)
+            return []
+        self._heard(msg, now_s)
+        if msg.phase == CLOSED:
+            self._adopt(msg, now_s)
+            return [self._message(now_s)]
+        return self._step(now_s)
+
+    def tick(self, now_s: float) -> list[FleetMessage]:
+        """Advance time: drop silent members, close if agreed, broadcast when due."""
+        out = [] if self.closed else self._step(now_s)
+        if not out and now_s >= self._next_send_s - 1e-9:
+            out = [self._message(now_s)]
+        return out
+
+    def _heard(self, msg: FleetMessage, now_s: float) -> None:
+        self.peers[msg.sender] = _Peer(tuple(float(x) for x in msg.costs_kms), now_s,
+                                       msg.proposal, msg.phase)
+
+    def _reject(self, text: str) -> None:
+        if text not in self.rejected:
+            self.rejected.append(text)
+
+    def _step(self, now_s: float) -> list[FleetMessage]:
+        """Close if every member sent our proposal; broadcast at once if ours changed."""
+        mine = self.proposal(now_s)
+        members = self.members(now_s)
+        if not self.pending(now_s) and all(self.peers[n].proposal == mine
+                                           for n in members if n != self.name):
+            plan, total = solve_assignment(self.matrix(members))
+            self.agreement = Agreement(members, plan, total, mine, now_s, self.sent + 1, False)
+            return [self._message(now_s)]
+        if mine != self._last_proposal:
+            return [self._message(now_s)]
+        return []
+
+    def _adopt(self, msg: FleetMessage, now_s: float) -> None:
+        self.agreement = Agreement(tuple(msg.members), tuple(int(k) for k in msg.assignment),
+                                   float(msg.total_cost_kms), msg.proposal, now_s,
+                                   self.sent + 1, True)
+        if self.name not in msg.members:
+            self.late_joiners.add(self.name)
+
+    def _message(self, now_s: float) -> FleetMessage:
+        self.sent += 1
+        if self.closed:
+            ag = self.agreement
+            self._next_send_s = now_s + self.closed_period_s
+            return FleetMessage(self.name, now_s, self.sent, self.config, CLOSED, self.costs_kms,
+                                ag.members, ag.proposal, ag.assignment, ag.total_cost_kms)
+        self._next_send_s = now_s + self.period_s
+        self._last_proposal = self.proposal(now_s)
+        return FleetMessage(self.name, now_s, self.sent, self.config, COLLECT, self.costs_kms,
+                            self.members(now_s), self._last_proposal)
+
+
+# --------------------------------------------------------------------------- a simulated bus
+
+class SimulatedBus:
+    """Members exchanging messages in simulated time, with seeded loss: the test hook.
+
+    Every ``step`` ticks each live member and delivers what was sent one step
+    earlier to every other live member, dropping each (message, receiver) pair
+    with probability ``loss``. A killed member stops sending and receiving (it
+    dies); a member added later is a late joiner. The ROS-free mission uses it
+    without loss, so the same protocol decides the assignment there as on ROS.
+    """
+
+    def __init__(self, *, loss: float = 0.0, rng: np.random.Generator | None = None,
+                 dt_s: float = 0.05) -> None:
+        if not 0.0 <= loss < 1.0:
+            raise ValueError(f'loss must be in [0, 1), not {loss}')
+        if loss > 0 and rng is None:
+            raise ValueError('a lossy bus needs a numpy Generator (seeded)')
+        self.loss, self.rng, self.dt_s = loss, rng, dt_s
+        self.members: dict[str, FleetMember] = {}
+        self.dead: set[str] = set()
+        self.in_flight: list[FleetMessage] = []
+        self.log: list[FleetMessage] = []
+        self.dropped = 0
+
+    def add(self, member: FleetMember) -> None:
+        self.members[member.name] = member
+
+    def kill(self, name: str) -> None:
+        self.dead.add(name)
+
+    def live(self) -> list[FleetMember]:
+        return [m for n, m in self.members.items() if n not in self.dead]
+
+    def step(self, now_s: float) -> None:
+        arriving, self.in_flight = self.in_flight, []
+        for msg in arriving:
+            for m in self.live():
+                if m.name == msg.sender:
+                    continue
+                if self.loss and self.rng.random() < self.loss:
+                    self.dropped += 1
+                    continue
+                self._send(m.receive(msg, now_s))
+        for m in self.live():
+            self._send(m.tick(now_s))
+
+    def _send(self, msgs: list[FleetMessage]) -> None:
+        self.in_flight += msgs
+        self.log += msgs
+
+    def run(self, start_s: float, end_s: float, until=None) -> float:
+        """Step from ``start_s`` until ``until()`` (default: every live member closed) or
+        ``end_s``; returns the time reached."""
+        until = until or (lambda: all(m.closed for m in self.live()))
+        k = 0
+        now = start_s
+        while now <= end_s + 1e-9:
+            self.step(now)
+            if until():
+                return now
+            k += 1
+            now = start_s + k * self.dt_s
+        return now
+
+
+def negotiate_offline(rows: dict[str, Sequence[float]], config: str, *, start_s: float = 0.0,
+                      timeout_s: float = 30.0, **member_kw) -> tuple[dict[str, Agreement], dict]:
+    """Run the protocol for ``rows`` (name → cost row) on a lossless simulated bus.
+
+    Returns each member's agreement and the exchange's figures (simulated
+    seconds, messages, the largest round). For the ROS-free mission.
+    """
+    bus = SimulatedBus()
+    for name, row in rows.items():
+        bus.add(FleetMember(name, config, row, rows, start_s, **member_kw))
+    end = bus.run(start_s, start_s + timeout_s)
+    open_ = [m.name for m in bus.live() if not m.closed]
+    if open_:
+        raise RuntimeError(f'the negotiation did not close within {timeout_s:g} s: '
+                           f'{", ".join(open_)} still open')
+    ags = {n: m.agreement for n, m in bus.members.items()}
+    return ags, {'sim_s': end - start_s, 'messages': len(bus.log),
+                 'rounds': max(a.rounds for a in ags.values())}
+
+
+__all__ += ['SimulatedBus', 'negotiate_offline']
