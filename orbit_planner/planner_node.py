@@ -29,6 +29,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
                                     SlotGrid)
+from orbit_planner.fleet import UNASSIGNED
+from orbit_planner.fleet_link import FleetLink, constellation_from_parameters
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import PRESETS, Goal, dv_reference_kms, goal_from_name
 from orbit_planner.profiles import describe, ga_config, parse_levels_mps
@@ -112,12 +114,17 @@ class PlannerNode(Node):
             raise ValueError('orbit_planner needs a namespace (-r __ns:=/sat1) or the '
                              'spacecraft parameter')
         goal_name = str(p('goal', 'polar_circular').value)
-        if goal_name != 'custom' and goal_name not in PRESETS:
-            raise ValueError(f'unknown goal {goal_name!r}; expected custom or one of '
-                             f'{", ".join(sorted(PRESETS))}')
+        if goal_name not in ('custom', 'constellation') and goal_name not in PRESETS:
+            raise ValueError(f'unknown goal {goal_name!r}; expected custom, constellation or '
+                             f'one of {", ".join(sorted(PRESETS))}')
         targets = {k: float(p(f'target_{k}', math.nan).value) for k in _TARGETS}
         weights = {k: float(p(f'weight_{k}', 1.0).value) for k in _TARGETS}
-        self.goal = goal_from_parameters(goal_name, targets, weights)
+        # constellation: the fleet negotiates the plane first (orbit_planner.fleet_link);
+        # plane 0 stands in until then.
+        self.constellation = (constellation_from_parameters(p) if goal_name == 'constellation'
+                              else None)
+        self.goal = (self.constellation.goal_for(0) if self.constellation is not None
+                     else goal_from_parameters(goal_name, targets, weights))
         self.base_config = ga_config_from_parameters(p)
         self.propulsion = propulsion_from_parameters(p, self.craft)
         self.cycle_config = CycleConfig(
@@ -150,6 +157,8 @@ class PlannerNode(Node):
         self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS)
         self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
                                  iface.MISSION_QOS)
+        self.fleet = (FleetLink(self, self.craft, self.constellation)
+                      if self.constellation is not None else None)
 
         self.mission: iface.MissionInfo | None = None
         self.grid: SlotGrid | None = None
@@ -169,7 +178,9 @@ class PlannerNode(Node):
         self.create_timer(0.1, self._check_mission_wait, clock=steady)
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}', daemon=True)
         self._worker.start()
-        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name} ('
+        goal_text = (self.goal.name if self.constellation is None else
+                     f'constellation ({self.constellation.describe()}; plane negotiated)')
+        self.get_logger().info(f'planning {self.craft} for goal {goal_text} ('
                                f'{describe(self.base_config)}), replan '
                                f'{"on" if self.cycle_config.replan else "off"}, propellant '
                                f'{self.propulsion.propellant_kg:g} kg = '
@@ -198,15 +209,18 @@ class PlannerNode(Node):
 
     def _set_grid(self, grid: SlotGrid) -> None:
         self.grid = grid
-        self.cycle = OnboardCycle(
-            self.goal, replace(self.base_config,
-                               dv_budget_kms=float(self.propulsion.dv_capacity_kms())),
-            grid, self.cycle_config, sim_now=self._sim_now,
-            clock_holds=lambda: self.mission is not None and self.mission.lockstep,
-            should_stop=self._stop.is_set, on_progress=self._on_progress)
+        self._make_cycle()
         pending, self._pending = self._pending, []
         for r, v, t in pending:
             self._route(r, v, t)
+
+    def _make_cycle(self) -> None:
+        self.cycle = OnboardCycle(
+            self.goal, replace(self.base_config,
+                               dv_budget_kms=float(self.propulsion.dv_capacity_kms())),
+            self.grid, self.cycle_config, sim_now=self._sim_now,
+            clock_holds=lambda: self.mission is not None and self.mission.lockstep,
+            should_stop=self._stop.is_set, on_progress=self._on_progress)
 
     def _on_mission(self, msg: DiagnosticStatus) -> None:
         try:
@@ -299,12 +313,39 @@ class PlannerNode(Node):
                     break
             try:
                 self.busy = True
+                if self.fleet is not None and not self._fleet_goal(k, r, v):
+                    continue
                 for out in self.cycle.handle_slot(k, r, v):
                     self._publish(out)
             except Exception as exc:  # keep the node alive; say what happened
                 self.get_logger().error(f'planning for slot {k} failed: {exc!r}')
             finally:
                 self.busy = False
+
+    def _fleet_goal(self, k: int, r, v) -> bool:
+        """Constellation: negotiate at the first slot state, then plan for the agreed plane.
+
+        False (the slot flies idle: zero commands, so a lockstep simulator does not wait)
+        while the spacecraft has no plane.
+        """
+        ag = self.fleet.agreement
+        if ag is None:
+            expected = self.mission.spacecraft if self.mission is not None else ()
+            ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(), expected,
+                                      should_stop=self._stop.is_set)
+            if ag is None and not self._stop.is_set():
+                self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
+                                     'flying idle and negotiating again at the next slot'))
+            elif ag is not None and ag.plane_of(self.craft) != UNASSIGNED:
+                self.goal = self.constellation.goal_for(ag.plane_of(self.craft))
+                self._make_cycle()
+        if ag is None or ag.plane_of(self.craft) == UNASSIGNED:
+            for j in (k, k + 1):
+                if j < self.grid.n_slots and j not in self.cycle.commanded:
+                    self.cycle.commanded[j] = np.zeros(3)
+                    self._publish(Command(j, self.grid.time_s(j), np.zeros(3)))
+            return False
+        return True
 
     def _sim_now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -22,7 +22,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 __all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'MISSION_TOPIC',
            'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'state_topic', 'elements_topic', 'plan_topic',
-           'command_topic', 'MissionInfo', 'mission_to_msg', 'msg_to_mission']
+           'command_topic', 'MissionInfo', 'mission_to_msg', 'msg_to_mission', 'FLEET_TOPIC',
+           'FLEET_QOS']
 
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
@@ -65,6 +66,14 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 MISSION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The fleet negotiation (orbit_planner.fleet_link): every planner publishes and subscribes
+#: diagnostic_msgs/DiagnosticStatus with named values. Reliable and deep, so a recorder keeps
+#: every message; the protocol itself survives loss (it retransmits on every heartbeat).
+FLEET_TOPIC = '/fleet'
+FLEET_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 
 _MISSION_NAME = 'orbit_sim: mission'
 

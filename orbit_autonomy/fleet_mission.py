@@ -1,0 +1,151 @@
+"""The constellation mission without ROS: negotiate the planes, then fly each one's part.
+
+The fleet's cost rows are computed from the true states at the first slot
+(what each planner measures there), the protocol of ``orbit_planner.fleet``
+runs on a lossless simulated bus (the same state machine the planner nodes
+run over the fleet topic), and each assigned spacecraft then flies its plane
+as a custom goal through the same closed loop as campaigns
+(``orbit_planner.autonomy.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
+replanning, J2 and execution errors all apply). An unassigned spacecraft has
+no cycle and flies idle.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Sequence
+
+import numpy as np
+
+from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
+from orbit_planner.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
+                                         Constellation, cost_row_kms)
+from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
+from orbit_planner.ga import GAConfig
+from orbit_planner.profiles import ga_config
+from orbit_sim.goals import dv_reference_kms, fitness
+from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.scenario import Spacecraft
+
+__all__ = ['fly_constellation', 'spacecraft_row', 'negotiation_table']
+
+_DEG = 180.0 / math.pi
+
+
+def spacecraft_row(constellation: Constellation, name: str, plane: int, final, *,
+                   dv_used_kms: float, dv_ref_kms: float) -> dict:
+    """The per-spacecraft result fields the issue names (``--json``), from the true orbit."""
+    row = {'name': name, 'assigned_plane': int(plane),
+           'assigned_raan_deg': (float(constellation.raans_deg()[plane])
+                                 if plane != UNASSIGNED else None),
+           'target_i_deg': float(constellation.i_deg),
+           'raan_deg': float(final.raan_rad) * _DEG, 'i_deg': float(final.i_rad) * _DEG,
+           'e': float(final.e), 'a_km': float(final.a_km),
+           'fitness': (float(fitness(constellation.goal_for(plane), final))
+                       if plane != UNASSIGNED else None),
+           'dv_used_kms': float(dv_used_kms), 'dv_ref_kms': float(dv_ref_kms)}
+    if plane != UNASSIGNED:
+        d = (row['raan_deg'] - row['assigned_raan_deg'] + 180.0) % 360.0 - 180.0
+        row['raan_error_deg'] = abs(d)
+        row['i_error_deg'] = abs(row['i_deg'] - row['target_i_deg'])
+    return row
+
+
+def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
+                      constellation: Constellation = BUNDLED_CONSTELLATION, *,
+                      ga: GAConfig | None = None, truth_model: str = 'two_body',
+                      exec_error: ExecutionError | None = None, seed: int = 0,
+                      replan: bool = True, replan_generations: int = 40,
+                      state_period_s: float | None = None) -> dict:
+    """Negotiate and fly the constellation; returns ``{'spacecraft': [...], 'negotiation': {...}}``.
+
+    ``ga`` defaults to the fuel profile; each planner's Δv budget is its tank.
+    ``state_period_s`` (default: one truth step per slot, as campaigns) is passed
+    to ``fly_closed_loop``.
+    """
+    ga = ga or ga_config('fuel')
+    grid = SlotGrid(0.0, ga.slot_s, ga.n_slots)
+    sim = MissionSim(list(fleet), slot_s=grid.slot_s, n_slots=grid.n_slots,
+                     truth_model=truth_model, execution_error=exec_error,
+                     rng=np.random.default_rng([seed, 1]))
+    names = sim.names
+    cap = {n: float(sim.craft[n].spec.propulsion.dv_capacity_kms()) for n in names}
+    rows = {n: cost_row_kms(constellation, sim.craft[n].r_km, sim.craft[n].v_kms, cap[n])
+            for n in names}
+    t0 = time.perf_counter()
+    agreements, stats = negotiate_offline(rows, constellation.key(), start_s=0.0)
+    wall_s = time.perf_counter() - t0
+    if len({(a.members, a.assignment) for a in agreements.values()}) != 1:
+        raise RuntimeError('the fleet did not agree on one assignment')
+    ag = agreements[names[0]]
+    plane = {n: ag.plane_of(n) for n in names}
+    initial = {n: sim.elements(n) for n in names}
+    goals = {n: constellation.goal_for(p) for n, p in plane.items() if p != UNASSIGNED}
+    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+              if n in goals else 0.0 for n in names}
+    ccfg = CycleConfig(replan=replan, replan_generations=replan_generations, seed=seed)
+    cycles = {n: OnboardCycle(g, replace(ga, dv_budget_kms=cap[n]), grid, ccfg)
+              for n, g in goals.items()}
+    fly_closed_loop(sim, cycles, state_period_s=state_period_s or grid.slot_s)
+    out = []
+    for n in names:
+        r = spacecraft_row(constellation, n, plane[n], sim.elements(n),
+                           dv_used_kms=sim.craft[n].dv_total_kms, dv_ref_kms=dv_ref[n])
+        r['initial'] = {'a_km': float(initial[n].a_km), 'e': float(initial[n].e),
+                        'i_deg': float(initial[n].i_rad) * _DEG,
+                        'raan_deg': float(initial[n].raan_rad) * _DEG}
+        r['plan_wall_s'] = float(sum(h['wall_s'] for h in cycles[n].history)) if n in cycles \
+            else 0.0
+        r['refused_burns'] = int(sim.craft[n].refused_burns)
+        out.append(r)
+    matrix = np.array([rows[n] for n in names])
+    _, optimum = solve_assignment(matrix)
+    return {'spacecraft': out, 'constellation': constellation.describe(),
+            'negotiation': {'costs_kms': [[float(x) for x in rows[n]] for n in names],
+                            'assignment': [plane[n] for n in names],
+                            'total_cost_kms': ag.total_cost_kms, 'optimum_kms': optimum,
+                            'hash': ag.proposal, 'rounds': stats['rounds'],
+                            'sim_s': stats['sim_s'], 'wall_s': wall_s,
+                            'messages': stats['messages']}}
+
+
+def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float]) -> str:
+    """The negotiation as a text table: cost per spacecraft and plane, the assignment marked."""
+    head = f'{"Δv ref [km/s]":14s}' + ''.join(f' plane {k} ({r:5.1f}°)'
+                                               for k, r in enumerate(raans_deg))
+    lines = [head]
+    for name, row, k in zip(names, neg['costs_kms'], neg['assignment']):
+        cells = ''.join(f' {"unreachable" if not math.isfinite(c) else f"{c:.3f}":>11s}'
+                        f'{"*" if j == k else " ":1s}{"":5s}' for j, c in enumerate(row))
+        lines.append(f'{name:14s}{cells}')
+    lines.append(f'* assigned; total {neg["total_cost_kms"]:.3f} km/s '
+                 f'(centralised optimum {neg["optimum_kms"]:.3f}); hash {neg["hash"]}; '
+                 f'{neg["rounds"]} rounds, {neg["messages"]} messages, '
+                 f'{neg["wall_s"]:.2f} s wall')
+    return '\n'.join(lines)
+
+
+def sim_parameters(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET) -> dict:
+    """``orbit_sim`` parameters that fly ``fleet`` (names, elements, propulsion)."""
+    out: dict = {'spacecraft': [s.name for s in fleet]}
+    for s in fleet:
+        for key in ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg'):
+            out[f'{s.name}.{key}'] = float(getattr(s, key))
+        for key in ('dry_mass_kg', 'propellant_kg', 'isp_s'):
+            out[f'{s.name}.{key}'] = float(getattr(s.propulsion, key))
+    return out
+
+
+def planner_parameters(constellation: Constellation = BUNDLED_CONSTELLATION) -> dict:
+    """``orbit_planner`` parameters for the constellation goal."""
+    out = {'goal': 'constellation', 'constellation_planes': constellation.n_planes,
+           'constellation_pattern': constellation.pattern,
+           'constellation_raan0_deg': float(constellation.raan0_deg),
+           'constellation_i_deg': float(constellation.i_deg)}
+    if not math.isnan(constellation.a_km):
+        out['constellation_a_km'] = float(constellation.a_km)
+    return out
+
+
+__all__ += ['sim_parameters', 'planner_parameters']

@@ -1,0 +1,223 @@
+"""ROS adapter of the fleet negotiation: the fleet topic, a timer, diagnostics.
+
+``FleetLink`` is handed a node. It makes the publisher and subscription on
+``/fleet`` (``orbit_sim.interface.FLEET_TOPIC``), converts messages, and ticks
+the protocol (``orbit_planner.fleet.FleetMember``) from a steady-clock timer:
+callbacks are short and never wait. The planner's worker thread calls
+``negotiate``, which starts the member and waits (on an Event, in the worker
+only) until it has closed.
+
+**Message type**: diagnostic_msgs/DiagnosticStatus, with ``name`` =
+``orbit_fleet: <sender>``, ``hardware_id`` = sender and named ``values``:
+``sender``, ``stamp_s`` (the sender's steady clock), ``round``, ``config``
+(hash of the constellation design), ``phase`` (collect | closed), ``costs_kms``
+(the sender's row, comma-separated, ``inf`` unreachable), ``members``
+(comma-separated), ``proposal`` (hash of the matrix), ``assignment`` (plane per
+member, -1 none) and ``total_cost_kms``. A standard type because custom
+``.msg`` cannot be built here (no rosidl/colcon); DiagnosticStatus is what
+``/mission`` already uses, every field is named, and Foxglove and
+``ros2 topic echo`` show it as a table. Floats are written with ``repr``,
+which round-trips exactly: the hash of a row is the same on every receiver.
+
+The outcome goes to ``/diagnostics`` as ``orbit_fleet: <sc>``: the plane,
+its RAAN, the whole assignment and its hash, the rounds and the wall time.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+
+from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation, cost_row_kms
+from orbit_planner.fleet import UNASSIGNED, Agreement, FleetMember, FleetMessage
+from orbit_sim import interface as iface
+
+__all__ = ['FleetLink', 'fleet_to_msg', 'msg_to_fleet', 'constellation_from_parameters']
+
+_PREFIX = 'orbit_fleet: '
+
+
+def _floats(xs) -> str:
+    return ','.join(repr(float(x)) for x in xs)
+
+
+def fleet_to_msg(m: FleetMessage) -> DiagnosticStatus:
+    """The fleet message as a DiagnosticStatus with named values."""
+    values = {'sender': m.sender, 'stamp_s': repr(float(m.stamp_s)), 'round': str(m.round),
+              'config': m.config, 'phase': m.phase, 'costs_kms': _floats(m.costs_kms),
+              'members': ','.join(m.members), 'proposal': m.proposal,
+              'assignment': ','.join(str(k) for k in m.assignment),
+              'total_cost_kms': repr(float(m.total_cost_kms))}
+    text = (f'{m.phase}: {len(m.members)} members, proposal {m.proposal}' if m.phase == 'collect'
+            else f'closed: ' + ', '.join(f'{n}->{k}' for n, k in zip(m.members, m.assignment)))
+    return DiagnosticStatus(level=DiagnosticStatus.OK, name=_PREFIX + m.sender,
+                            hardware_id=m.sender, message=text,
+                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+def msg_to_fleet(msg: DiagnosticStatus) -> FleetMessage:
+    """A FleetMessage from the wire; ValueError with one sentence for a bad one."""
+    vals = {kv.key: kv.value for kv in msg.values}
+    try:
+        def split(key):
+            return [x for x in vals[key].split(',') if x]
+        return FleetMessage(
+            sender=vals['sender'], stamp_s=float(vals['stamp_s']), round=int(vals['round']),
+            config=vals['config'], phase=vals['phase'],
+            costs_kms=tuple(float(x) for x in split('costs_kms')),
+            members=tuple(split('members')), proposal=vals['proposal'],
+            assignment=tuple(int(x) for x in split('assignment')),
+            total_cost_kms=float(vals.get('total_cost_kms', 'nan')))
+    except KeyError as exc:
+        raise ValueError(f'fleet message lacks the field {exc.args[0]}') from None
+    except ValueError as exc:
+        raise ValueError(f'bad fleet message: {exc}') from None
+
+
+def constellation_from_parameters(p) -> Constellation:
+    """The design from ``constellation_*`` parameters (defaults: the bundled design)."""
+    b = BUNDLED_CONSTELLATION
+    return Constellation(n_planes=int(p('constellation_planes', b.n_planes).value),
+                         pattern=str(p('constellation_pattern', b.pattern).value),
+                         raan0_deg=float(p('constellation_raan0_deg', b.raan0_deg).value),
+                         i_deg=float(p('constellation_i_deg', b.i_deg).value),
+                         a_km=float(p('constellation_a_km', math.nan).value))
+
+
+class FleetLink:
+    """The fleet topic for one planner node (see the module docstring).
+
+    ``period_s``, ``heartbeat_timeout_s`` and ``join_timeout_s`` go to the protocol.
+    """
+
+    def __init__(self, node, craft: str, constellation: Constellation, *,
+                 period_s: float = 0.2, heartbeat_timeout_s: float = 2.0,
+                 join_timeout_s: float = 5.0) -> None:
+        self.node, self.craft, self.constellation = node, craft, constellation
+        self.timing = {'period_s': period_s, 'heartbeat_timeout_s': heartbeat_timeout_s,
+                       'join_timeout_s': join_timeout_s}
+        FleetMember(craft, constellation.key(), [0.0], (), 0.0, **self.timing)  # checks timing
+        self.member: FleetMember | None = None
+        self.costs_kms: np.ndarray | None = None
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._early: dict[str, FleetMessage] = {}   # latest per sender, before we started
+        self._t_start = math.nan
+        self.wall_s = math.nan
+        self.bad_messages = 0
+        self._last_diag = -math.inf
+        self.pub = node.create_publisher(DiagnosticStatus, iface.FLEET_TOPIC, iface.FLEET_QOS)
+        self.diag_pub = node.create_publisher(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
+                                              iface.STATE_QOS)
+        node.create_subscription(DiagnosticStatus, iface.FLEET_TOPIC, self._on_msg,
+                                 iface.FLEET_QOS)
+        node.create_timer(0.05, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def agreement(self) -> Agreement | None:
+        return self.member.agreement if self.member is not None else None
+
+    # ------------------------------------------------------------------ worker side
+    def negotiate(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str], *,
+                  should_stop: Callable[[], bool], timeout_s: float = 60.0) -> Agreement | None:
+        """Start with this state's cost row and wait (worker thread) until agreement.
+
+        Returns None if ``should_stop`` turns true or ``timeout_s`` passes.
+        """
+        row = cost_row_kms(self.constellation, r_km, v_kms, dv_capacity_kms)
+        now = time.monotonic()
+        with self._lock:
+            self.costs_kms = row
+            self._t_start = now
+            self.member = FleetMember(self.craft, self.constellation.key(), row, expected, now,
+                                      **self.timing)
+            out = []
+            for msg in self._early.values():
+                out += self.member.receive(msg, now)
+            out += self.member.tick(now)
+        self._publish(out)
+        end = now + timeout_s
+        while not self._closed.wait(0.05):
+            if should_stop() or time.monotonic() > end:
+                return None
+        return self.agreement
+
+    # ------------------------------------------------------------------ executor side
+    def _on_msg(self, msg: DiagnosticStatus) -> None:
+        try:
+            fm = msg_to_fleet(msg)
+        except ValueError as exc:
+            self.bad_messages += 1
+            self.node.get_logger().error(f'ignored a fleet message: {exc}')
+            return
+        if fm.sender == self.craft:
+            return
+        now = time.monotonic()
+        with self._lock:
+            if self.member is None:
+                self._early[fm.sender] = fm
+                return
+            out = self.member.receive(fm, now)
+        self._publish(out)
+
+    def _tick(self) -> None:
+        if self.member is None:
+            return
+        now = time.monotonic()
+        with self._lock:
+            out = self.member.tick(now)
+            ag = self.member.agreement
+        self._publish(out)
+        if ag is not None:
+            if not self._closed.is_set():
+                self.wall_s = ag.closed_at_s - self._t_start
+                self._closed.set()
+                self._log_agreement(ag)
+            if now - self._last_diag > 5.0:
+                self._last_diag = now
+                self._publish_diag(ag)
+
+    def _publish(self, out: list[FleetMessage]) -> None:
+        for m in out:
+            self.pub.publish(fleet_to_msg(m))
+
+    def _log_agreement(self, ag: Agreement) -> None:
+        k = ag.plane_of(self.craft)
+        where = (f'plane {k} (RAAN {self.constellation.raans_deg()[k]:g}°)' if k != UNASSIGNED
+                 else 'no plane (unassigned)')
+        self.node.get_logger().info(
+            f'fleet agreed in {self.wall_s:.2f} s, {ag.rounds} rounds'
+            f'{" (adopted)" if ag.adopted else ""}: {self.craft} flies to {where}; '
+            f'assignment {dict(zip(ag.members, ag.assignment))}, total {ag.total_cost_kms:.3f}'
+            f' km/s, hash {ag.proposal}')
+
+    def _publish_diag(self, ag: Agreement) -> None:
+        k = ag.plane_of(self.craft)
+        m = self.member
+        values = {'assigned_plane': str(k),
+                  'assigned_raan_deg': (f'{self.constellation.raans_deg()[k]:g}'
+                                        if k != UNASSIGNED else ''),
+                  'assignment': ','.join(f'{n}:{p}' for n, p in zip(ag.members, ag.assignment)),
+                  'hash': ag.proposal, 'total_cost_kms': f'{ag.total_cost_kms:.6g}',
+                  'rounds': str(ag.rounds), 'wall_s': f'{self.wall_s:.3f}',
+                  'adopted': str(ag.adopted).lower(),
+                  'late_joiners': ','.join(sorted(m.late_joiners)),
+                  'dropped': ','.join(m.dropped(time.monotonic())),
+                  'design': self.constellation.describe()}
+        level = DiagnosticStatus.WARN if m.disagreements or k == UNASSIGNED \
+            else DiagnosticStatus.OK
+        if m.disagreements:
+            level = DiagnosticStatus.ERROR
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status.append(DiagnosticStatus(
+            level=level, name=_PREFIX + self.craft, hardware_id=self.craft,
+            message=(f'flies to plane {k}' if k != UNASSIGNED else 'no plane: holds its orbit')
+            + f' (assignment {ag.proposal})',
+            values=[KeyValue(key=a, value=b) for a, b in values.items()]))
+        self.diag_pub.publish(arr)

@@ -1,0 +1,99 @@
+"""Fleet negotiation over ROS: message conversion, and planner nodes agreeing in-process."""
+import math
+import time
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.parameter import Parameter
+
+from orbit_autonomy.fleet_mission import planner_parameters, sim_parameters
+from orbit_planner.constellation import BUNDLED_CONSTELLATION
+from orbit_planner.fleet import FleetMessage
+from orbit_planner.fleet_link import fleet_to_msg, msg_to_fleet
+from orbit_planner.planner_node import PlannerNode
+from orbit_sim import interface as iface
+from orbit_sim.sim_node import SimNode
+
+from rosutil import executor_with, ros_context, spin_until
+
+NAMES = ('node1', 'node2', 'node3', 'node4')
+
+
+def P(name, value):
+    return Parameter(name, value=value)
+
+
+def test_fleet_message_round_trips_exactly_through_named_values():
+    m = FleetMessage('node1', 12.5, 3, BUNDLED_CONSTELLATION.key(), 'closed',
+                     (1.5882961531, math.inf, 0.1 + 0.2), ('node1', 'node2'), 'abc123',
+                     (0, -1), 1.5882961531)
+    st = fleet_to_msg(m)
+    keys = [kv.key for kv in st.values]
+    assert keys == ['sender', 'stamp_s', 'round', 'config', 'phase', 'costs_kms', 'members',
+                    'proposal', 'assignment', 'total_cost_kms']
+    assert st.name == 'orbit_fleet: node1' and st.hardware_id == 'node1'
+    back = msg_to_fleet(st)
+    assert back == m                        # floats bit for bit (repr), inf kept
+
+
+@pytest.mark.parametrize('values, word', [
+    ({'sender': 'a'}, 'lacks the field'),
+    ({'sender': 'a', 'stamp_s': 'x', 'round': '1', 'config': 'c', 'phase': 'collect',
+      'costs_kms': '1.0', 'members': 'a', 'proposal': 'p', 'assignment': ''}, 'bad fleet'),
+    ({'sender': 'a', 'stamp_s': '0', 'round': '1', 'config': 'c', 'phase': 'collect',
+      'costs_kms': 'nan', 'members': 'a', 'proposal': 'p', 'assignment': ''}, 'bad cost row')])
+def test_bad_fleet_messages_are_one_sentence(values, word):
+    st = DiagnosticStatus(values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    with pytest.raises(ValueError, match=word):
+        msg_to_fleet(st)
+
+
+def test_bad_constellation_parameter_stops_start_up_with_one_sentence():
+    with ros_context() as ctx:
+        with pytest.raises(ValueError, match='pattern'):
+            PlannerNode(context=ctx, namespace='/node1', parameter_overrides=[
+                P('goal', 'constellation'), P('constellation_pattern', 'ring')])
+
+
+def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic():
+    """Four planner nodes and the simulator on one executor: agreement at the first slot."""
+    fleet_msgs, diags = [], {}
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P(k, v) for k, v in sim_parameters().items()])
+        planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=[
+            P(k, v) for k, v in planner_parameters().items()]) for n in NAMES]
+        probe = rclpy_node(ctx)
+        probe.create_subscription(DiagnosticStatus, iface.FLEET_TOPIC, fleet_msgs.append,
+                                  iface.FLEET_QOS)
+
+        def on_diag(arr: DiagnosticArray) -> None:
+            for st in arr.status:
+                if st.name.startswith('orbit_fleet: '):
+                    diags[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+        probe.create_subscription(DiagnosticArray, iface.DIAGNOSTICS_TOPIC, on_diag,
+                                  iface.STATE_QOS)
+        with executor_with(ctx, sim, *planners, probe) as ex:
+            t0 = time.monotonic()
+            assert spin_until(ex, lambda: len(diags) == 4, 30.0), \
+                f'no agreement within 30 s: {[p.fleet.agreement for p in planners]}'
+            wall = time.monotonic() - t0
+            ags = [p.fleet.agreement for p in planners]
+            # Before the first maneuver slot: the lockstep simulator still holds slot 0.
+            assert sim.sim.next_slot == 0
+    assert len({(a.members, a.assignment, a.proposal) for a in ags}) == 1
+    assert ags[0].members == NAMES and ags[0].assignment == (0, 1, 2, 3)
+    assert ags[0].total_cost_kms == pytest.approx(5.730, abs=0.002)   # the scipy optimum
+    assert {d['hash'] for d in diags.values()} == {ags[0].proposal}
+    assert [diags[n]['assigned_plane'] for n in NAMES] == ['0', '1', '2', '3']
+    assert all(p.fleet.wall_s < 3.0 for p in planners)     # measured 0.2-0.4 s
+    senders = {m.hardware_id for m in fleet_msgs}
+    assert senders == set(NAMES)
+    print(f'agreement after {wall:.2f} s of wall time (spin), '
+          f'{max(p.fleet.wall_s for p in planners):.2f} s in the protocol, '
+          f'{len(fleet_msgs)} fleet messages')
+
+
+def rclpy_node(ctx):
+    from rclpy.node import Node
+    return Node('fleet_probe', context=ctx)
