@@ -40,7 +40,9 @@ def _build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser('demo', help='fly the four-spacecraft mission in one process, '
                                     'record it to MCAP and draw the figures')
     d.add_argument('--goal', default='polar_circular',
-                   help='polar_circular (default), sma_circular or raan_circular')
+                   help='polar_circular (default), sma_circular, raan_circular, or '
+                        'constellation (the bundled fleet of four negotiates the planes of a '
+                        'polar Walker star, then flies them)')
     d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
     d.add_argument('--exec-error', action='store_true',
                    help='Δv execution errors (1%% magnitude, 0.5° pointing, seeded)')

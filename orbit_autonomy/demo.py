@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 from rclpy.parameter import Parameter
 
+from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
+from orbit_sim.interface import FLEET_TOPIC
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 
 _DEG = 180.0 / math.pi
@@ -57,7 +59,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     from orbit_planner.planner_node import PlannerNode
     from orbit_sim.sim_node import SimNode
 
-    g = goal_from_name(goal)
+    fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
+    g = None if fleet else goal_from_name(goal)
     if generations is not None and generations < 1:
         raise ValueError('--generations must be at least 1')
     if pop_size is not None and pop_size < 4:
@@ -69,7 +72,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     rclpy.init(context=ctx, args=[])
     nodes = []
     try:
-        sim_params = [Parameter('goal', value=goal), Parameter('seed', value=seed),
+        sim_params = [] if fleet else [Parameter('goal', value=goal)]
+        if fleet:
+            sim_params += [Parameter(k, value=v) for k, v in fm.sim_parameters().items()]
+        sim_params += [Parameter('seed', value=seed),
                       Parameter('autostart', value=False),
                       Parameter('truth_model', value='j2' if j2 else 'two_body')]
         if exec_error:
@@ -78,11 +84,12 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         sim = SimNode(context=ctx, parameter_overrides=sim_params)
         names = sim.sim.names
         initial = {n: sim.sim.elements(n) for n in names}
-        bounds = {n: dv_reference_kms(g, sim.sim.craft[n].r_km, sim.sim.craft[n].v_kms)
-                  for n in names}
+        initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
+                         for n in names}
         ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
-        ga += [Parameter('goal', value=goal), Parameter('seed', value=seed),
-              Parameter('replan', value=replan)]
+        ga += [Parameter(k, value=v) for k, v in
+               (fm.planner_parameters() if fleet else {'goal': goal}).items()]
+        ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
         if generations is not None:
             ga.append(Parameter('generations', value=generations))
         if pop_size is not None:
@@ -91,14 +98,16 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
                     for n in names]
         planners_config = planners[0].base_config
+        planners_constellation = planners[0].constellation
+        wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
         recorder = RecorderNode(context=ctx, parameter_overrides=[
             Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
+            Parameter('topics', value=sorted(wanted)),
             Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
         nodes = [sim, *planners, recorder]
         ex = SingleThreadedExecutor(context=ctx)
         for n in nodes:
             ex.add_node(n)
-        wanted = set(default_topics(names))
         t_end = time.monotonic() + 10.0
         while set(recorder.subscribed) != wanted and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.02)
@@ -130,12 +139,20 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rows = []
         for n, p in zip(names, planners):
             final = sim.sim.elements(n)
+            if fleet:
+                ag = p.fleet.agreement
+                plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
+                g = p.goal
+            bound = dv_reference_kms(g, *initial_state[n])
+            extra = fm.spacecraft_row(p.constellation, n, plane, final,
+                                      dv_used_kms=sim.sim.craft[n].dv_total_kms,
+                                      dv_ref_kms=bound) if fleet else {}
             rows.append({
                 'name': n,
                 'fitness': float(fitness(g, final)),
                 'dv_used_kms': sim.sim.craft[n].dv_total_kms,
-                'dv_bound_kms': bounds[n],
-                'dv_ratio': sim.sim.craft[n].dv_total_kms / bounds[n],
+                'dv_bound_kms': bound,
+                'dv_ratio': sim.sim.craft[n].dv_total_kms / bound if bound > 0 else math.nan,
                 'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
                 'plans': len(p.history),
                 'initial': _el_dict(initial[n]),
@@ -149,6 +166,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                 'lost_time_s': (sim.sim.craft[n].lost_time_s if sim.sim.craft[n].lost
                                 else None),
             })
+            rows[-1].update(extra)
+        negotiation = fm.negotiation_of(planners) if fleet else None
         recorder.destroy_node()
         nodes.remove(recorder)
         ex.shutdown(timeout_sec=1.0)
@@ -160,7 +179,14 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     if plots:
         from orbit_autonomy.plots import make_figures
         figures = [str(p) for p in make_figures(mcap_path, run_dir)]
-    return {'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
+        if fleet:
+            from orbit_autonomy.fleet_plots import constellation_figure
+            figures.append(str(constellation_figure(
+                mcap_path, run_dir, planners_constellation,
+                {r['name']: r['assigned_plane'] for r in rows})))
+    extra = {'negotiation': negotiation,
+             'constellation': planners_constellation.describe()} if fleet else {}
+    return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
             'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
                          'seed': seed, 'planner': describe(planners_config),
@@ -168,6 +194,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
 
 
 def format_result(res: dict) -> str:
+    if res.get('negotiation') is not None:
+        return fm.format_constellation(res)
     lines = [f'{"":5s} {"initial a [km]":>14s} {"e":>6s} {"i [deg]":>8s} {"RAAN":>7s} | '
              f'{"final a [km]":>12s} {"e":>7s} {"i [deg]":>8s} {"RAAN":>7s} | {"fitness":>8s} '
              f'{"dv used":>7s} {"dv ref":>6s} {"ratio":>5s} {"plan s":>6s} | {"prop kg":>7s} '

@@ -102,7 +102,7 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
     matrix = np.array([rows[n] for n in names])
     _, optimum = solve_assignment(matrix)
     return {'spacecraft': out, 'constellation': constellation.describe(),
-            'negotiation': {'costs_kms': [[float(x) for x in rows[n]] for n in names],
+            'negotiation': {'costs_kms': _json_costs(matrix),
                             'assignment': [plane[n] for n in names],
                             'total_cost_kms': ag.total_cost_kms, 'optimum_kms': optimum,
                             'hash': ag.proposal, 'rounds': stats['rounds'],
@@ -110,14 +110,77 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
                             'messages': stats['messages']}}
 
 
-def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float]) -> str:
+def _json_costs(matrix) -> list[list[float | None]]:
+    """Rows of the cost matrix for JSON: an unreachable plane is null (JSON has no inf)."""
+    return [[float(x) if math.isfinite(x) else None for x in row] for row in matrix]
+
+
+def negotiation_of(planners) -> dict:
+    """The ``negotiation`` block of the demo from the planner nodes' fleet links."""
+    names = [p.craft for p in planners]
+    ags = [p.fleet.agreement for p in planners]
+    matrix = np.array([p.fleet.costs_kms if p.fleet.costs_kms is not None
+                       else np.full(p.constellation.n_planes, np.inf) for p in planners])
+    _, optimum = solve_assignment(matrix)
+    first = next((a for a in ags if a is not None), None)
+    return {'costs_kms': _json_costs(matrix),
+            'assignment': [a.plane_of(n) if a is not None else UNASSIGNED
+                           for n, a in zip(names, ags)],
+            'total_cost_kms': first.total_cost_kms if first else None,
+            'optimum_kms': optimum,
+            'agreed': first is not None and len({(a.members, a.assignment, a.proposal)
+                                                 if a else None for a in ags}) == 1,
+            'hash': first.proposal if first else None,
+            'rounds': max((a.rounds for a in ags if a is not None), default=0),
+            'wall_s': max((p.fleet.wall_s for p in planners), default=math.nan),
+            # Broadcasts until each member closed (the heartbeats after it are not counted).
+            'messages': sum(a.rounds for a in ags if a is not None)}
+
+
+def format_constellation(res: dict) -> str:
+    """The demo's text output for the constellation goal: negotiation, then the planes."""
+    neg = res['negotiation']
+    names = [r['name'] for r in res['spacecraft']]
+    raans = [r['assigned_raan_deg'] for r in res['spacecraft']]
+    lines = [f'constellation: {res["constellation"]}',
+             negotiation_table(neg, names, None), '',
+             f'{"":6s} {"plane":>5s} {"RAAN*":>6s} {"i*":>5s} | {"RAAN":>7s} {"dRAAN":>6s} '
+             f'{"i [deg]":>7s} {"di":>5s} {"e":>7s} | {"fitness":>8s} {"dv used":>7s} '
+             f'{"dv ref":>6s} {"ratio":>5s} {"plan s":>6s}']
+    for r in res['spacecraft']:
+        if r['assigned_plane'] == UNASSIGNED:
+            lines.append(f'{r["name"]:6s} {"none":>5s}  holds its orbit: RAAN '
+                         f'{r["raan_deg"]:.2f}, i {r["i_deg"]:.2f}, e {r["e"]:.4f}')
+            continue
+        lines.append(f'{r["name"]:6s} {r["assigned_plane"]:5d} {r["assigned_raan_deg"]:6.1f} '
+                     f'{r["target_i_deg"]:5.1f} | {r["raan_deg"]:7.2f} '
+                     f'{r["raan_error_deg"]:6.3f} {r["i_deg"]:7.2f} {r["i_error_deg"]:5.3f} '
+                     f'{r["e"]:7.4f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
+                     f'{r["dv_ref_kms"]:6.2f} {r["dv_used_kms"] / r["dv_ref_kms"]:5.2f} '
+                     f'{r.get("plan_wall_s", 0.0):6.2f}')
+    assigned = [r for r in res['spacecraft'] if r['assigned_plane'] != UNASSIGNED]
+    if assigned:
+        lines.append(f'worst: RAAN {max(r["raan_error_deg"] for r in assigned):.3f}°, '
+                     f'i {max(r["i_error_deg"] for r in assigned):.3f}°, '
+                     f'e {max(r["e"] for r in assigned):.4f}; dv in km/s; whole run '
+                     f'{res.get("wall_s", math.nan):.1f} s')
+    if 'mcap' in res:
+        lines.append(f'recording: {res["mcap"]}')
+    for fpath in res.get('figures', []):
+        lines.append(f'figure:    {fpath}')
+    return '\n'.join(lines)
+
+
+def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float] | None) -> str:
     """The negotiation as a text table: cost per spacecraft and plane, the assignment marked."""
-    head = f'{"Δv ref [km/s]":14s}' + ''.join(f' plane {k} ({r:5.1f}°)'
-                                               for k, r in enumerate(raans_deg))
+    n = len(neg['costs_kms'][0])
+    head = f'{"dv ref [km/s]":14s}' + ''.join(
+        f'{f"plane {k}" + (f" ({raans_deg[k]:g}°)" if raans_deg is not None else ""):>17s}'
+        for k in range(n))
     lines = [head]
     for name, row, k in zip(names, neg['costs_kms'], neg['assignment']):
-        cells = ''.join(f' {"unreachable" if not math.isfinite(c) else f"{c:.3f}":>11s}'
-                        f'{"*" if j == k else " ":1s}{"":5s}' for j, c in enumerate(row))
+        cells = ''.join(f'{"unreachable" if c is None or not math.isfinite(c) else f"{c:.3f}":>16s}'
+                        f'{"*" if j == k else " ":1s}' for j, c in enumerate(row))
         lines.append(f'{name:14s}{cells}')
     lines.append(f'* assigned; total {neg["total_cost_kms"]:.3f} km/s '
                  f'(centralised optimum {neg["optimum_kms"]:.3f}); hash {neg["hash"]}; '
@@ -148,4 +211,4 @@ def planner_parameters(constellation: Constellation = BUNDLED_CONSTELLATION) -> 
     return out
 
 
-__all__ += ['sim_parameters', 'planner_parameters']
+__all__ += ['sim_parameters', 'planner_parameters', 'negotiation_of', 'format_constellation']

@@ -1,0 +1,51 @@
+"""``orbit_autonomy demo --goal constellation``: the JSON contract and the negotiation table."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from orbit_autonomy.demo import format_result, run_demo
+from orbit_autonomy.fleet_plots import constellation_figure
+from orbit_planner.constellation import BUNDLED_CONSTELLATION
+
+# A tiny GA and one plan per spacecraft (open loop): this test checks the wiring and the fields; the closed-loop accuracy is
+# test_fleet_mission's (and the README's full demo). Measured: 16 s here.
+TINY = {'polish_rounds': 5, 'restarts': 1}
+
+
+def test_demo_constellation_json_fields_and_table(tmp_path):
+    res = run_demo(goal='constellation', out=tmp_path, generations=20, pop_size=20, replan=False,
+                   planner={'profile': 'fuel', **TINY}, plots=False)
+    json.loads(json.dumps(res, allow_nan=False))      # strict JSON: unreachable is null
+    neg = res['negotiation']
+    assert set(neg) >= {'costs_kms', 'assignment', 'total_cost_kms', 'rounds', 'wall_s',
+                        'messages'}
+    c = np.array([[math.inf if x is None else x for x in row] for row in neg['costs_kms']])
+    assert c.shape == (4, 4)
+    r, k = linear_sum_assignment(c)
+    assert neg['total_cost_kms'] == pytest.approx(float(c[r, k].sum()), rel=1e-12)
+    assert neg['assignment'] == [0, 1, 2, 3] and neg['agreed']
+    assert neg['wall_s'] < 3.0                      # measured 0.08-0.3 s on loopback
+    names = [s['name'] for s in res['spacecraft']]
+    assert names == ['node1', 'node2', 'node3', 'node4']
+    for row, plane in zip(res['spacecraft'], neg['assignment']):
+        for key in ('assigned_plane', 'assigned_raan_deg', 'target_i_deg', 'raan_deg', 'i_deg',
+                    'e', 'fitness', 'dv_used_kms'):
+            assert key in row, key
+        assert row['assigned_plane'] == plane
+        assert row['assigned_raan_deg'] == pytest.approx(45.0 * plane)
+        assert row['dv_used_kms'] > 0.1              # the tiny GA still flies its plane
+    # The figure from the recording (the demo's other figures are test_demo's).
+    png = constellation_figure(res['mcap'], tmp_path, BUNDLED_CONSTELLATION,
+                               dict(zip(names, neg['assignment'])))
+    assert png.stat().st_size > 10_000
+    text = format_result(res)
+    assert 'unreachable' in text and 'centralised optimum 5.730' in text
+    # /fleet is in the recording.
+    out = subprocess.run([sys.executable, '-m', 'orbit_autonomy.cli', 'info', res['mcap'],
+                          '--json'], capture_output=True, text=True, timeout=60)
+    assert '/fleet' in out.stdout
