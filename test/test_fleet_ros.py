@@ -97,3 +97,44 @@ def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic():
 def rclpy_node(ctx):
     from rclpy.node import Node
     return Node('fleet_probe', context=ctx)
+
+
+def test_separate_processes_agree_without_a_silent_member(tmp_path):
+    """orbit_sim and three of the four planners as processes, from config/constellation.yaml.
+
+    node3's planner never starts: the other three drop it after the join timeout (5 s)
+    and agree among themselves; its plane stays vacant. No process is a coordinator.
+    """
+    from pathlib import Path
+
+    from rosutil import start_process, stop_process
+    params = str(Path(__file__).resolve().parents[1] / 'config' / 'constellation.yaml')
+    live = ['node1', 'node2', 'node4']
+    procs = [start_process('orbit_sim', '--ros-args', '--params-file', params,
+                           log=tmp_path / 'sim.log')]
+    procs += [start_process('orbit_planner', '--ros-args', '-r', f'__ns:=/{n}',
+                            '--params-file', params, '-p', 'generations:=5',
+                            log=tmp_path / f'{n}.log') for n in live]
+    diags = {}
+    try:
+        with ros_context() as ctx:
+            probe = rclpy_node(ctx)
+
+            def on_diag(arr):
+                for st in arr.status:
+                    if st.name.startswith('orbit_fleet: '):
+                        diags[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+            probe.create_subscription(DiagnosticArray, iface.DIAGNOSTICS_TOPIC, on_diag,
+                                      iface.STATE_QOS)
+            with executor_with(ctx, probe) as ex:
+                ok = spin_until(ex, lambda: len(diags) == 3, 60.0, step_s=0.1)
+    finally:
+        codes = [stop_process(p) for p in procs]
+    logs = {f.name: f.read_text()[-1500:] for f in tmp_path.glob('*.log')}
+    assert ok, f'no agreement over DDS: {diags} {logs}'
+    assert {d['hash'] for d in diags.values()} == {diags['node1']['hash']}
+    assert diags['node1']['assignment'] == 'node1:0,node2:1,node4:3'     # plane 2 vacant
+    assert all(d['dropped'] == 'node3' for d in diags.values())
+    # The join timeout is 5 s: measured 5.0-5.3 s from each planner's first slot state.
+    assert all(5.0 <= float(d['wall_s']) < 8.0 for d in diags.values()), diags
+    assert codes == [0, 0, 0, 0], (codes, logs)
