@@ -162,7 +162,11 @@ class FleetLink:
             if self.member is None:
                 self._early[fm.sender] = fm
                 return
+            n_rejected = len(self.member.rejected)
             out = self.member.receive(fm, now)
+            new = self.member.rejected[n_rejected:]
+        for text in new:
+            self.node.get_logger().warning(f'ignored a fleet member: {text}')
         self._publish(out)
 
     def _tick(self) -> None:
