@@ -20,7 +20,7 @@ def test_constellation_closed_loop_with_j2_errors_and_replanning():
                             exec_error=ExecutionError(0.02, 1.0), seed=0)
     wall = time.monotonic() - t0
     neg = res['negotiation']
-    c = np.array(neg['costs_kms'])
+    c = np.array([[np.inf if x is None else x for x in row] for row in neg['costs_kms']])
     r, k = linear_sum_assignment(c)
     assert neg['total_cost_kms'] == pytest.approx(float(c[r, k].sum()), rel=1e-12)
     assert neg['assignment'] == [0, 1, 2, 3]

@@ -138,3 +138,35 @@ def test_separate_processes_agree_without_a_silent_member(tmp_path):
     # The join timeout is 5 s: measured 5.0-5.3 s from each planner's first slot state.
     assert all(5.0 <= float(d['wall_s']) < 8.0 for d in diags.values()), diags
     assert codes == [0, 0, 0, 0], (codes, logs)
+
+
+def test_a_spacecraft_without_a_plane_flies_idle_and_the_mission_goes_on():
+    """One plane, two spacecraft: node2 (2.107 km/s against node1's 1.588) gets none."""
+    diags = {}
+    with ros_context() as ctx:
+        sim_params = {k: v for k, v in sim_parameters().items()
+                      if k.split('.')[0] in ('node1', 'node2')}
+        sim_params['spacecraft'] = ['node1', 'node2']
+        sim = SimNode(context=ctx, parameter_overrides=[P(k, v) for k, v in sim_params.items()])
+        planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=[
+            *(P(k, v) for k, v in planner_parameters().items()), P('constellation_planes', 1),
+            P('generations', 5), P('replan_generations', 2)]) for n in ('node1', 'node2')]
+        probe = rclpy_node(ctx)
+
+        def on_diag(arr):
+            for st in arr.status:
+                if st.name.startswith('orbit_fleet: '):
+                    diags[st.hardware_id] = (st.level, st.message)
+        probe.create_subscription(DiagnosticArray, iface.DIAGNOSTICS_TOPIC, on_diag,
+                                  iface.STATE_QOS)
+        with executor_with(ctx, sim, *planners, probe) as ex:
+            # Slot 2 is reached only if both spacecraft's commands for slots 0 and 1 came.
+            assert spin_until(ex, lambda: sim.sim.next_slot >= 2 and len(diags) == 2, 60.0), \
+                (sim.sim.next_slot, diags)
+            idle = dict(planners[1].commanded)
+            dv2 = sim.sim.craft['node2'].dv_total_kms
+    assert [planners[0].fleet.agreement.plane_of(n) for n in ('node1', 'node2')] == [0, -1]
+    assert set(idle) >= {0, 1} and all(not v.any() for v in idle.values())
+    assert dv2 == 0.0 and sim.sim.craft['node2'].missed_slots == 0
+    assert diags['node2'][0] == DiagnosticStatus.WARN and 'no plane' in diags['node2'][1]
+    assert diags['node1'][0] == DiagnosticStatus.OK
