@@ -257,6 +257,13 @@ class FleetMember:
         return tuple(sorted((set(self.expected) | set(self.peers)) - set(self.members(now_s))
                             - set(self.pending(now_s))))
 
+    def left_out(self) -> tuple[str, ...]:
+        """Closed: the expected or heard members the agreement does not hold (not late joiners)."""
+        if not self.closed:
+            return ()
+        return tuple(sorted((set(self.expected) | set(self.peers)) - set(self.agreement.members)
+                            - self.late_joiners))
+
     def row_of(self, name: str) -> tuple[float, ...]:
         return self.costs_kms if name == self.name else self.peers[name].row
 

@@ -211,7 +211,7 @@ class FleetLink:
                   'rounds': str(ag.rounds), 'wall_s': f'{self.wall_s:.3f}',
                   'adopted': str(ag.adopted).lower(),
                   'late_joiners': ','.join(sorted(m.late_joiners)),
-                  'dropped': ','.join(m.dropped(time.monotonic())),
+                  'dropped': ','.join(m.left_out()),
                   'design': self.constellation.describe()}
         level = DiagnosticStatus.WARN if m.disagreements or k == UNASSIGNED \
             else DiagnosticStatus.OK

@@ -186,6 +186,7 @@ def test_a_silent_member_is_dropped_after_the_join_timeout():
     # The vacant plane stays vacant (plane 2: node4 keeps plane 3, no re-spread).
     assert sorted(ag.assignment) == [0, 1, 3]
     assert live[0].dropped(t) == ('node3',)
+    assert all(m.left_out() == ('node3',) for m in live)
 
 
 def test_a_member_dying_mid_negotiation_is_dropped_after_the_heartbeat_timeout():

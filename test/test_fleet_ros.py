@@ -134,9 +134,11 @@ def test_separate_processes_agree_without_a_silent_member(tmp_path):
     assert ok, f'no agreement over DDS: {diags} {logs}'
     assert {d['hash'] for d in diags.values()} == {diags['node1']['hash']}
     assert diags['node1']['assignment'] == 'node1:0,node2:1,node4:3'     # plane 2 vacant
-    assert all(d['dropped'] == 'node3' for d in diags.values())
-    # The join timeout is 5 s: measured 5.0-5.3 s from each planner's first slot state.
-    assert all(5.0 <= float(d['wall_s']) < 8.0 for d in diags.values()), diags
+    assert [d['dropped'] for d in diags.values()] == ['node3'] * 3
+    # The first to close waited the join timeout (5 s; measured 5.0-5.3 s from its first slot
+    # state); a planner that started later may adopt its closed assignment sooner.
+    walls = [float(d['wall_s']) for d in diags.values()]
+    assert 5.0 <= max(walls) < 8.0, walls
     assert codes == [0, 0, 0, 0], (codes, logs)
 
 
