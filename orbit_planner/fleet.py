@@ -221,7 +221,7 @@ class FleetMember:
     received: int = 0
 
     def __post_init__(self) -> None:
-        self.costs_kms = tuple(float(x) for x in self.costs_kms)
+        self.costs_kms = tuple(float(x) + 0.0 for x in self.costs_kms)   # + 0.0: no -0.0
         if not self.costs_kms or any(not (x >= 0) for x in self.costs_kms):
             raise ValueError(f'{self.name}: the cost row must be non-empty, >= 0 or inf')
         for key in ('period_s', 'heartbeat_timeout_s', 'join_timeout_s', 'closed_period_s'):
@@ -234,6 +234,8 @@ class FleetMember:
         self.start_s = float(self.now_s)
         self._next_send_s = self.start_s
         self._last_proposal = ''
+        self._hash_key: tuple = ()
+        self._hash = ''
 
     # ------------------------------------------------------------------ the view
     @property
@@ -272,7 +274,11 @@ class FleetMember:
 
     def proposal(self, now_s: float) -> str:
         members = self.members(now_s)
-        return proposal_hash(self.config, members, [self.row_of(n) for n in members])
+        key = tuple((n, self.row_of(n)) for n in members)
+        if key != self._hash_key:          # the view rarely changes: hash it once per view
+            self._hash_key = key
+            self._hash = proposal_hash(self.config, members, [row for _, row in key])
+        return self._hash
 
     # ------------------------------------------------------------------ input and time
     def receive(self, msg: FleetMessage, now_s: float) -> list[FleetMessage]:
@@ -310,7 +316,7 @@ class FleetMember:
         return out
 
     def _heard(self, msg: FleetMessage, now_s: float) -> None:
-        self.peers[msg.sender] = _Peer(tuple(float(x) for x in msg.costs_kms), now_s,
+        self.peers[msg.sender] = _Peer(tuple(float(x) + 0.0 for x in msg.costs_kms), now_s,
                                        msg.proposal, msg.phase)
 
     def _reject(self, text: str) -> None:
