@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
 from orbit_sim.interface import FLEET_TOPIC
-from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
 
 _DEG = 180.0 / math.pi
 
@@ -60,6 +60,9 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     from orbit_sim.sim_node import SimNode
 
     fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
+    if not fleet and goal not in PRESETS:
+        raise ValueError(f'unknown goal {goal!r}; expected constellation or one of '
+                         f'{", ".join(sorted(PRESETS))}')
     g = None if fleet else goal_from_name(goal)
     if generations is not None and generations < 1:
         raise ValueError('--generations must be at least 1')

@@ -92,15 +92,20 @@ def constellation_from_parameters(p) -> Constellation:
 class FleetLink:
     """The fleet topic for one planner node (see the module docstring).
 
-    ``period_s``, ``heartbeat_timeout_s`` and ``join_timeout_s`` go to the protocol.
+    ``period_s``, ``heartbeat_timeout_s`` and ``join_timeout_s`` go to the protocol; the
+    node's parameters ``fleet_period_s``, ``fleet_heartbeat_timeout_s`` and
+    ``fleet_join_timeout_s`` override them.
     """
 
     def __init__(self, node, craft: str, constellation: Constellation, *,
                  period_s: float = 0.2, heartbeat_timeout_s: float = 2.0,
                  join_timeout_s: float = 5.0) -> None:
         self.node, self.craft, self.constellation = node, craft, constellation
-        self.timing = {'period_s': period_s, 'heartbeat_timeout_s': heartbeat_timeout_s,
-                       'join_timeout_s': join_timeout_s}
+        # The node's fleet_* parameters (wall seconds) override the defaults given here.
+        given = {'period_s': period_s, 'heartbeat_timeout_s': heartbeat_timeout_s,
+                 'join_timeout_s': join_timeout_s}
+        self.timing = {k: float(node.declare_parameter(f'fleet_{k}', float(v)).value)
+                       for k, v in given.items()}
         FleetMember(craft, constellation.key(), [0.0], (), 0.0, **self.timing)  # checks timing
         self.member: FleetMember | None = None
         self.costs_kms: np.ndarray | None = None

@@ -49,3 +49,13 @@ def test_demo_constellation_json_fields_and_table(tmp_path):
     out = subprocess.run([sys.executable, '-m', 'orbit_autonomy.cli', 'info', res['mcap'],
                           '--json'], capture_output=True, text=True, timeout=60)
     assert '/fleet' in out.stdout
+
+
+def test_demo_unknown_goal_names_constellation_among_the_choices():
+    out = subprocess.run([sys.executable, '-m', 'orbit_autonomy.cli', 'demo', '--goal',
+                          'constelation', '--no-plots'], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        "orbit_autonomy demo: unknown goal 'constelation'; expected constellation or one of "
+        'polar_circular, raan_circular, sma_circular']

@@ -48,11 +48,15 @@ def test_bad_fleet_messages_are_one_sentence(values, word):
         msg_to_fleet(st)
 
 
-def test_bad_constellation_parameter_stops_start_up_with_one_sentence():
+@pytest.mark.parametrize('param, value, word', [
+    ('constellation_pattern', 'ring', 'pattern'), ('constellation_planes', 0, 'planes'),
+    ('fleet_heartbeat_timeout_s', 0.1, 'longer than period_s'),
+    ('fleet_join_timeout_s', -1.0, 'join_timeout_s')])
+def test_bad_constellation_parameter_stops_start_up_with_one_sentence(param, value, word):
     with ros_context() as ctx:
-        with pytest.raises(ValueError, match='pattern'):
+        with pytest.raises(ValueError, match=word):
             PlannerNode(context=ctx, namespace='/node1', parameter_overrides=[
-                P('goal', 'constellation'), P('constellation_pattern', 'ring')])
+                P('goal', 'constellation'), P(param, value)])
 
 
 def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic():
