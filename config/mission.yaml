@@ -34,6 +34,7 @@ orbit_sim:
 /**/orbit_planner:
   ros__parameters:
     goal: polar_circular         # polar_circular | sma_circular | raan_circular | custom
+                                 # | constellation (see config/constellation.yaml)
     # fuel: VNB frame, 50/100/200/400 m/s along axes and diagonals, reach goal_tolerance with
     # the least dv; paper: the paper's inertial +-x/y/z at 200 m/s and the fitness alone.
     profile: fuel

@@ -164,6 +164,8 @@ def format_constellation(res: dict) -> str:
                      f'i {max(r["i_error_deg"] for r in assigned):.3f}°, '
                      f'e {max(r["e"] for r in assigned):.4f}; dv in km/s; whole run '
                      f'{res.get("wall_s", math.nan):.1f} s')
+    if 'settings' in res:
+        lines.append(f'planner: {res["settings"]["planner"]}')
     if 'mcap' in res:
         lines.append(f'recording: {res["mcap"]}')
     for fpath in res.get('figures', []):
