@@ -247,3 +247,18 @@ def test_proposal_hash_sees_one_ulp():
     assert h != proposal_hash(CFG, ['a'], [[1.0, np.nextafter(2.0, 3.0)]])
     assert h != proposal_hash(CFG, ['b'], [row])
     assert h == proposal_hash(CFG, ['a'], [[1.0, 2.0]])
+
+
+def test_a_member_restarted_after_agreement_recovers_its_plane():
+    rows = bundled_rows()
+    bus = make_bus(rows)
+    t = bus.run(0.0, 10.0)
+    before = agreed(bus)
+    bus.kill('node2')
+    again = FleetMember('node2', CFG, rows['node2'], rows, t + 1.0)   # the planner restarts
+    bus.members['node2'] = again
+    bus.dead.discard('node2')
+    bus.run(t + 1.0, t + 4.0, until=lambda: again.closed)
+    assert again.agreement.adopted and again.agreement.plane_of('node2') == 1
+    assert agreed(bus) == before
+    assert not any('node2' in m.late_joiners for m in bus.live())
