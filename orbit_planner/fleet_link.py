@@ -106,6 +106,15 @@ class FleetLink:
                  'join_timeout_s': join_timeout_s}
         self.timing = {k: float(node.declare_parameter(f'fleet_{k}', float(v)).value)
                        for k, v in given.items()}
+        # Test hook: drop this fraction of received fleet messages at random (seeded), to
+        # show the protocol's retransmission over the real topic. 0 in operation.
+        self.drop_rate = float(node.declare_parameter('fleet_test_drop_rate', 0.0).value)
+        if not 0.0 <= self.drop_rate < 1.0:
+            raise ValueError(f'fleet_test_drop_rate must be in [0, 1), not {self.drop_rate}')
+        self._drop_rng = np.random.default_rng(
+            [int(node.declare_parameter('fleet_test_seed', 0).value),
+             *craft.encode()])
+        self.dropped = 0
         FleetMember(craft, constellation.key(), [0.0], (), 0.0, **self.timing)  # checks timing
         self.member: FleetMember | None = None
         self.costs_kms: np.ndarray | None = None
@@ -161,6 +170,9 @@ class FleetLink:
             self.node.get_logger().error(f'ignored a fleet message: {exc}')
             return
         if fm.sender == self.craft:
+            return
+        if self.drop_rate and self._drop_rng.random() < self.drop_rate:
+            self.dropped += 1
             return
         now = time.monotonic()
         with self._lock:

@@ -59,14 +59,17 @@ def test_bad_constellation_parameter_stops_start_up_with_one_sentence(param, val
                 P('goal', 'constellation'), P(param, value)])
 
 
-def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic():
-    """Four planner nodes and the simulator on one executor: agreement at the first slot."""
+@pytest.mark.parametrize('drop', [0.0, 0.3])
+def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic(drop):
+    """Four planner nodes and the simulator on one executor: agreement at the first slot,
+    also with 30% of the received fleet messages dropped (the seeded test hook)."""
     fleet_msgs, diags = [], {}
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
             P(k, v) for k, v in sim_parameters().items()])
         planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=[
-            P(k, v) for k, v in planner_parameters().items()]) for n in NAMES]
+            *(P(k, v) for k, v in planner_parameters().items()),
+            P('fleet_test_drop_rate', drop), P('fleet_test_seed', 3)]) for n in NAMES]
         probe = rclpy_node(ctx)
         probe.create_subscription(DiagnosticStatus, iface.FLEET_TOPIC, fleet_msgs.append,
                                   iface.FLEET_QOS)
@@ -90,10 +93,13 @@ def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic():
     assert ags[0].total_cost_kms == pytest.approx(5.730, abs=0.002)   # the scipy optimum
     assert {d['hash'] for d in diags.values()} == {ags[0].proposal}
     assert [diags[n]['assigned_plane'] for n in NAMES] == ['0', '1', '2', '3']
-    assert all(p.fleet.wall_s < 3.0 for p in planners)     # measured 0.2-0.4 s
+    # Measured 0.06-0.4 s in the protocol, with and without the 30% drop (which cost a few
+    # retransmissions: 20 messages against 17).
+    assert all(p.fleet.wall_s < 3.0 for p in planners)
+    assert (sum(p.fleet.dropped for p in planners) > 0) == (drop > 0)
     senders = {m.hardware_id for m in fleet_msgs}
     assert senders == set(NAMES)
-    print(f'agreement after {wall:.2f} s of wall time (spin), '
+    print(f'drop {drop}: agreement after {wall:.2f} s of wall time (spin), '
           f'{max(p.fleet.wall_s for p in planners):.2f} s in the protocol, '
           f'{len(fleet_msgs)} fleet messages')
 
