@@ -39,9 +39,13 @@ from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_clos
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config, parse_levels_mps
 from orbit_sim.dynamics import R_EARTH_KM
-from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
 from orbit_sim.mission import ExecutionError, MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
+
+#: The goal under which the fleet negotiates the planes of the bundled constellation first
+#: (orbit_planner.fleet, issue #11); the default scenario is then its fleet.
+CONSTELLATION = 'constellation'
 
 __all__ = ['Dispersions', 'CampaignConfig', 'run_one', 'run_campaign', 'summarize',
            'format_summary', 'read_results', 'make_campaign_figures', 'RESULTS_NAME']
@@ -101,7 +105,9 @@ class CampaignConfig:
             raise ValueError(f'--runs must be at least 1, not {self.runs}')
         if not self.fleet:
             raise ValueError('the fleet has no spacecraft')
-        goal_from_name(self.goal)                                      # one sentence if unknown
+        if self.goal != CONSTELLATION and self.goal not in PRESETS:
+            raise ValueError(f'unknown goal {self.goal!r}; expected {CONSTELLATION} or one of '
+                             f'{", ".join(sorted(PRESETS))}')
         if self.truth_model not in ('two_body', 'j2'):
             raise ValueError(f"truth model must be 'two_body' or 'j2', not {self.truth_model!r}")
         ExecutionError(self.exec_error_magnitude, self.exec_error_pointing_deg)
@@ -158,11 +164,15 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple[Spacec
     """``paper`` (the four bundled orbits) or a ROS parameters file with an orbit_sim section."""
     if spec == 'paper':
         fleet = DEFAULT_SPACECRAFT
+    elif spec == CONSTELLATION:
+        from orbit_planner.constellation import CONSTELLATION_FLEET
+        fleet = CONSTELLATION_FLEET
     else:
         import yaml
         path = Path(spec)
         if not path.is_file():
-            raise ValueError(f"scenario {spec!r} is neither 'paper' nor a parameters file")
+            raise ValueError(f"scenario {spec!r} is neither 'paper', 'constellation' nor a "
+                             'parameters file')
         doc = yaml.safe_load(path.read_text()) or {}
         try:
             params = doc['orbit_sim']['ros__parameters']
@@ -223,7 +233,10 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
         fleet.append(new)
         deltas[sc.name] = delta
     planner_seed = int(plan_ss.generate_state(1)[0])
-    goal = goal_from_name(cfg.goal)
+    # One goal per spacecraft: the preset, or the plane the fleet agrees on from the
+    # dispersed states (None: no plane, the spacecraft flies idle).
+    goals, planes = (_negotiated_goals(fleet) if cfg.goal == CONSTELLATION
+                     else ({sc.name: goal_from_name(cfg.goal) for sc in fleet}, {}))
     grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
     rows = []
     # The modes fly the same first plans (same state, seed and settings): computed once.
@@ -237,33 +250,36 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
                                                         cfg.exec_error_pointing_deg),
                          rng=np.random.default_rng(exec_ss))
         initial = {n: sim.elements(n) for n in sim.names}
-        dv_ref = {n: dv_reference_kms(goal, sim.craft[n].r_km, sim.craft[n].v_kms)
-                  for n in sim.names}
+        dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+                  if goals[n] is not None else 0.0 for n in sim.names}
         ccfg = CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
                            replan_when=cfg.replan_when, seed=planner_seed)
         # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
-        cycles = {n: OnboardCycle(goal, replace(cfg.ga, dv_budget_kms=float(
+        cycles = {n: OnboardCycle(goals[n], replace(cfg.ga, dv_budget_kms=float(
                       sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg,
                       plan_cache=caches[n])
-                  for n in sim.names}
+                  for n in sim.names if goals[n] is not None}
         # One truth step per slot (the node steps 60 s to publish states; same physics,
         # J2 then differs at the integrator's tolerance, see README "Campaigns").
         res = fly_closed_loop(sim, cycles, state_period_s=grid.slot_s)
         run_wall = time.perf_counter() - t0
         for n in sim.names:
-            sc, cyc = sim.craft[n], cycles[n]
+            sc, cyc = sim.craft[n], cycles.get(n)
             final = sim.elements(n)
-            f = float(fitness(goal, final))
+            f = float(fitness(goals[n], final)) if cyc is not None else None
             row = {'run': i, 'seed': [cfg.seed, i], 'mode': mode, 'spacecraft': n,
                    **deltas[n],
                    'initial': _el(initial[n]), 'final': _el(final),
-                   'fitness': f, 'success': bool(f <= cfg.tolerance),
+                   **planes.get(n, {}),
+                   'fitness': f, 'success': f is not None and f <= cfg.tolerance,
                    'dv_used_kms': float(sc.dv_total_kms), 'dv_ref_kms': float(dv_ref[n]),
-                   'plans': len(cyc.history), 'kept_slots': int(cyc.kept_slots),
-                   'infeasible_plans': sum(not h['feasible'] for h in cyc.history),
-                   'stopped_early_plans': sum(bool(h['stopped_early']) for h in cyc.history),
+                   'plans': len(cyc.history) if cyc else 0,
+                   'kept_slots': int(cyc.kept_slots) if cyc else 0,
+                   'infeasible_plans': sum(not h['feasible'] for h in cyc.history) if cyc else 0,
+                   'stopped_early_plans': (sum(bool(h['stopped_early']) for h in cyc.history)
+                                           if cyc else 0),
                    'missed_slots': int(sc.missed_slots), 'rejected_commands': int(sc.rejected),
-                   'plan_wall_s': float(sum(h['wall_s'] for h in cyc.history)),
+                   'plan_wall_s': float(sum(h['wall_s'] for h in cyc.history)) if cyc else 0.0,
                    'run_wall_s': run_wall}
             # Propellant and loss (MissionSim gains them with the spacecraft model).
             for key in ('propellant_used_kg', 'propellant_left_kg', 'lost'):
@@ -273,6 +289,32 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
             rows.append(row)
         del res
     return rows
+
+
+def _negotiated_goals(fleet: Sequence[Spacecraft]) -> tuple[dict, dict]:
+    """Goals from the fleet's negotiation over the bundled constellation (lossless bus).
+
+    Returns each spacecraft's plane goal (None without a plane) and its row fields:
+    the plane, the plane's RAAN, and whether the agreed total is the centralised optimum.
+    """
+    from orbit_planner.constellation import BUNDLED_CONSTELLATION as design, cost_row_kms
+    from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
+    rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms())
+            for sc in fleet}
+    agreements, _ = negotiate_offline(rows, design.key())
+    ag = agreements[fleet[0].name]
+    _, optimum = solve_assignment(np.array(list(rows.values())))
+    goals, info = {}, {}
+    for sc in fleet:
+        k = ag.plane_of(sc.name)
+        goals[sc.name] = design.goal_for(k) if k != UNASSIGNED else None
+        info[sc.name] = {'assigned_plane': k,
+                         'assigned_raan_deg': (float(design.raans_deg()[k])
+                                               if k != UNASSIGNED else None),
+                         'negotiated_total_kms': ag.total_cost_kms,
+                         'negotiation_optimal': bool(abs(ag.total_cost_kms - optimum)
+                                                     <= 1e-12 * max(1.0, optimum))}
+    return goals, info
 
 
 def _el(el) -> dict:
@@ -463,12 +505,15 @@ def summarize(rows: Sequence[dict], cfg: CampaignConfig) -> dict:
     rows = sorted(rows, key=lambda r: (r['run'], r['mode'], r['spacecraft']))
     out = {}
     for mode in cfg.modes:
-        rs = [r for r in rows if r['mode'] == mode]
+        every = [r for r in rows if r['mode'] == mode]
+        # A spacecraft the fleet gave no plane (constellation) flies idle: not scored.
+        rs = [r for r in every if r.get('assigned_plane', 0) != -1]
         if not rs:
             continue
         fit = [r['fitness'] for r in rs]
         out[mode] = {
             'spacecraft_runs': len(rs), 'runs': len({r['run'] for r in rs}),
+            **({'unassigned': len(every) - len(rs)} if len(every) > len(rs) else {}),
             'success_rate': sum(r['success'] for r in rs) / len(rs),
             'fitness': _pct(fit),
             'dv_used_kms': _pct([r['dv_used_kms'] for r in rs]),
@@ -546,7 +591,8 @@ def make_campaign_figures(rows: Sequence[dict], cfg: CampaignConfig, out: Path) 
 # --------------------------------------------------------------------------- CLI
 
 def config_from_args(args, runs: int) -> CampaignConfig:
-    fleet = load_scenario(args.scenario, args.spacecraft)
+    fleet = load_scenario(args.scenario or (CONSTELLATION if args.goal == CONSTELLATION
+                                            else 'paper'), args.spacecraft)
     levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
     over = {k: getattr(args, k) for k in ('generations', 'pop_size', 'polish_rounds')
             if getattr(args, k) is not None}

@@ -23,11 +23,14 @@ def add_arguments(c) -> None:
     c.add_argument('--scheduler', default=None, help='tcp://HOST:PORT of an existing Dask '
                                                      'scheduler')
     c.add_argument('--threads', type=int, default=1, help='numba threads per worker (1)')
-    c.add_argument('--scenario', default='paper',
-                   help="'paper' (the four bundled orbits) or a parameters file like "
-                        'config/mission.yaml')
+    c.add_argument('--scenario', default=None,
+                   help="'paper' (the four bundled orbits; the default), 'constellation' (the "
+                        "bundled constellation fleet; the default with --goal constellation) "
+                        'or a parameters file like config/mission.yaml')
     c.add_argument('--spacecraft', nargs='+', default=None, help='subset of the scenario')
-    c.add_argument('--goal', default='polar_circular')
+    c.add_argument('--goal', default='polar_circular',
+                   help='a goal preset, or constellation: the fleet negotiates the planes of '
+                        'the bundled polar Walker star, then each flies its own')
     c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
     c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
     c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')

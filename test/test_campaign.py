@@ -141,7 +141,7 @@ def test_summary_percentiles_and_success_rate_on_known_rows():
     (['--goal', 'geo'], "unknown goal 'geo'"),
     (['--workers', '-1'], '--workers must be >= 0'),
     (['--sigma-a-km', 'nan'], 'dispersion sigma of a_km must be finite'),
-    (['--scenario', 'nosuch.yaml'], "neither 'paper' nor a parameters file"),
+    (['--scenario', 'nosuch.yaml'], "neither 'paper', 'constellation' nor a parameters file"),
     (['--resume'], 'nothing to resume'),
 ])
 def test_bad_campaign_input_is_one_sentence_and_exit_2(extra, message, tmp_path, capsys):

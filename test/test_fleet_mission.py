@@ -36,3 +36,38 @@ def test_constellation_closed_loop_with_j2_errors_and_replanning():
                              BUNDLED_CONSTELLATION.raans_deg())
     assert 'unreachable' in text and '5.730' in text
     print(f'constellation closed loop: {wall:.1f} s')
+
+
+def test_constellation_campaign_run_negotiates_from_dispersed_states():
+    """A campaign run with five spacecraft for four planes: one gets none and is not scored."""
+    from orbit_autonomy.campaign import CampaignConfig, run_one, summarize
+    from orbit_planner.constellation import CONSTELLATION_FLEET
+    from orbit_sim.scenario import Spacecraft
+    spare = Spacecraft('node5', a_km=21000.0, e=0.10, i_deg=90.0, raan_deg=70.0, argp_deg=90.0,
+                       nu_deg=0.0)
+    tiny = ga_config('fuel', generations=8, pop_size=12, elite=2, polish_rounds=1, restarts=1)
+    cfg = CampaignConfig(runs=1, seed=3, fleet=CONSTELLATION_FLEET + (spare,),
+                         goal='constellation', truth_model='two_body', ga=tiny,
+                         replan_generations=2)
+    rows = run_one(cfg, 0)
+    planes = {r['spacecraft']: r['assigned_plane'] for r in rows}
+    assert sorted(planes.values()) == [-1, 0, 1, 2, 3]
+    assert all(r['negotiation_optimal'] for r in rows)
+    idle = [r for r in rows if r['assigned_plane'] == -1]
+    assert idle[0]['fitness'] is None and idle[0]['dv_used_kms'] == 0.0
+    summary = summarize(rows, cfg)['replan']
+    assert summary['spacecraft_runs'] == 4 and summary['unassigned'] == 1
+
+
+def test_campaign_cli_constellation_defaults_to_its_fleet(tmp_path, capsys):
+    from orbit_autonomy import cli
+    code = cli.main(['campaign', '--runs', '1', '--goal', 'constellation', '--no-j2',
+                     '--generations', '6', '--pop-size', '12', '--polish-rounds', '1',
+                     '--replan-generations', '2', '--workers', '0', '--no-plots',
+                     '--no-progress', '--json', '--out', str(tmp_path)])
+    assert code == 0
+    from orbit_autonomy.campaign import read_results
+    header, rows = read_results(tmp_path / 'results.jsonl')
+    assert [f['name'] for f in header['campaign']['fleet']] == ['node1', 'node2', 'node3',
+                                                                 'node4']
+    assert sorted(r['assigned_plane'] for r in rows) == [0, 1, 2, 3]
