@@ -12,8 +12,9 @@ from orbit_autonomy.demo import format_result, run_demo
 from orbit_autonomy.fleet_plots import constellation_figure
 from orbit_planner.constellation import BUNDLED_CONSTELLATION
 
-# A tiny GA and one plan per spacecraft (open loop): this test checks the wiring and the fields; the closed-loop accuracy is
-# test_fleet_mission's (and the README's full demo). Measured: 16 s here.
+# A tiny GA and one plan per spacecraft (open loop): this test checks the wiring and the
+# fields; the closed-loop accuracy is test_fleet_mission's (and the README's full demo).
+# Measured: 15-24 s here (the machine shared).
 TINY = {'polish_rounds': 5, 'restarts': 1}
 
 
