@@ -137,15 +137,16 @@ class FleetLink:
         return self.member.agreement if self.member is not None else None
 
     # ------------------------------------------------------------------ worker side
-    def negotiate(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str], *,
-                  should_stop: Callable[[], bool], timeout_s: float = 60.0) -> Agreement | None:
-        """Start with this state's cost row and wait (worker thread) until agreement.
-
-        Returns None if ``should_stop`` turns true or ``timeout_s`` passes.
-        """
+    def start(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str]) -> None:
+        """Join the negotiation with this state's cost row; no-op once started. Quick
+        (microseconds), so the executor may call it when the first slot state arrives."""
+        if self.member is not None:
+            return
         row = cost_row_kms(self.constellation, r_km, v_kms, dv_capacity_kms)
         now = time.monotonic()
         with self._lock:
+            if self.member is not None:
+                return
             self.costs_kms = row
             self._t_start = now
             self.member = FleetMember(self.craft, self.constellation.key(), row, expected, now,
@@ -155,7 +156,15 @@ class FleetLink:
                 out += self.member.receive(msg, now)
             out += self.member.tick(now)
         self._publish(out)
-        end = now + timeout_s
+
+    def negotiate(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str], *,
+                  should_stop: Callable[[], bool], timeout_s: float = 60.0) -> Agreement | None:
+        """``start`` (if not yet), then wait (worker thread) until agreement.
+
+        Returns None if ``should_stop`` turns true or ``timeout_s`` passes.
+        """
+        self.start(r_km, v_kms, dv_capacity_kms, expected)
+        end = time.monotonic() + timeout_s
         while not self._closed.wait(0.05):
             if should_stop() or time.monotonic() > end:
                 return None

@@ -280,6 +280,8 @@ class PlannerNode(Node):
         if k is None or not 0 <= k < self.grid.n_slots or k in self._handled:
             return
         self._handled.add(k)
+        if self.fleet is not None:        # negotiate now, while the GA kernels warm up
+            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected())
         self._jobs.put((k, r, v))
 
     def slot_time(self, k: int) -> float:
@@ -323,6 +325,9 @@ class PlannerNode(Node):
             finally:
                 self.busy = False
 
+    def _fleet_expected(self) -> tuple[str, ...]:
+        return self.mission.spacecraft if self.mission is not None else ()
+
     def _fleet_goal(self, k: int, r, v) -> bool:
         """Constellation: negotiate at the first slot state, then plan for the agreed plane.
 
@@ -331,9 +336,8 @@ class PlannerNode(Node):
         """
         ag = self.fleet.agreement
         if ag is None:
-            expected = self.mission.spacecraft if self.mission is not None else ()
-            ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(), expected,
-                                      should_stop=self._stop.is_set)
+            ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
+                                      self._fleet_expected(), should_stop=self._stop.is_set)
             if ag is None and not self._stop.is_set():
                 self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
                                      'flying idle and negotiating again at the next slot'))

@@ -85,6 +85,10 @@ def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic(drop):
             assert spin_until(ex, lambda: len(diags) == 4, 30.0), \
                 f'no agreement within 30 s: {[p.fleet.agreement for p in planners]}'
             wall = time.monotonic() - t0
+            # Measured 0.2-0.3 s from the nodes' creation. The planners negotiate from the
+            # executor as the first slot state arrives, not after the GA kernels warm up in
+            # the worker (which once took 38 s after a kernel change invalidated numba's cache).
+            assert wall < 10.0
             ags = [p.fleet.agreement for p in planners]
             # Before the first maneuver slot: the lockstep simulator still holds slot 0.
             assert sim.sim.next_slot == 0
