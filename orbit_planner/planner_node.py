@@ -160,6 +160,7 @@ class PlannerNode(Node):
                                  iface.MISSION_QOS)
         self.fleet = (FleetLink(self, self.craft, self.constellation)
                       if self.constellation is not None else None)
+        self._fleet_plane: int | None = None      # the agreed plane, once planned for
 
         self.mission: iface.MissionInfo | None = None
         self.grid: SlotGrid | None = None
@@ -334,15 +335,16 @@ class PlannerNode(Node):
         False (the slot flies idle: zero commands, so a lockstep simulator does not wait)
         while the spacecraft has no plane.
         """
-        ag = self.fleet.agreement
-        if ag is None:
-            ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
-                                      self._fleet_expected(), should_stop=self._stop.is_set)
-            if ag is None and not self._stop.is_set():
-                self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
-                                     'flying idle and negotiating again at the next slot'))
-            elif ag is not None and ag.plane_of(self.craft) != UNASSIGNED:
-                self.goal = self.constellation.goal_for(ag.plane_of(self.craft))
+        # Waits only until the agreement (the executor joined at the first slot state).
+        ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
+                                  self._fleet_expected(), should_stop=self._stop.is_set)
+        if ag is None and not self._stop.is_set():
+            self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
+                                 'flying idle and waiting for it again at the next slot'))
+        elif ag is not None and self._fleet_plane is None:    # once: plan for the plane
+            self._fleet_plane = ag.plane_of(self.craft)
+            if self._fleet_plane != UNASSIGNED:
+                self.goal = self.constellation.goal_for(self._fleet_plane)
                 self._make_cycle()
         if ag is None or ag.plane_of(self.craft) == UNASSIGNED:
             for j in (k, k + 1):

@@ -39,7 +39,11 @@ def test_demo_constellation_json_fields_and_table(tmp_path):
             assert key in row, key
         assert row['assigned_plane'] == plane
         assert row['assigned_raan_deg'] == pytest.approx(45.0 * plane)
-        assert row['dv_used_kms'] > 0.1              # the tiny GA still flies its plane
+        # Each flew to its own plane (a planner left on the placeholder goal of plane 0 ended
+        # 20-65° off). Measured with this tiny open-loop budget: RAAN within 0.2°, fitness
+        # 0.004-0.010.
+        assert row['raan_error_deg'] < 1.0, row
+        assert row['fitness'] < 0.03, row
     # The figure from the recording (the demo's other figures are test_demo's).
     png = constellation_figure(res['mcap'], tmp_path, BUNDLED_CONSTELLATION,
                                dict(zip(names, neg['assignment'])))
