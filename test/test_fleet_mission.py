@@ -10,7 +10,7 @@ from orbit_planner.constellation import BUNDLED_CONSTELLATION
 from orbit_planner.profiles import ga_config
 from orbit_sim.mission import ExecutionError
 
-# A smaller GA budget than the defaults (22 s for this mission here); measured 13 s.
+# A smaller GA budget than the defaults (10-22 s for this mission here); measured 7-13 s.
 SMALL_GA = ga_config('fuel', generations=60, pop_size=60, elite=12, polish_rounds=60, restarts=1)
 
 
