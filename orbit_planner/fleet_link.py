@@ -33,11 +33,11 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
-from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation, cost_row_kms
+from orbit_planner.constellation import Constellation, cost_row_kms
 from orbit_planner.fleet import UNASSIGNED, Agreement, FleetMember, FleetMessage
 from orbit_sim import interface as iface
 
-__all__ = ['FleetLink', 'fleet_to_msg', 'msg_to_fleet', 'constellation_from_parameters']
+__all__ = ['FleetLink', 'fleet_to_msg', 'msg_to_fleet']
 
 _PREFIX = 'orbit_fleet: '
 
@@ -79,41 +79,26 @@ def msg_to_fleet(msg: DiagnosticStatus) -> FleetMessage:
         raise ValueError(f'bad fleet message: {exc}') from None
 
 
-def constellation_from_parameters(p) -> Constellation:
-    """The design from ``constellation_*`` parameters (defaults: the bundled design)."""
-    b = BUNDLED_CONSTELLATION
-    return Constellation(n_planes=int(p('constellation_planes', b.n_planes).value),
-                         pattern=str(p('constellation_pattern', b.pattern).value),
-                         raan0_deg=float(p('constellation_raan0_deg', b.raan0_deg).value),
-                         i_deg=float(p('constellation_i_deg', b.i_deg).value),
-                         a_km=float(p('constellation_a_km', math.nan).value))
-
-
 class FleetLink:
     """The fleet topic for one planner node (see the module docstring).
 
-    ``period_s``, ``heartbeat_timeout_s`` and ``join_timeout_s`` go to the protocol; the
-    node's parameters ``fleet_period_s``, ``fleet_heartbeat_timeout_s`` and
-    ``fleet_join_timeout_s`` override them.
+    ``period_s``, ``heartbeat_timeout_s`` and ``join_timeout_s`` go to the protocol (the
+    planner's ``fleet_*`` parameters); ``drop_rate`` and ``drop_seed`` are the test hook.
     """
 
     def __init__(self, node, craft: str, constellation: Constellation, *,
                  period_s: float = 0.2, heartbeat_timeout_s: float = 2.0,
-                 join_timeout_s: float = 5.0) -> None:
+                 join_timeout_s: float = 5.0, drop_rate: float = 0.0,
+                 drop_seed: int = 0) -> None:
         self.node, self.craft, self.constellation = node, craft, constellation
-        # The node's fleet_* parameters (wall seconds) override the defaults given here.
-        given = {'period_s': period_s, 'heartbeat_timeout_s': heartbeat_timeout_s,
-                 'join_timeout_s': join_timeout_s}
-        self.timing = {k: float(node.declare_parameter(f'fleet_{k}', float(v)).value)
-                       for k, v in given.items()}
+        self.timing = {'period_s': period_s, 'heartbeat_timeout_s': heartbeat_timeout_s,
+                       'join_timeout_s': join_timeout_s}
         # Test hook: drop this fraction of received fleet messages at random (seeded), to
         # show the protocol's retransmission over the real topic. 0 in operation.
-        self.drop_rate = float(node.declare_parameter('fleet_test_drop_rate', 0.0).value)
-        if not 0.0 <= self.drop_rate < 1.0:
-            raise ValueError(f'fleet_test_drop_rate must be in [0, 1), not {self.drop_rate}')
-        self._drop_rng = np.random.default_rng(
-            [int(node.declare_parameter('fleet_test_seed', 0).value),
-             *craft.encode()])
+        if not 0.0 <= drop_rate < 1.0:
+            raise ValueError(f'fleet_test_drop_rate must be in [0, 1), not {drop_rate}')
+        self.drop_rate = float(drop_rate)
+        self._drop_rng = np.random.default_rng([int(drop_seed), *craft.encode()])
         self.dropped = 0
         FleetMember(craft, constellation.key(), [0.0], (), 0.0, **self.timing)  # checks timing
         self.member: FleetMember | None = None
