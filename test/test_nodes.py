@@ -204,8 +204,8 @@ def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
     proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p', 'goal:=geo',
                          log=tmp_path / 'log2')
     assert proc.wait(timeout=60) == 2
-    assert "goal must be one of custom, polar_circular, raan_circular, sma_circular, not " \
-        "'geo'" in (tmp_path / 'log2').read_text()
+    assert "goal must be one of custom, constellation, polar_circular, raan_circular, " \
+        "sma_circular, not 'geo'" in (tmp_path / 'log2').read_text()
     proc = start_process('orbit_planner', '--ros-args', '-r', '__ns:=/sat1', '-p',
                          'backend:=cuda', log=tmp_path / 'log3')
     assert proc.wait(timeout=60) == 2
