@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from orbit_planner.autonomy import REPLAN_WHEN, CycleConfig
+from orbit_planner.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
+from orbit_planner.fleet import FleetMember
 from orbit_planner.ga import GAConfig
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
@@ -27,6 +29,7 @@ from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
 __all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_from',
            'goal_from_values', 'ga_config_from_values', 'propulsion_from_values',
+           'constellation_from_values', 'fleet_options_from_values',
            'planner_specs']
 
 TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
@@ -42,8 +45,29 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('spacecraft', '', "the spacecraft planned for ('' = the last namespace part)",
               doc_default="'' (namespace)", **_RO),
     ParamSpec('goal', 'polar_circular', 'goal preset, or custom (from the target_* '
-              'parameters); a change retargets from the next slot',
-              choices=('custom', *sorted(PRESETS))),
+              'parameters), or constellation (the fleet negotiates the plane, from the '
+              'constellation_* parameters; start-up only); a change retargets from the next slot',
+              choices=('custom', 'constellation', *sorted(PRESETS))),
+    ParamSpec('constellation_planes', BUNDLED_CONSTELLATION.n_planes, 'constellation goal: '
+              'number of Walker planes', '', (1, 64), integer_range=True, **_RO),
+    ParamSpec('constellation_pattern', BUNDLED_CONSTELLATION.pattern, 'constellation goal: '
+              'star (RAAN0 + k 180°/N) or delta (RAAN0 + k 360°/N)', choices=PATTERNS, **_RO),
+    ParamSpec('constellation_raan0_deg', BUNDLED_CONSTELLATION.raan0_deg, 'constellation '
+              "goal: RAAN of plane 0", 'deg', (-360.0, 360.0), **_RO),
+    ParamSpec('constellation_i_deg', BUNDLED_CONSTELLATION.i_deg, 'constellation goal: '
+              'inclination of every plane', 'deg', (0.0, 180.0), **_RO),
+    ParamSpec('constellation_a_km', _NAN, 'constellation goal: common semi-major axis (NaN = '
+              'circularise at apoapsis)', 'km', (6378.137, 1e7), unset=_NAN, **_RO),
+    ParamSpec('fleet_period_s', 0.2, 'fleet negotiation: wall seconds between heartbeats', 's',
+              (0.001, 60.0), **_RO),
+    ParamSpec('fleet_heartbeat_timeout_s', 2.0, 'fleet negotiation: a member not heard this '
+              'long is dropped (> fleet_period_s)', 's', (0.002, 3600.0), **_RO),
+    ParamSpec('fleet_join_timeout_s', 5.0, 'fleet negotiation: how long an expected member '
+              'never heard holds it open', 's', (0.001, 3600.0), **_RO),
+    ParamSpec('fleet_test_drop_rate', 0.0, 'test hook: fraction of received fleet messages '
+              'dropped at random (seeded; 0 in operation)', '1', (0.0, 0.99), **_RO),
+    ParamSpec('fleet_test_seed', 0, 'test hook: seed of the dropped messages', '',
+              (0, 2**31 - 1), integer_range=True, **_RO),
     *(ParamSpec(f'target_{k}', _NAN, f'custom goal: target {text} (NaN = not a term)', unit,
                 (lo, hi), unset=_NAN) for k, (lo, hi, unit, text) in _TARGET_RANGES.items()),
     *(ParamSpec(f'weight_{k}', 1.0, f'custom goal: weight of the target_{k} term', '1',
@@ -117,9 +141,33 @@ def planner_specs(craft: str) -> list[ParamSpec]:
     return out
 
 
+def constellation_from_values(v: Mapping[str, Any]) -> Constellation | None:
+    """The constellation design for ``goal: constellation`` (None for another goal)."""
+    if str(v.get('goal', '')) != 'constellation':
+        return None
+    b = BUNDLED_CONSTELLATION
+    return Constellation(n_planes=int(v.get('constellation_planes', b.n_planes)),
+                         pattern=str(v.get('constellation_pattern', b.pattern)),
+                         raan0_deg=float(v.get('constellation_raan0_deg', b.raan0_deg)),
+                         i_deg=float(v.get('constellation_i_deg', b.i_deg)),
+                         a_km=float(v.get('constellation_a_km', _NAN)))
+
+
+def fleet_options_from_values(v: Mapping[str, Any]) -> dict[str, float]:
+    """The negotiation's timing and test hook (``FleetLink`` options), checked."""
+    timing = {k: float(v.get(f'fleet_{k}', d)) for k, d in
+              (('period_s', 0.2), ('heartbeat_timeout_s', 2.0), ('join_timeout_s', 5.0))}
+    FleetMember('check', '', [0.0], (), 0.0, **timing)     # one sentence if inconsistent
+    return {**timing, 'drop_rate': float(v.get('fleet_test_drop_rate', 0.0)),
+            'drop_seed': int(v.get('fleet_test_seed', 0))}
+
+
 def goal_from_values(v: Mapping[str, Any]) -> Goal:
-    """A preset by name, or ``custom`` from the target_* values (NaN = unused)."""
+    """A preset by name, ``custom`` from the target_* values (NaN = unused), or for
+    ``constellation`` plane 0, which stands in until the fleet has agreed."""
     name = str(v.get('goal', 'polar_circular'))
+    if name == 'constellation':
+        return constellation_from_values(v).goal_for(0)
     if name != 'custom':
         return goal_from_name(name)
     used = {k: float(v[f'target_{k}']) for k in TARGETS
@@ -167,9 +215,12 @@ class PlannerSettings:
     ga_config: GAConfig
     cycle_config: CycleConfig
     propulsion: Propulsion
+    constellation: Constellation | None = None
+    fleet_options: Mapping[str, float] | None = None
 
 
 def settings_from(v: Mapping[str, Any]) -> PlannerSettings:
     """The planner's settings from its parameter values; ValueError (one sentence) if bad."""
     return PlannerSettings(goal_from_values(v), ga_config_from_values(v),
-                           cycle_config_from_values(v), propulsion_from_values(v))
+                           cycle_config_from_values(v), propulsion_from_values(v),
+                           constellation_from_values(v), fleet_options_from_values(v))

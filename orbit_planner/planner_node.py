@@ -35,6 +35,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.autonomy import Command, Level, OnboardCycle, PlanOut, Report, SlotGrid
+from orbit_planner.fleet import UNASSIGNED
+from orbit_planner.fleet_link import FleetLink
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
@@ -89,6 +91,12 @@ class PlannerNode(LifecycleNode):
         self.base_config = settings.ga_config
         self.propulsion = settings.propulsion
         self.cycle_config = settings.cycle_config
+        # goal constellation: the fleet negotiates the plane first (orbit_planner.fleet_link,
+        # made at configure); settings.goal is plane 0, standing in until then.
+        self.constellation = settings.constellation
+        self.fleet_options = dict(settings.fleet_options)
+        self.fleet: FleetLink | None = None
+        self._fleet_plane: int | None = None       # the agreed plane, once planned for
         # The slot grid comes from the simulator's /mission; these parameters, when set,
         # override it (and a disagreement is reported as an ERROR).
         grid_params = {'mission_start_s': values['mission_start_s'],
@@ -101,7 +109,7 @@ class PlannerNode(LifecycleNode):
         self._grid_from(None)
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), self.goal,
                       self.base_config, backend=self.backend)
-        guard(self, self.specs, consistent=settings_from, applied=self._on_parameters_set)
+        guard(self, self.specs, consistent=self._consistent, applied=self._on_parameters_set)
 
         self.mission: iface.MissionInfo | None = None
         self.grid: SlotGrid | None = None
@@ -114,7 +122,9 @@ class PlannerNode(LifecycleNode):
         self._entities: list = []
         self._reset()
         self.ready = False                        # kernels warmed up
-        self.get_logger().info(f'planning {self.craft} for goal {self.goal.name} ('
+        goal_text = (self.goal.name if self.constellation is None else
+                     f'constellation ({self.constellation.describe()}; plane negotiated)')
+        self.get_logger().info(f'planning {self.craft} for goal {goal_text} ('
                                f'{describe(self.base_config)}), replan '
                                f'{"on" if self.cycle_config.replan else "off"}, propellant '
                                f'{self.propulsion.propellant_kg:g} kg = '
@@ -152,6 +162,8 @@ class PlannerNode(LifecycleNode):
                                      iface.MISSION_QOS),
             self.create_timer(0.1, self._check_mission_wait, clock=steady),
             self.create_service(Trigger, '~/replan', self._on_replan)]
+        if self.constellation is not None and self.fleet is None:   # kept across cleanup
+            self.fleet = FleetLink(self, self.craft, self.constellation, **self.fleet_options)
         if len(self.grid_override) == 3:          # fully given: no need to wait for /mission
             self._set_grid(self._grid_from(None))
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}',
@@ -205,13 +217,24 @@ class PlannerNode(LifecycleNode):
         self._reset()
 
     # ------------------------------------------------------------------ parameters
+    def _consistent(self, values: dict) -> None:
+        """``settings_from``, and the constellation goal only from start-up (it negotiates once)."""
+        settings_from(values)
+        if values.get('goal') == 'constellation' and self.constellation is None:
+            raise ValueError('goal constellation can only be set at start-up (the fleet '
+                             'negotiates the planes once)')
+
     def _on_parameters_set(self, changed: dict) -> None:
         """Run-time parameter changes (already checked): they take effect at the next plan."""
-        s = settings_from(merged_values(self, self.specs))
+        values = merged_values(self, self.specs)
+        s = settings_from(values)
         self.base_config, self.cycle_config = s.ga_config, s.cycle_config
         self.get_logger().info(f'set {", ".join(f"{k}={v!r}" for k, v in changed.items())}: '
                                'takes effect at the next plan')
-        self.retarget(s.goal)
+        goal = s.goal
+        if values['goal'] == 'constellation' and self._fleet_plane not in (None, UNASSIGNED):
+            goal = self.constellation.goal_for(self._fleet_plane)    # keep the agreed plane
+        self.retarget(goal)
 
     def retarget(self, goal: Goal) -> None:
         """The one place the planner's goal changes: from the next slot on.
@@ -324,6 +347,8 @@ class PlannerNode(LifecycleNode):
         if not self.active:
             return           # autonomy off: the slot is not handled (it may be, once active)
         self._handled.add(k)
+        if self.fleet is not None:        # negotiate now, while the GA kernels warm up
+            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected())
         self._jobs.put(('slot', k, r, v))
 
     def slot_time(self, k: int) -> float:
@@ -422,8 +447,38 @@ class PlannerNode(LifecycleNode):
             finally:
                 self.busy = False
 
+    def _fleet_expected(self) -> tuple[str, ...]:
+        return self.mission.spacecraft if self.mission is not None else ()
+
+    def _fleet_goal(self, k: int, r, v) -> bool:
+        """Constellation: wait for the agreement, then plan for the agreed plane.
+
+        False (the slot flies idle: zero commands, so a lockstep simulator does not wait)
+        while the spacecraft has no plane.
+        """
+        # Waits only until the agreement (the executor joined at the first slot state).
+        ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
+                                  self._fleet_expected(),
+                                  should_stop=lambda: self._stop.is_set() or not self.active)
+        if ag is None and not self._stop.is_set():
+            self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
+                                 'flying idle and waiting for it again at the next slot'))
+        elif ag is not None and self._fleet_plane is None:    # once: plan for the plane
+            self._fleet_plane = ag.plane_of(self.craft)
+            if self._fleet_plane != UNASSIGNED:
+                self.retarget(self.constellation.goal_for(self._fleet_plane))
+        if ag is None or ag.plane_of(self.craft) == UNASSIGNED:
+            for j in (k, k + 1):
+                if j < self.grid.n_slots and j not in self.cycle.commanded:
+                    self.cycle.commanded[j] = np.zeros(3)
+                    self._publish(Command(j, self.grid.time_s(j), np.zeros(3)))
+            return False
+        return True
+
     def _fly_slot(self, k: int, r, v) -> None:
         """The cycle's outputs for slot k; stops (sending nothing more) once deactivated."""
+        if self.fleet is not None and not self._fleet_goal(k, r, v):
+            return
         outputs = self.cycle.handle_slot(k, r, v)
         for out in outputs:
             with self._active_lock:

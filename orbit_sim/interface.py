@@ -23,7 +23,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 __all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'PLAN_QOS', 'ORBITS_QOS',
            'MISSION_TOPIC', 'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'ORBITS_TOPIC', 'state_topic',
            'elements_topic', 'plan_topic', 'command_topic', 'MissionInfo', 'mission_to_msg',
-           'msg_to_mission']
+           'msg_to_mission', 'FLEET_TOPIC', 'FLEET_QOS']
 
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
@@ -78,6 +78,14 @@ PLAN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 ORBITS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The fleet negotiation (orbit_planner.fleet_link): every planner publishes and subscribes
+#: diagnostic_msgs/DiagnosticStatus with named values. Reliable and deep, so a recorder keeps
+#: every message; the protocol itself survives loss (it retransmits on every heartbeat).
+FLEET_TOPIC = '/fleet'
+FLEET_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 
 _MISSION_NAME = 'orbit_sim: mission'
 
