@@ -205,9 +205,11 @@ def _dispersed(sc: Spacecraft, d: Dispersions, rng: np.random.Generator,
         i = min(max(sc.i_deg + delta['i_deg'], 0.0), 180.0)
         a = sc.a_km + delta['a_km']
         if e < 0.95 and a * (1 - e) > R_EARTH_KM + min_perigee_alt_km:
-            new = Spacecraft(sc.name, a, e, i, (sc.raan_deg + delta['raan_deg']) % 360.0,
-                             (sc.argp_deg + delta['argp_deg']) % 360.0,
-                             (sc.nu_deg + delta['nu_deg']) % 360.0)
+            # dataclasses.replace keeps everything else, the spacecraft's own tank included.
+            new = replace(sc, a_km=a, e=e, i_deg=i,
+                          raan_deg=(sc.raan_deg + delta['raan_deg']) % 360.0,
+                          argp_deg=(sc.argp_deg + delta['argp_deg']) % 360.0,
+                          nu_deg=(sc.nu_deg + delta['nu_deg']) % 360.0)
             return new, {f'd_{k}': float(v) for k, v in delta.items()}
     raise ValueError(f'{sc.name}: the dispersions keep its perigee below the minimum altitude')
 

@@ -41,11 +41,19 @@ def test_rows_carry_the_outcome_and_flags(uninterrupted):
     assert r['seed'] == [7, 0] and r['mode'] == 'replan' and r['spacecraft'] == 'sat2'
     assert {'d_a_km', 'd_e', 'd_i_deg', 'final', 'fitness', 'dv_used_kms', 'dv_ref_kms',
             'plan_wall_s', 'infeasible_plans', 'missed_slots', 'success'} <= set(r)
-    # Replanning: one plan per slot; open loop: the first plan only.
-    assert r['plans'] == 30 and rows[1]['plans'] == 1
+    # Replanning (the paper's objective): one plan per slot. Open loop: the first feasible
+    # plan only; sat2's own 230 kg tank is short for the paper's encoding, so the first
+    # slots' plans are infeasible and each slot plans afresh until one fits (measured 4).
+    assert r['plans'] == 30
+    assert rows[1]['plans'] == rows[1]['infeasible_plans'] + 1 and rows[1]['plans'] > 1
     assert all(x['missed_slots'] == 0 and x['rejected_commands'] == 0 for x in rows)
-    # Dispersed: each run starts from its own orbit, the same in both modes (paired).
+    # Dispersed: each run starts from its own orbit, the same in both modes (paired), and
+    # keeps its own tank (sat2's 230 kg, not the default spacecraft's 290 kg).
     assert rows[0]['d_a_km'] == rows[1]['d_a_km'] != rows[2]['d_a_km']
+    tank = DEFAULT_SPACECRAFT[1].propulsion.propellant_kg
+    assert tank == 230.0
+    assert all(x['propellant_used_kg'] + x['propellant_left_kg'] == pytest.approx(tank)
+               for x in rows)
     assert rows[0]['initial'] == rows[1]['initial']
 
 
