@@ -7,6 +7,7 @@ import pytest
 from orbit_autonomy import cli
 from orbit_autonomy.demo import run_demo
 from orbit_autonomy.plots import FIGURES, make_figures, read_recording
+from orbit_planner.profiles import ga_config
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
@@ -83,9 +84,10 @@ def test_figures_are_pngs_drawn_from_the_recording(demo_result, tmp_path):
     assert [p.name for p in paths] == list(FIGURES)
     data = read_recording(demo_result['mcap'])
     assert set(data['curves']) == {'sat1', 'sat2', 'sat3', 'sat4'}
-    # One point per generation: the fuel profile's two evolutions of 60 each, fewer when
-    # the planner's 10 s wall deadline cut the first plan short (a loaded machine).
-    assert all(10 <= len(c) <= 120 for c in data['curves'].values()), \
+    # One point per generation: the fuel profile's evolutions (restarts) of 60 each, fewer
+    # when the planner's 10 s wall deadline cut the first plan short (a loaded machine).
+    assert all(10 <= len(c) <= 60 * ga_config('fuel').restarts
+               for c in data['curves'].values()), \
         [len(c) for c in data['curves'].values()]
     assert len(data['elements']['sat2']) == len(data['states']['sat2'])
 
