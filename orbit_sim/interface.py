@@ -53,39 +53,34 @@ def command_topic(name: str) -> str:
     return f'/{name}/{COMMAND}'
 
 
+def _qos(depth: int, *, reliable: bool = True, latched: bool = False) -> QoSProfile:
+    """Keep-last ``depth``; reliable or best effort; latched (transient local) or volatile."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
 #: Reliable, deep enough that nothing is dropped at the demo's rates.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = _qos(100)
+COMMAND_QOS = _qos(50)
 #: /clock as rosgraph publishes it: best effort, latest only.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = _qos(1, reliable=False)
 #: Latched: a node that starts later still gets the one mission description.
-MISSION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MISSION_QOS = _qos(1, latched=True)
 
 #: The plan is latched (as nav2 latches its maps): a viewer, ``ros2 topic echo`` or the
 #: recorder that joins late gets the current plan at once.
-PLAN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PLAN_QOS = _qos(1, latched=True)
 #: Markers are latched too: a viewer that opens late draws the fleet at once.
-ORBITS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ORBITS_QOS = _qos(1, latched=True)
 
 #: The fleet negotiation (orbit_planner.fleet_link): every planner publishes and subscribes
 #: diagnostic_msgs/DiagnosticStatus with named values. Reliable and deep, so a recorder keeps
 #: every message; the protocol itself survives loss (it retransmits on every heartbeat).
 FLEET_TOPIC = '/fleet'
-FLEET_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+FLEET_QOS = _qos(100)
 
 _MISSION_NAME = 'orbit_sim: mission'
 
