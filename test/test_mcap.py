@@ -242,7 +242,9 @@ def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path
     first = [serialize_message(_odom(k)) for k in range(300)]
     res = mcap_io.scan(path)
     assert not res.complete
+    warm = serialize_message(_odom(WARM_UP))
     got = [m.data for _, m in mcap_io.iter_messages(path)]
+    got = got[next(i for i, d in enumerate(got) if d != warm):]
     assert got[:300] == first                     # everything older than the flush interval
     assert removed                                # the killed process left segments behind
     assert not shm_files() - before               # ... and they are gone
@@ -256,6 +258,9 @@ def _recoverable(path) -> int:
         return 0
 
 
+WARM_UP = 10_000          # the k of the warm-up messages (never one of the 400)
+
+
 def _kill_recorder_mid_run(path, flush_s, tmp_path):
     with ros_context() as ctx:
         src = __import__('rclpy').create_node('source', context=ctx)
@@ -266,6 +271,15 @@ def _kill_recorder_mid_run(path, flush_s, tmp_path):
         try:
             with executor_with(ctx, src) as ex:
                 assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30)
+                # The writer can see the reader before the reader has matched the writer (a
+                # loaded machine once lost the first messages so): warm-up messages until one
+                # is on disk, then the 300.
+                deadline = time.monotonic() + 30
+
+                def warmed() -> bool:
+                    pub.publish(serialize_message(_odom(WARM_UP)))   # raw, as the 300
+                    return _recoverable(path) > 0 or time.monotonic() > deadline
+                assert spin_until(ex, warmed, 40, step_s=0.2) and _recoverable(path) > 0
                 first = [serialize_message(_odom(k)) for k in range(300)]
                 for data in first:
                     pub.publish(data)
