@@ -239,13 +239,12 @@ def test_recorder_killed_keeps_everything_older_than_the_flush_interval(tmp_path
         _kill_recorder_mid_run(path, flush_s, tmp_path)
     finally:
         removed = clean_shm(before)
-    first = [serialize_message(_odom(k)) for k in range(300)]
     res = mcap_io.scan(path)
     assert not res.complete
-    warm = serialize_message(_odom(WARM_UP))
-    got = [m.data for _, m in mcap_io.iter_messages(path)]
-    got = got[next(i for i, d in enumerate(got) if d != warm):]
-    assert got[:300] == first                     # everything older than the flush interval
+    # Compared as messages: CDR alignment padding is not always zeroed by the serializer.
+    got = [deserialize_message(m.data, Odometry) for _, m in mcap_io.iter_messages(path)]
+    got = got[next(i for i, msg in enumerate(got) if msg != _odom(WARM_UP)):]
+    assert got[:300] == [_odom(k) for k in range(300)]  # all older than the flush interval
     assert removed                                # the killed process left segments behind
     assert not shm_files() - before               # ... and they are gone
 
