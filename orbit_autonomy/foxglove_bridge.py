@@ -16,14 +16,13 @@ import sys
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from orbit_autonomy import msgdefs
 from orbit_autonomy.params import BRIDGE_PARAMS
 from orbit_autonomy.recorder_node import CLOCK_QOS, default_topics, subscription_qos
 from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, describe_builtin
+from orbit_sim.node_params import declare, default_sim_time
 
 __all__ = ['FoxgloveBridgeNode', 'BridgeError', 'main']
 
@@ -37,9 +36,7 @@ class FoxgloveBridgeNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_foxglove_bridge', **kwargs)
-        if 'use_sim_time' not in self._parameter_overrides:
-            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        describe_builtin(self)
+        default_sim_time(self)
         v = declare(self, BRIDGE_PARAMS)
         import foxglove
         from foxglove.websocket import Capability

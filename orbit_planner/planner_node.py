@@ -30,7 +30,6 @@ from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -45,7 +44,7 @@ from orbit_sim import conversions as conv
 from orbit_sim import interface as iface
 from orbit_sim.mission import slot_index_at
 from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
-from orbit_sim.node_params import declare, describe_builtin, guard, merged_values
+from orbit_sim.node_params import declare, default_sim_time, guard, merged_values
 
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
@@ -72,12 +71,7 @@ class PlannerNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_planner', **kwargs)
-        # use_sim_time defaults to true for the planner, but only as a default: the
-        # command line (-p use_sim_time:=false) and constructor overrides still win.
-        # rclpy declares it before we can, so look at what was given.
-        if 'use_sim_time' not in self._parameter_overrides:
-            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        describe_builtin(self)
+        default_sim_time(self)
         first = declare(self, PLANNER_PARAMS[:1])
         ns = self.get_namespace().strip('/')
         self.craft = str(first['spacecraft'] or (ns.split('/')[-1] if ns else ''))

@@ -13,7 +13,6 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -21,7 +20,7 @@ from orbit_sim import conversions as conv
 from orbit_sim import interface as iface
 from orbit_sim.markers import fleet_markers
 from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, describe_builtin
+from orbit_sim.node_params import declare, default_sim_time
 from orbit_sim.parameters import MARKERS_PARAMS
 
 __all__ = ['MarkersNode', 'main']
@@ -32,9 +31,7 @@ class MarkersNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('orbit_markers', **kwargs)
-        if 'use_sim_time' not in self._parameter_overrides:
-            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        describe_builtin(self)
+        default_sim_time(self)
         v = declare(self, MARKERS_PARAMS)
         self.period_s = v['period_s']
         self.orbit_points = v['orbit_points']

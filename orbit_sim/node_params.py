@@ -119,6 +119,18 @@ def guard(node, specs: Iterable[ParamSpec], *,
         node.add_post_set_parameters_callback(post_set)
 
 
+def default_sim_time(node) -> None:
+    """use_sim_time true for this node, but only as a default, then ``describe_builtin``.
+
+    rclpy declares use_sim_time before the node can, so the given overrides are
+    looked at: the command line (-p use_sim_time:=false) and constructor
+    overrides still win.
+    """
+    if 'use_sim_time' not in node._parameter_overrides:
+        node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    describe_builtin(node)
+
+
 def describe_builtin(node) -> None:
     """Descriptions for the parameters rclpy declares itself (use_sim_time, …)."""
     texts = {
