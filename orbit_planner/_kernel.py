@@ -4,7 +4,12 @@
 (in the plan's frame), Kepler step, perigee check" over all slots and plans
 into one compiled loop with the same equations (``orbit_sim._jit._kepler``:
 eccentric-anomaly f and g with Markley's solver). Tests check it against
-numpy to 1e-10. ``AVAILABLE`` is ``orbit_sim._jit.AVAILABLE``. No rclpy here.
+numpy to 1e-10. ``score_plans`` compiles the step after it, ``PlanEvaluator._finish``
+(elements, goal fitness, Δv still to go, feasibility, the two scores), with the
+equations of ``orbit_sim.goals`` in their order and numpy's order of adding
+(tests: feasibility, fitness and Δv equal to the bit; the scores too, except
+with a node target, where numpy's SIMD arccos differs from libm's by an ulp).
+``AVAILABLE`` is ``orbit_sim._jit.AVAILABLE``. No rclpy here.
 """
 from __future__ import annotations
 
@@ -14,9 +19,14 @@ import numpy as np
 
 from orbit_sim import _jit
 
-__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state']
+__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state', 'goal_arrays',
+           'score_plans']
 
 AVAILABLE = _jit.AVAILABLE
+_DEG = math.pi / 180.0
+#: Goal terms in ``orbit_sim.goals.goal_terms``' order (its fitness sums them in this order).
+_TERMS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+_A, _E, _I, _RAAN, _ARGP = range(5)
 #: The compiled twin of ``orbit_sim.dynamics.elements_from_state`` (the final orbits' elements).
 elements_from_state = _jit.elements_from_state
 
@@ -39,6 +49,139 @@ if AVAILABLE:
         bx, by, bz = uy * nz - uz * ny, uz * nx - ux * nz, ux * ny - uy * nx
         return (a1 * ux + a2 * nx + a3 * bx, a1 * uy + a2 * ny + a3 * by,
                 a1 * uz + a2 * nz + a3 * bz)
+
+    @numba.njit(cache=True, inline='always')
+    def _wrapped(x):
+        """orbit_sim.goals._wrapped: distance of an angle from 0 in [0, π]."""
+        return abs((x + math.pi) % (2.0 * math.pi) - math.pi)
+
+    @numba.njit(cache=True, inline='always')
+    def _nan_min(a, b):
+        """np.minimum: NaN if either is NaN."""
+        if a != a or b != b:
+            return math.nan
+        return a if a <= b else b
+
+    @numba.njit(cache=True, inline='always', error_model='numpy')
+    def _fitness(a, e, inc, raan, argp, has, target, weight):
+        """orbit_sim.goals.fitness for one element set (the same terms, summed in order)."""
+        fit = 0.0
+        if has[_A]:
+            fit += weight[_A] * (abs(a - target[_A]) / target[_A])
+        if has[_E]:
+            fit += weight[_E] * abs(e - target[_E])
+        if has[_I]:
+            fit += weight[_I] * abs(inc - target[_I])
+        if has[_RAAN]:
+            fit += weight[_RAAN] * _wrapped(raan - target[_RAAN])
+        if has[_ARGP]:
+            fit += weight[_ARGP] * _wrapped(argp - target[_ARGP])
+        return fit
+
+    @numba.njit(cache=True, inline='always')
+    def _sqrt(x):
+        """np.sqrt: NaN for a negative argument (math.sqrt would raise)."""
+        return math.sqrt(x) if x >= 0.0 else math.nan
+
+    @numba.njit(cache=True, inline='always', error_model='numpy')
+    def _dv_to_go(a, e, inc, raan, has, target, mu):
+        """orbit_sim.goals.dv_reference_from_elements for one element set (NaN if not
+        elliptic): plane angle, then the cheaper of burning at periapsis or apoapsis."""
+        theta = 0.0
+        if has[_I]:
+            theta = abs(inc - target[_I])
+        if has[_RAAN]:
+            dn = _wrapped(raan - target[_RAAN])
+            i_end = target[_I] if has[_I] else inc
+            cos_th = math.cos(inc) * math.cos(i_end) + math.sin(inc) * math.sin(i_end) * math.cos(dn)
+            if cos_th == cos_th:
+                cos_th = min(max(cos_th, -1.0), 1.0)
+            theta = math.acos(cos_th) if cos_th == cos_th else math.nan
+        rp, ra = a * (1.0 - e), a * (1.0 + e)
+        circularise = has[_E] or has[_A]
+        r_target = target[_A] if has[_A] else ra
+        best = math.inf
+        cos_theta = math.cos(theta)
+        for side in range(2):
+            r_burn = rp if side == 0 else ra
+            if not circularise:
+                # Plane only: turn at the slowest point of the current orbit.
+                v_slow = _sqrt(mu * (2.0 / ra - 1.0 / a))
+                best = _nan_min(best, 2.0 * v_slow * math.sin(theta / 2.0))
+                continue
+            v_now = _sqrt(mu * (2.0 / r_burn - 1.0 / a))
+            v_c = _sqrt(mu / r_target)
+            if abs(r_target - r_burn) <= 1e-9 * abs(r_burn):
+                cand = _sqrt(v_now * v_now + v_c * v_c - 2.0 * v_now * v_c * cos_theta)
+            else:
+                a_t = 0.5 * (r_burn + r_target)
+                v_dep = _sqrt(mu * (2.0 / r_burn - 1.0 / a_t))
+                v_arr = _sqrt(mu * (2.0 / r_target - 1.0 / a_t))
+                cand = abs(v_dep - v_now) + _sqrt(v_arr * v_arr + v_c * v_c
+                                                  - 2.0 * v_arr * v_c * cos_theta)
+            best = _nan_min(best, cand)
+        return best if (a > 0.0 and e < 1.0) else math.nan
+
+    @numba.njit(cache=True, nogil=True)
+    def _dv_rows(mags, genes, out):
+        """Σ mags[genes[j]] per row added as numpy's ``sum`` adds a row of at most 128
+        (eight accumulators, pairwise), so the compiled Δv equals numpy's to the bit."""
+        n = genes.shape[1]
+        for j in range(genes.shape[0]):
+            if n < 8:
+                res = -0.0
+                for i in range(n):
+                    res += mags[genes[j, i]]
+                out[j] = res
+                continue
+            r0, r1, r2, r3 = (mags[genes[j, 0]], mags[genes[j, 1]], mags[genes[j, 2]],
+                              mags[genes[j, 3]])
+            r4, r5, r6, r7 = (mags[genes[j, 4]], mags[genes[j, 5]], mags[genes[j, 6]],
+                              mags[genes[j, 7]])
+            i = 8
+            while i < n - n % 8:
+                r0 += mags[genes[j, i]]
+                r1 += mags[genes[j, i + 1]]
+                r2 += mags[genes[j, i + 2]]
+                r3 += mags[genes[j, i + 3]]
+                r4 += mags[genes[j, i + 4]]
+                r5 += mags[genes[j, i + 5]]
+                r6 += mags[genes[j, i + 6]]
+                r7 += mags[genes[j, i + 7]]
+                i += 8
+            res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+            while i < n:
+                res += mags[genes[j, i]]
+                i += 1
+            out[j] = res
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _score_plans(r, v, ok_in, dv_used, mu, rp_min, budget, budget_cap, has, target,
+                     weight, fuel, tol, fuel_weight, dv_scale, infeasible, cap, lex_offset,
+                     lex_tie, out_el, out_fit, out_ok, out_score, out_lex):
+        _jit._elements(r, v, mu, out_el)
+        for j in range(dv_used.shape[0]):
+            dv = dv_used[j]
+            a, e, inc, raan, argp = (out_el[j, 0], out_el[j, 1], out_el[j, 2], out_el[j, 3],
+                                     out_el[j, 4])
+            ok = ok_in[j] and e < 1.0 and a * (1.0 - e) >= rp_min and dv <= budget_cap
+            fit = _nan_min(_fitness(a, e, inc, raan, argp, has, target, weight), cap)
+            ok = ok and math.isfinite(fit)
+            if ok:
+                if fuel:
+                    to_go = _dv_to_go(a, e, inc, raan, has, target, mu)
+                    if not math.isfinite(to_go):          # np.nan_to_num(nan=0, posinf=0)
+                        to_go = 0.0 if (to_go != to_go or to_go > 0) else -1.7976931348623157e308
+                    score = max(fit, tol) + fuel_weight * (dv + to_go) / dv_scale
+                    lex = dv + lex_tie * fit if fit <= tol else lex_offset + fit
+                else:
+                    score = lex = fit
+            else:
+                fit = infeasible
+                # Over the budget: ranked among the infeasible by the excess.
+                score = lex = infeasible + max(dv - budget, 0.0)
+            out_fit[j], out_ok[j] = fit, ok
+            out_score[j], out_lex[j] = score, lex
 
     @numba.njit(cache=True, nogil=True)
     def _fly_plan(r0, v0, dv_table, vnb, genes, slot_s, mu, out_r, out_v, out_dv):
@@ -132,3 +275,41 @@ def fly_plan(r0, v0, dv_table, genes, slot_s: float, mu: float, *, vnb: bool = F
               np.ascontiguousarray(dv_table, dtype=np.float64), bool(vnb), genes,
               float(slot_s), float(mu), out_r, out_v, out_dv)
     return out_r, out_v, out_dv
+
+
+def goal_arrays(goal) -> tuple:
+    """A goal as the scoring kernel takes it: (has, target, weight), ``(5,)`` each, in the
+    order a (km), e, i, Ω, ω (rad: the degrees times π/180, as ``orbit_sim.goals`` does)."""
+    t = goal.targets
+    has = np.array([k in t for k in _TERMS])
+    target = np.array([0.0 if k not in t else float(t[k]) * _DEG if k.endswith('_deg')
+                       else float(t[k]) for k in _TERMS])
+    weight = np.array([goal.weight(k) if k in t else 0.0 for k in _TERMS])
+    return has, target, weight
+
+
+def score_plans(r, v, ok, genes, mags, mu: float, rp_min_km: float, budget_kms: float,
+                goal: tuple, *, fuel: bool, tol: float, fuel_weight: float, dv_scale_kms: float,
+                infeasible: float, cap: float, lex_offset: float, lex_tie: float):
+    """Compiled ``PlanEvaluator._finish``: (elements ``(M, 6)``, fitness, feasible, Δv used,
+    evolution score, lexicographic score) of plans whose final states are ``r``, ``v``
+    ``(M, 3)`` (NaN when the flight was infeasible) and whose flight was ``ok``.
+    ``goal`` is ``goal_arrays(goal)``; the other arguments are the evaluator's settings."""
+    m = genes.shape[0]
+    el = np.empty((m, 6))
+    out = [np.empty(m), np.empty(m, dtype=np.bool_), np.empty(m), np.empty(m)]
+    has, target, weight = goal
+    genes = np.ascontiguousarray(genes, dtype=np.int8)
+    if genes.shape[1] <= 128:
+        dv = np.empty(m)
+        _dv_rows(np.ascontiguousarray(mags, dtype=np.float64), genes, dv)
+    else:                    # numpy's sum recurses above 128: let it add those rows
+        dv = np.asarray(mags)[genes].sum(axis=-1)
+    _score_plans(np.ascontiguousarray(r, dtype=np.float64),
+                 np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(ok, np.bool_),
+                 dv, float(mu), float(rp_min_km), float(budget_kms),
+                 float(budget_kms) * (1 + 1e-12), has, target, weight, bool(fuel), float(tol),
+                 float(fuel_weight), float(dv_scale_kms), float(infeasible), float(cap),
+                 float(lex_offset), float(lex_tie), el, *out)
+    fit, ok, score, lex = out
+    return el, fit, ok, dv, score, lex

@@ -43,7 +43,7 @@ from orbit_sim.frames import vnb_basis
 __all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
            'PlanEvaluator', 'Evaluation', 'GAResult', 'Generation', 'rank_probabilities',
            'select_parents', 'mate', 'immigrants', 'random_genes', 'random_population', 'run_ga', 'plan_report',
-           'window_neighbours', 'transfer_neighbours', 'polish']
+           'window_neighbours', 'transfer_neighbours', 'transfer_count', 'polish']
 
 #: Gene values of the paper's encoding (idle and six inertial directions).
 N_GENE_VALUES = 7
@@ -182,6 +182,7 @@ class PlanEvaluator:
         ref = dv_reference_kms(goal, r0, v0, config.mu)
         #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
         self.dv_scale_kms = ref if np.isfinite(ref) and ref > 1e-3 else 1.0
+        self._goal_arrays = _kernel.goal_arrays(goal)
         self.evaluations = 0
 
     # ------------------------------------------------------------------ plans → Δv
@@ -286,6 +287,21 @@ class PlanEvaluator:
 
     def _finish(self, genes: Genes, r: NDArray[np.float64], v: NDArray[np.float64],
                 ok: NDArray[np.bool_]) -> Evaluation:
+        """Scores of plans from their final states: ``_finish_numpy`` (the reference) or its
+        compiled twin ``_kernel.score_plans``, by the evaluator's backend."""
+        if self.backend != 'numba':
+            return self._finish_numpy(genes, r, v, ok)
+        cfg = self.config
+        el, fit, ok, dv, score, lex = _kernel.score_plans(
+            r, v, ok, genes, self._mags, cfg.mu, self.rp_min_km, cfg.dv_budget_kms,
+            self._goal_arrays, fuel=cfg.objective == 'fuel', tol=cfg.goal_tolerance,
+            fuel_weight=cfg.fuel_weight, dv_scale_kms=self.dv_scale_kms, infeasible=INFEASIBLE,
+            cap=_FEASIBLE_CAP, lex_offset=_LEX_OFFSET, lex_tie=_LEX_TIE)
+        self.evaluations += r.shape[0]
+        return Evaluation(fit, ok, Elements(*el.T), dv, score, lex)
+
+    def _finish_numpy(self, genes: Genes, r: NDArray[np.float64], v: NDArray[np.float64],
+                      ok: NDArray[np.bool_]) -> Evaluation:
         cfg = self.config
         dv = self.dv_used_kms(genes)
         with np.errstate(all='ignore'):
@@ -406,9 +422,16 @@ def rank_probabilities(fitness_values: NDArray[np.float64]) -> NDArray[np.float6
 def select_parents(prob_mothers: NDArray[np.float64], prob_fathers: NDArray[np.float64],
                    n_children: int, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
     """Indices of mothers and fathers, drawn by their ranking probabilities."""
-    mothers = rng.choice(prob_mothers.shape[0], size=n_children, p=prob_mothers)
-    fathers = rng.choice(prob_fathers.shape[0], size=n_children, p=prob_fathers)
-    return mothers, fathers
+    return _draw(prob_mothers, n_children, rng), _draw(prob_fathers, n_children, rng)
+
+
+def _draw(prob: NDArray[np.float64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    """``rng.choice(prob.size, n, p=prob)`` by the inverse CDF as numpy's ``choice`` draws it
+    (the same numbers from the same stream), without its checks of ``p`` (a third of the
+    cost; ``rank_probabilities`` are valid by construction)."""
+    cdf = prob.cumsum()
+    cdf /= cdf[-1]
+    return cdf.searchsorted(rng.random(n), side='right')
 
 
 def mate(mothers: Genes, fathers: Genes, mutation_rate: float, rng: np.random.Generator,
@@ -458,38 +481,51 @@ def window_neighbours(plan: Genes, width: int, *, n_values: int = N_GENE_VALUES,
     return out
 
 
-def transfer_neighbours(plan: Genes, encoding: PlanEncoding, *, with_start: bool = False):
+def _transfer_blocks(plan: Genes, encoding: PlanEncoding):
+    """(slots of the burns, rows per burn) of ``transfer_neighbours``' neighbourhood."""
+    burns = np.flatnonzero(plan)
+    per_cheaper = (plan.size - 1) * (encoding.n_values - 1)
+    return burns, (1 + encoding.level(plan[burns])) * per_cheaper
+
+
+def transfer_count(plan: Genes, encoding: PlanEncoding) -> int:
+    """The number of rows of ``transfer_neighbours(plan, encoding)``."""
+    plan = np.asarray(plan, dtype=np.int8).reshape(-1)
+    return int(_transfer_blocks(plan, encoding)[1].sum())
+
+
+def transfer_neighbours(plan: Genes, encoding: PlanEncoding, *, with_start: bool = False,
+                        pick: NDArray[np.int64] | None = None):
     """Plans that make one burn cheaper and change one other slot to any value.
 
     For every burn at slot i, each cheaper gene there (idle, or a lower level in
     the same direction) combined with every value at every other slot j: the
     moves that shift Δv between two slots far apart, which window moves cannot
-    make. ``(M, n_slots)``; with ``with_start`` also each row's first changed slot.
+    make. ``(M, n_slots)``, ordered by burn, cheaper gene, j, then value (the
+    value j already has is left out); with ``with_start`` also each row's first
+    changed slot. ``pick``: indices into that order (of ``transfer_count``
+    rows): only those rows are built (a sample costs what it holds).
     """
     plan = np.asarray(plan, dtype=np.int8).reshape(-1)
     n_slots, n_values = plan.size, encoding.n_values
-    level, direction = encoding.level(plan), encoding.direction(plan)
-    rows, starts = [], []
-    values = np.arange(n_values, dtype=np.int8)
-    for i in np.flatnonzero(plan):
-        cheaper = [0] + [encoding.gene(lv, direction[i]) for lv in range(level[i])]
-        others = np.delete(np.arange(n_slots), i)
-        # (len(cheaper), len(others), n_values) combinations, minus no-ops at j.
-        c, j, val = np.meshgrid(np.asarray(cheaper, dtype=np.int8), others, values,
-                                indexing='ij')
-        c, j, val = c.ravel(), j.ravel(), val.ravel()
-        keep = val != plan[j]
-        c, j, val = c[keep], j[keep], val[keep]
-        block = np.repeat(plan[None, :], c.size, axis=0)
-        block[:, i] = c
-        block[np.arange(c.size), j] = val
-        rows.append(block)
-        starts.append(np.minimum(i, j))
-    if not rows:
-        empty = np.empty((0, n_slots), dtype=np.int8)
-        return (empty, np.empty(0, dtype=np.int64)) if with_start else empty
-    out = np.concatenate(rows)
-    return (out, np.concatenate(starts)) if with_start else out
+    burns, sizes = _transfer_blocks(plan, encoding)
+    idx = np.arange(int(sizes.sum())) if pick is None else np.asarray(pick, dtype=np.int64)
+    # Decode each index: burn b, then (cheaper gene, other slot, value) in row-major order.
+    ends = np.cumsum(sizes)
+    b = np.searchsorted(ends, idx, side='right')
+    local = idx - (ends[b] - sizes[b]) if idx.size else idx
+    per_j = n_values - 1
+    ci, rem = np.divmod(local, (n_slots - 1) * per_j)
+    ji, vi = np.divmod(rem, per_j)
+    i = burns[b]
+    j = ji + (ji >= i)                                  # the other slots skip i
+    val = vi + (vi >= plan[j])                          # the values skip j's own
+    cheaper = np.where(ci == 0, 0, 1 + encoding.n_dir * (ci - 1) + encoding.direction(plan[i]))
+    rows = np.repeat(plan[None, :], idx.size, axis=0)
+    at = np.arange(idx.size)
+    rows[at, i] = cheaper
+    rows[at, j] = val
+    return (rows, np.minimum(i, j)) if with_start else rows
 
 
 def _max_window(n_values: int, max_batch: int = 700) -> int:
@@ -534,10 +570,11 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
         if kind == 'window':
             neigh, start = window_neighbours(best, width, n_values=cfg.n_values, with_start=True)
         else:
-            neigh, start = transfer_neighbours(best, evaluator.encoding, with_start=True)
-            if neigh.shape[0] > transfer_sample:
-                pick = np.sort(rng.choice(neigh.shape[0], transfer_sample, replace=False))
-                neigh, start = neigh[pick], start[pick]
+            n_all, pick = transfer_count(best, evaluator.encoding), None
+            if n_all > transfer_sample:
+                pick = np.sort(rng.choice(n_all, transfer_sample, replace=False))
+            neigh, start = transfer_neighbours(best, evaluator.encoding, with_start=True,
+                                               pick=pick)
         if neigh.shape[0] == 0:
             score = np.empty(0)
         else:

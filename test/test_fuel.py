@@ -148,6 +148,43 @@ def test_transfer_neighbours_exact_set():
     assert changed.tolist() == [2] * neigh.shape[0]
     assert np.all(start == np.minimum(1, np.argmax((neigh != plan) & (np.arange(4) != 1), 1)))
     assert ga.transfer_neighbours(np.zeros(4, dtype=np.int8), enc).shape == (0, 4)
+    # Every row is a distinct plan, and the order is burn, cheaper gene, other slot, value.
+    assert len({row.tobytes() for row in neigh}) == neigh.shape[0]
+    assert neigh[0].tolist() == [1, 0, 0, 0] and neigh[12].tolist() == [0, 0, 1, 0]
+    assert neigh[-1].tolist() == [0, enc.gene(0, 2), 0, 12]
+
+
+def _transfer_moves_by_loops(plan, enc):
+    """The transfer neighbourhood by its definition, in its order (the test's oracle)."""
+    rows, starts = [], []
+    for i in np.flatnonzero(plan):
+        cheaper = [0] + [enc.gene(lv, enc.direction(plan[i])) for lv in range(enc.level(plan[i]))]
+        for c in cheaper:
+            for j in (j for j in range(plan.size) if j != i):
+                for val in (x for x in range(enc.n_values) if x != plan[j]):
+                    row = plan.copy()
+                    row[i], row[j] = c, val
+                    rows.append(row)
+                    starts.append(min(i, j))
+    return np.array(rows, dtype=np.int8).reshape(-1, plan.size), np.array(starts, dtype=int)
+
+
+def test_a_picked_sample_of_transfer_moves_is_those_rows_of_the_whole_set():
+    """The polish samples the neighbourhood by index: the rows and starts built from the
+    indices are those of the whole set (checked against nested loops), for several burns."""
+    rng = np.random.default_rng(4)
+    for enc in (PlanEncoding('vnb', (0.05, 0.1, 0.2, 0.4), 'diagonal'),
+                PlanEncoding('eci', (0.2,), 'axes')):
+        for n_slots in (1, 3, 9, 30):
+            plan = ga.random_genes(n_slots, rng, enc.n_values, 0.5)
+            whole, start = _transfer_moves_by_loops(plan, enc)
+            built, built_start = ga.transfer_neighbours(plan, enc, with_start=True)
+            assert built.tolist() == whole.tolist() and built_start.tolist() == start.tolist()
+            assert ga.transfer_count(plan, enc) == whole.shape[0]
+            pick = np.sort(rng.choice(max(whole.shape[0], 1), min(40, whole.shape[0]),
+                                      replace=False))
+            rows, s = ga.transfer_neighbours(plan, enc, with_start=True, pick=pick)
+            assert rows.tolist() == whole[pick].tolist() and s.tolist() == start[pick].tolist()
 
 
 # --------------------------------------------------------------------------- objective

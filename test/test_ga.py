@@ -68,6 +68,16 @@ def test_selection_favours_fitter_plans():
     assert counts[0] / counts[9] == pytest.approx(10.0, rel=0.25)
 
 
+def test_parents_are_drawn_as_numpy_choice_draws_them():
+    """The inverse-CDF draw is ``rng.choice(n, p=prob)``'s, number for number."""
+    p = ga.rank_probabilities(np.random.default_rng(1).random(100))
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    for _ in range(5):
+        mothers, fathers = ga.select_parents(p, p[::-1], 80, a)
+        assert mothers.tolist() == b.choice(100, 80, p=p).tolist()
+        assert fathers.tolist() == b.choice(100, 80, p=p[::-1]).tolist()
+
+
 def _evaluator(sc_index=1, goal='polar_circular', **cfg):
     r, v = DEFAULT_SPACECRAFT[sc_index].state_km()
     return ga.PlanEvaluator(r, v, goal_from_name(goal), ga.GAConfig(**cfg))
@@ -200,6 +210,52 @@ def test_numba_backend_matches_numpy_backend():
             mixed |= out_np.feasible.any() and not out_np.feasible.all()
             np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
     assert mixed  # both outcomes were compared
+
+
+@NO_JIT
+@pytest.mark.parametrize('objective', ['paper', 'fuel'])
+def test_compiled_scoring_equals_numpy_scoring(objective):
+    """``_kernel.score_plans`` against ``PlanEvaluator._finish_numpy`` on the same final
+    states: every goal term, weights, a short tank, crashes, escapes and NaN states.
+
+    Measured: feasibility, fitness and Δv equal to the bit; the scores equal to the bit
+    except with a node target (≤ 4.3e-16 relative: numpy's arccos is a SIMD routine on
+    AVX-512 machines, the kernel's is libm's), so 1e-13 is asserted there."""
+    from orbit_planner.profiles import ga_config
+    rng = np.random.default_rng(21)
+    goals = [*PRESETS.values(), Goal('plane', {'i_deg': 80.0}), Goal('node', {'raan_deg': 45.0}),
+             Goal('all', {'a_km': 9000.0, 'e': 0.01, 'i_deg': 60.0, 'raan_deg': 30.0,
+                          'argp_deg': 200.0}, {'a_km': 2.0, 'argp_deg': 0.3})]
+    seen = {'infeasible': 0, 'over_budget': 0, 'to_go': 0}
+    for budget in (np.inf, 1.0):
+        cfg = ga_config('fuel', objective=objective, dv_budget_kms=budget)
+        for sc in DEFAULT_SPACECRAFT[::3]:
+            r0, v0 = sc.state_km()
+            for goal in goals:
+                ev = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba')
+                genes = ga.random_population(400, 30, rng, cfg.n_values, 0.7)
+                r, v, ok = ga._kernel.evaluate_plans(r0, v0, ev._dv_table, genes, cfg.slot_s,
+                                                     cfg.mu, ev.rp_min_km, vnb=True)
+                v[:5] *= 1.5                                    # escapes
+                r[5:8] = np.nan                                 # a failed flight
+                ok[8:10] = False                                # a crash on the way
+                jit, ref = ev._finish(genes, r, v, ok), ev._finish_numpy(genes, r, v, ok)
+                assert jit.feasible.tolist() == ref.feasible.tolist()
+                assert jit.fitness.tolist() == ref.fitness.tolist()
+                assert jit.dv_kms.tolist() == ref.dv_kms.tolist()
+                tol = 1e-13 if 'raan_deg' in goal.targets else 0.0
+                np.testing.assert_allclose(jit.score, ref.score, rtol=tol, atol=0)
+                np.testing.assert_allclose(jit.lex, ref.lex, rtol=tol, atol=0)
+                np.testing.assert_allclose(np.column_stack(jit.elements)[ref.feasible],
+                                           np.column_stack(ref.elements)[ref.feasible],
+                                           rtol=1e-12, atol=1e-12)
+                seen['infeasible'] += int((~ref.feasible).sum())
+                seen['over_budget'] += int((ref.dv_kms > budget).sum())
+                seen['to_go'] += int((ref.score - np.maximum(ref.fitness, 0.01)
+                                      > ev.config.fuel_weight * ref.dv_kms / ev.dv_scale_kms
+                                      + 1e-9)[ref.feasible].sum())
+    assert seen['infeasible'] and seen['over_budget']
+    assert (seen['to_go'] > 0) == (objective == 'fuel')    # the Δv to go was scored
 
 
 def test_window_neighbours_exact_sets():
