@@ -86,22 +86,30 @@ def bench_ga(repeats: int = 5) -> list:
     return rows
 
 
-def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
-    """One ROS-free four-spacecraft mission, then campaign throughput on Dask LocalClusters.
+def bench_campaign(runs: int = 4, worker_counts=(1, 2), missions: int = 7) -> dict:
+    """ROS-free four-spacecraft missions, then campaign throughput on Dask LocalClusters.
 
-    The mission: the demo's settings (fuel profile, replanning when needed) with J2 truth and
-    execution errors, one numba thread (as a campaign worker runs). Throughput:
-    ``runs`` dispersed missions per worker count, wall time from submission to
-    the last row on disk (cluster start-up excluded).
+    The missions: campaign runs 1..``missions`` (each its own dispersion, the
+    demo's settings: fuel profile, replanning when needed, J2 truth, execution
+    errors), one after the other in this process with one numba thread (as a
+    campaign worker runs them), after run 0 has loaded the compiled kernels.
+    Throughput: ``runs`` dispersed missions per worker count, wall time from
+    submission to the last row on disk (cluster start-up excluded).
     """
     import tempfile
 
     from orbit_autonomy.campaign import CampaignConfig, _dask_client, run_campaign, run_one
     cfg = CampaignConfig(runs=runs)
     run_one(cfg, 0)                                   # load the compiled kernels first
-    t0, c0 = time.perf_counter(), time.process_time()
-    rows = run_one(cfg, 1)
-    mission_s, mission_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    walls, cpus, plan_walls = [], [], []
+    for i in range(1, missions + 1):
+        t0, c0 = time.perf_counter(), time.process_time()
+        rows = run_one(cfg, i)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        plan_walls.append([r['plan_wall_s'] for r in rows])
+    k = int(np.argsort(walls)[len(walls) // 2])       # the median mission
+    mission_s, mission_cpu_s = walls[k], cpus[k]
     rates = {}
     for k in worker_counts:
         client, cluster = _dask_client(k, None, 1)
@@ -113,17 +121,18 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2)) -> dict:
         finally:
             client.close()
             cluster.close()
-    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s,
-            'plan_wall_s': [r['plan_wall_s'] for r in rows],
-            'runs_per_min': rates, 'runs': runs}
+    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s, 'mission_walls_s': walls,
+            'plan_wall_s': plan_walls[k], 'runs_per_min': rates, 'runs': runs}
 
 
 def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
     r1 = b['runs_per_min'].get(1)
-    lines = [f'  one ROS-free 4-spacecraft mission (fuel profile, J2, exec errors, replanning '
-             f'when needed): {b["mission_s"]:.1f} s wall (goal <= 2 s), {b["mission_cpu_s"]:.1f} s of CPU; '
-             'summed plan wall per spacecraft '
-             + ', '.join(f'{w:.1f}' for w in b['plan_wall_s']) + ' s']
+    walls = b.get('mission_walls_s', [b['mission_s']])
+    lines = [f'  ROS-free 4-spacecraft mission (fuel profile, J2, exec errors, replanning when '
+             f'needed, 1 thread): median {b["mission_s"]:.2f} s wall over {len(walls)} missions '
+             f'(goal <= 2 s; {min(walls):.2f}-{max(walls):.2f} s), {b["mission_cpu_s"]:.2f} s of '
+             'CPU; the median one\'s summed plan wall per spacecraft '
+             + ', '.join(f'{w:.2f}' for w in b['plan_wall_s']) + ' s']
     for k, rate in b['runs_per_min'].items():
         lines.append(f'  {k} worker{"s" if k > 1 else " "}: {rate:6.2f} runs/min over {b["runs"]} '
                      f'runs' + (f' (scaling efficiency {rate / (k * r1):.0%})' if r1 and k > 1
