@@ -258,7 +258,7 @@ class OnboardCycle:
                 kept = None if fresh else self.keep_plan(k + 1, r1, v1)
                 if kept is not None:
                     yield self.choose_command(k + 1)
-                    yield kept
+                    yield from kept
                     return
                 gens = self.ga_config.generations if fresh else self.config.replan_generations
                 planned = self.plan_from(k + 1, r1, v1, gens,
@@ -304,13 +304,15 @@ class OnboardCycle:
         return propagate_kepler(np.asarray(r_km, float), np.asarray(v_kms, float) + dv_kms,
                                 self.grid.slot_s, self.ga_config.mu)
 
-    def keep_plan(self, k: int, r_km, v_kms) -> Report | None:
+    def keep_plan(self, k: int, r_km, v_kms) -> tuple[PlanOut, Report] | None:
         """Keep the current plan from slot k if it still meets the goal from this state.
 
         With ``replan_when='needed'`` the rest of the plan is flown once with the
         onboard model from the predicted state at slot k: if it stays feasible
         and within the goal tolerance, it is kept (its VNB impulses resolved at
-        the new state) and no GA runs. Returns the report, or None to replan.
+        the new state) and no GA runs. Returns the kept plan from slot k (its Δv
+        and the positions predicted from this state: what is flown now, for the
+        latched plan topic) and its report, or None to replan.
 
         ``auto`` keeps plans for the fuel objective only. Its contract is "within
         the tolerance at the least Δv": a plan that still meets the tolerance is
@@ -332,11 +334,14 @@ class OnboardCycle:
         if not (out.feasible[0] and fit <= cfg.goal_tolerance):
             return None
         self.plan, self.plan_start = tail[0].copy(), k
+        positions, _ = ev.trajectory(tail[0])
         self.plan_dv_kms = ev.impulses_kms(tail[0][None])[0]
         self.kept_slots += 1
-        return Report(k, Level.OK, f'kept the plan for slot {k}: predicted fitness {fit:.4g}',
-                      {'best_fitness': fit, 'feasible': True, 'kept': True,
-                       'dv_kms': float(out.dv_kms[0]), 'kept_slots': self.kept_slots})
+        return (PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
+                        positions[:-1]),
+                Report(k, Level.OK, f'kept the plan for slot {k}: predicted fitness {fit:.4g}',
+                       {'best_fitness': fit, 'feasible': True, 'kept': True,
+                        'dv_kms': float(out.dv_kms[0]), 'kept_slots': self.kept_slots}))
 
     def tail(self, k: int) -> list[NDArray[np.int8]]:
         """The current plan's genes from slot k on (the warm start), if any."""

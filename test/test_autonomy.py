@@ -223,6 +223,28 @@ def test_fuel_plans_are_kept_while_they_meet_the_tolerance_and_replanned_when_no
         is None
 
 
+def test_a_kept_plan_is_published_again_as_flown_from_the_new_state():
+    """A kept slot sends its command, then the plan from that slot with the positions
+    predicted from the measured state (the latched plan shows what is flown), then the
+    report."""
+    cyc = OnboardCycle(GOAL, SMALL_FUEL, GRID, CycleConfig(replan_generations=8))
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    first = list(cyc.handle_slot(0, r, v))
+    old_plan = [o for o in first if isinstance(o, PlanOut)][-1]
+    # Slot 0 flown 0.5 m/s off: the plan still meets the tolerance from there (measured).
+    r1, v1 = propagate_kepler(r, v + cyc.commanded[0] + np.array([0.0, 5e-4, 0.0]),
+                              GRID.slot_s)
+    outs = list(cyc.handle_slot(1, r1, v1))
+    assert [type(o) for o in outs] == [Command, PlanOut, Report] and outs[2].values['kept']
+    cmd, plan = outs[0], outs[1]
+    assert (cmd.slot, plan.first_slot, plan.dv_kms.shape) == (2, 2, (28, 3))
+    np.testing.assert_array_equal(plan.dv_kms[0], cmd.dv_kms)
+    r2, _ = cyc.predict(r1, v1, cyc.commanded[1])
+    np.testing.assert_allclose(plan.positions_km[0], r2, rtol=0, atol=1e-6)
+    # Not the old plan's prediction: the 0.5 m/s moved slot 2 by about 0.6 km.
+    assert np.linalg.norm(old_plan.positions_km[1] - plan.positions_km[0]) > 0.1
+
+
 def test_a_shared_plan_cache_computes_a_first_plan_once_and_changes_nothing():
     """A campaign's replanning and open-loop runs of one spacecraft share their first plan."""
     r, v = DEFAULT_SPACECRAFT[1].state_km()
