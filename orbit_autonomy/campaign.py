@@ -285,10 +285,10 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
                    'plan_wall_s': float(sum(h['wall_s'] for h in cyc.history)) if cyc else 0.0,
                    'run_wall_s': run_wall}
             # Propellant and loss (MissionSim gains them with the spacecraft model).
-            for key in ('propellant_used_kg', 'propellant_left_kg', 'lost'):
+            for key in ('propellant_used_kg', 'propellant_left_kg', 'lost', 'escaping'):
                 val = getattr(sc, key, None)
                 if val is not None:
-                    row[key] = bool(val) if key == 'lost' else float(val)
+                    row[key] = bool(val) if key in ('lost', 'escaping') else float(val)
             rows.append(row)
         del res
     return rows
@@ -525,6 +525,7 @@ def summarize(rows: Sequence[dict], cfg: CampaignConfig) -> dict:
             'missed_slots': sum(r['missed_slots'] for r in rs),
             'rejected_commands': sum(r['rejected_commands'] for r in rs),
             'lost': sum(bool(r.get('lost', False)) for r in rs),
+            'escaping': sum(bool(r.get('escaping', False)) for r in rs),
         }
     return out
 
@@ -541,7 +542,8 @@ def format_summary(summary: dict, cfg: CampaignConfig) -> str:
                      f'{q["p50"]:10.2f} {q["worst"]:5.2f}')
     flags = '; '.join(f'{m}: {s["infeasible_plans"]} infeasible plans, {s["missed_slots"]} '
                       f'missed slots, {s["rejected_commands"]} rejected commands, '
-                      f'{s["lost"]} lost' for m, s in summary.items())
+                      f'{s["lost"]} lost, {s.get("escaping", 0)} escaping'
+                      for m, s in summary.items())
     lines.append(f'success = true final fitness <= {cfg.tolerance:g} (goal {cfg.goal}); dv in '
                  f'km/s; truth {cfg.truth_model}, exec error {cfg.exec_error_magnitude:g} / '
                  f'{cfg.exec_error_pointing_deg:g} deg; {flags}')

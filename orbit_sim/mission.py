@@ -25,7 +25,10 @@ step (0.5 · a_J2 · h², about 26 m at 100 km altitude for h = 60 s) and that
 the osculating orbit does not show. An osculating perigee below
 ``warn_perigee_alt_km`` (the planner's minimum, 200 km) is a warning.
 
-Events (refusals, losses, low perigee) are recorded as one sentence each in
+A burn that leaves a spacecraft on an unbound orbit (specific energy ≥ 0) is a
+warning too (``escaping``): it is not lost, its commands still fly.
+
+Events (refusals, losses, low perigee, escape) are recorded as one sentence each in
 ``events``; the node logs and drains them with ``pop_events``.
 """
 from __future__ import annotations
@@ -136,6 +139,7 @@ class SpacecraftState:
     lost_reason: str = ''
     perigee_alt_km: float = math.nan
     perigee_low: bool = False
+    escaping: bool = False                         # unbound orbit (specific energy >= 0)
 
     @property
     def dry_mass_kg(self) -> float:
@@ -413,6 +417,22 @@ class MissionSim:
                         f'planner minimum of {self.warn_perigee_alt_km:g} km.')
         sc.perigee_low = low
 
+    def _update_escape(self, sc: SpacecraftState, k: int) -> None:
+        """A warning when a burn leaves the spacecraft on an unbound (escape) orbit.
+
+        Only a burn changes the two-body energy (J2 conserves it up to its own
+        potential term), so the check runs after each slot's burn. The spacecraft
+        is not lost: it still obeys commands, and a later burn can bring it back.
+        """
+        energy = 0.5 * float(sc.v_kms @ sc.v_kms) - self.mu / float(np.linalg.norm(sc.r_km))
+        escaping = energy >= 0.0
+        if escaping and not sc.escaping and not sc.lost:
+            self._event('warn', sc.spec.name,
+                        f'{sc.spec.name}: the burn at slot {k} left it on an escape trajectory '
+                        f'(specific orbital energy {energy:+.3f} km²/s², C3 {2 * energy:.3f} '
+                        'km²/s²): it will not return unless a later burn brings it back.')
+        sc.escaping = escaping
+
     def apply_slot(self) -> dict[str, np.ndarray]:
         """Apply every spacecraft's command for the current slot (idle if none).
 
@@ -438,6 +458,7 @@ class MissionSim:
             sc.dv_total_kms += float(np.linalg.norm(dv))
             delivered[name] = dv
             self._update_perigee(sc)
+            self._update_escape(sc, k)
         self.next_slot += 1
         return delivered
 

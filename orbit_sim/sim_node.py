@@ -343,7 +343,7 @@ class SimNode(Node):
         for name, sc in self.sim.craft.items():
             st = DiagnosticStatus(name=f'orbit_sim: {name}', hardware_id=name)
             warn = (sc.rejected or sc.missed_slots or sc.refused_burns or sc.perigee_low
-                    or name in self._capacity_short)
+                    or sc.escaping or name in self._capacity_short)
             st.level = DiagnosticStatus.ERROR if sc.lost else \
                 DiagnosticStatus.WARN if warn else DiagnosticStatus.OK
             if sc.lost:
@@ -365,6 +365,7 @@ class SimNode(Node):
                 'dv_left_mps': f'{sc.dv_left_kms * 1000:.1f}',
                 'refused_burns': str(sc.refused_burns),
                 'perigee_alt_km': f'{sc.perigee_alt_km:.1f}',
+                'escaping': 'true' if sc.escaping else 'false',
                 'lost': 'true' if sc.lost else 'false',
             }
             if sc.lost:

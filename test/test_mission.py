@@ -220,3 +220,30 @@ def test_spacecraft_state_matches_its_elements():
     el = sim.elements('x1')
     assert (el.a_km, el.e) == (pytest.approx(8000.0), pytest.approx(0.1))
     assert np.degrees(el.i_rad) == pytest.approx(30.0)
+
+
+def test_a_burn_to_an_unbound_orbit_is_a_warning_and_a_burn_back_clears_it():
+    """sat1 (a 10000 km, e 0.12) raised by 1 km/s prograde at each slot: by vis-viva the
+    orbit is bound after the first two burns (ε = v²/2 − μ/r: measured −12.3 and −4.5
+    km²/s² one slot later) and unbound after the third (+2.8). A retrograde 1 km/s at the
+    next slot binds it again. It is never lost: an escape is a warning."""
+    from dataclasses import replace
+
+    from orbit_sim.spacecraft import Propulsion
+    sc = replace(SAT1, propulsion=Propulsion(SAT1.propulsion.dry_mass_kg, 3000.0,
+                                             SAT1.propulsion.isp_s))
+    sim = MissionSim([sc], max_dv_kms=1.0)
+    st = sim.craft['sat1']
+    escapes = []
+    for k, sign in enumerate((1, 1, 1, -1)):
+        sim.submit_command('sat1', sign * 0.999 * st.v_kms / np.linalg.norm(st.v_kms),
+                           sim.next_slot_time, 'eci')
+        sim.apply_slot()
+        el = sim.elements('sat1')
+        energy = 0.5 * st.v_kms @ st.v_kms - dyn.MU_EARTH_KM3_S2 / np.linalg.norm(st.r_km)
+        assert st.escaping == (el.e > 1.0) == (energy > 0) == (k == 2), (k, el.e, energy)
+        escapes += [e for e in sim.pop_events() if 'escape' in e.text]
+        sim.advance_to(sim.next_slot_time)
+    assert len(escapes) == 1 and escapes[0].level == 'warn' and not st.lost
+    assert 'slot 2' in escapes[0].text and 'C3 ' in escapes[0].text
+    assert 2.0 < float(escapes[0].text.split('energy ')[1].split(' ')[0]) < 3.5
