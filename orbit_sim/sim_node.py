@@ -27,8 +27,9 @@ from std_srvs.srv import Trigger
 from orbit_sim import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 # Topic names and QoS live in orbit_sim.interface; re-exported here for older imports.
-from orbit_sim.interface import (CLOCK_QOS, COMMAND_QOS, MISSION_QOS, MISSION_TOPIC,
-                                 STATE_QOS, MissionInfo, mission_to_msg)
+from orbit_sim.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
+                                 MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
+                                 command_topic, elements_topic, mission_to_msg, state_topic)
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.node_main import run_node
 from orbit_sim.node_params import declare, describe_builtin, descriptor, guard
@@ -69,20 +70,25 @@ class SimNode(Node):
               applied=self._on_parameters_set)
         self._capacity_short = self._check_propellant_against_goal()
 
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
         # The slot grid's one source of truth: planners learn it from this latched message.
         self.mission_pub = self.create_publisher(DiagnosticStatus, MISSION_TOPIC, MISSION_QOS)
         self.mission_pub.publish(mission_to_msg(MissionInfo(
             self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
             self.lockstep, self.real_time_factor)))
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
-            self.state_pubs[name] = self.create_publisher(Odometry, f'/{name}/state', STATE_QOS)
-            self.elem_pubs[name] = self.create_publisher(Float64MultiArray, f'/{name}/elements',
-                                                         STATE_QOS)
-            self.create_subscription(Vector3Stamped, f'/{name}/dv_command',
+            self.state_pubs[name] = self.create_publisher(Odometry, state_topic(name),
+                                                          STATE_QOS)
+            self.elem_pubs[name] = self.create_publisher(Float64MultiArray,
+                                                         elements_topic(name), STATE_QOS)
+            self.create_subscription(Vector3Stamped, command_topic(name),
                                      lambda msg, n=name: self._on_command(n, msg), COMMAND_QOS)
+        # Lockstep holds wait for a spacecraft's commander, not for one that has left: a
+        # spacecraft whose command topic had a publisher and has none now is not waited for.
+        self._commanded_by_someone: set[str] = set()
+        self.departed: set[str] = set()
         self._next_state_t = self.sim.t_s
         self._hold_since: float | None = None     # wall time the clock started holding
         # Real time: sim time = anchor_sim + factor * (wall - anchor_wall). The anchor is
@@ -205,6 +211,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_command(self, name: str, msg: Vector3Stamped) -> None:
+        self._commanded_by_someone.add(name)
         dv, t_slot, frame = conv.command_to_dv(msg)
         try:
             k = self.sim.submit_command(name, dv, t_slot, frame)
@@ -283,7 +290,8 @@ class SimNode(Node):
     def _maybe_apply_slot(self) -> bool:
         """At a slot time: apply it now, or hold (lockstep) until commands or timeout."""
         self._publish_boundary()
-        if self.lockstep and not self.sim.has_commands_for_next_slot():
+        waiting = self._waited_for() if self.lockstep else []
+        if waiting:
             now = time.monotonic()
             if self._hold_since is None:
                 self._hold_since = now
@@ -292,14 +300,38 @@ class SimNode(Node):
                 self._anchor_wall, self._anchor_sim = now, self.sim.t_s
                 return False
             self.get_logger().warning(
-                f'slot {self.sim.next_slot}: no command from '
-                f'{", ".join(self.sim.missing_commands())} within '
+                f'slot {self.sim.next_slot}: no command from {", ".join(waiting)} within '
                 f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
         self._hold_since = None
         self.sim.apply_slot()
         self._log_events()
         self._publish_diagnostics()
         return True
+
+    def _waited_for(self) -> list[str]:
+        """The spacecraft a lockstep hold waits for at this slot: those without its command,
+        except those whose commander has left (their command topic had a publisher, or a
+        command came, and no publisher is left: the planner shut down, was cleaned up or
+        died; DDS notices a killed process after its lease, about 20 s with Fast DDS). One
+        whose planner has not appeared yet is waited for: planners may start later."""
+        waiting = []
+        for name in self.sim.missing_commands():
+            topic = command_topic(name)
+            if self.count_publishers(topic) > 0:
+                self._commanded_by_someone.add(name)
+                if name in self.departed:
+                    self.departed.discard(name)
+                    self.get_logger().info(f'{name}: {topic} has a publisher again; lockstep '
+                                           'holds wait for it again.')
+                waiting.append(name)
+            elif name not in self._commanded_by_someone:
+                waiting.append(name)
+            elif name not in self.departed:
+                self.departed.add(name)
+                self.get_logger().warning(
+                    f'{name}: no node publishes {topic} any more (its planner left): its '
+                    'slots fly idle without a lockstep hold until a publisher is back.')
+        return waiting
 
     def _log_events(self) -> None:
         """Log what the core recorded (refusals, losses, low perigee), one sentence each."""
@@ -343,7 +375,7 @@ class SimNode(Node):
         for name, sc in self.sim.craft.items():
             st = DiagnosticStatus(name=f'orbit_sim: {name}', hardware_id=name)
             warn = (sc.rejected or sc.missed_slots or sc.refused_burns or sc.perigee_low
-                    or sc.escaping or name in self._capacity_short)
+                    or sc.escaping or name in self._capacity_short or name in self.departed)
             st.level = DiagnosticStatus.ERROR if sc.lost else \
                 DiagnosticStatus.WARN if warn else DiagnosticStatus.OK
             if sc.lost:
@@ -366,6 +398,7 @@ class SimNode(Node):
                 'refused_burns': str(sc.refused_burns),
                 'perigee_alt_km': f'{sc.perigee_alt_km:.1f}',
                 'escaping': 'true' if sc.escaping else 'false',
+                'commander_left': 'true' if name in self.departed else 'false',
                 'lost': 'true' if sc.lost else 'false',
             }
             if sc.lost:

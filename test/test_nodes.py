@@ -619,6 +619,65 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
 
 
 
+def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_one_is_back():
+    """A planner that shuts down must not stall the mission by lockstep_timeout_s per slot:
+    once sat1's command topic has had a publisher and has none, the clock no longer holds
+    for sat1 (sat2's commander, present, still paces the slots). A publisher that comes back
+    is waited for again."""
+    import time
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1', 'sat2']), P('n_slots', 8), P('lockstep_timeout_s', 30.0),
+            P('autostart', False)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        diags = []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        pubs = {n: probe.create_publisher(Vector3Stamped, f'/{n}/dv_command', COMMAND_QOS)
+                for n in ('sat1', 'sat2')}
+
+        def command(name, k):
+            pubs[name].publish(conv.dv_to_command([0.0, 0.01, 0.0], k * 1200.0))
+
+        def holds(k):
+            """True if the clock stays at slot k for 0.5 s of spinning (the timeout is 30 s)."""
+            spin_until(ex, lambda: False, 0.5)
+            return sim.sim.next_slot == k
+
+        with executor_with(ctx, sim, probe) as ex:
+            assert spin_until(ex, lambda: all(p.get_subscription_count() for p in
+                                              pubs.values()), 20)
+            command('sat1', 0)
+            command('sat2', 0)
+            sim.start()
+            assert spin_until(ex, lambda: sim.sim.next_slot >= 1, 10)
+            command('sat2', 1)
+            assert holds(1) and not sim.departed          # sat1's commander is there, silent
+            # It leaves: slot 1 flies at once (graph updates take ms in one process).
+            probe.destroy_publisher(pubs.pop('sat1'))
+            t0 = time.monotonic()
+            assert spin_until(ex, lambda: sim.sim.next_slot == 2, 10)
+            assert time.monotonic() - t0 < 5.0 and sim.departed == {'sat1'}
+            command('sat2', 2)                             # sat2 alone paces slot 2
+            assert spin_until(ex, lambda: sim.sim.next_slot == 3, 5)
+            # A commander is back for sat1: slot 3 waits for it again, and its command flies.
+            pubs['sat1'] = probe.create_publisher(Vector3Stamped, '/sat1/dv_command',
+                                                  COMMAND_QOS)
+            assert spin_until(ex, lambda: pubs['sat1'].get_subscription_count() > 0, 10)
+            command('sat2', 3)
+            assert holds(3) and not sim.departed
+            command('sat1', 3)
+            assert spin_until(ex, lambda: sim.sim.next_slot == 4, 10)
+            for p in pubs.values():                       # both leave: the rest flies idle
+                probe.destroy_publisher(p)
+            assert spin_until(ex, lambda: sim.finished, 10)
+    s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
+    assert (s1.missed_slots, s2.missed_slots) == (6, 4)
+    assert s1.dv_total_kms == pytest.approx(0.02) and s2.dv_total_kms == pytest.approx(0.04)
+    left = [st for d in diags for st in d.status if st.hardware_id == 'sat1'
+            and {kv.key: kv.value for kv in st.values}.get('commander_left') == 'true']
+    assert left and all(st.level == DiagnosticStatus.WARN for st in left)
+
+
 # --------------------------------------------------------------------------- planner side
 
 def test_planner_use_sim_time_is_a_default_the_command_line_turns_off():
