@@ -21,6 +21,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from orbit_autonomy import msgdefs
 from orbit_autonomy.params import BRIDGE_PARAMS
 from orbit_autonomy.recorder_node import CLOCK_QOS, default_topics, subscription_qos
+from orbit_sim.interface import CLOCK_TOPIC
 from orbit_sim.node_main import run_node
 from orbit_sim.node_params import declare, default_sim_time
 
@@ -58,7 +59,7 @@ class FoxgloveBridgeNode(Node):
         self.types: dict[str, str] = {}
         self.forwarded = 0
         self._subs = {}
-        self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+        self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
         self.create_timer(v['discovery_period_s'], self._discover, clock=steady)

@@ -31,6 +31,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import McapRecorderWriter
 from orbit_autonomy.params import RECORDER_PARAMS
+from orbit_sim import interface as iface
 from orbit_sim.node_main import run_node
 from orbit_sim.node_params import declare, describe_builtin
 
@@ -43,9 +44,10 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 def default_topics(spacecraft) -> list[str]:
     """/clock, /diagnostics, /mission, /orbits and every spacecraft's state, elements, plan
     and command."""
-    out = ['/clock', '/diagnostics', '/mission', '/orbits']
+    out = [iface.CLOCK_TOPIC, iface.DIAGNOSTICS_TOPIC, iface.MISSION_TOPIC, iface.ORBITS_TOPIC]
     for sc in spacecraft:
-        out += [f'/{sc}/{t}' for t in ('state', 'elements', 'plan', 'dv_command')]
+        out += [iface.state_topic(sc), iface.elements_topic(sc), iface.plan_topic(sc),
+                iface.command_topic(sc)]
     return out
 
 
@@ -95,7 +97,7 @@ class RecorderNode(Node):
         self.max_waiting = v['max_waiting_for_clock']
         self._warned_waiting = False
         if self._sim_time:
-            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+            self.create_subscription(ClockMsg, iface.CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
         self._discover()
         # Both on wall time: with use_sim_time a ROS-time timer would not fire before the
         # first /clock (nothing would be discovered) and would fire per sim second after.
