@@ -36,6 +36,7 @@ import numpy as np
 
 from orbit_autonomy.campaign_args import SIGMA_DEFAULTS
 from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
+from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config, parse_levels_mps
 from orbit_sim.dynamics import R_EARTH_KM
@@ -100,6 +101,8 @@ class CampaignConfig:
     replan_when: str = CycleConfig.replan_when
     compare_open_loop: bool = False
     tolerance: float = 0.01
+    # goal constellation: the design the fleet negotiates (None: the bundled polar star).
+    constellation: Constellation | None = None
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -115,6 +118,10 @@ class CampaignConfig:
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'--tolerance must be a positive number, not {self.tolerance}')
         CycleConfig(replan_generations=self.replan_generations, replan_when=self.replan_when)
+        if self.goal == CONSTELLATION and self.constellation is None:
+            object.__setattr__(self, 'constellation', BUNDLED_CONSTELLATION)
+        if self.goal != CONSTELLATION and self.constellation is not None:
+            raise ValueError('a constellation design is for --goal constellation only')
 
     @property
     def modes(self) -> tuple[str, ...]:
@@ -126,6 +133,10 @@ class CampaignConfig:
         d = asdict(self)
         d['fleet'] = [asdict(s) for s in self.fleet]
         d.pop('runs')
+        if self.constellation is None:
+            d.pop('constellation')                      # headers of other goals as before
+        elif math.isnan(self.constellation.a_km):
+            d['constellation']['a_km'] = None           # JSON has no NaN: None is "not given"
         return d
 
 
@@ -155,6 +166,10 @@ def config_from_header(header: dict, runs: int) -> CampaignConfig:
         h['fleet'] = tuple(_from_json(Spacecraft, s) for s in h['fleet'])
         h['dispersions'] = _from_json(Dispersions, h['dispersions'])
         h['ga'] = _from_json(GAConfig, h['ga'])
+        if h.get('constellation') is not None:
+            c = dict(h['constellation'])
+            c['a_km'] = math.nan if c.get('a_km') is None else c['a_km']
+            h['constellation'] = _from_json(Constellation, c)
         return CampaignConfig(runs=runs, **h)
     except (TypeError, KeyError) as exc:
         raise ValueError(f'the results file was written by another version ({exc}); '
@@ -238,7 +253,7 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     planner_seed = int(plan_ss.generate_state(1)[0])
     # One goal per spacecraft: the preset, or the plane the fleet agrees on from the
     # dispersed states (None: no plane, the spacecraft flies idle).
-    goals, planes = (_negotiated_goals(fleet) if cfg.goal == CONSTELLATION
+    goals, planes = (_negotiated_goals(fleet, cfg.constellation) if cfg.goal == CONSTELLATION
                      else ({sc.name: goal_from_name(cfg.goal) for sc in fleet}, {}))
     grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
     rows = []
@@ -294,13 +309,14 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     return rows
 
 
-def _negotiated_goals(fleet: Sequence[Spacecraft]) -> tuple[dict, dict]:
-    """Goals from the fleet's negotiation over the bundled constellation (lossless bus).
+def _negotiated_goals(fleet: Sequence[Spacecraft],
+                      design: Constellation) -> tuple[dict, dict]:
+    """Goals from the fleet's negotiation over ``design`` (a lossless bus).
 
     Returns each spacecraft's plane goal (None without a plane) and its row fields:
     the plane, the plane's RAAN, and whether the agreed total is the centralised optimum.
     """
-    from orbit_planner.constellation import BUNDLED_CONSTELLATION as design, cost_row_kms
+    from orbit_planner.constellation import cost_row_kms
     from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
     rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms())
             for sc in fleet}
@@ -610,6 +626,7 @@ def config_from_args(args, runs: int) -> CampaignConfig:
     disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in _ELEMENTS})
     return CampaignConfig(
         runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,
+        constellation=constellation_from_args(args),
         truth_model='two_body' if args.no_j2 else 'j2',
         exec_error_magnitude=args.exec_error_magnitude,
         exec_error_pointing_deg=args.exec_error_pointing_deg, dispersions=disp, ga=ga,
@@ -617,6 +634,39 @@ def config_from_args(args, runs: int) -> CampaignConfig:
                             else CycleConfig.replan_generations),
         replan=not args.no_replan, replan_when=args.replan_when,
         compare_open_loop=args.compare_open_loop, tolerance=args.tolerance)
+
+
+def constellation_from_args(args) -> Constellation | None:
+    """The design for ``--goal constellation``: the bundled one, or the planner section of a
+    ``--scenario`` parameters file (``constellation_*``), then the ``--constellation-*``
+    options; None for another goal (one sentence if design options come with one)."""
+    from orbit_autonomy.campaign_args import constellation_overrides
+    from orbit_planner.params import constellation_from_values
+    given = constellation_overrides(args)
+    if args.goal != CONSTELLATION:
+        if given:
+            raise ValueError(f'--{next(iter(given)).replace("_", "-")} is for --goal '
+                             'constellation only')
+        return None
+    values = {'goal': CONSTELLATION}
+    scenario = getattr(args, 'scenario', None)
+    if scenario not in (None, 'paper', CONSTELLATION):
+        values.update(planner_section(scenario))
+    values.update(given)
+    return constellation_from_values(values)
+
+
+def planner_section(path: str) -> dict:
+    """The ``constellation_*`` planner parameters of a ROS parameters file (any key that ends
+    in ``orbit_planner``, as ``/**/orbit_planner``), or none."""
+    import yaml
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    out = {}
+    for key, section in doc.items():
+        if str(key).rstrip('/').endswith('orbit_planner') and isinstance(section, dict):
+            params = section.get('ros__parameters') or {}
+            out.update({k: v for k, v in params.items() if str(k).startswith('constellation_')})
+    return out
 
 
 def main_campaign(args) -> int:

@@ -10,6 +10,33 @@ SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp
                   'nu_deg': 5.0}
 
 
+#: The constellation design's options: the orbit_planner parameters of the same names.
+CONSTELLATION_OPTIONS = ('planes', 'pattern', 'raan0_deg', 'i_deg', 'a_km')
+
+
+def add_constellation_arguments(c) -> None:
+    """``--constellation-planes`` … : a design of one's own for ``--goal constellation``
+    (default: the bundled polar Walker star, or the planner section of ``--scenario FILE``)."""
+    g = c.add_argument_group('constellation design (--goal constellation; as the planner '
+                             'parameters constellation_*)')
+    g.add_argument('--constellation-planes', type=int, default=None,
+                   help='number of planes N (1-64; bundled: 4)')
+    g.add_argument('--constellation-pattern', choices=('star', 'delta'), default=None,
+                   help='Walker pattern: star spreads the planes over 180°, delta over 360°')
+    g.add_argument('--constellation-raan0-deg', type=float, default=None,
+                   help='RAAN of plane 0 in degrees (bundled: 0)')
+    g.add_argument('--constellation-i-deg', type=float, default=None,
+                   help='inclination of every plane in degrees (bundled: 90)')
+    g.add_argument('--constellation-a-km', type=float, default=None,
+                   help='common semi-major axis in km (bundled: none, circularise at apoapsis)')
+
+
+def constellation_overrides(args) -> dict:
+    """The constellation options given on the command line, as planner parameter values."""
+    return {f'constellation_{k}': getattr(args, f'constellation_{k}')
+            for k in CONSTELLATION_OPTIONS if getattr(args, f'constellation_{k}', None) is not None}
+
+
 def add_arguments(c) -> None:
     """The ``campaign`` verb's options (wired in ``orbit_autonomy.cli``)."""
     c.add_argument('--runs', type=int, default=None,
@@ -30,7 +57,9 @@ def add_arguments(c) -> None:
     c.add_argument('--spacecraft', nargs='+', default=None, help='subset of the scenario')
     c.add_argument('--goal', default='polar_circular',
                    help='a goal preset, or constellation: the fleet negotiates the planes of '
-                        'the bundled polar Walker star, then each flies its own')
+                        'a Walker constellation (the bundled polar star unless designed with '
+                        'the --constellation-* options), then each flies its own')
+    add_constellation_arguments(c)
     c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
     c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
     c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')

@@ -42,7 +42,8 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--goal', default='polar_circular',
                    help='polar_circular (default), sma_circular, raan_circular, or '
                         'constellation (the bundled fleet of four negotiates the planes of a '
-                        'polar Walker star, then flies them)')
+                        'Walker constellation, the bundled polar star unless designed with the '
+                        '--constellation-* options, then flies them)')
     d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
     d.add_argument('--exec-error', action='store_true',
                    help='Δv execution errors (1%% magnitude, 0.5° pointing, seeded)')
@@ -50,6 +51,8 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--seed', type=int, default=0)
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
     add_plan_options(d, 'fuel')
+    from orbit_autonomy.campaign_args import add_constellation_arguments
+    add_constellation_arguments(d)
     d.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     d.add_argument('--json', action='store_true', help='print the result as one JSON object')
     d.add_argument('--foxglove', action='store_true',

@@ -46,12 +46,14 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              generations: int | None = None, pop_size: int | None = None,
              planner: dict | None = None, plots: bool = True, progress=None,
              timeout_s: float = 600.0, foxglove_port: int | None = None,
-             foxglove_host: str = '127.0.0.1', on_foxglove=None) -> dict:
+             foxglove_host: str = '127.0.0.1', on_foxglove=None,
+             constellation=None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
     (``profile``, ``frame``, ``dv_levels_mps``, ``directions``, ``objective``,
     ``goal_tolerance``); the planner's own defaults (the ``fuel`` profile) otherwise.
+    ``constellation``: the design for ``goal='constellation'`` (default: the bundled one).
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
     """
@@ -68,6 +70,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     if not fleet and goal not in PRESETS:
         raise ValueError(f'unknown goal {goal!r}; expected constellation or one of '
                          f'{", ".join(sorted(PRESETS))}')
+    if constellation is not None and not fleet:
+        raise ValueError('a constellation design is for --goal constellation only')
     g = None if fleet else goal_from_name(goal)
     if generations is not None and generations < 1:
         raise ValueError('--generations must be at least 1')
@@ -96,7 +100,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                          for n in names}
         ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
         ga += [Parameter(k, value=v) for k, v in
-               (fm.planner_parameters() if fleet else {'goal': goal}).items()]
+               (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
+                else {'goal': goal}).items()]
         ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
         if generations is not None:
             ga.append(Parameter('generations', value=generations))
@@ -270,7 +275,9 @@ def main_demo(args) -> int:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    from orbit_autonomy.campaign import constellation_from_args
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
+                   constellation=constellation_from_args(args),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,

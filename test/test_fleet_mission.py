@@ -71,3 +71,49 @@ def test_campaign_cli_constellation_defaults_to_its_fleet(tmp_path, capsys):
     assert [f['name'] for f in header['campaign']['fleet']] == ['node1', 'node2', 'node3',
                                                                  'node4']
     assert sorted(r['assigned_plane'] for r in rows) == [0, 1, 2, 3]
+
+
+def test_a_constellation_of_ones_own_from_the_cli_and_from_a_parameters_file(tmp_path, capsys):
+    """--constellation-* design the planes; a parameters file's planner section does too
+    (the options win). Two delta planes from RAAN 20° are at 20° and 200°: the bundled nodes
+    (near-polar at RAAN 24-28° and 111-116°) can reach only the first (the second is the same
+    polar plane flown backwards, a ~180° turn), so one spacecraft flies it, three idle."""
+    import yaml
+
+    from orbit_autonomy import cli
+    from orbit_autonomy.campaign import config_from_args, config_from_header, read_results
+    from orbit_planner.constellation import Constellation
+    code = cli.main(['campaign', '--runs', '1', '--goal', 'constellation', '--no-j2',
+                     '--constellation-planes', '2', '--constellation-pattern', 'delta',
+                     '--constellation-raan0-deg', '20', '--generations', '6', '--pop-size',
+                     '12', '--polish-rounds', '1', '--replan-generations', '2', '--workers',
+                     '0', '--no-plots', '--no-progress', '--json', '--out', str(tmp_path / 'c')])
+    assert code == 0
+    header, rows = read_results(tmp_path / 'c' / 'results.jsonl')
+    design = Constellation(2, 'delta', 20.0)
+    assert config_from_header(header['campaign'], 1).constellation == design
+    assert header['campaign']['constellation']['a_km'] is None      # not given, valid JSON
+    flying = [r for r in rows if r['assigned_plane'] != -1]
+    assert len(flying) == 1 and flying[0]['spacecraft'] in ('node1', 'node2')
+    assert flying[0]['assigned_raan_deg'] == pytest.approx(20.0)
+    # The parameters file's design, then an option over it.
+    doc = yaml.safe_load(open('config/constellation.yaml'))
+    doc['/**/orbit_planner']['ros__parameters'].update(
+        constellation_planes=3, constellation_i_deg=85.0, constellation_a_km=20000.0)
+    path = tmp_path / 'mine.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    parser = cli._build_parser()
+    args = parser.parse_args(['campaign', '--goal', 'constellation', '--scenario', str(path)])
+    assert config_from_args(args, 1).constellation == Constellation(3, 'star', 0.0, 85.0,
+                                                                    20000.0)
+    args = parser.parse_args(['campaign', '--goal', 'constellation', '--scenario', str(path),
+                              '--constellation-planes', '5'])
+    assert config_from_args(args, 1).constellation.n_planes == 5
+    # A design for another goal, or a bad design: one sentence, exit 2.
+    for extra, message in ((['--constellation-planes', '3'], 'for --goal constellation only'),
+                           (['--goal', 'constellation', '--constellation-planes', '0'],
+                            'a constellation needs 1 to 64 planes, not 0')):
+        assert cli.main(['campaign', '--runs', '1', '--workers', '0', '--out',
+                         str(tmp_path / 'x'), *extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and 'Traceback' not in err, err
