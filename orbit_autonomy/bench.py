@@ -100,16 +100,7 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2), missions: int = 7) -> di
 
     from orbit_autonomy.campaign import CampaignConfig, _dask_client, run_campaign, run_one
     cfg = CampaignConfig(runs=runs)
-    run_one(cfg, 0)                                   # load the compiled kernels first
-    walls, cpus, plan_walls = [], [], []
-    for i in range(1, missions + 1):
-        t0, c0 = time.perf_counter(), time.process_time()
-        rows = run_one(cfg, i)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-        plan_walls.append([r['plan_wall_s'] for r in rows])
-    k = int(np.argsort(walls)[len(walls) // 2])       # the median mission
-    mission_s, mission_cpu_s = walls[k], cpus[k]
+    out = time_missions(cfg, missions)
     rates = {}
     for k in worker_counts:
         client, cluster = _dask_client(k, None, 1)
@@ -121,8 +112,27 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2), missions: int = 7) -> di
         finally:
             client.close()
             cluster.close()
-    return {'mission_s': mission_s, 'mission_cpu_s': mission_cpu_s, 'mission_walls_s': walls,
-            'plan_wall_s': plan_walls[k], 'runs_per_min': rates, 'runs': runs}
+    return {**out, 'runs_per_min': rates, 'runs': runs}
+
+
+def time_missions(cfg, missions: int) -> dict:
+    """Campaign runs 1..``missions`` of ``cfg`` in this process, after run 0 (which loads the
+    compiled kernels): the median mission's wall and CPU time and its summed plan wall per
+    spacecraft, and every mission's wall time."""
+    from orbit_autonomy.campaign import run_one
+    if missions < 1:
+        raise ValueError(f'missions must be at least 1, not {missions}')
+    run_one(cfg, 0)
+    walls, cpus, plan_walls = [], [], []
+    for i in range(1, missions + 1):
+        t0, c0 = time.perf_counter(), time.process_time()
+        rows = run_one(cfg, i)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        plan_walls.append([r['plan_wall_s'] for r in rows])
+    median = int(np.argsort(walls)[len(walls) // 2])
+    return {'mission_s': walls[median], 'mission_cpu_s': cpus[median], 'mission_walls_s': walls,
+            'plan_wall_s': plan_walls[median], 'median_mission': median + 1}
 
 
 def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:

@@ -36,7 +36,9 @@ from orbit_sim.node_main import run_node
 from orbit_sim.node_params import declare, describe_builtin
 
 DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
-#: /clock as rosgraph publishes it (best effort matches every publisher of it).
+#: The subscription to /clock: best effort matches every publisher of it (interface's
+#: CLOCK_QOS is the publishers' profile); a depth of 10 keeps a burst of clock messages
+#: the executor has not taken yet, where a publisher needs only the latest.
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.BEST_EFFORT)
 

@@ -28,14 +28,13 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from orbit_autonomy import msgdefs
 from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
 from orbit_autonomy.params import REPLAY_PARAMS
+from orbit_sim.interface import CLOCK_QOS, CLOCK_TOPIC
 from orbit_sim.node_main import run_node
 from orbit_sim.node_params import declare, describe_builtin
 
 #: How many of the latest per-message timing errors are kept.
 TIMING_WINDOW = 10000
 
-_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def qos_from_metadata(metadata: dict) -> QoSProfile:
@@ -89,7 +88,7 @@ class ReplayNode(Node):
         for ch in self.summary.channels.values():
             if self.topic_filter and ch.topic not in self.topic_filter:
                 continue
-            if self.publish_clock and ch.topic == '/clock':
+            if self.publish_clock and ch.topic == CLOCK_TOPIC:
                 continue
             try:
                 cls = msgdefs.message_class(ch.type_name)
@@ -98,7 +97,7 @@ class ReplayNode(Node):
                 continue
             self._pubs[ch.id] = self.create_publisher(cls, ch.topic,
                                                       qos_from_metadata(ch.metadata))
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock', _CLOCK_QOS) \
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS) \
             if self.publish_clock else None
         self.published = 0
         self.passes = 0

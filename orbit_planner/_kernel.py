@@ -14,19 +14,24 @@ with a node target, where numpy's SIMD arccos differs from libm's by an ulp).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from orbit_sim import _jit
+from orbit_sim.goals import TERM_NAMES, Goal
 
-__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state', 'goal_arrays',
-           'score_plans']
+__all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state', 'GoalArrays',
+           'goal_arrays', 'score_plans']
 
 AVAILABLE = _jit.AVAILABLE
 _DEG = math.pi / 180.0
-#: Goal terms in ``orbit_sim.goals.goal_terms``' order (its fitness sums them in this order).
-_TERMS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
-_A, _E, _I, _RAAN, _ARGP = range(5)
+#: Positions of the goal terms in ``orbit_sim.goals.TERM_NAMES``, the order in which
+#: ``goal_terms`` lists them and ``fitness`` adds them (a new term must be added here too).
+_A, _E, _I, _RAAN, _ARGP = (TERM_NAMES.index(k) for k in
+                            ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg'))
+assert len(TERM_NAMES) == 5, 'score_plans knows five goal terms'
 #: The compiled twin of ``orbit_sim.dynamics.elements_from_state`` (the final orbits' elements).
 elements_from_state = _jit.elements_from_state
 
@@ -277,24 +282,36 @@ def fly_plan(r0, v0, dv_table, genes, slot_s: float, mu: float, *, vnb: bool = F
     return out_r, out_v, out_dv
 
 
-def goal_arrays(goal) -> tuple:
-    """A goal as the scoring kernel takes it: (has, target, weight), ``(5,)`` each, in the
-    order a (km), e, i, Ω, ω (rad: the degrees times π/180, as ``orbit_sim.goals`` does)."""
+class GoalArrays(NamedTuple):
+    """A goal as the scoring kernel takes it, ``(5,)`` each in ``TERM_NAMES`` order: which
+    terms count, their targets (km, -, rad: the degrees times π/180, as ``orbit_sim.goals``
+    converts them) and their weights."""
+
+    has: NDArray[np.bool_]
+    target: NDArray[np.float64]
+    weight: NDArray[np.float64]
+
+
+def goal_arrays(goal: Goal) -> GoalArrays:
+    """``goal`` as ``GoalArrays``."""
     t = goal.targets
-    has = np.array([k in t for k in _TERMS])
-    target = np.array([0.0 if k not in t else float(t[k]) * _DEG if k.endswith('_deg')
-                       else float(t[k]) for k in _TERMS])
-    weight = np.array([goal.weight(k) if k in t else 0.0 for k in _TERMS])
-    return has, target, weight
+    return GoalArrays(np.array([k in t for k in TERM_NAMES]),
+                      np.array([0.0 if k not in t else float(t[k]) * _DEG if k.endswith('_deg')
+                                else float(t[k]) for k in TERM_NAMES]),
+                      np.array([goal.weight(k) if k in t else 0.0 for k in TERM_NAMES]))
 
 
-def score_plans(r, v, ok, genes, mags, mu: float, rp_min_km: float, budget_kms: float,
-                goal: tuple, *, fuel: bool, tol: float, fuel_weight: float, dv_scale_kms: float,
-                infeasible: float, cap: float, lex_offset: float, lex_tie: float):
-    """Compiled ``PlanEvaluator._finish``: (elements ``(M, 6)``, fitness, feasible, Δv used,
-    evolution score, lexicographic score) of plans whose final states are ``r``, ``v``
-    ``(M, 3)`` (NaN when the flight was infeasible) and whose flight was ``ok``.
-    ``goal`` is ``goal_arrays(goal)``; the other arguments are the evaluator's settings."""
+def score_plans(r_km: NDArray[np.float64], v_kms: NDArray[np.float64], ok: NDArray[np.bool_],
+                genes: NDArray[np.int8], mags_kms: NDArray[np.float64], mu: float,
+                rp_min_km: float, budget_kms: float, goal: GoalArrays, *, fuel: bool,
+                tol: float, fuel_weight: float, dv_scale_kms: float, infeasible: float,
+                cap: float, lex_offset: float, lex_tie: float):
+    """Compiled ``PlanEvaluator._finish``: (elements ``(M, 6)`` as a, e, i, Ω, ω, ν in km
+    and rad, fitness, feasible, Δv used (km/s), evolution score, lexicographic score) of
+    plans whose final states are ``r_km``, ``v_kms`` ``(M, 3)`` (NaN when the flight was
+    infeasible) and whose flight was ``ok``. ``mags_kms`` is the Δv of each gene value;
+    the other arguments are the evaluator's settings."""
+    r, v, mags = r_km, v_kms, mags_kms
     m = genes.shape[0]
     el = np.empty((m, 6))
     out = [np.empty(m), np.empty(m, dtype=np.bool_), np.empty(m), np.empty(m)]

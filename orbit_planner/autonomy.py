@@ -334,8 +334,9 @@ class OnboardCycle:
         if not (out.feasible[0] and fit <= cfg.goal_tolerance):
             return None
         self.plan, self.plan_start = tail[0].copy(), k
-        positions, _ = ev.trajectory(tail[0])
-        self.plan_dv_kms = ev.impulses_kms(tail[0][None])[0]
+        # One flight resolves the VNB impulses (the command needs them) and gives the
+        # positions: the published plan costs nothing more than the command.
+        positions, _, self.plan_dv_kms = ev.fly(tail[0])
         self.kept_slots += 1
         return (PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                         positions[:-1]),

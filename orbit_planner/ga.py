@@ -207,6 +207,12 @@ class PlanEvaluator:
             return self._fly_one(genes[0])[2][None]
         return self._fly_numpy(genes)[2]
 
+    def fly(self, plan: Genes):
+        """One plan flown with the onboard model: positions ``(n_slots + 1, 3)`` km and
+        velocities (km/s) at every slot boundary (row k before slot k's impulse), and the
+        inertial Δv per slot ``(n_slots, 3)`` km/s (VNB impulses resolved on the way)."""
+        return self._fly_one(self.check(plan)[0])
+
     def _fly_one(self, plan: Genes):
         """(states at every slot boundary, velocities, inertial Δv per slot) of one plan."""
         cfg = self.config
@@ -421,7 +427,11 @@ def rank_probabilities(fitness_values: NDArray[np.float64]) -> NDArray[np.float6
 
 def select_parents(prob_mothers: NDArray[np.float64], prob_fathers: NDArray[np.float64],
                    n_children: int, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
-    """Indices of mothers and fathers, drawn by their ranking probabilities."""
+    """Indices of mothers and fathers, drawn by their ranking probabilities.
+
+    The probabilities are not checked (non-negative, summing to 1): they come from
+    ``rank_probabilities``, valid by construction.
+    """
     return _draw(prob_mothers, n_children, rng), _draw(prob_fathers, n_children, rng)
 
 
@@ -509,7 +519,11 @@ def transfer_neighbours(plan: Genes, encoding: PlanEncoding, *, with_start: bool
     plan = np.asarray(plan, dtype=np.int8).reshape(-1)
     n_slots, n_values = plan.size, encoding.n_values
     burns, sizes = _transfer_blocks(plan, encoding)
-    idx = np.arange(int(sizes.sum())) if pick is None else np.asarray(pick, dtype=np.int64)
+    total = int(sizes.sum())
+    idx = np.arange(total) if pick is None else np.asarray(pick, dtype=np.int64).reshape(-1)
+    if idx.size and (idx.min() < 0 or idx.max() >= total):
+        raise ValueError(f'pick must index the {total} transfer moves of this plan, got '
+                         f'{int(idx.min())}..{int(idx.max())}')
     # Decode each index: burn b, then (cheaper gene, other slot, value) in row-major order.
     ends = np.cumsum(sizes)
     b = np.searchsorted(ends, idx, side='right')

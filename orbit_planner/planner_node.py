@@ -406,8 +406,15 @@ class PlannerNode(LifecycleNode):
         ev.evaluate_from(plan[None], start, rr[start], vv[start], ok[start])
 
     def _next_job(self):
-        """The next job; of several queued slot states only the newest (behind in real time)."""
+        """The next job. Of several queued slot states only the newest when the simulator runs
+        in real time (the older slots are past: planning for them would only make the next
+        command late). In lockstep every slot state is handled in order, as the ROS-free loop
+        does: a simulator that flew slot k on the command sent one slot ahead has already
+        queued slot k+1's state while slot k's is still waiting, and skipping k would plan
+        k+1 from another start than the ROS-free loop (the two-hosts test caught it)."""
         job = self._jobs.get(timeout=0.1)
+        if self.mission is not None and self.mission.lockstep:
+            return job
         while job[0] == 'slot':
             try:
                 nxt = self._jobs.get_nowait()

@@ -39,6 +39,7 @@ class MarkersNode(Node):
         self.pub = self.create_publisher(MarkerArray, iface.ORBITS_TOPIC, iface.ORBITS_QOS)
         self.states: dict[str, tuple] = {}
         self.plans: dict[str, tuple] = {}
+        self.drawn: dict[str, tuple] = {}           # the states the last publication drew
         self.names: list[str] = []
         self.grid = (0.0, 1200.0, 30)               # start_s, slot_s, n_slots
         self.published = 0
@@ -96,6 +97,7 @@ class MarkersNode(Node):
                               path_points_per_slot=self.path_points, order=self.names or None)
         self.pub.publish(conv.markers_to_msg(geoms, t_s))
         self.published += 1
+        self.drawn = dict(self.states)
 
 
 def main(args: list[str] | None = None) -> int:

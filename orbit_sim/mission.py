@@ -40,7 +40,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
-                                perigee_radius_km, propagate, propagate_kepler)
+                                orbit_energy, perigee_radius_km, propagate, propagate_kepler)
 from orbit_sim.safety import first_descent_time_s, refine_crossing_j2
 from orbit_sim.scenario import Spacecraft
 from orbit_sim.spacecraft import dv_capacity_kms, propellant_for_dv_kg
@@ -420,11 +420,13 @@ class MissionSim:
     def _update_escape(self, sc: SpacecraftState, k: int) -> None:
         """A warning when a burn leaves the spacecraft on an unbound (escape) orbit.
 
-        Only a burn changes the two-body energy (J2 conserves it up to its own
-        potential term), so the check runs after each slot's burn. The spacecraft
-        is not lost: it still obeys commands, and a later burn can bring it back.
+        Only a burn changes the orbit's energy, so the check runs after each delivered
+        burn (with J2 truth the point-mass energy also swings by ~0.05 km²/s² along a
+        LEO orbit: an idle slot must not flip the flag). The spacecraft is not lost: it
+        still obeys commands, and a later burn can bring it back. ``escaping`` is the
+        state after the last burn.
         """
-        energy = 0.5 * float(sc.v_kms @ sc.v_kms) - self.mu / float(np.linalg.norm(sc.r_km))
+        energy = float(orbit_energy(sc.r_km, sc.v_kms, self.mu)[0])
         escaping = energy >= 0.0
         if escaping and not sc.escaping and not sc.lost:
             self._event('warn', sc.spec.name,
@@ -458,7 +460,8 @@ class MissionSim:
             sc.dv_total_kms += float(np.linalg.norm(dv))
             delivered[name] = dv
             self._update_perigee(sc)
-            self._update_escape(sc, k)
+            if np.any(dv):
+                self._update_escape(sc, k)
         self.next_slot += 1
         return delivered
 

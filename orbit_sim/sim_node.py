@@ -88,6 +88,7 @@ class SimNode(Node):
         # Lockstep holds wait for a spacecraft's commander, not for one that has left: a
         # spacecraft whose command topic had a publisher and has none now is not waited for.
         self._commanded_by_someone: set[str] = set()
+        self._no_publisher_since: dict[str, float] = {}   # wall time the count fell to 0
         self.departed: set[str] = set()
         self._next_state_t = self.sim.t_s
         self._hold_since: float | None = None     # wall time the clock started holding
@@ -212,6 +213,9 @@ class SimNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_command(self, name: str, msg: Vector3Stamped) -> None:
         self._commanded_by_someone.add(name)
+        self._no_publisher_since.pop(name, None)
+        if name in self.departed:
+            self._commander_back(name)
         dv, t_slot, frame = conv.command_to_dv(msg)
         try:
             k = self.sim.submit_command(name, dv, t_slot, frame)
@@ -308,30 +312,45 @@ class SimNode(Node):
         self._publish_diagnostics()
         return True
 
+    #: Wall seconds a command topic must have had no publisher before its commander counts
+    #: as gone: graph updates can lag a command that already arrived (discovery races).
+    DEPARTURE_GRACE_S = 1.0
+
     def _waited_for(self) -> list[str]:
         """The spacecraft a lockstep hold waits for at this slot: those without its command,
         except those whose commander has left (their command topic had a publisher, or a
-        command came, and no publisher is left: the planner shut down, was cleaned up or
-        died; DDS notices a killed process after its lease, about 20 s with Fast DDS). One
-        whose planner has not appeared yet is waited for: planners may start later."""
+        command came, and none has been there for ``DEPARTURE_GRACE_S``: the planner shut
+        down, was cleaned up or died; DDS notices a killed process after its lease, about
+        20 s with Fast DDS). One whose planner has not appeared yet is waited for: planners
+        may start later. A deactivated lifecycle planner keeps its publisher: it is waited
+        for (up to ``lockstep_timeout_s``), so a quick off/on loses no slot."""
         waiting = []
+        now = time.monotonic()
         for name in self.sim.missing_commands():
-            topic = command_topic(name)
-            if self.count_publishers(topic) > 0:
+            if self.count_publishers(command_topic(name)) > 0:
                 self._commanded_by_someone.add(name)
+                self._no_publisher_since.pop(name, None)
                 if name in self.departed:
-                    self.departed.discard(name)
-                    self.get_logger().info(f'{name}: {topic} has a publisher again; lockstep '
-                                           'holds wait for it again.')
+                    self._commander_back(name)
                 waiting.append(name)
             elif name not in self._commanded_by_someone:
                 waiting.append(name)
             elif name not in self.departed:
+                since = self._no_publisher_since.setdefault(name, now)
+                if now - since < self.DEPARTURE_GRACE_S:
+                    waiting.append(name)
+                    continue
                 self.departed.add(name)
                 self.get_logger().warning(
-                    f'{name}: no node publishes {topic} any more (its planner left): its '
-                    'slots fly idle without a lockstep hold until a publisher is back.')
+                    f'{name}: no node has published {command_topic(name)} for '
+                    f'{self.DEPARTURE_GRACE_S:g} s (its planner left): its slots fly idle '
+                    'without a lockstep hold until a publisher or a command is back.')
         return waiting
+
+    def _commander_back(self, name: str) -> None:
+        self.departed.discard(name)
+        self.get_logger().info(f'{name}: a commander is back on {command_topic(name)}; '
+                               'lockstep holds wait for it again.')
 
     def _log_events(self) -> None:
         """Log what the core recorded (refusals, losses, low perigee), one sentence each."""

@@ -239,10 +239,21 @@ def test_a_kept_plan_is_published_again_as_flown_from_the_new_state():
     cmd, plan = outs[0], outs[1]
     assert (cmd.slot, plan.first_slot, plan.dv_kms.shape) == (2, 2, (28, 3))
     np.testing.assert_array_equal(plan.dv_kms[0], cmd.dv_kms)
-    r2, _ = cyc.predict(r1, v1, cyc.commanded[1])
-    np.testing.assert_allclose(plan.positions_km[0], r2, rtol=0, atol=1e-6)
-    # Not the old plan's prediction: the 0.5 m/s moved slot 2 by about 0.6 km.
-    assert np.linalg.norm(old_plan.positions_km[1] - plan.positions_km[0]) > 0.1
+    # Every predicted position: the plan's Δv flown from the predicted slot-2 state with the
+    # numpy Kepler step (the cycle used the compiled one: 1e-6 km is far above their 1e-10).
+    r, v = cyc.predict(r1, v1, cyc.commanded[1])
+    for k in range(28):
+        np.testing.assert_allclose(plan.positions_km[k], r, rtol=0, atol=1e-6)
+        r, v = propagate_kepler(r, v + plan.dv_kms[k], GRID.slot_s)
+    # Not the old plan's prediction: the 0.5 m/s moved slot 2 by about 0.6 km, and its VNB
+    # impulses are resolved at the new states (same sizes, directions turned a little).
+    old = slice(2 - old_plan.first_slot, None)           # its rows from slot 2 on
+    assert np.linalg.norm(old_plan.positions_km[old][0] - plan.positions_km[0]) > 0.1
+    burns = np.linalg.norm(plan.dv_kms, axis=1) > 0
+    np.testing.assert_allclose(np.linalg.norm(plan.dv_kms, axis=1),
+                               np.linalg.norm(old_plan.dv_kms[old], axis=1), rtol=1e-12)
+    turned = np.abs(plan.dv_kms - old_plan.dv_kms[old])[burns].max(axis=1)
+    assert burns.any() and np.all(turned > 1e-9), turned
 
 
 def test_a_shared_plan_cache_computes_a_first_plan_once_and_changes_nothing():

@@ -185,6 +185,9 @@ def test_a_picked_sample_of_transfer_moves_is_those_rows_of_the_whole_set():
                                       replace=False))
             rows, s = ga.transfer_neighbours(plan, enc, with_start=True, pick=pick)
             assert rows.tolist() == whole[pick].tolist() and s.tolist() == start[pick].tolist()
+            for bad in ([-1], [whole.shape[0]]):
+                with pytest.raises(ValueError, match='pick must index the'):
+                    ga.transfer_neighbours(plan, enc, pick=bad)
 
 
 # --------------------------------------------------------------------------- objective

@@ -213,27 +213,31 @@ def test_numba_backend_matches_numpy_backend():
 
 
 @NO_JIT
-@pytest.mark.parametrize('objective', ['paper', 'fuel'])
-def test_compiled_scoring_equals_numpy_scoring(objective):
+@pytest.mark.parametrize('objective, n_slots', [('paper', 30), ('fuel', 30), ('fuel', 1),
+                                                ('fuel', 5), ('fuel', 17), ('paper', 129)])
+def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
     """``_kernel.score_plans`` against ``PlanEvaluator._finish_numpy`` on the same final
     states: every goal term, weights, a short tank, crashes, escapes and NaN states.
 
     Measured: feasibility, fitness and Δv equal to the bit; the scores equal to the bit
     except with a node target (≤ 4.3e-16 relative: numpy's arccos is a SIMD routine on
-    AVX-512 machines, the kernel's is libm's), so 1e-13 is asserted there."""
+    AVX-512 machines, the kernel's is libm's), so 1e-13 is asserted there. Replans have
+    1-29 slots (Δv adds < 8 genes one by one, more in numpy's pairwise blocks) and numpy
+    takes over the sum above 128 slots."""
     from orbit_planner.profiles import ga_config
     rng = np.random.default_rng(21)
     goals = [*PRESETS.values(), Goal('plane', {'i_deg': 80.0}), Goal('node', {'raan_deg': 45.0}),
              Goal('all', {'a_km': 9000.0, 'e': 0.01, 'i_deg': 60.0, 'raan_deg': 30.0,
                           'argp_deg': 200.0}, {'a_km': 2.0, 'argp_deg': 0.3})]
     seen = {'infeasible': 0, 'over_budget': 0, 'to_go': 0}
-    for budget in (np.inf, 1.0):
-        cfg = ga_config('fuel', objective=objective, dv_budget_kms=budget)
+    for budget in (np.inf, 0.02 + 0.03 * n_slots):            # 1.0 km/s for 30 slots
+        cfg = ga_config('fuel', objective=objective, dv_budget_kms=budget, n_slots=n_slots)
         for sc in DEFAULT_SPACECRAFT[::3]:
             r0, v0 = sc.state_km()
             for goal in goals:
                 ev = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba')
-                genes = ga.random_population(400, 30, rng, cfg.n_values, 0.7)
+                genes = ga.random_population(400, n_slots, rng, cfg.n_values,
+                                             1.0 - min(0.3, 9.0 / n_slots))
                 r, v, ok = ga._kernel.evaluate_plans(r0, v0, ev._dv_table, genes, cfg.slot_s,
                                                      cfg.mu, ev.rp_min_km, vnb=True)
                 v[:5] *= 1.5                                    # escapes
@@ -246,9 +250,13 @@ def test_compiled_scoring_equals_numpy_scoring(objective):
                 tol = 1e-13 if 'raan_deg' in goal.targets else 0.0
                 np.testing.assert_allclose(jit.score, ref.score, rtol=tol, atol=0)
                 np.testing.assert_allclose(jit.lex, ref.lex, rtol=tol, atol=0)
-                np.testing.assert_allclose(np.column_stack(jit.elements)[ref.feasible],
-                                           np.column_stack(ref.elements)[ref.feasible],
-                                           rtol=1e-12, atol=1e-12)
+                el = dyn.elements_from_state(r, v)          # numpy's, not the evaluator's
+                got, want = (np.column_stack(x)[ref.feasible] for x in (jit.elements, el))
+                np.testing.assert_allclose(got[:, :3], want[:, :3], rtol=1e-12, atol=1e-12)
+                # Angles modulo 2π: at ν ≈ 0 (sat1 starts at perigee) one atan2 gives -1e-16
+                # (wrapped to 0) and the other -1e-15 (wrapped to 2π - 1e-15).
+                turn = np.mod(got[:, 3:] - want[:, 3:] + np.pi, 2 * np.pi) - np.pi
+                np.testing.assert_allclose(turn, 0.0, rtol=0, atol=1e-12)
                 seen['infeasible'] += int((~ref.feasible).sum())
                 seen['over_budget'] += int((ref.dv_kms > budget).sum())
                 seen['to_go'] += int((ref.score - np.maximum(ref.fitness, 0.01)

@@ -621,9 +621,9 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
 
 def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_one_is_back():
     """A planner that shuts down must not stall the mission by lockstep_timeout_s per slot:
-    once sat1's command topic has had a publisher and has none, the clock no longer holds
-    for sat1 (sat2's commander, present, still paces the slots). A publisher that comes back
-    is waited for again."""
+    once sat1's command topic has had a publisher and has had none for the 1 s grace, the
+    clock no longer holds for sat1 (sat2's commander, present, still paces the slots). A
+    commander that is back, seen in the graph or by its command, is waited for again."""
     import time
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
@@ -632,8 +632,12 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
         probe = __import__('rclpy').create_node('probe', context=ctx)
         diags = []
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
-        pubs = {n: probe.create_publisher(Vector3Stamped, f'/{n}/dv_command', COMMAND_QOS)
-                for n in ('sat1', 'sat2')}
+        pubs = {}
+
+        def join(name):
+            pubs[name] = probe.create_publisher(Vector3Stamped, f'/{name}/dv_command',
+                                                COMMAND_QOS)
+            assert spin_until(ex, lambda: pubs[name].get_subscription_count() > 0, 10)
 
         def command(name, k):
             pubs[name].publish(conv.dv_to_command([0.0, 0.01, 0.0], k * 1200.0))
@@ -644,38 +648,66 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
             return sim.sim.next_slot == k
 
         with executor_with(ctx, sim, probe) as ex:
-            assert spin_until(ex, lambda: all(p.get_subscription_count() for p in
-                                              pubs.values()), 20)
+            join('sat1')
+            join('sat2')
             command('sat1', 0)
             command('sat2', 0)
             sim.start()
             assert spin_until(ex, lambda: sim.sim.next_slot >= 1, 10)
             command('sat2', 1)
             assert holds(1) and not sim.departed          # sat1's commander is there, silent
-            # It leaves: slot 1 flies at once (graph updates take ms in one process).
+            # It leaves: slot 1 flies after the 1 s grace, not after the 30 s timeout.
             probe.destroy_publisher(pubs.pop('sat1'))
             t0 = time.monotonic()
             assert spin_until(ex, lambda: sim.sim.next_slot == 2, 10)
-            assert time.monotonic() - t0 < 5.0 and sim.departed == {'sat1'}
+            assert 1.0 <= time.monotonic() - t0 < 5.0 and sim.departed == {'sat1'}
             command('sat2', 2)                             # sat2 alone paces slot 2
             assert spin_until(ex, lambda: sim.sim.next_slot == 3, 5)
-            # A commander is back for sat1: slot 3 waits for it again, and its command flies.
-            pubs['sat1'] = probe.create_publisher(Vector3Stamped, '/sat1/dv_command',
-                                                  COMMAND_QOS)
-            assert spin_until(ex, lambda: pubs['sat1'].get_subscription_count() > 0, 10)
+            # Back in the graph, silent: slot 3 waits for it again.
+            join('sat1')
             command('sat2', 3)
             assert holds(3) and not sim.departed
-            command('sat1', 3)
-            assert spin_until(ex, lambda: sim.sim.next_slot == 4, 10)
-            for p in pubs.values():                       # both leave: the rest flies idle
+            probe.destroy_publisher(pubs.pop('sat1'))     # gone again: slot 3 flies idle
+            assert spin_until(ex, lambda: sim.sim.next_slot == 4, 10) and sim.departed
+            # Back with a command before its slot's hold: the command alone brings it back.
+            join('sat1')
+            command('sat1', 4)
+            assert spin_until(ex, lambda: 4 in sim.sim.craft['sat1'].commands, 10)
+            assert not sim.departed
+            command('sat2', 4)
+            assert spin_until(ex, lambda: sim.sim.next_slot == 5, 10)
+            for p in list(pubs.values()):                 # both leave: the rest flies idle
                 probe.destroy_publisher(p)
-            assert spin_until(ex, lambda: sim.finished, 10)
+            assert spin_until(ex, lambda: sim.finished, 20)
+            # The probe's copies of the last statuses may still be queued behind the sim.
+            spin_until(ex, lambda: any(kv.key == 'slot_index' and kv.value == '8'
+                                       for d in diags for st in d.status for kv in st.values
+                                       if st.hardware_id == 'sat1'), 5)
     s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
-    assert (s1.missed_slots, s2.missed_slots) == (6, 4)
-    assert s1.dv_total_kms == pytest.approx(0.02) and s2.dv_total_kms == pytest.approx(0.04)
-    left = [st for d in diags for st in d.status if st.hardware_id == 'sat1'
-            and {kv.key: kv.value for kv in st.values}.get('commander_left') == 'true']
-    assert left and all(st.level == DiagnosticStatus.WARN for st in left)
+    assert (s1.missed_slots, s2.missed_slots) == (6, 3)
+    assert s1.dv_total_kms == pytest.approx(0.02) and s2.dv_total_kms == pytest.approx(0.05)
+    # /diagnostics after each slot: commander_left for slots flown without sat1's commander.
+    left = {}
+    for d in diags:
+        for st in d.status:
+            v = {kv.key: kv.value for kv in st.values}
+            if st.hardware_id == 'sat1' and 'commander_left' in v:
+                left[int(v['slot_index'])] = v['commander_left']
+    assert (left[2], left[4], left[5], left[8]) == ('true', 'true', 'false', 'true'), left
+
+
+def test_a_command_from_a_departed_commander_brings_it_back_at_once():
+    """A commander that is back and commands ahead is never missing at a hold, so the
+    graph check alone would leave commander_left set for the rest of the mission."""
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[P('spacecraft', ['sat1']),
+                                                        P('autostart', False)])
+        try:
+            sim.departed.add('sat1')                      # as after a departure
+            sim._on_command('sat1', conv.dv_to_command([0.0, 0.01, 0.0], 1200.0))
+            assert not sim.departed and 1 in sim.sim.craft['sat1'].commands
+        finally:
+            sim.destroy_node()
 
 
 # --------------------------------------------------------------------------- planner side

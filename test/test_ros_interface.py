@@ -242,6 +242,8 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
             assert transition(Transition.TRANSITION_ACTIVATE) == 'active'
             k_on = sim.sim.next_slot
             assert spin_until(ex, lambda: sim.finished, 120)
+            # The sim took slot 7's command first; the probe's copy may still be queued.
+            spin_until(ex, lambda: any(k == 7 for k, _ in sent), 5)
     # Active again: commands for every slot from the one it was activated at, planned anew.
     after = sorted({k for k, t in sent if t > t_off + 0.1})
     assert after and after[0] <= k_on + 1 and after[-1] == 7
@@ -327,7 +329,10 @@ def test_orbits_markers_are_finite_in_eci_with_stable_ids():
         with executor_with(ctx, sim, *planners, markers, probe) as ex:
             assert spin_until(ex, lambda: sim.finished and markers.plans.keys() ==
                               {'sat1', 'sat3'}, 120)
-            assert spin_until(ex, lambda: got and len(got[-1].markers) > 1, 10)
+            # The last publication has arrived (its stamp is the node's last one).
+            assert spin_until(ex, lambda: got and len(got[-1].markers) > 1 and
+                              conv.time_s(got[-1].markers[0].header.stamp) ==
+                              pytest.approx(markers._last_t, abs=1e-6), 10)
     keys = [(m.ns, m.id) for m in got[-1].markers]
     assert len(keys) == len(set(keys))
     assert ('earth', 0) in keys and ('sat1/orbit', 0) in keys and ('sat3/path', 0) in keys
@@ -347,7 +352,8 @@ def test_orbits_markers_are_finite_in_eci_with_stable_ids():
     orbit = next(m for m in got[-1].markers if m.ns == 'sat3/orbit')
     radii = np.linalg.norm([[p.x, p.y, p.z] for p in orbit.points], axis=1) / 1000.0
     from orbit_sim.dynamics import elements_from_state
-    r3, v3, _ = markers.states['sat3']                  # the state it drew last
+    r3, v3, _ = markers.drawn['sat3']                   # the state it drew last (a newer
+    # one within markers' period is not drawn: comparing with it failed once on CI)
     el = elements_from_state(r3, v3)
     assert radii.min() == pytest.approx(el.a_km * (1 - el.e), rel=1e-3)
     assert radii.max() == pytest.approx(el.a_km * (1 + el.e), rel=1e-3)
