@@ -58,6 +58,13 @@ def test_rocket_equation_exact_arithmetic():
     assert out.shape == (2, 2)
     np.testing.assert_allclose(out[:, 0], [500.0, 1000.0], rtol=1e-13)
     assert out[0, 1] == 0.0
+    # Isp per row: at 600 s, twice the Δv (2 · 300 g0 ln 2 = 600 g0 ln 2) also halves the mass.
+    out = propellant_for_dv_kg(np.array([1000.0, 1000.0]), np.array([[dv, 0.0], [2 * dv, 0.0]]),
+                               np.array([300.0, 600.0]))
+    np.testing.assert_allclose(out, [[500.0, 0.0], [500.0, 0.0]], rtol=1e-13)
+    # The tank's own method flies from the wet mass: 500 + 500 kg, the same halving burn.
+    assert Propulsion(500.0, 500.0, isp).propellant_for_dv_kg(dv) == pytest.approx(500.0,
+                                                                                  rel=1e-13)
 
 
 def test_bundled_tanks_cover_1_6x_the_costliest_textbook_goal():
@@ -151,7 +158,7 @@ def test_execution_error_beyond_the_tank_burns_to_depletion():
 # --------------------------------------------------------------------------- safety
 
 @pytest.mark.parametrize('case', ['elliptic', 'next_revolution', 'near_parabolic',
-                                  'hyperbolic'])
+                                  'parabolic', 'hyperbolic'])
 def test_two_body_descent_time_matches_an_integrator_event(case):
     if case == 'elliptic':
         r, v = DOOMED.state_km()
@@ -160,6 +167,14 @@ def test_two_body_descent_time_matches_an_integrator_event(case):
         r, v = DOOMED.state_km()
         r, v = propagate_kepler(r, v, 3300.0)
         assert np.linalg.norm(r) > R_MIN and np.dot(r, v) > 0
+    elif case == 'parabolic':
+        # e = 1 exactly (Barker's branch): perifocal state at ν = −125°, periapsis at 40 km.
+        # Barker: the periapsis passage is 0.5·sqrt(p³/μ)·(D + D³/3), D = tan(ν/2), ≈ 4.9e3 s
+        # away, so the descent through 100 km falls inside the 7000 s window.
+        p = 2.0 * (R_EARTH_KM + 40.0)
+        nu = math.radians(-125.0)
+        r = p / (1.0 + math.cos(nu)) * np.array([math.cos(nu), math.sin(nu), 0.0])
+        v = math.sqrt(MU / p) * np.array([-math.sin(nu), 1.0 + math.cos(nu), 0.0])
     else:
         e = 0.999 if case == 'near_parabolic' else 1.6
         rp = R_EARTH_KM + 40.0
@@ -175,6 +190,18 @@ def test_two_body_descent_time_matches_an_integrator_event(case):
     assert t_ours == pytest.approx(t_ivp, abs=1e-3), (t_ours, t_ivp)
     # Asking for an interval that ends just before the crossing finds nothing.
     assert math.isnan(first_descent_time_s(r[None], v[None], t_ivp - 1.0, R_MIN)[0])
+
+
+def test_an_outbound_hyperbola_past_its_dip_never_descends_again():
+    # e = 1.6, periapsis at 40 km, at 30 000 km outbound (ν > 0): r grows monotonically from
+    # here on (ṙ = μ e sin ν / h > 0 for 0 < ν < ν_∞), so there is no descent at any time.
+    e, rp = 1.6, R_EARTH_KM + 40.0
+    p = rp * (1 + e)
+    nu = math.acos((p / 30000.0 - 1) / e)
+    r, v = state_from_elements(p / (1 - e * e), e, 0.3, 0.2, 0.1, nu)
+    assert np.dot(r, v) > 0
+    assert math.isnan(ivp_descent_time_s(r, v, 7000.0))          # the oracle agrees
+    assert math.isnan(first_descent_time_s(r[None], v[None], 7000.0, R_MIN)[0])
 
 
 def test_descent_time_batched_with_safe_and_already_below_rows():
@@ -222,8 +249,11 @@ def test_a_lost_spacecraft_is_refused_frozen_and_the_others_fly_on():
                 s.submit_command(other.name, burns[k], s.slot_time(k), 'eci')
         if k < 3:
             sim.submit_command('doomed', [0.0, 0.0, 0.001], sim.slot_time(k), 'eci')
+            if k == 0:      # a command buffered for after the loss (~2554 s) is dropped then
+                sim.submit_command('doomed', [0.0, 0.0, 0.001], sim.slot_time(5), 'eci')
         else:
             assert sim.craft['doomed'].lost and 'doomed' not in sim.missing_commands()
+            assert sim.craft['doomed'].commands == {}
             with pytest.raises(CommandRejected, match=r'doomed was lost at t = 2\d{3}\.\d s'):
                 sim.submit_command('doomed', [0.0, 0.0, 0.001], sim.slot_time(k), 'eci')
         sim.apply_slot()
@@ -237,6 +267,8 @@ def test_a_lost_spacecraft_is_refused_frozen_and_the_others_fly_on():
                                rtol=0, atol=1e-9)
     assert sim.craft[other.name].dv_total_kms == pytest.approx(0.1 + 0.05 + 0.1)
     assert sim.missing_commands() == [other.name]      # lockstep waits only for the living
+    sim.submit_command(other.name, [0.0, 0.0, 0.0], sim.slot_time(6), 'eci')
+    assert sim.has_commands_for_next_slot()            # the lost one is not waited for
     errors = [e for e in sim.pop_events() if e.level == 'error']
     assert len(errors) == 1 and errors[0].name == 'doomed'
 
@@ -254,3 +286,55 @@ def test_low_perigee_is_a_warning_and_a_start_below_the_minimum_is_a_loss():
     assert sc.lost and sc.lost_time_s == 0.0 and 'starts at or below' in sc.lost_reason
     with pytest.raises(ValueError, match='min_altitude_km=-5.0 must be'):
         MissionSim([DOOMED], min_altitude_km=-5.0)
+
+
+def test_a_burn_that_lowers_the_perigee_warns_once_and_is_a_loss_at_the_crossing():
+    # Circular at 500 km. Slot 0: a retrograde burn at what becomes apoapsis, by vis-viva
+    # v = sqrt(μ (2/r0 − 1/a)) with a = (r0 + rp)/2, puts the perigee at 150 km: below the
+    # planner minimum (200 km, a warning) but above the loss altitude (100 km). Δv = 100.03 m/s.
+    r0, rp = R_EARTH_KM + 500.0, R_EARTH_KM + 150.0
+    dv1 = math.sqrt(MU / r0) - math.sqrt(MU * (2 / r0 - 2 / (r0 + rp)))
+    low = Spacecraft('low', a_km=r0, e=0.0, i_deg=51.6, raan_deg=10.0, argp_deg=0.0,
+                     nu_deg=0.0)
+    sim = MissionSim([low], min_altitude_km=100.0, warn_perigee_alt_km=200.0)
+    sc = sim.craft['low']
+    assert sim.pop_events() == []
+    sim.submit_command('low', -dv1 * sc.v_kms / np.linalg.norm(sc.v_kms), 0.0, 'eci')
+    sim.apply_slot()
+    assert sc.perigee_alt_km == pytest.approx(150.0, abs=1e-6)
+    (ev,) = sim.pop_events()
+    assert ev.level == 'warn' and 'perigee altitude 150.0 km' in ev.text
+    # Slot 1 (1200 s, descending): 50 m/s more retrograde takes the perigee to ~31 km.
+    sim.advance_to(1200.0)
+    sim.submit_command('low', -0.05 * sc.v_kms / np.linalg.norm(sc.v_kms), 1200.0, 'eci')
+    sim.apply_slot()
+    r1, v1 = sc.r_km.copy(), sc.v_kms.copy()
+    assert sc.perigee_alt_km < 100.0 and not sc.lost
+    assert [e for e in sim.pop_events() if e.level == 'warn'] == []     # still low: no repeat
+    sim.advance_to(2400.0)
+    sim.apply_slot()
+    sim.advance_to(3600.0)
+    t_ivp = 1200.0 + ivp_descent_time_s(r1, v1, 2400.0)                 # independent oracle
+    assert 1200.0 < t_ivp < 3600.0
+    # The two-body crossing is exact; measured like the other two-body cases (< 1e-6 s).
+    assert sc.lost and sc.lost_time_s == pytest.approx(t_ivp, abs=1e-6)
+    assert np.linalg.norm(sc.r_km) == pytest.approx(R_MIN, abs=1e-5)
+
+
+def test_a_burn_is_checked_against_the_propellant_left_at_the_current_mass():
+    # 100 kg dry + 50 kg, Isp 300 s: ve = 2.941995 km/s, capacity ve ln(150/100) = 1.192876
+    # km/s. Burns add up in Δv (rocket equation), so after 0.8 and 0.39 km/s exactly
+    # 1.192876 − 1.19 = 2.876 m/s are left. The 0.39 km/s burn needs 150 e^(−0.8/ve)
+    # (1 − e^(−0.39/ve)) = 14.19 kg of the 14.29 kg left: it fits at the current mass (from
+    # the wet mass it would need 18.6 kg). A 0.1 km/s burn after it does not fit: refused.
+    prop = Propulsion(100.0, 50.0, 300.0)
+    ve = 300.0 * G0_MPS2 / 1000.0
+    sim = _one(prop)
+    delivered = _fly_commands(sim, 'sat2', [[0.8, 0, 0], [0, 0.39, 0], [0, 0, 0.1]])
+    sc = sim.craft['sat2']
+    np.testing.assert_allclose(delivered[1], [0, 0.39, 0], atol=1e-15)
+    assert np.all(delivered[2] == 0) and sc.refused_burns == 1
+    assert sc.dv_left_kms == pytest.approx(ve * math.log(1.5) - 1.19, abs=1e-9)
+    assert sc.dv_left_kms == pytest.approx(0.002876, abs=1e-6)
+    assert sc.propellant_left_kg == pytest.approx(150.0 * math.exp(-1.19 / ve) - 100.0,
+                                                  rel=1e-12)
