@@ -338,3 +338,23 @@ def test_a_burn_is_checked_against_the_propellant_left_at_the_current_mass():
     assert sc.dv_left_kms == pytest.approx(0.002876, abs=1e-6)
     assert sc.propellant_left_kg == pytest.approx(150.0 * math.exp(-1.19 / ve) - 100.0,
                                                   rel=1e-12)
+
+
+def test_a_j2_dip_the_starting_osculating_orbit_does_not_show_is_found():
+    # Osculating perigee 107 km at the start (apoapsis, ω = 0, i = 51.6°): two-body it never
+    # reaches 100 km. With J2 it does, at 2840.8 s (the DOP853 oracle), and is back above
+    # 100 km (101.0 km, measured) at 3000 s. One advance_to over 3000 s must still find it:
+    # the truth checks in steps of at most 60 s and refreshes the perigee at each.
+    a, rp = 7000.0, R_EARTH_KM + 107.0
+    sc0 = Spacecraft('dip', a_km=a, e=1 - rp / a, i_deg=51.6, raan_deg=10.0, argp_deg=0.0,
+                     nu_deg=180.0)
+    r0, v0 = sc0.state_km()
+    assert math.isnan(ivp_descent_time_s(r0, v0, 3000.0, j2=False))
+    t_ivp = ivp_descent_time_s(r0, v0, 3000.0, j2=True)
+    assert t_ivp == pytest.approx(2840.8, abs=0.1)
+    sim = MissionSim([sc0], truth_model='j2', slot_s=3600.0, n_slots=1)
+    sim.apply_slot()                         # the only slot, idle; then one long advance
+    sim.advance_to(3000.0)
+    sc = sim.craft['dip']
+    # Same margin as the J2 case of the re-entry test (measured there 4e-7 s).
+    assert sc.lost and sc.lost_time_s == pytest.approx(t_ivp, abs=1e-3)
