@@ -185,6 +185,41 @@ def test_dv_reference_textbook_cases():
     assert dv_reference_kms(PRESETS['raan_circular'], r, v) == pytest.approx(0.0, abs=1e-9)
 
 
+def test_dv_reference_plane_only_node_and_descending_cases():
+    mu = dyn.MU_EARTH_KM3_S2
+    # Plane only (no e or a term): the turn is made at apoapsis, where the orbit is slowest.
+    # a = 10 000 km, e = 0.3: ra = 13 000 km, vis-viva v_a = sqrt(μ (2/ra − 1/a)) = 4.6328 km/s;
+    # from i = 60° to 90°: Δv = 2 v_a sin(15°) = 2.3981 km/s.
+    r, v = dyn.state_from_elements(10000.0, 0.3, 60 * DEG, 0.0, 0.0, 1.0)
+    v_a = np.sqrt(mu * (2 / 13000.0 - 1 / 10000.0))
+    plane = Goal('plane', {'i_deg': 90.0})
+    assert dv_reference_kms(plane, r, v) == pytest.approx(2 * v_a * np.sin(15 * DEG), rel=1e-9)
+    # With e = 0 wanted too (polar_circular), circularise and turn together at apoapsis, one
+    # burn from v_a to v_c = sqrt(μ/ra) turned by 30°: the law of cosines (Curtis §6.9).
+    v_c = np.sqrt(mu / 13000.0)
+    combined = np.sqrt(v_a**2 + v_c**2 - 2 * v_a * v_c * np.cos(30 * DEG))      # 2.7734 km/s
+    assert dv_reference_kms(PRESETS['polar_circular'], r, v) == pytest.approx(combined,
+                                                                               rel=1e-9)
+    # A node and an inclination target from a circular orbit: the turn is the angle between
+    # the two orbit normals (vector geometry: h/|h| against the target plane's normal
+    # (sin Ω sin i, −cos Ω sin i, cos i)), made at the orbit's speed: 2 v sin(θ/2).
+    r, v = dyn.state_from_elements(8000.0, 0.0, 88 * DEG, 28 * DEG, 0.0, 0.5)
+    h = np.cross(r, v) / np.linalg.norm(np.cross(r, v))
+    n_target = np.array([np.sin(45 * DEG), -np.cos(45 * DEG), 0.0])      # i = 90°, Ω = 45°
+    theta = np.arccos(np.dot(h, n_target))                               # 17.0° here
+    node = Goal('node', {'i_deg': 90.0, 'raan_deg': 45.0, 'e': 0.0})
+    want = 2 * np.sqrt(mu / 8000.0) * np.sin(theta / 2)
+    assert dv_reference_kms(node, r, v) == pytest.approx(want, rel=1e-9)
+    # Coplanar circular 15000 → 7000 km: a Hohmann transfer down costs what the one up costs
+    # (the same two speed changes, reversed).
+    r, v = dyn.state_from_elements(15000.0, 0.0, 90 * DEG, 0.0, 0.0, 0.0)
+    at = 11000.0
+    hohmann = (np.sqrt(mu * (2 / 7000 - 1 / at)) - np.sqrt(mu / 7000)) + \
+        (np.sqrt(mu / 15000) - np.sqrt(mu * (2 / 15000 - 1 / at)))
+    down = Goal('down', {'a_km': 7000.0, 'e': 0.0})
+    assert dv_reference_kms(down, r, v) == pytest.approx(hohmann, rel=1e-9)
+
+
 def test_bad_config_is_one_clear_error():
     with pytest.raises(ValueError, match='impulse levels'):
         ga.GAConfig(dv_levels_kms=(float('nan'),))
