@@ -335,3 +335,27 @@ def test_discard_command_forgets_an_unsent_command():
     r1, v1 = cyc.predict(r, v, cyc.commanded[0])
     outs = list(cyc.handle_slot(1, r1, v1))
     assert [o.slot for o in outs if isinstance(o, Command)] == [1, 2]
+
+
+def test_replan_now_at_a_slot_time_plans_that_slot_from_the_state_itself():
+    # No command sent yet and the state measured exactly at slot 0's time: slot 0 is the
+    # first slot not commanded, so the plan starts there, at the measured position (no
+    # propagation), and slot 0 is not skipped.
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle()
+    outs = list(cyc.replan_now(GRID.time_s(0), r, v))
+    plan = next(o for o in outs if isinstance(o, PlanOut))
+    assert plan.first_slot == 0 and cyc.plan_start == 0 and plan.dv_kms.shape == (30, 3)
+    np.testing.assert_array_equal(plan.positions_km[0], r)
+
+
+def test_a_plan_stopped_early_is_not_cached():
+    # A GA cut short by its deadline depends on the wall clock: a campaign's other mode must
+    # not reuse it (the cache holds only runs that finished, which are deterministic).
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cache = {}
+    ga = GAConfig(pop_size=24, elite=5, generations=100000, polish_rounds=0)
+    cyc = small_cycle(ga=ga, config=CycleConfig(plan_deadline_s=0.2, replan=False),
+                      plan_cache=cache)
+    list(cyc.handle_slot(0, r, v))
+    assert cyc.history[0]['stopped_early'] and cache == {}
