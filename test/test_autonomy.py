@@ -12,7 +12,7 @@ from orbit_planner.goals import goal_from_name
 from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.goals import fitness
 from orbit_sim.mission import ExecutionError, MissionSim
-from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 from orbit_sim.spacecraft import Propulsion
 
 GOAL = goal_from_name('polar_circular')
@@ -359,3 +359,47 @@ def test_a_plan_stopped_early_is_not_cached():
                       plan_cache=cache)
     list(cyc.handle_slot(0, r, v))
     assert cyc.history[0]['stopped_early'] and cache == {}
+
+
+#: No orbit the GA can reach has a perigee above 60 000 km: every plan is infeasible.
+NO_FEASIBLE_GA = GAConfig(pop_size=12, elite=2, generations=4, polish_rounds=1,
+                          min_perigee_alt_km=60000.0)
+
+
+def test_an_infeasible_plan_is_not_published():
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle(ga=NO_FEASIBLE_GA, config=CycleConfig(replan=False))
+    outs = list(cyc.handle_slot(0, r, v))
+    assert not any(isinstance(o, PlanOut) for o in outs)
+    assert [o.level for o in outs if isinstance(o, Report)] == [Level.ERROR, Level.ERROR]
+    assert all(np.all(o.dv_kms == 0) for o in outs if isinstance(o, Command))
+
+
+def test_a_lost_spacecraft_is_no_longer_planned_nor_commanded():
+    # Perigee at 50 km from apoapsis (test_spacecraft's DOOMED): idle (every plan
+    # infeasible), it reaches 100 km at 2554 s, between slots 2 and 3, and is lost.
+    doomed = Spacecraft('doomed', a_km=7000.0, e=1.0 - 6428.0 / 7000.0, i_deg=51.6,
+                        raan_deg=10.0, argp_deg=30.0, nu_deg=180.0)
+    sim = MissionSim([doomed])
+    cyc = OnboardCycle(GOAL, NO_FEASIBLE_GA, GRID, CycleConfig(replan=False))
+    res = fly_closed_loop(sim, {'doomed': cyc}, state_period_s=GRID.slot_s)
+    sc = sim.craft['doomed']
+    assert sc.lost and 2400.0 < sc.lost_time_s < 3600.0
+    # Slots 0..3 were commanded (slot 3 one slot ahead, at slot 2, before the loss); no
+    # state reaches the cycle after the loss, so nothing more is planned or sent.
+    assert sorted(res.commands['doomed']) == [0, 1, 2, 3]
+    assert sorted({h['slot'] for h in cyc.history}) == [0, 1, 2, 3]
+    assert res.rejected['doomed'] == [] and sc.rejected == 0
+
+
+def test_retarget_keeps_the_dv_budget():
+    # "The Δv budget and the slot grid stay": new settings without a budget do not give the
+    # planner more than the 0.6 km/s tank (less what slot 0 was commanded).
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle(ga=replace(SMALL_GA, dv_budget_kms=0.6))
+    list(cyc.handle_slot(0, r, v))
+    cyc.retarget(ga_config=replace(SMALL_GA, generations=17))
+    list(cyc.handle_slot(1, *cyc.predict(r, v, cyc.commanded[0])))
+    assert cyc.ga_config.dv_budget_kms == 0.6 and cyc.ga_config.generations == 17
+    spent = sum(float(np.linalg.norm(cyc.commanded[k])) for k in (0, 1))
+    assert cyc.history[-1]['dv_budget_kms'] == pytest.approx(0.6 - spent, abs=1e-12)
