@@ -4,13 +4,14 @@ import os
 import signal
 import time
 
+import numpy as np
 import pytest
 
 from orbit_autonomy import cli
 from orbit_autonomy.campaign import (RESULTS_NAME, TIMING_FIELDS, CampaignConfig, read_results,
                                      run_campaign, run_one, summarize)
 from orbit_planner.ga import GAConfig
-from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 from rosutil import start_process
 
@@ -143,6 +144,61 @@ def test_summary_percentiles_and_success_rate_on_known_rows():
     assert summarize(list(reversed(rows)), cfg) == summarize(rows, cfg)
 
 
+def test_summary_counts_runs_and_losses_and_leaves_unassigned_spacecraft_out():
+    # Two runs of two spacecraft (constellation rows): in run 1, sat2 got no plane (flies
+    # idle, fitness None) and is not scored; sat1 was lost in run 0. By hand: 3 scored
+    # spacecraft-runs over 2 runs, 2 of 3 successes, 1 lost, 1 unassigned.
+    cfg = CampaignConfig(runs=2, fleet=DEFAULT_SPACECRAFT[:2])
+
+    def row(i, name, f, plane, lost=False):
+        return {'run': i, 'mode': 'replan', 'spacecraft': name, 'fitness': f,
+                'success': f is not None and f <= 0.01, 'dv_used_kms': 1.0, 'dv_ref_kms': 1.0,
+                'infeasible_plans': 0, 'missed_slots': 0, 'rejected_commands': 0,
+                'assigned_plane': plane, 'lost': lost}
+    rows = [row(0, 'sat1', 0.5, 0, lost=True), row(0, 'sat2', 0.004, 1),
+            row(1, 'sat1', 0.006, 0), row(1, 'sat2', None, -1)]
+    s = summarize(rows, cfg)['replan']
+    assert (s['spacecraft_runs'], s['runs'], s['unassigned'], s['lost']) == (3, 2, 1, 1)
+    assert s['success_rate'] == pytest.approx(2 / 3)
+    assert s['fitness']['worst'] == 0.5
+
+
+def test_dispersions_are_independent_valid_and_above_the_minimum_perigee():
+    from orbit_autonomy.campaign import Dispersions, _dispersed
+    from orbit_sim.dynamics import R_EARTH_KM
+    # A circular orbit with its perigee 30 km above the 200 km minimum: with σ_a = 100 km
+    # and σ_e = 0.01, 58 % of raw draws go below (numpy, 1e5 draws) and must be redrawn; e is
+    # folded at 0.
+    sc = Spacecraft('c', a_km=R_EARTH_KM + 230.0, e=0.0, i_deg=51.6, raan_deg=0.0,
+                    argp_deg=0.0, nu_deg=0.0)
+    rng = np.random.default_rng(0)
+    out = [_dispersed(sc, Dispersions(), rng, 200.0) for _ in range(400)]
+    assert all(new.a_km * (1 - new.e) > R_EARTH_KM + 200.0 for new, _ in out)
+    assert all(new.e == abs(d['d_e']) >= 0.0 for new, d in out)
+    # Each element has its own draw: the argp and nu offsets are uncorrelated with
+    # σ = 5° each (for 400 draws, |r| > 0.2 has probability ~5e-5).
+    d_argp = np.array([d['d_argp_deg'] for _, d in out])
+    d_nu = np.array([d['d_nu_deg'] for _, d in out])
+    assert abs(np.corrcoef(d_argp, d_nu)[0, 1]) < 0.2
+    assert 4.0 < np.std(d_nu) < 6.0
+
+
+def test_open_loop_alone_is_one_mode():
+    # Without replanning there is nothing to compare open loop with: one mode, not two.
+    assert CampaignConfig(replan=False, compare_open_loop=True).modes == ('open_loop',)
+    assert CampaignConfig(compare_open_loop=True).modes == ('replan', 'open_loop')
+
+
+def test_success_is_the_configured_tolerance(uninterrupted):
+    # The tiny GA leaves run 0 far from the goal (measured fitness 0.114 replan, 0.270 open
+    # loop), so a 1.0 tolerance makes every row a success and 1e-9 none.
+    again = run_one(CampaignConfig(**{**TINY.__dict__, 'tolerance': 1.0}), 0)
+    assert any(r['fitness'] > 0.01 for r in again)
+    assert all(r['success'] for r in again)
+    none = run_one(CampaignConfig(**{**TINY.__dict__, 'tolerance': 1e-9}), 0)
+    assert not any(r['success'] for r in none)
+
+
 @pytest.mark.parametrize('extra, message', [
     (['--runs', '0'], '--runs must be at least 1'),
     (['--spacecraft', 'sat9'], 'unknown spacecraft sat9'),
@@ -183,6 +239,34 @@ def test_resume_without_options_takes_the_files_settings_and_loses_nothing(unint
     assert res['runs_done'] == 5 and res['runs'] == 5
     _, rows = read_results(out / RESULTS_NAME)
     assert outcome(rows) == outcome(uninterrupted['rows'])
+
+
+def test_resume_with_more_runs_extends_the_campaign(uninterrupted, tmp_path, capsys):
+    import shutil
+    out = tmp_path / 'more'
+    out.mkdir()
+    shutil.copy(uninterrupted['path'], out / RESULTS_NAME)
+    # The file's settings win on resume, but --runs may extend it: 5 runs become 6.
+    assert cli.main(['campaign', '--out', str(out), '--resume', '--runs', '6', '--workers', '0',
+                     '--no-plots', '--no-progress', '--json']) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res['runs_done'] == 6 and res['runs'] == 6
+    _, rows = read_results(out / RESULTS_NAME)
+    assert outcome(rows[:10]) == outcome(uninterrupted['rows'])
+    assert outcome(rows[10:]) == outcome(run_one(TINY, 5))      # run 5 depends on (7, 5) only
+
+
+def test_a_run_missing_a_mode_row_is_flown_again_on_resume(uninterrupted, tmp_path):
+    # Runs 0 and 1 complete, then run 2's replan row without its open-loop row: run 2 is
+    # not complete, so the resume flies it again and the file ends as the uninterrupted one.
+    rows = uninterrupted['rows']
+    keep = [r for r in rows if r['run'] < 2 or (r['run'] == 2 and r['mode'] == 'replan')]
+    header = open(uninterrupted['path']).readline()
+    (tmp_path / RESULTS_NAME).write_text(header + ''.join(json.dumps(r) + '\n' for r in keep))
+    seen = []
+    res = run_campaign(TINY, tmp_path, workers=0, resume=True, on_run=seen.append)
+    assert seen == [2, 3, 4]
+    assert outcome(res['rows']) == outcome(rows)
 
 
 def test_an_unreachable_scheduler_is_one_sentence_and_writes_nothing(tmp_path, capsys):
