@@ -101,7 +101,8 @@ if AVAILABLE:
         circularise = has[_E] or has[_A]
         r_target = target[_A] if has[_A] else ra
         best = math.inf
-        cos_theta = math.cos(theta)
+        sin_half = math.sin(theta / 2.0)
+        sin_half2 = sin_half * sin_half      # (v − v_c)² + 4 v v_c sin²(θ/2): never negative
         for side in range(2):
             r_burn = rp if side == 0 else ra
             if not circularise:
@@ -112,13 +113,13 @@ if AVAILABLE:
             v_now = _sqrt(mu * (2.0 / r_burn - 1.0 / a))
             v_c = _sqrt(mu / r_target)
             if abs(r_target - r_burn) <= 1e-9 * abs(r_burn):
-                cand = _sqrt(v_now * v_now + v_c * v_c - 2.0 * v_now * v_c * cos_theta)
+                cand = _sqrt((v_now - v_c) * (v_now - v_c) + 4.0 * v_now * v_c * sin_half2)
             else:
                 a_t = 0.5 * (r_burn + r_target)
                 v_dep = _sqrt(mu * (2.0 / r_burn - 1.0 / a_t))
                 v_arr = _sqrt(mu * (2.0 / r_target - 1.0 / a_t))
-                cand = abs(v_dep - v_now) + _sqrt(v_arr * v_arr + v_c * v_c
-                                                  - 2.0 * v_arr * v_c * cos_theta)
+                cand = abs(v_dep - v_now) + _sqrt((v_arr - v_c) * (v_arr - v_c)
+                                                  + 4.0 * v_arr * v_c * sin_half2)
             best = _nan_min(best, cand)
         return best if (a > 0.0 and e < 1.0) else math.nan
 

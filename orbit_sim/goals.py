@@ -155,6 +155,7 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
         circularise = 'e' in t or 'a_km' in t
         r_target = np.full_like(a, t['a_km']) if 'a_km' in t else ra
         best = np.full_like(a, np.inf)
+        sin_half2 = np.sin(theta / 2)**2
         for r_burn in (rp, ra):
             v_now = np.sqrt(mu * (2 / r_burn - 1 / a))
             if not circularise:
@@ -164,12 +165,14 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
                 continue
             v_c = np.sqrt(mu / r_target)
             same = np.abs(r_target - r_burn) <= 1e-9 * np.abs(r_burn)
-            direct = np.sqrt(v_now**2 + v_c**2 - 2 * v_now * v_c * np.cos(theta))
+            # The law of cosines as (v − v_c)² + 4 v v_c sin²(θ/2): the same value, never
+            # negative; v² + v_c² − 2 v v_c cos θ rounds below 0 (NaN) when v ≈ v_c, θ ≈ 0.
+            direct = np.sqrt((v_now - v_c)**2 + 4 * v_now * v_c * sin_half2)
             # Transfer ellipse from r_burn to r_target, then circularise + turn at r_target.
             a_t = 0.5 * (r_burn + r_target)
             v_dep = np.sqrt(mu * (2 / r_burn - 1 / a_t))
             v_arr = np.sqrt(mu * (2 / r_target - 1 / a_t))
-            transfer = np.abs(v_dep - v_now) + np.sqrt(v_arr**2 + v_c**2
-                                                       - 2 * v_arr * v_c * np.cos(theta))
+            transfer = np.abs(v_dep - v_now) + np.sqrt((v_arr - v_c)**2
+                                                       + 4 * v_arr * v_c * sin_half2)
             best = np.minimum(best, np.where(same, direct, transfer))
         return np.where((a > 0) & (e < 1), best, np.nan)

@@ -220,6 +220,15 @@ def test_dv_reference_plane_only_node_and_descending_cases():
     assert dv_reference_kms(down, r, v) == pytest.approx(hohmann, rel=1e-9)
 
 
+def test_dv_reference_is_zero_not_nan_on_the_goal_orbit():
+    # Already on the goal (circular, polar, RAAN 0) with a node and an inclination target:
+    # no Δv is needed. The law of cosines v² + v_c² − 2 v v_c cos θ with v = v_c, θ = 0
+    # rounded to a tiny negative number here, and its square root to NaN.
+    r, v = dyn.state_from_elements(8000.0, 0.0, 90 * DEG, 0.0, 0.0, 0.3)
+    node = Goal('node', {'i_deg': 90.0, 'raan_deg': 0.0, 'e': 0.0})
+    assert dv_reference_kms(node, r, v) == pytest.approx(0.0, abs=1e-9)
+
+
 def test_bad_config_is_one_clear_error():
     with pytest.raises(ValueError, match='impulse levels'):
         ga.GAConfig(dv_levels_kms=(float('nan'),))
