@@ -48,6 +48,33 @@ def test_walker_raans_star_and_delta():
     assert star.key() != Constellation(4, 'star', raan0_deg=10.5).key()
 
 
+def test_plane_goal_weighs_inclination_and_the_key_sees_the_weight():
+    # weight_i 1.25: a circular orbit in plane 0 but 0.46° off in inclination scores
+    # 1.25 · 0.46° in rad = 0.010036, just over the 0.01 tolerance (the docstring's reason).
+    from orbit_sim.dynamics import Elements
+    from orbit_sim.goals import fitness
+    g = BUNDLED_CONSTELLATION.goal_for(0)
+    el = Elements(np.array([20000.0]), np.array([0.0]), np.array([np.radians(90.46)]),
+                  np.array([0.0]), np.array([0.0]), np.array([0.0]))
+    assert float(fitness(g, el)[0]) == pytest.approx(0.010036, abs=1e-6)
+    # Two designs that differ only in that weight are different designs.
+    assert Constellation(4).key() != Constellation(4, weight_i=1.0).key()
+
+
+def test_a_plane_is_reachable_only_with_the_margin_in_the_tank():
+    # Circular polar orbit at 8000 km, RAAN 0: star-4 plane 1 (RAAN 45°) is a 45° turn of a
+    # circular orbit, 2 v sin(22.5°) = 5.4025 km/s with v = sqrt(μ/8000 km); plane 0 is free.
+    from orbit_sim.dynamics import MU_EARTH_KM3_S2, state_from_elements
+    r, v = state_from_elements(8000.0, 0.0, np.pi / 2, 0.0, 0.0, 0.3)
+    turn = 2 * math.sqrt(MU_EARTH_KM3_S2 / 8000.0) * math.sin(math.radians(22.5))
+    assert turn == pytest.approx(5.4025, abs=1e-4)
+    # 1.2x the Δv in the tank: short of the 1.5x margin, unreachable; 1.6x: reachable.
+    short = cost_row_kms(BUNDLED_CONSTELLATION, r, v, 1.2 * turn)
+    enough = cost_row_kms(BUNDLED_CONSTELLATION, r, v, 1.6 * turn)
+    assert short[0] == pytest.approx(0.0, abs=1e-9) and math.isinf(short[1])
+    assert enough[1] == pytest.approx(turn, rel=1e-9)
+
+
 @pytest.mark.parametrize('kw, word', [({'n_planes': 0}, 'planes'), ({'n_planes': 2.5}, 'planes'),
                                       ({'n_planes': 3, 'pattern': 'ring'}, 'pattern'),
                                       ({'n_planes': 3, 'i_deg': 200.0}, 'i_deg'),
@@ -262,3 +289,16 @@ def test_a_member_restarted_after_agreement_recovers_its_plane():
     assert again.agreement.adopted and again.agreement.plane_of('node2') == 1
     assert agreed(bus) == before
     assert not any('node2' in m.late_joiners for m in bus.live())
+
+
+def test_a_closed_member_repeats_its_result_every_closed_period():
+    # After closing, each member broadcasts its closed result every closed_period_s (1 s),
+    # not every heartbeat period (0.2 s): over 10 s of simulated time, 10 messages each.
+    bus = make_bus(bundled_rows())
+    t = bus.run(0.0, 10.0)
+    n_before = len(bus.log)
+    bus.run(t + bus.dt_s, t + 10.0, until=lambda: False)
+    after = bus.log[n_before:]
+    assert all(m.phase == CLOSED for m in after)
+    per_member = [sum(m.sender == n for m in after) for n in bus.members]
+    assert all(9 <= k <= 11 for k in per_member), per_member
