@@ -403,3 +403,19 @@ def test_retarget_keeps_the_dv_budget():
     assert cyc.ga_config.dv_budget_kms == 0.6 and cyc.ga_config.generations == 17
     spent = sum(float(np.linalg.norm(cyc.commanded[k])) for k in (0, 1))
     assert cyc.history[-1]['dv_budget_kms'] == pytest.approx(0.6 - spent, abs=1e-12)
+
+
+def test_a_slot_before_the_current_plan_is_flown_idle():
+    # Slots 0 and 1 commanded; a replan from a state at 5000 s starts at slot 5 (the first
+    # at or after it: 6000 s). When slot 1's state then arrives (replanning off), slot 2 has
+    # no Δv in that plan: it is commanded idle, not some other slot's impulse.
+    r, v = DEFAULT_SPACECRAFT[1].state_km()
+    cyc = small_cycle(config=CycleConfig(replan=False))
+    list(cyc.handle_slot(0, r, v))
+    r1, v1 = cyc.predict(r, v, cyc.commanded[0])
+    r_late, v_late = propagate_kepler(r1, v1 + cyc.commanded[1], 5000.0 - GRID.time_s(1))
+    list(cyc.replan_now(5000.0, r_late, v_late))
+    assert cyc.plan_start == 5 and cyc.plan_feasible
+    outs = list(cyc.handle_slot(1, r1, v1))
+    (cmd,) = [o for o in outs if isinstance(o, Command)]
+    assert cmd.slot == 2 and np.all(cmd.dv_kms == 0.0)

@@ -269,6 +269,26 @@ def test_a_run_missing_a_mode_row_is_flown_again_on_resume(uninterrupted, tmp_pa
     assert outcome(res['rows']) == outcome(rows)
 
 
+def test_resume_fills_a_hole_left_by_runs_that_finished_out_of_order(uninterrupted, tmp_path):
+    # Dask finishes runs in any order: a file holding runs 0 and 2 lacks run 1. The resume
+    # flies 1, 3 and 4 (not "from run 2 on") and ends as the uninterrupted campaign.
+    rows = uninterrupted['rows']
+    header = open(uninterrupted['path']).readline()
+    keep = [r for r in rows if r['run'] in (0, 2)]
+    (tmp_path / RESULTS_NAME).write_text(header + ''.join(json.dumps(r) + '\n' for r in keep))
+    seen = []
+    res = run_campaign(TINY, tmp_path, workers=0, resume=True, on_run=seen.append)
+    assert seen == [1, 3, 4]
+    assert outcome(res['rows']) == outcome(rows)
+
+
+def test_a_file_that_is_not_a_campaign_is_refused(tmp_path):
+    path = tmp_path / RESULTS_NAME
+    path.write_text('{"run": 0, "mode": "replan"}\n')
+    with pytest.raises(ValueError, match='is not a campaign results file'):
+        read_results(path)
+
+
 def test_an_unreachable_scheduler_is_one_sentence_and_writes_nothing(tmp_path, capsys):
     import dask
     # Port 9 (discard) on loopback: nothing listens there; dask retries until its timeout.

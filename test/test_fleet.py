@@ -302,3 +302,21 @@ def test_a_closed_member_repeats_its_result_every_closed_period():
     assert all(m.phase == CLOSED for m in after)
     per_member = [sum(m.sender == n for m in after) for n in bus.members]
     assert all(9 <= k <= 11 for k in per_member), per_member
+
+
+def test_a_cost_row_of_another_length_is_rejected_not_merged():
+    # A member negotiating 4 planes hears one sending 3 costs: a different design, rejected
+    # with one sentence; the sender never enters its view (its matrix would be ragged).
+    m = FleetMember('a', CFG, [1.0, 2.0, 3.0, 4.0], ['a', 'b'], 0.0)
+    msg = FleetMessage('b', 0.1, 1, CFG, 'collect', (1.0, 2.0, 3.0), ('b',), 'h')
+    assert m.receive(msg, 0.1) == []
+    assert m.rejected == ['b sent 3 costs for 4 planes'] and 'b' not in m.peers
+    assert m.members(0.1) == ('a',)
+
+
+def test_a_member_not_yet_heard_is_pending_until_the_join_timeout_then_dropped():
+    # Expected 'b', never heard: pending (holding the negotiation open) for the 5 s join
+    # timeout, dropped after it; never both.
+    m = FleetMember('a', CFG, [1.0, 2.0], ['a', 'b'], 0.0)
+    assert m.pending(4.9) == ('b',) and m.dropped(4.9) == ()
+    assert m.pending(5.1) == () and m.dropped(5.1) == ('b',)
