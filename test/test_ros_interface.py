@@ -193,11 +193,16 @@ def test_a_late_subscriber_gets_the_latched_plan_and_replan_answers_with_the_fit
 
 def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
     """The autonomy-off switch through the standard change_state service."""
+    # Room after the first off/on: a planner that keeps its plans commands a slot in ms, so
+    # the sim can fly several slots while a service call round-trips.
+    N_SLOTS = 16
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
-            P('spacecraft', ['sat2']), P('n_slots', 8), P('lockstep_timeout_s', 60.0),
+            P('spacecraft', ['sat2']), P('n_slots', N_SLOTS), P('lockstep_timeout_s', 60.0),
             P('autostart', False)])
-        planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=SMALL)
+        # Replanning every slot keeps the GA busy at each hold (kept plans take ms).
+        planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
+            *SMALL, P('replan_when', 'every_slot')])
         probe = __import__('rclpy').create_node('probe', context=ctx)
         sent = []                                     # (slot, wall time)
         probe.create_subscription(
@@ -225,11 +230,13 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
             assert transition(Transition.TRANSITION_ACTIVATE) == 'active'
             assert spin_until(ex, lambda: sim.sim.next_slot > k_hold, 30)
             assert sim.sim.craft['sat2'].missed_slots == 0
-            # 2. Off with an impatient sim (0.3 s holds, set at run time): slots fly idle.
-            assert set_param(ex, probe, '/orbit_sim', 'lockstep_timeout_s', 0.3).successful
+            # 2. Off, then an impatient sim (0.3 s holds, set at run time): slots fly idle.
+            # Off first: the (still patient) sim then holds at the first slot not commanded.
             assert transition(Transition.TRANSITION_DEACTIVATE) == 'inactive'
             t_off = time.monotonic()
+            assert set_param(ex, probe, '/orbit_sim', 'lockstep_timeout_s', 0.3).successful
             k_off = sim.sim.next_slot
+            assert k_off + 3 < N_SLOTS, k_off
             assert spin_until(ex, lambda: sim.sim.next_slot >= k_off + 3, 30)
             # No command was sent after the transition returned (0.1 s allows for one in
             # flight in DDS, ms; the sim's three 0.3 s timeouts come later).
@@ -242,11 +249,11 @@ def test_deactivate_stops_commands_and_activate_replans_from_the_next_slot():
             assert transition(Transition.TRANSITION_ACTIVATE) == 'active'
             k_on = sim.sim.next_slot
             assert spin_until(ex, lambda: sim.finished, 120)
-            # The sim took slot 7's command first; the probe's copy may still be queued.
-            spin_until(ex, lambda: any(k == 7 for k, _ in sent), 5)
+            # The sim took the last slot's command first; the probe's copy may still be queued.
+            spin_until(ex, lambda: any(k == N_SLOTS - 1 for k, _ in sent), 5)
     # Active again: commands for every slot from the one it was activated at, planned anew.
     after = sorted({k for k, t in sent if t > t_off + 0.1})
-    assert after and after[0] <= k_on + 1 and after[-1] == 7
+    assert after and after[0] <= k_on + 1 and after[-1] == N_SLOTS - 1
     assert [h for h in planner.history if h['slot'] >= k_on]
     # Slots flown idle while off are not retried: the grid moved on.
     assert sim.sim.craft['sat2'].missed_slots <= idle + 1
