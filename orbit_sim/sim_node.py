@@ -25,6 +25,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from orbit_sim import conversions as conv
+from orbit_sim.commanders import CommanderWatch
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 # Topic names and QoS live in orbit_sim.interface; re-exported here for older imports.
 from orbit_sim.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
@@ -85,11 +86,8 @@ class SimNode(Node):
                                                          elements_topic(name), STATE_QOS)
             self.create_subscription(Vector3Stamped, command_topic(name),
                                      lambda msg, n=name: self._on_command(n, msg), COMMAND_QOS)
-        # Lockstep holds wait for a spacecraft's commander, not for one that has left: a
-        # spacecraft whose command topic had a publisher and has none now is not waited for.
-        self._commanded_by_someone: set[str] = set()
-        self._no_publisher_since: dict[str, float] = {}   # wall time the count fell to 0
-        self.departed: set[str] = set()
+        # Lockstep holds wait for a spacecraft's commander, not for one that has left.
+        self.commanders = CommanderWatch(grace_s=1.0)
         self._next_state_t = self.sim.t_s
         self._hold_since: float | None = None     # wall time the clock started holding
         # Real time: sim time = anchor_sim + factor * (wall - anchor_wall). The anchor is
@@ -212,9 +210,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_command(self, name: str, msg: Vector3Stamped) -> None:
-        self._commanded_by_someone.add(name)
-        self._no_publisher_since.pop(name, None)
-        if name in self.departed:
+        if self.commanders.command_received(name):
             self._commander_back(name)
         dv, t_slot, frame = conv.command_to_dv(msg)
         try:
@@ -312,43 +308,28 @@ class SimNode(Node):
         self._publish_diagnostics()
         return True
 
-    #: Wall seconds a command topic must have had no publisher before its commander counts
-    #: as gone: graph updates can lag a command that already arrived (discovery races).
-    DEPARTURE_GRACE_S = 1.0
+    @property
+    def departed(self) -> set[str]:
+        """Spacecraft whose commander has left (``orbit_sim.commanders``)."""
+        return self.commanders.departed
 
     def _waited_for(self) -> list[str]:
-        """The spacecraft a lockstep hold waits for at this slot: those without its command,
-        except those whose commander has left (their command topic had a publisher, or a
-        command came, and none has been there for ``DEPARTURE_GRACE_S``: the planner shut
-        down, was cleaned up or died; DDS notices a killed process after its lease, about
-        20 s with Fast DDS). One whose planner has not appeared yet is waited for: planners
-        may start later. A deactivated lifecycle planner keeps its publisher: it is waited
-        for (up to ``lockstep_timeout_s``), so a quick off/on loses no slot."""
-        waiting = []
-        now = time.monotonic()
-        for name in self.sim.missing_commands():
-            if self.count_publishers(command_topic(name)) > 0:
-                self._commanded_by_someone.add(name)
-                self._no_publisher_since.pop(name, None)
-                if name in self.departed:
-                    self._commander_back(name)
-                waiting.append(name)
-            elif name not in self._commanded_by_someone:
-                waiting.append(name)
-            elif name not in self.departed:
-                since = self._no_publisher_since.setdefault(name, now)
-                if now - since < self.DEPARTURE_GRACE_S:
-                    waiting.append(name)
-                    continue
-                self.departed.add(name)
-                self.get_logger().warning(
-                    f'{name}: no node has published {command_topic(name)} for '
-                    f'{self.DEPARTURE_GRACE_S:g} s (its planner left): its slots fly idle '
-                    'without a lockstep hold until a publisher or a command is back.')
-        return waiting
+        """The spacecraft this slot's lockstep hold waits for (``CommanderWatch.hold``: not
+        those whose commander left). A deactivated lifecycle planner keeps its publisher:
+        it is waited for (up to ``lockstep_timeout_s``), so a quick off/on loses no slot."""
+        hold = self.commanders.hold(self.sim.missing_commands(),
+                                    lambda n: self.count_publishers(command_topic(n)),
+                                    time.monotonic())
+        for name in hold.back:
+            self._commander_back(name)
+        for name in hold.departed:
+            self.get_logger().warning(
+                f'{name}: no node has published {command_topic(name)} for '
+                f'{self.commanders.grace_s:g} s (its planner left): its slots fly idle '
+                'without a lockstep hold until a publisher or a command is back.')
+        return hold.waiting
 
     def _commander_back(self, name: str) -> None:
-        self.departed.discard(name)
         self.get_logger().info(f'{name}: a commander is back on {command_topic(name)}; '
                                'lockstep holds wait for it again.')
 

@@ -6,7 +6,7 @@ import pytest
 
 CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
          'orbit_sim.goals', 'orbit_sim.mission', 'orbit_sim.frames', 'orbit_sim.spacecraft',
-         'orbit_sim.safety', 'orbit_planner.goals', 'orbit_planner.ga',
+         'orbit_sim.safety', 'orbit_sim.commanders', 'orbit_planner.goals', 'orbit_planner.ga',
          'orbit_planner.encoding', 'orbit_planner._kernel', 'orbit_planner.profiles',
          # The parameter tables and the marker geometry (issue #12): data and numpy only.
          'orbit_sim.parameters', 'orbit_sim.markers', 'orbit_planner.params',

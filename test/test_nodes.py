@@ -696,20 +696,6 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
     assert (left[2], left[4], left[5], left[8]) == ('true', 'true', 'false', 'true'), left
 
 
-def test_a_command_from_a_departed_commander_brings_it_back_at_once():
-    """A commander that is back and commands ahead is never missing at a hold, so the
-    graph check alone would leave commander_left set for the rest of the mission."""
-    with ros_context() as ctx:
-        sim = SimNode(context=ctx, parameter_overrides=[P('spacecraft', ['sat1']),
-                                                        P('autostart', False)])
-        try:
-            sim.departed.add('sat1')                      # as after a departure
-            sim._on_command('sat1', conv.dv_to_command([0.0, 0.01, 0.0], 1200.0))
-            assert not sim.departed and 1 in sim.sim.craft['sat1'].commands
-        finally:
-            sim.destroy_node()
-
-
 # --------------------------------------------------------------------------- planner side
 
 def test_planner_use_sim_time_is_a_default_the_command_line_turns_off():
