@@ -312,7 +312,6 @@ def score_plans(r_km: NDArray[np.float64], v_kms: NDArray[np.float64], ok: NDArr
     plans whose final states are ``r_km``, ``v_kms`` ``(M, 3)`` (NaN when the flight was
     infeasible) and whose flight was ``ok``. ``mags_kms`` is the Δv of each gene value;
     the other arguments are the evaluator's settings."""
-    r, v, mags = r_km, v_kms, mags_kms
     m = genes.shape[0]
     el = np.empty((m, 6))
     out = [np.empty(m), np.empty(m, dtype=np.bool_), np.empty(m), np.empty(m)]
@@ -320,11 +319,12 @@ def score_plans(r_km: NDArray[np.float64], v_kms: NDArray[np.float64], ok: NDArr
     genes = np.ascontiguousarray(genes, dtype=np.int8)
     if genes.shape[1] <= 128:
         dv = np.empty(m)
-        _dv_rows(np.ascontiguousarray(mags, dtype=np.float64), genes, dv)
+        _dv_rows(np.ascontiguousarray(mags_kms, dtype=np.float64), genes, dv)
     else:                    # numpy's sum recurses above 128: let it add those rows
-        dv = np.asarray(mags)[genes].sum(axis=-1)
-    _score_plans(np.ascontiguousarray(r, dtype=np.float64),
-                 np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(ok, np.bool_),
+        dv = np.asarray(mags_kms)[genes].sum(axis=-1)
+    _score_plans(np.ascontiguousarray(r_km, dtype=np.float64),
+                 np.ascontiguousarray(v_kms, dtype=np.float64),
+                 np.ascontiguousarray(ok, np.bool_),
                  dv, float(mu), float(rp_min_km), float(budget_kms),
                  float(budget_kms) * (1 + 1e-12), has, target, weight, bool(fuel), float(tol),
                  float(fuel_weight), float(dv_scale_kms), float(infeasible), float(cap),

@@ -437,8 +437,7 @@ def select_parents(prob_mothers: NDArray[np.float64], prob_fathers: NDArray[np.f
 
 def _draw(prob: NDArray[np.float64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
     """``rng.choice(prob.size, n, p=prob)`` by the inverse CDF as numpy's ``choice`` draws it
-    (the same numbers from the same stream), without its checks of ``p`` (a third of the
-    cost; ``rank_probabilities`` are valid by construction)."""
+    (the same numbers from the same stream), without its checks of ``p`` (a third of the cost)."""
     cdf = prob.cumsum()
     cdf /= cdf[-1]
     return cdf.searchsorted(rng.random(n), side='right')
