@@ -39,12 +39,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'orbit_sim = orbit_sim.sim_node:main',
-            'orbit_planner = orbit_planner.planner_node:main',
-            'orbit_recorder = orbit_autonomy.recorder_node:main',
-            'orbit_replay = orbit_autonomy.replay_node:main',
-            'orbit_markers = orbit_sim.markers_node:main',
-            'orbit_foxglove_bridge = orbit_autonomy.foxglove_bridge:main',
+            'orbit_sim = orbit_sim.ros.sim_node:main',
+            'orbit_planner = orbit_planner.ros.planner_node:main',
+            'orbit_recorder = orbit_autonomy.ros.recorder_node:main',
+            'orbit_replay = orbit_autonomy.ros.replay_node:main',
+            'orbit_markers = orbit_sim.ros.markers_node:main',
+            'orbit_foxglove_bridge = orbit_autonomy.ros.foxglove_bridge:main',
             'orbit_autonomy = orbit_autonomy.cli:main',
         ],
     },

@@ -7,6 +7,7 @@ import numpy as np
 
 from orbit_sim import _jit
 from orbit_sim import dynamics as dyn
+from orbit_sim import propagators as prop
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -33,7 +34,7 @@ def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: in
         def numpy_public():
             rr, vv = r, v
             for _ in range(steps):
-                rr, vv = dyn.propagate(rr, vv + dv, 1200.0)
+                rr, vv = prop.propagate(rr, vv + dv, 1200.0)
 
         def numpy_soa():
             rr, vv = r3, v3
@@ -177,6 +178,6 @@ def main_bench(args) -> int:
         for line in format_campaign_bench(bench_campaign(runs=getattr(args, 'campaign_runs', 4))):
             print(line)
     if not args.skip_ros:
-        from orbit_autonomy.bench_ros import main_bench_ros
+        from orbit_autonomy.ros.bench_ros import main_bench_ros
         main_bench_ros(args)
     return 0

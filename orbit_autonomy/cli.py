@@ -122,16 +122,16 @@ def main(argv: list[str] | None = None) -> int:
             from orbit_autonomy.bench import main_bench
             return main_bench(args)
         if args.verb == 'info':
-            from orbit_autonomy.mcap_io import main_info
+            from orbit_autonomy.recording.mcap_io import main_info
             return main_info(args)
         if args.verb == 'plot':
-            from orbit_autonomy.plots import main_plot
+            from orbit_autonomy.ros.plots import main_plot
             return main_plot(args)
         if args.verb == 'campaign':
             from orbit_autonomy.campaign import main_campaign
             return main_campaign(args)
         if args.verb == 'demo':
-            from orbit_autonomy.demo import main_demo
+            from orbit_autonomy.ros.demo import main_demo
             return main_demo(args)
     except (UserError, ValueError) as exc:
         print(f'orbit_autonomy {args.verb}: {exc}', file=sys.stderr)

@@ -14,7 +14,7 @@ import math
 import sys
 from pathlib import Path
 
-from orbit_sim.interface import DIAGNOSTICS_TOPIC, ORBITS_TOPIC, elements_topic
+from orbit_sim.topics import DIAGNOSTICS_TOPIC, ORBITS_TOPIC, elements_topic
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 __all__ = ['fleet_radius_m', 'camera_distance_m', 'build_layout', 'layout_json', 'LAYOUT_PATH',

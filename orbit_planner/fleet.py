@@ -3,7 +3,7 @@
 Pure (numpy and the standard library), deterministic, no threads and no
 rclpy: ``FleetMember`` is a state machine that takes ``FleetMessage`` values
 and the time (``now_s``, passed in) and returns the messages to broadcast.
-The ROS adapter (``orbit_planner.fleet_link``) only moves them over a topic.
+The ROS adapter (``orbit_planner.ros.fleet_link``) only moves them over a topic.
 
 **Protocol** (every spacecraft runs the same code):
 
@@ -140,7 +140,7 @@ def proposal_hash(config: str, members: Sequence[str], rows: Sequence[Sequence[f
 
 @dataclass(frozen=True)
 class FleetMessage:
-    """One broadcast on the fleet topic (``orbit_sim.interface.FLEET_TOPIC``).
+    """One broadcast on the fleet topic (``orbit_sim.ros.interface.FLEET_TOPIC``).
 
     ``costs_kms`` is the sender's own row (inf: unreachable); ``members`` the
     member set it sees (sorted); ``proposal`` the hash of the matrix it would

@@ -18,8 +18,8 @@ import os
 
 import numpy as np
 
-from orbit_sim.dynamics import (_DP_A, _DP_B4, _DP_B5, ANGLE_TOL, ECC_TOL, J2_EARTH, R_EARTH_KM,
-                                Elements, solve_kepler_markley)
+from orbit_sim.constants import ANGLE_TOL, DP_A, DP_B4, DP_B5, ECC_TOL, J2_EARTH, R_EARTH_KM
+from orbit_sim.dynamics import Elements, solve_kepler_markley
 
 __all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state', 'integrate_cowell']
 
@@ -138,7 +138,7 @@ if AVAILABLE:
 
     @numba.njit(cache=True, nogil=True, error_model='numpy')
     def _cowell(y, t_end, h, mu, with_j2, rtol, atol, max_steps, a_tab, b5, b4):
-        """dynamics.integrate_cowell's loop (Dormand–Prince 5(4), one step size for the
+        """propagators.integrate_cowell's loop (Dormand–Prince 5(4), one step size for the
         batch, the same controller); returns the steps taken, or -1 past max_steps."""
         n = y.shape[0]
         k = np.empty((7, n, 6))
@@ -189,7 +189,7 @@ if AVAILABLE:
         return steps
 
     _A_TAB = np.zeros((7, 6))
-    for _i, _row in enumerate(_DP_A):
+    for _i, _row in enumerate(DP_A):
         _A_TAB[_i, :len(_row)] = _row
 
     @numba.njit(cache=True, parallel=True, nogil=True)
@@ -223,9 +223,9 @@ def elements_from_state(r_km, v_kms, mu: float) -> Elements:
 
 def integrate_cowell(yf, t_end: float, h: float, mu: float, j2: bool, rtol: float,
                      atol_km: float, max_steps: int) -> None:
-    """Compiled loop of ``orbit_sim.dynamics.integrate_cowell`` on finite ``(N, 6)`` states,
+    """Compiled loop of ``orbit_sim.propagators.integrate_cowell`` on finite ``(N, 6)`` states,
     in place. The numpy loop is the reference (tests: 1e-9 km over a slot)."""
     steps = _cowell(yf, float(t_end), float(h), float(mu), bool(j2), float(rtol),
-                    float(atol_km), int(max_steps), _A_TAB, _DP_B5, _DP_B4)
+                    float(atol_km), int(max_steps), _A_TAB, DP_B5, DP_B4)
     if steps < 0:
         raise RuntimeError('integrate_cowell exceeded max_steps')

@@ -1,4 +1,7 @@
-"""Batched two-body and J2 orbital dynamics in pure numpy.
+"""Batched two-body orbital dynamics in pure numpy: elements, Kepler, impulses.
+
+Numerical integration (J2, Cowell) and the model dispatcher ``propagate`` are in
+``orbit_sim.propagators``; the constants in ``orbit_sim.constants``.
 
 Units: km, km/s, s, radians. Arrays are batch-first: positions and velocities
 are ``(N, 3)``; scalars per orbit are ``(N,)``. A single state may be passed as
@@ -27,20 +30,15 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from orbit_sim.constants import ANGLE_TOL, ECC_TOL, J2_EARTH, MU_EARTH_KM3_S2, R_EARTH_KM, TWO_PI
+
 __all__ = [
     'MU_EARTH_KM3_S2', 'R_EARTH_KM', 'J2_EARTH', 'ECC_TOL', 'ANGLE_TOL',
-    'Elements', 'elements_from_state', 'state_from_elements', 'propagate',
-    'propagate_kepler', 'propagate_j2', 'kepler_step_soa', 'integrate_cowell',
-    'solve_kepler_markley', 'apply_impulse', 'perigee_radius_km',
-    'two_body_acceleration', 'j2_acceleration', 'orbit_energy', 'angular_momentum',
+    'Elements', 'elements_from_state', 'state_from_elements', 'propagate_kepler',
+    'kepler_step_soa', 'solve_kepler_markley', 'apply_impulse', 'perigee_radius_km',
+    'orbit_energy', 'angular_momentum',
 ]
 
-MU_EARTH_KM3_S2 = 398600.4418
-R_EARTH_KM = 6378.137
-J2_EARTH = 1.08262668e-3
-ECC_TOL = 1e-11
-ANGLE_TOL = 1e-11
-TWO_PI = 2.0 * np.pi
 
 FloatArray = NDArray[np.float64]
 
@@ -372,141 +370,3 @@ def propagate_kepler(r_km: ArrayLike, v_kms: ArrayLike, dt_s: ArrayLike,
     if single:
         return r_out[0], v_out[0]
     return r_out, v_out
-
-
-# --------------------------------------------------------------------------- J2 truth
-
-def two_body_acceleration(r_km: FloatArray, mu: float = MU_EARTH_KM3_S2) -> FloatArray:
-    """Point-mass gravity −μ r/|r|³ in km/s², ``(N, 3)``."""
-    rn = _norm(r_km)
-    return -mu * r_km / rn[:, None] ** 3
-
-
-def j2_acceleration(r_km: FloatArray, mu: float = MU_EARTH_KM3_S2,
-                    j2: float = J2_EARTH, r_eq_km: float = R_EARTH_KM) -> FloatArray:
-    """J2 zonal perturbing acceleration in km/s², ``(N, 3)`` (Curtis eq. 12.30)."""
-    x, y, z = r_km[:, 0], r_km[:, 1], r_km[:, 2]
-    r2 = x * x + y * y + z * z
-    rn = np.sqrt(r2)
-    k = 1.5 * j2 * mu * r_eq_km**2 / (r2 * r2 * rn)
-    zz = 5.0 * z * z / r2
-    return np.stack([k * x * (zz - 1.0), k * y * (zz - 1.0), k * z * (zz - 3.0)], axis=1)
-
-
-# Dormand–Prince 5(4) tableau.
-_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
-_DP_A = [
-    [],
-    [1 / 5],
-    [3 / 40, 9 / 40],
-    [44 / 45, -56 / 15, 32 / 9],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-    [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
-]
-_DP_B5 = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0])
-_DP_B4 = np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200,
-                   187 / 2100, 1 / 40])
-
-
-def _deriv(y: FloatArray, mu: float, with_j2: bool) -> FloatArray:
-    r = y[:, :3]
-    acc = two_body_acceleration(r, mu)
-    if with_j2:
-        acc = acc + j2_acceleration(r, mu)
-    return np.concatenate([y[:, 3:], acc], axis=1)
-
-
-def _cowell_numpy(yf: FloatArray, t_end: float, h: float, mu: float, j2: bool, rtol: float,
-                  atol_km: float, max_steps: int) -> FloatArray:
-    """The Dormand–Prince loop of ``integrate_cowell`` on finite ``(N, 6)`` states."""
-    direction = 1.0 if t_end >= 0 else -1.0
-    t = 0.0
-    steps = 0
-    with np.errstate(all='ignore'):
-        while direction * (t_end - t) > 1e-12 * max(1.0, abs(t_end)):
-            if direction * (t + h - t_end) > 0:
-                h = t_end - t
-            k = [_deriv(yf, mu, j2)]
-            for stage in range(1, 7):
-                yi = yf + h * sum(a * kk for a, kk in zip(_DP_A[stage], k) if a != 0.0)
-                k.append(_deriv(yi, mu, j2))
-            y5 = yf + h * sum(b * kk for b, kk in zip(_DP_B5, k) if b != 0.0)
-            err = h * sum((b5 - b4) * kk for b5, b4, kk in zip(_DP_B5, _DP_B4, k))
-            scale = atol_km + rtol * np.maximum(np.abs(yf), np.abs(y5))
-            err_norm = float(np.sqrt(np.max(np.mean((err / scale) ** 2, axis=1))))
-            if err_norm <= 1.0 or not np.isfinite(err_norm):
-                t += h
-                yf = y5
-            factor = 0.9 * err_norm ** -0.2 if err_norm > 0 else 5.0
-            h *= float(np.clip(factor, 0.2, 5.0)) if np.isfinite(factor) else 0.2
-            steps += 1
-            if steps > max_steps:
-                raise RuntimeError('integrate_cowell exceeded max_steps')
-    return yf
-
-
-def integrate_cowell(r_km: ArrayLike, v_kms: ArrayLike, dt_s: float, *,
-                     j2: bool = True, mu: float = MU_EARTH_KM3_S2,
-                     rtol: float = 1e-11, atol_km: float = 1e-7,
-                     max_steps: int = 1_000_000,
-                     backend: str = 'auto') -> tuple[FloatArray, FloatArray]:
-    """Cowell integration (Dormand–Prince 5(4), adaptive) of two-body (+ J2) motion.
-
-    The whole batch shares one step size, controlled by the worst row; rows
-    that are not finite are carried as NaN without steering the step.
-    ``backend`` ``'numpy'`` runs the loop below (the reference); ``'auto'`` runs
-    the same loop compiled (``orbit_sim._jit``, ~50x faster) when numba is there.
-    """
-    if backend not in ('auto', 'numpy'):
-        raise ValueError(f"backend must be 'auto' or 'numpy', not {backend!r}")
-    r, single = _as_batch(r_km)
-    v, _ = _as_batch(v_kms)
-    y = np.concatenate([r, v], axis=1)
-    finite = np.all(np.isfinite(y), axis=1)
-    y = np.where(finite[:, None], y, np.nan)
-    t_end = float(dt_s)
-    direction = 1.0 if t_end >= 0 else -1.0
-    if np.any(finite):
-        rn = _norm(r[finite])
-        period_guess = TWO_PI * np.sqrt(np.min(rn) ** 3 / mu)
-        h = direction * min(abs(t_end), period_guess / 200.0) if t_end else 0.0
-    else:
-        h = t_end
-    yf = y[finite]
-    if yf.size:
-        jit = None
-        if backend == 'auto':
-            from orbit_sim import _jit as jit      # it imports this module: import late
-        if jit is not None and jit.AVAILABLE:
-            yf = np.ascontiguousarray(yf)
-            jit.integrate_cowell(yf, t_end, h, mu, j2, rtol, atol_km, max_steps)
-        else:
-            yf = _cowell_numpy(yf, t_end, h, mu, j2, rtol, atol_km, max_steps)
-    y[finite] = yf
-    if single:
-        return y[0, :3], y[0, 3:]
-    return y[:, :3], y[:, 3:]
-
-
-def propagate_j2(r_km: ArrayLike, v_kms: ArrayLike, dt_s: float,
-                 mu: float = MU_EARTH_KM3_S2) -> tuple[FloatArray, FloatArray]:
-    """Propagate with Earth J2 by numerical integration; same interface as Kepler."""
-    return integrate_cowell(r_km, v_kms, dt_s, j2=True, mu=mu)
-
-
-def propagate(r_km: ArrayLike, v_kms: ArrayLike, dt_s: ArrayLike, *,
-              model: str = 'two_body', mu: float = MU_EARTH_KM3_S2
-              ) -> tuple[FloatArray, FloatArray]:
-    """Propagate a batch of states by ``dt_s`` seconds.
-
-    ``model='two_body'`` solves Kepler's equation (exact for point-mass gravity);
-    ``model='j2'`` integrates point mass + J2 numerically (a scalar ``dt_s``).
-    """
-    if model == 'two_body':
-        return propagate_kepler(r_km, v_kms, dt_s, mu)
-    if model == 'j2':
-        if np.ndim(dt_s) != 0:
-            raise ValueError("model='j2' takes one scalar dt_s for the whole batch")
-        return propagate_j2(r_km, v_kms, float(dt_s), mu)
-    raise ValueError(f"unknown model {model!r}; expected 'two_body' or 'j2'")

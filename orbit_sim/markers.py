@@ -2,7 +2,7 @@
 
 ``fleet_markers`` returns ``MarkerGeom`` rows in km in the inertial frame; the
 conversion to ``visualization_msgs/MarkerArray`` (metres, frame ``eci``, as
-every other topic) is ``orbit_sim.conversions.markers_to_msg``. Namespaces and
+every other topic) is ``orbit_sim.ros.conversions.markers_to_msg``. Namespaces and
 ids are stable, so a viewer replaces markers instead of accumulating them:
 
 * ``earth`` / 0: a sphere of the Earth's equatorial radius (6378.137 km);

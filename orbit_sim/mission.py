@@ -40,7 +40,8 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
-                                orbit_energy, perigee_radius_km, propagate, propagate_kepler)
+                                orbit_energy, perigee_radius_km, propagate_kepler)
+from orbit_sim.propagators import propagate
 from orbit_sim.safety import first_descent_time_s, refine_crossing_j2
 from orbit_sim.scenario import Spacecraft
 from orbit_sim.spacecraft import dv_capacity_kms, propellant_for_dv_kg

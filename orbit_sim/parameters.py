@@ -1,7 +1,7 @@
 """Node parameters as data: name, type, unit, default, range, read-only (pure, no rclpy).
 
 Each node lists its parameters once, as ``ParamSpec`` rows. From that one
-table the node builds its ``ParameterDescriptor``s (``orbit_sim.node_params``),
+table the node builds its ``ParameterDescriptor``s (``orbit_sim.ros.node_params``),
 its on-set callback checks values with ``check`` (the same sentence whether the
 value came from the command line or from ``ros2 param set``), and the README's
 parameter tables are rendered by ``markdown_table`` (a test compares them), so

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from orbit_sim.dynamics import MU_EARTH_KM3_S2, integrate_cowell
+from orbit_sim.dynamics import MU_EARTH_KM3_S2
+from orbit_sim.propagators import integrate_cowell
 
 __all__ = ['time_since_periapsis_s', 'first_descent_time_s', 'refine_crossing_j2']
 

@@ -1,4 +1,4 @@
-"""Messages <-> arrays (orbit_sim/conversions.py): round trips and units, no rclpy.init.
+"""Messages <-> arrays (orbit_sim/ros/conversions.py): round trips and units, no rclpy.init.
 
 Every message goes through CDR serialization as well, so a field that a
 conversion writes but the wire does not carry (or carries in other units)
@@ -12,7 +12,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from orbit_sim import conversions as conv
+from orbit_sim.ros import conversions as conv
 from orbit_sim import dynamics as dyn
 
 

@@ -5,8 +5,8 @@ import struct
 import pytest
 
 from orbit_autonomy import cli
-from orbit_autonomy.demo import run_demo
-from orbit_autonomy.plots import FIGURES, make_figures, read_recording
+from orbit_autonomy.ros.demo import run_demo
+from orbit_autonomy.ros.plots import FIGURES, make_figures, read_recording
 from orbit_planner.profiles import ga_config
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
@@ -114,8 +114,8 @@ def test_demo_rejects_bad_arguments(tmp_path, capsys):
 def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
     """Replay the demo's /sat1/state and /mission (with /clock from the log) into a planner."""
     from rclpy.parameter import Parameter
-    from orbit_autonomy.replay_node import ReplayNode
-    from orbit_planner.planner_node import PlannerNode
+    from orbit_autonomy.ros.replay_node import ReplayNode
+    from orbit_planner.ros.planner_node import PlannerNode
     from rosutil import executor_with, ros_context, spin_until
     with ros_context() as ctx:
         replay = ReplayNode(context=ctx, parameter_overrides=[

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from orbit_sim import dynamics as dyn
+from orbit_sim import propagators as prop
 
 MU = dyn.MU_EARTH_KM3_S2
 DEG = np.pi / 180.0
@@ -17,7 +18,7 @@ def _two_body_rhs(_t, y):
 def test_vallado_example_2_4_kepler():
     r0 = np.array([1131.340, -2282.343, 6672.423])
     v0 = np.array([-5.64305, 4.30333, 2.42879])
-    r, v = dyn.propagate(r0, v0, 40 * 60.0)
+    r, v = prop.propagate(r0, v0, 40 * 60.0)
     np.testing.assert_allclose(r, [-4219.7527, 4363.0292, -3958.7666], atol=1e-4)
     np.testing.assert_allclose(v, [3.689866, -1.916735, -6.112511], atol=1e-6)
 
@@ -78,7 +79,7 @@ def test_kepler_matches_independent_integration_over_10_hours():
     i[:3] = [0.0, np.pi / 2, np.pi]
     r0, v0 = dyn.state_from_elements(a, e, i, raan, argp, nu)
     dt = 10 * 3600.0
-    r_k, v_k = dyn.propagate(r0, v0, dt)
+    r_k, v_k = prop.propagate(r0, v0, dt)
 
     for n in range(len(a)):
         sol = integrate.solve_ivp(_two_body_rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
@@ -90,8 +91,8 @@ def test_kepler_matches_independent_integration_over_10_hours():
 def test_own_cowell_integrator_agrees_with_kepler():
     rng = np.random.default_rng(11)
     r0, v0 = dyn.state_from_elements(*_random_orbits(rng, 8, e_max=0.7))
-    r_k, _ = dyn.propagate(r0, v0, 4 * 3600.0)
-    r_i, _ = dyn.integrate_cowell(r0, v0, 4 * 3600.0, j2=False, rtol=1e-12, atol_km=1e-9)
+    r_k, _ = prop.propagate(r0, v0, 4 * 3600.0)
+    r_i, _ = prop.integrate_cowell(r0, v0, 4 * 3600.0, j2=False, rtol=1e-12, atol_km=1e-9)
     assert np.max(np.linalg.norm(r_k - r_i, axis=1)) * 1000 < 1.0
 
 
@@ -99,8 +100,8 @@ def test_high_eccentricity_and_backwards():
     r0, v0 = dyn.state_from_elements(np.array([60000.0, 30000.0]), np.array([0.99, 0.995]),
                                      0.3, 1.0, 2.0, np.array([0.0, 3.0]))
     for dt in (5000.0, 86400.0, -12345.0):
-        r1, v1 = dyn.propagate(r0, v0, dt)
-        r2, v2 = dyn.propagate(r1, v1, -dt)
+        r1, v1 = prop.propagate(r0, v0, dt)
+        r2, v2 = prop.propagate(r1, v1, -dt)
         np.testing.assert_allclose(r2, r0, rtol=1e-8, atol=1e-6)
         np.testing.assert_allclose(v2, v0, rtol=1e-8, atol=1e-9)
 
@@ -108,7 +109,7 @@ def test_high_eccentricity_and_backwards():
 def test_invariants_conserved():
     rng = np.random.default_rng(3)
     r0, v0 = dyn.state_from_elements(*_random_orbits(rng, 200))
-    r1, v1 = dyn.propagate(r0, v0, rng.uniform(-5e4, 5e4, 200))
+    r1, v1 = prop.propagate(r0, v0, rng.uniform(-5e4, 5e4, 200))
     e0, e1 = dyn.orbit_energy(r0, v0), dyn.orbit_energy(r1, v1)
     np.testing.assert_allclose(e1, e0, rtol=1e-11)
     np.testing.assert_allclose(dyn.angular_momentum(r1, v1), dyn.angular_momentum(r0, v0),
@@ -147,10 +148,10 @@ def test_non_finite_row_gives_nan_row_only():
     r0, v0 = dyn.state_from_elements(np.full(3, 8000.0), 0.1, 0.5, 0.1, 0.2, 0.3)
     r0[1, 0] = np.nan
     v0[2, 2] = np.inf
-    r1, v1 = dyn.propagate(r0, v0, 600.0)
+    r1, v1 = prop.propagate(r0, v0, 600.0)
     assert np.all(np.isfinite(r1[0])) and np.all(np.isfinite(v1[0]))
     assert np.all(np.isnan(r1[1])) and np.all(np.isnan(r1[2]))
-    r_zero, _ = dyn.propagate(np.zeros((1, 3)), np.ones((1, 3)), 10.0)
+    r_zero, _ = prop.propagate(np.zeros((1, 3)), np.ones((1, 3)), 10.0)
     assert np.all(np.isnan(r_zero))
 
 
@@ -176,7 +177,7 @@ def test_j2_secular_rates_curtis():
     times = np.arange(0, 2 * 86400 + 1, 600.0)
     rs, vs = [r], [v]
     for _ in times[1:]:
-        r, v = dyn.integrate_cowell(r, v, 600.0, j2=True, mu=mu)
+        r, v = prop.integrate_cowell(r, v, 600.0, j2=True, mu=mu)
         rs.append(r)
         vs.append(v)
     el = dyn.elements_from_state(np.array(rs), np.array(vs), mu)
@@ -188,13 +189,13 @@ def test_j2_secular_rates_curtis():
 
 def test_propagate_model_selection_and_errors():
     r, v = dyn.state_from_elements(7000.0, 0.01, 0.9, 0.0, 0.0, 0.0)
-    r2, _ = dyn.propagate(r, v, 600.0, model='j2')
-    r1, _ = dyn.propagate(r, v, 600.0)
+    r2, _ = prop.propagate(r, v, 600.0, model='j2')
+    r1, _ = prop.propagate(r, v, 600.0)
     assert 1e-4 < np.linalg.norm(r2 - r1) < 50.0  # J2 moves it, but not wildly
     with pytest.raises(ValueError, match='unknown model'):
-        dyn.propagate(r, v, 1.0, model='sgp4')
+        prop.propagate(r, v, 1.0, model='sgp4')
     with pytest.raises(ValueError, match=r'\(N, 3\)'):
-        dyn.propagate(np.zeros((2, 4)), np.zeros((2, 4)), 1.0)
+        prop.propagate(np.zeros((2, 4)), np.zeros((2, 4)), 1.0)
 
 
 def test_markley_solver_matches_newton_to_machine_precision():
@@ -218,7 +219,7 @@ def test_mixed_batch_elliptic_near_parabolic_and_hyperbolic_rows():
     r0 = np.tile([rp, 0.0, 0.0], (len(speeds), 1))
     v0 = np.stack([np.zeros_like(speeds), speeds * np.cos(0.3), speeds * np.sin(0.3)], axis=1)
     dt = 3 * 3600.0
-    r1, v1 = dyn.propagate(r0, v0, dt)
+    r1, v1 = prop.propagate(r0, v0, dt)
 
     for n in range(len(speeds)):
         sol = integrate.solve_ivp(_two_body_rhs, (0, dt), np.concatenate([r0[n], v0[n]]),
@@ -229,9 +230,9 @@ def test_mixed_batch_elliptic_near_parabolic_and_hyperbolic_rows():
 
 def test_j2_integration_keeps_bad_rows_to_themselves():
     r, v = dyn.state_from_elements(np.full(3, 8000.0), 0.05, 1.0, 0.2, 0.3, 0.4)
-    good_r, good_v = dyn.propagate(r[:1], v[:1], 900.0, model='j2')
+    good_r, good_v = prop.propagate(r[:1], v[:1], 900.0, model='j2')
     r[1, 2] = np.nan
-    r1, v1 = dyn.propagate(r, v, 900.0, model='j2')
+    r1, v1 = prop.propagate(r, v, 900.0, model='j2')
     assert np.all(np.isnan(r1[1])) and np.all(np.isnan(v1[1]))
     np.testing.assert_allclose(r1[0], good_r[0], rtol=1e-9)
     np.testing.assert_allclose(r1[2], good_r[0], rtol=1e-9)
@@ -390,11 +391,11 @@ def test_compiled_cowell_matches_the_numpy_loop():
     r[3] = np.nan
     for dt, tol_km in ((1200.0, 1e-10), (-1200.0, 1e-10), (36000.0, 1e-8)):
         for j2 in (True, False):
-            ref = dyn.integrate_cowell(r, v, dt, j2=j2, backend='numpy')
-            got = dyn.integrate_cowell(r, v, dt, j2=j2)
+            ref = prop.integrate_cowell(r, v, dt, j2=j2, backend='numpy')
+            got = prop.integrate_cowell(r, v, dt, j2=j2)
             assert np.array_equal(np.isnan(ref[0]), np.isnan(got[0]))
             # Measured: 5e-12 km after a slot, 8e-10 km after 10 h (summation order).
             assert np.nanmax(np.abs(ref[0] - got[0])) < tol_km, (dt, j2)
             assert np.nanmax(np.abs(ref[1] - got[1])) < tol_km * 1e-2, (dt, j2)
     with pytest.raises(ValueError, match="backend must be 'auto' or 'numpy'"):
-        dyn.integrate_cowell(r, v, 60.0, backend='cuda')
+        prop.integrate_cowell(r, v, 60.0, backend='cuda')

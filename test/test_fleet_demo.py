@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from orbit_autonomy.demo import format_result, run_demo
-from orbit_autonomy.fleet_plots import constellation_figure
+from orbit_autonomy.ros.demo import format_result, run_demo
+from orbit_autonomy.ros.fleet_plots import constellation_figure
 from orbit_planner.constellation import BUNDLED_CONSTELLATION
 
 # A tiny GA and one plan per spacecraft (open loop): this test checks the wiring and the

@@ -9,10 +9,10 @@ from rclpy.parameter import Parameter
 from orbit_autonomy.fleet_mission import planner_parameters, sim_parameters
 from orbit_planner.constellation import BUNDLED_CONSTELLATION
 from orbit_planner.fleet import FleetMessage
-from orbit_planner.fleet_link import fleet_to_msg, msg_to_fleet
-from orbit_planner.planner_node import PlannerNode
-from orbit_sim import interface as iface
-from orbit_sim.sim_node import SimNode
+from orbit_planner.ros.fleet_link import fleet_to_msg, msg_to_fleet
+from orbit_planner.ros.planner_node import PlannerNode
+from orbit_sim.ros import interface as iface
+from orbit_sim.ros.sim_node import SimNode
 
 from rosutil import executor_with, ros_context, spin_until
 

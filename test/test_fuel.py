@@ -8,6 +8,7 @@ from orbit_planner.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
 from orbit_planner.goals import PRESETS, dv_reference_from_elements, dv_reference_kms
 from orbit_planner.profiles import ga_config, parse_levels_mps
 from orbit_sim import dynamics as dyn
+from orbit_sim import propagators as prop
 from orbit_sim.frames import eci_to_vnb, vnb_basis, vnb_to_eci
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
@@ -102,7 +103,7 @@ def test_vnb_evaluation_matches_a_step_by_step_flight(backend):
         r, v = r0.copy(), v0.copy()
         for gene in plans[k]:
             v = v + vnb_to_eci(r, v, table[gene])
-            r, v = dyn.propagate(r, v, cfg.slot_s)
+            r, v = prop.propagate(r, v, cfg.slot_s)
         el = dyn.elements_from_state(r, v)
         if out.feasible[k]:
             assert out.fitness[k] == pytest.approx(abs(el.i_rad - np.pi / 2) + el.e, rel=1e-8)

@@ -5,6 +5,7 @@ import pytest
 from orbit_planner import ga
 from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name
 from orbit_sim import dynamics as dyn
+from orbit_sim import propagators as prop
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 DEG = np.pi / 180
@@ -92,7 +93,7 @@ def test_evaluation_matches_step_by_step_simulation():
         r, v = ev.r0.copy(), ev.v0.copy()
         for g in plans[k]:
             v = v + ga.DIRECTIONS[g] * ev.config.dv_levels_kms[0]
-            r, v = dyn.propagate(r, v, ev.config.slot_s)
+            r, v = prop.propagate(r, v, ev.config.slot_s)
         el = dyn.elements_from_state(r, v)
         want = abs(el.i_rad - np.pi / 2) + el.e
         assert out.fitness[k] == pytest.approx(want, rel=1e-9)

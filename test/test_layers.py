@@ -1,47 +1,85 @@
-"""The pure cores import numpy and the standard library only: never rclpy."""
+"""The folder tree is the layer map: modules under a ``ros/`` folder are the ROS adapters,
+every other module is ROS-free and imports numpy and the standard library (and its own
+numerical or file-format libraries), never rclpy or a message package."""
+import pathlib
 import subprocess
 import sys
 
 import pytest
 
-CORES = ['orbit_sim.dynamics', 'orbit_sim.scenario', 'orbit_sim._jit',
-         'orbit_sim.goals', 'orbit_sim.mission', 'orbit_sim.frames', 'orbit_sim.spacecraft',
-         'orbit_sim.safety', 'orbit_sim.commanders', 'orbit_planner.goals', 'orbit_planner.ga',
-         'orbit_planner.encoding', 'orbit_planner._kernel', 'orbit_planner.profiles',
-         # The parameter tables and the marker geometry (issue #12): data and numpy only.
-         'orbit_sim.parameters', 'orbit_sim.markers', 'orbit_planner.params',
-         'orbit_autonomy.params',
-         # Not cores, but the ROS-free closed loop: campaigns run where no ROS is installed.
-         'orbit_planner.autonomy', 'orbit_autonomy.campaign']
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PACKAGES = ('orbit_sim', 'orbit_planner', 'orbit_autonomy')
+ROS_ROOTS = ("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs", "diagnostic_msgs",
+             "std_msgs", "trajectory_msgs", "rosgraph_msgs", "visualization_msgs")
+
+
+def _modules():
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob('*.py')):
+            rel = path.relative_to(ROOT).with_suffix('')
+            parts = rel.parts[:-1] if rel.name == '__init__' else rel.parts
+            yield '.'.join(parts), 'ros' in parts
+
+
+ALL = list(_modules())
+CORES = [m for m, ros in ALL if not ros]
+ADAPTERS = [m for m, ros in ALL if ros and not m.endswith('.ros')]
+
+
+def _imported(module, roots):
+    code = (f'import sys, {module}; '
+            f'bad = sorted(m for m in sys.modules if m.split(".")[0] in {roots!r}); '
+            'print(",".join(bad))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, f'{module} does not import: {out.stderr}'
+    return out.stdout.strip()
+
+
+def test_the_tree_has_both_layers():
+    """The walk finds the modules (a typo in PACKAGES would make every test below vacuous)."""
+    assert {'orbit_sim.dynamics', 'orbit_planner.ga', 'orbit_autonomy.cli'} <= set(CORES)
+    assert {'orbit_sim.ros.sim_node', 'orbit_planner.ros.planner_node',
+            'orbit_autonomy.ros.recorder_node'} <= set(ADAPTERS)
+    assert len(CORES) >= 30 and len(ADAPTERS) >= 10, (len(CORES), len(ADAPTERS))
 
 
 @pytest.mark.parametrize('module', CORES)
-def test_core_module_does_not_import_rclpy(module):
-    code = (f'import sys, {module}; '
-            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
-            '("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs", "diagnostic_msgs")); '
-            'print(",".join(bad)); sys.exit(1 if bad else 0)')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, f'{module} pulls in ROS modules: {out.stdout} {out.stderr}'
+def test_core_module_does_not_import_ros(module):
+    assert _imported(module, ROS_ROOTS) == '', f'{module} is outside ros/ but pulls in ROS'
 
 
-@pytest.mark.parametrize('module', ['orbit_autonomy.mcap_io', 'orbit_autonomy.msgdefs'])
+@pytest.mark.parametrize('module', ADAPTERS)
+def test_adapter_module_is_a_ros_module(module):
+    """A module under ros/ that uses no ROS (directly or through an adapter) belongs outside.
+
+    Read from the source: some adapters (the ROS bench, the demo) import rclpy lazily.
+    """
+    text = (ROOT / (module.replace('.', '/') + '.py')).read_text()
+    uses = [root for root in ROS_ROOTS if f'import {root}' in text or f'from {root}' in text]
+    uses += [line for line in text.splitlines() if line.lstrip().startswith('from orbit_')
+             and '.ros.' in line]          # or builds on another adapter
+    assert uses, f'{module} is under ros/ but imports no ROS package nor adapter'
+
+
+@pytest.mark.parametrize('module', ['orbit_autonomy.recording.mcap_io',
+                                    'orbit_autonomy.recording.msgdefs'])
 def test_mcap_code_knows_nothing_about_orbits(module):
-    code = (f'import sys, {module}; '
-            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
-            '("orbit_sim", "orbit_planner")); print(",".join(bad)); sys.exit(1 if bad else 0)')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, f'{module} imports orbit code: {out.stdout} {out.stderr}'
+    assert _imported(module, ('orbit_sim', 'orbit_planner')) == '', module
 
 
-@pytest.mark.parametrize('module', ['orbit_sim.sim_node', 'orbit_planner.planner_node',
-                                    'orbit_autonomy.recorder_node',
-                                    'orbit_autonomy.replay_node'])
+@pytest.mark.parametrize('module', ['orbit_sim.ros.sim_node', 'orbit_planner.ros.planner_node',
+                                    'orbit_autonomy.ros.recorder_node',
+                                    'orbit_autonomy.ros.replay_node'])
 def test_nodes_do_not_import_matplotlib(module):
-    code = (f'import sys, {module}; '
-            'sys.exit(1 if "matplotlib" in sys.modules else 0)')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, f'{module} imports matplotlib: {out.stderr}'
+    assert _imported(module, ('matplotlib',)) == '', f'{module} imports matplotlib'
+
+
+def test_no_import_cycle_between_the_propagators():
+    """dynamics ← _jit and dynamics ← propagators; neither imports back (constants shared)."""
+    for module, forbidden in [('orbit_sim.dynamics', ('_jit', 'propagators')),
+                              ('orbit_sim.constants', ('dynamics', '_jit', 'propagators'))]:
+        text = (ROOT / (module.replace('.', '/') + '.py')).read_text()
+        for name in forbidden:
+            assert f'orbit_sim.{name}' not in text.replace(f'``orbit_sim.{name}``', '') and \
+                f'import {name}' not in text, (module, name)

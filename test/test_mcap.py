@@ -15,10 +15,11 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from orbit_autonomy import cli, mcap_io, msgdefs
-from orbit_autonomy.recorder_node import RecorderNode
-from orbit_autonomy.replay_node import ReplayNode
-from orbit_sim import conversions as conv
+from orbit_autonomy import cli
+from orbit_autonomy.recording import mcap_io, msgdefs
+from orbit_autonomy.ros.recorder_node import RecorderNode
+from orbit_autonomy.ros.replay_node import ReplayNode
+from orbit_sim.ros import conversions as conv
 
 from rosutil import (clean_shm, executor_with, ros_context, shm_files, spin_until,
                      start_process)
@@ -560,7 +561,7 @@ def test_replay_start_offset_counts_from_the_earliest_log_time(tmp_path):
 
 
 def test_replay_loop_plays_again_and_keeps_timing_stats_bounded(tmp_path, monkeypatch):
-    from orbit_autonomy import replay_node
+    from orbit_autonomy.ros import replay_node
     monkeypatch.setattr(replay_node, 'TIMING_WINDOW', 50)
     path = tmp_path / 'fixture.mcap'
     sent = _write_replay_fixture(path, n=40, dt_ns=5_000_000)   # 0.2 s of log time

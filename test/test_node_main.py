@@ -1,6 +1,6 @@
 """How the console scripts end: exit codes, one-sentence errors, signals (as processes).
 
-``orbit_sim.node_main.run_node`` is the one ``main()`` of every node; these
+``orbit_sim.ros.node_main.run_node`` is the one ``main()`` of every node; these
 tests start the console scripts (or a two-line script around ``run_node``)
 the way a user or ``ros2 run`` does and check what the user sees.
 """
@@ -14,9 +14,9 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from orbit_autonomy import mcap_io
-from orbit_sim import conversions as conv
-from orbit_sim.sim_node import CLOCK_QOS, STATE_QOS
+from orbit_autonomy.recording import mcap_io
+from orbit_sim.ros import conversions as conv
+from orbit_sim.ros.sim_node import CLOCK_QOS, STATE_QOS
 
 from rosutil import executor_with, ros_context, spin_until, start_process, stop_process
 
@@ -70,8 +70,8 @@ def test_recorder_on_an_unwritable_output_exits_2_at_once(tmp_path):
 
 _FAILING_RECORDER = '''
 import sys
-from orbit_autonomy.recorder_node import RecorderNode
-from orbit_sim.node_main import run_node
+from orbit_autonomy.ros.recorder_node import RecorderNode
+from orbit_sim.ros.node_main import run_node
 
 def make():
     node = RecorderNode()

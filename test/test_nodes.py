@@ -9,10 +9,10 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from orbit_planner.planner_node import PlannerNode
-from orbit_sim import conversions as conv
+from orbit_planner.ros.planner_node import PlannerNode
+from orbit_sim.ros import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
-from orbit_sim.sim_node import COMMAND_QOS, STATE_QOS, SimNode
+from orbit_sim.ros.sim_node import COMMAND_QOS, STATE_QOS, SimNode
 
 from rosutil import executor_with, ros_context, spin_until, start_process, stop_process
 
@@ -547,7 +547,7 @@ def test_sim_with_autostart_false_starts_through_its_start_service(tmp_path):
     """orbit_sim as a process with autostart:=false waits; ~/start (std_srvs/Trigger) starts it."""
     from rosgraph_msgs.msg import Clock as ClockMsg
     from std_srvs.srv import Trigger
-    from orbit_sim.sim_node import CLOCK_QOS
+    from orbit_sim.ros.sim_node import CLOCK_QOS
     proc = start_process('orbit_sim', '--ros-args', '-p', 'spacecraft:=[sat1]',
                          '-p', 'autostart:=false', log=tmp_path / 'sim.log')
     try:

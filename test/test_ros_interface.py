@@ -22,11 +22,11 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from orbit_planner.profiles import ga_config
-from orbit_planner.planner_node import PlannerNode
-from orbit_sim import conversions as conv
-from orbit_sim import interface as iface
+from orbit_planner.ros.planner_node import PlannerNode
+from orbit_sim.ros import conversions as conv
+from orbit_sim.ros import interface as iface
 from orbit_sim.goals import fitness, goal_from_name
-from orbit_sim.sim_node import SimNode
+from orbit_sim.ros.sim_node import SimNode
 
 from rosutil import executor_with, ros_context, spin_until
 
@@ -58,8 +58,8 @@ def set_param(ex, probe, node_name, name, value):
 
 def _replay_file(tmp_path):
     from rclpy.serialization import serialize_message
-    from orbit_autonomy import mcap_io
-    from orbit_sim.interface import STATE_QOS
+    from orbit_autonomy.recording import mcap_io
+    from orbit_sim.ros.interface import STATE_QOS
     path = tmp_path / 'one.mcap'
     w = mcap_io.McapRecorderWriter(str(path), flush_interval_s=10)
     w.add_topic('/x/state', 'nav_msgs/msg/Odometry', [STATE_QOS])
@@ -70,10 +70,10 @@ def _replay_file(tmp_path):
 
 
 def test_every_parameter_of_every_node_has_a_descriptor_with_its_constraints(tmp_path):
-    from orbit_autonomy.foxglove_bridge import FoxgloveBridgeNode
-    from orbit_autonomy.recorder_node import RecorderNode
-    from orbit_autonomy.replay_node import ReplayNode
-    from orbit_sim.markers_node import MarkersNode
+    from orbit_autonomy.ros.foxglove_bridge import FoxgloveBridgeNode
+    from orbit_autonomy.ros.recorder_node import RecorderNode
+    from orbit_autonomy.ros.replay_node import ReplayNode
+    from orbit_sim.ros.markers_node import MarkersNode
     with ros_context() as ctx:
         nodes = [SimNode(context=ctx, parameter_overrides=[P('autostart', False)]),
                  PlannerNode(context=ctx, namespace='/sat1'),
@@ -323,7 +323,7 @@ def test_a_goal_set_at_run_time_retargets_and_the_true_orbit_meets_it():
 # --------------------------------------------------------------------------- /orbits
 
 def test_orbits_markers_are_finite_in_eci_with_stable_ids():
-    from orbit_sim.markers_node import MarkersNode
+    from orbit_sim.ros.markers_node import MarkersNode
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[P('spacecraft', ['sat1', 'sat3']),
                                                         P('n_slots', 3)])
@@ -372,8 +372,8 @@ def test_foxglove_bridge_advertises_schemas_and_passes_cdr_through():
     from rclpy.serialization import deserialize_message
     from websockets.sync.client import connect
 
-    from orbit_autonomy import msgdefs
-    from orbit_autonomy.foxglove_bridge import FoxgloveBridgeNode
+    from orbit_autonomy.recording import msgdefs
+    from orbit_autonomy.ros.foxglove_bridge import FoxgloveBridgeNode
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[P('spacecraft', ['sat1']),
                                                         P('autostart', False)])
@@ -424,7 +424,7 @@ def test_foxglove_bridge_advertises_schemas_and_passes_cdr_through():
 
 
 def test_foxglove_bridge_port_taken_is_one_sentence():
-    from orbit_autonomy.foxglove_bridge import BridgeError, FoxgloveBridgeNode
+    from orbit_autonomy.ros.foxglove_bridge import BridgeError, FoxgloveBridgeNode
     with ros_context() as ctx:
         a = FoxgloveBridgeNode(context=ctx, parameter_overrides=[P('port', 0)])
         try:
@@ -441,9 +441,9 @@ def test_bridge_and_markers_as_processes_refuse_bad_parameters_in_one_sentence(t
     import subprocess
     import sys
     for module, args, text in [
-            ('orbit_autonomy.foxglove_bridge', ['-p', 'port:=70000'],
+            ('orbit_autonomy.ros.foxglove_bridge', ['-p', 'port:=70000'],
              'orbit_foxglove_bridge: port = 70000 is out of range: 0 to 65535'),
-            ('orbit_sim.markers_node', ['-p', 'orbit_points:=3'],
+            ('orbit_sim.ros.markers_node', ['-p', 'orbit_points:=3'],
              'orbit_markers: orbit_points = 3 is out of range: 8 to 100000')]:
         proc = subprocess.run([sys.executable, '-m', module, '--ros-args', *args],
                               capture_output=True, text=True, timeout=60)

@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
-from orbit_sim.dynamics import (R_EARTH_KM, j2_acceleration, propagate_kepler,
-                                state_from_elements)
+from orbit_sim.dynamics import R_EARTH_KM, propagate_kepler, state_from_elements
+from orbit_sim.propagators import j2_acceleration
 from orbit_sim.goals import PRESETS, dv_reference_kms
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.safety import first_descent_time_s

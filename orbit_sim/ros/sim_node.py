@@ -24,16 +24,16 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from orbit_sim import conversions as conv
+from orbit_sim.ros import conversions as conv
 from orbit_sim.commanders import CommanderWatch
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
-# Topic names and QoS live in orbit_sim.interface; re-exported here for older imports.
-from orbit_sim.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
+# Topic names and QoS live in orbit_sim.ros.interface; re-exported here for older imports.
+from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
                                  MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
                                  command_topic, elements_topic, mission_to_msg, state_topic)
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
-from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, describe_builtin, descriptor, guard
+from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_params import declare, describe_builtin, descriptor, guard
 from orbit_sim.parameters import SIM_PARAMS, ParamSpec, craft_specs
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion

@@ -28,12 +28,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from orbit_autonomy import msgdefs
-from orbit_autonomy.mcap_io import McapRecorderWriter
+from orbit_autonomy.recording import msgdefs
+from orbit_autonomy.recording.mcap_io import McapRecorderWriter
 from orbit_autonomy.params import RECORDER_PARAMS
-from orbit_sim import interface as iface
-from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, describe_builtin
+from orbit_sim.ros import interface as iface
+from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_params import declare, describe_builtin
 
 DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
 #: The subscription to /clock: best effort matches every publisher of it (interface's

@@ -3,7 +3,7 @@
 No ``foxglove_bridge`` package is installable on these machines; ``foxglove-sdk``
 (PyPI) serves the protocol. This node advertises every topic the recorder
 records by default (or ``topics``, or ``all_topics``) as a channel with encoding
-``cdr`` and the type's full ``ros2msg`` schema (``orbit_autonomy.msgdefs``, the
+``cdr`` and the type's full ``ros2msg`` schema (``orbit_autonomy.recording.msgdefs``, the
 text the MCAP recordings carry), subscribes with ``raw=True`` and passes the
 CDR bytes through untouched, stamped with the node's clock (sim time). Every
 ``/clock`` is broadcast as the server time, so Foxglove's timeline follows the
@@ -18,12 +18,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from orbit_autonomy import msgdefs
+from orbit_autonomy.recording import msgdefs
 from orbit_autonomy.params import BRIDGE_PARAMS
-from orbit_autonomy.recorder_node import CLOCK_QOS, default_topics, subscription_qos
-from orbit_sim.interface import CLOCK_TOPIC
-from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, default_sim_time
+from orbit_autonomy.ros.recorder_node import CLOCK_QOS, default_topics, subscription_qos
+from orbit_sim.ros.interface import CLOCK_TOPIC
+from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_params import declare, default_sim_time
 
 __all__ = ['FoxgloveBridgeNode', 'BridgeError', 'main']
 

@@ -25,12 +25,12 @@ from rclpy.time import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from orbit_autonomy import msgdefs
-from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages, scan
+from orbit_autonomy.recording import msgdefs
+from orbit_autonomy.recording.mcap_io import NotMcapError, ScanResult, iter_messages, scan
 from orbit_autonomy.params import REPLAY_PARAMS
-from orbit_sim.interface import CLOCK_QOS, CLOCK_TOPIC
-from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, describe_builtin
+from orbit_sim.ros.interface import CLOCK_QOS, CLOCK_TOPIC
+from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_params import declare, describe_builtin
 
 #: How many of the latest per-message timing errors are kept.
 TIMING_WINDOW = 10000

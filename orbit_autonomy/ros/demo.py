@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
-from orbit_sim.interface import FLEET_TOPIC
+from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
 
 _DEG = 180.0 / math.pi
@@ -61,10 +61,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from orbit_autonomy.recorder_node import RecorderNode, default_topics
-    from orbit_planner.planner_node import PlannerNode
-    from orbit_sim.markers_node import MarkersNode
-    from orbit_sim.sim_node import SimNode
+    from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
+    from orbit_planner.ros.planner_node import PlannerNode
+    from orbit_sim.ros.markers_node import MarkersNode
+    from orbit_sim.ros.sim_node import SimNode
 
     fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
     if not fleet and goal not in PRESETS:
@@ -121,7 +121,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
             Parameter('spacecraft', value=names)])
         nodes = [sim, *planners, markers, recorder]
         if foxglove_port is not None:
-            from orbit_autonomy.foxglove_bridge import FoxgloveBridgeNode
+            from orbit_autonomy.ros.foxglove_bridge import FoxgloveBridgeNode
             bridge = FoxgloveBridgeNode(context=ctx, parameter_overrides=[
                 Parameter('port', value=int(foxglove_port)),
                 Parameter('host', value=foxglove_host),
@@ -201,10 +201,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rclpy.try_shutdown(context=ctx)
     figures = []
     if plots:
-        from orbit_autonomy.plots import make_figures
+        from orbit_autonomy.ros.plots import make_figures
         figures = [str(p) for p in make_figures(mcap_path, run_dir)]
         if fleet:
-            from orbit_autonomy.fleet_plots import constellation_figure
+            from orbit_autonomy.ros.fleet_plots import constellation_figure
             figures.append(str(constellation_figure(
                 mcap_path, run_dir, planners_constellation,
                 {r['name']: r['assigned_plane'] for r in rows})))
@@ -269,7 +269,7 @@ def planner_parameters(args) -> dict:
 
 
 def main_demo(args) -> int:
-    from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S
+    from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
 
     def progress(line: str) -> None:

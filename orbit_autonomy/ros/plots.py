@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 
-from orbit_autonomy import msgdefs
-from orbit_autonomy.mcap_io import NotMcapError, ScanResult, iter_messages
-from orbit_sim import conversions as conv
+from orbit_autonomy.recording import msgdefs
+from orbit_autonomy.recording.mcap_io import NotMcapError, ScanResult, iter_messages
+from orbit_sim.ros import conversions as conv
 from orbit_sim.dynamics import R_EARTH_KM, elements_from_state, propagate_kepler
 
 FIGURES = ('initial_orbits.png', 'final_orbits.png', 'fitness_by_generation.png',

@@ -47,7 +47,7 @@ def bench_recorder(n: int = 20000, repeats: int = 3) -> list[dict]:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from orbit_autonomy.recorder_node import RecorderNode
+    from orbit_autonomy.ros.recorder_node import RecorderNode
 
     rows = []
     for _ in range(repeats):
@@ -62,7 +62,7 @@ def bench_recorder(n: int = 20000, repeats: int = 3) -> list[dict]:
                     Parameter('discovery_period_s', value=0.05)])
                 ex = SingleThreadedExecutor(context=ctx)
                 ex.add_node(rec)
-                proc = subprocess.Popen([sys.executable, '-m', 'orbit_autonomy.bench_ros',
+                proc = subprocess.Popen([sys.executable, '-m', 'orbit_autonomy.ros.bench_ros',
                                          '--publish', str(n)])
                 first = None
                 deadline = time.monotonic() + 60
@@ -92,8 +92,8 @@ def bench_replay(n: int = 400, span_s: float = 4.0) -> dict:
     from rclpy.serialization import serialize_message
     from nav_msgs.msg import Odometry
 
-    from orbit_autonomy.mcap_io import McapRecorderWriter
-    from orbit_autonomy.replay_node import ReplayNode
+    from orbit_autonomy.recording.mcap_io import McapRecorderWriter
+    from orbit_autonomy.ros.replay_node import ReplayNode
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / 'r.mcap'

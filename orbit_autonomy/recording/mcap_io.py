@@ -38,7 +38,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metad
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from orbit_autonomy import msgdefs
+from orbit_autonomy.recording import msgdefs
 
 __all__ = ['McapRecorderWriter', 'qos_to_yaml', 'scan', 'ScanResult', 'iter_messages',
            'NotMcapError', 'main_info', 'format_info']

@@ -16,11 +16,11 @@ from rclpy.node import Node
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from orbit_sim import conversions as conv
-from orbit_sim import interface as iface
+from orbit_sim.ros import conversions as conv
+from orbit_sim.ros import interface as iface
 from orbit_sim.markers import fleet_markers
-from orbit_sim.node_main import run_node
-from orbit_sim.node_params import declare, default_sim_time
+from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_params import declare, default_sim_time
 from orbit_sim.parameters import MARKERS_PARAMS
 
 __all__ = ['MarkersNode', 'main']

@@ -35,16 +35,16 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.autonomy import Command, Level, OnboardCycle, PlanOut, Report, SlotGrid
 from orbit_planner.fleet import UNASSIGNED
-from orbit_planner.fleet_link import FleetLink
+from orbit_planner.ros.fleet_link import FleetLink
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
 from orbit_planner.profiles import describe
-from orbit_sim import conversions as conv
-from orbit_sim import interface as iface
+from orbit_sim.ros import conversions as conv
+from orbit_sim.ros import interface as iface
 from orbit_sim.mission import slot_index_at
-from orbit_sim.node_main import GIL_SWITCH_INTERVAL_S, run_node
-from orbit_sim.node_params import declare, default_sim_time, guard, merged_values
+from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, run_node
+from orbit_sim.ros.node_params import declare, default_sim_time, guard, merged_values
 
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
@@ -85,7 +85,7 @@ class PlannerNode(LifecycleNode):
         self.base_config = settings.ga_config
         self.propulsion = settings.propulsion
         self.cycle_config = settings.cycle_config
-        # goal constellation: the fleet negotiates the plane first (orbit_planner.fleet_link,
+        # goal constellation: the fleet negotiates the plane first (orbit_planner.ros.fleet_link,
         # made at configure); settings.goal is plane 0, standing in until then.
         self.constellation = settings.constellation
         self.fleet_options = dict(settings.fleet_options)
@@ -534,7 +534,7 @@ class PlannerNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)   # see orbit_sim.node_main
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)   # see orbit_sim.ros.node_main
     return run_node('orbit_planner', PlannerNode, args)
 
 

@@ -12,7 +12,7 @@ from typing import Mapping
 
 import numpy as np
 
-from orbit_autonomy.plots import _orbit_track, read_recording
+from orbit_autonomy.ros.plots import _orbit_track, read_recording
 from orbit_planner.constellation import Constellation
 from orbit_planner.fleet import UNASSIGNED
 from orbit_sim.dynamics import R_EARTH_KM

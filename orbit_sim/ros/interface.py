@@ -1,8 +1,11 @@
-"""The ROS interface every node shares: topic names, QoS profiles, the mission description.
+"""The ROS interface every node shares: QoS profiles, the mission description, topic names.
+
+The names themselves live in the ROS-free ``orbit_sim.topics`` (tools that only write
+layouts or read recordings need them without rclpy); they are re-exported here.
 
 One module so that a publisher and its subscribers cannot drift apart (before,
 the planner imported its QoS from ``sim_node``). Message ↔ array conversions
-of the per-slot data stay in ``orbit_sim.conversions``; the mission
+of the per-slot data stay in ``orbit_sim.ros.conversions``; the mission
 description, which only exists on the wire, is converted here.
 
 ``/mission`` (diagnostic_msgs/DiagnosticStatus, latched: reliable,
@@ -20,38 +23,15 @@ from dataclasses import dataclass
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from orbit_sim.topics import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, FLEET_TOPIC, MISSION_TOPIC,  # noqa: F401
+                              ORBITS_TOPIC, command_topic, elements_topic, plan_topic,
+                              state_topic)
+from orbit_sim.topics import COMMAND, ELEMENTS, PLAN, STATE  # noqa: F401
+
 __all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'PLAN_QOS', 'ORBITS_QOS',
            'MISSION_TOPIC', 'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'ORBITS_TOPIC', 'state_topic',
            'elements_topic', 'plan_topic', 'command_topic', 'MissionInfo', 'mission_to_msg',
            'msg_to_mission', 'FLEET_TOPIC', 'FLEET_QOS']
-
-CLOCK_TOPIC = '/clock'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-MISSION_TOPIC = '/mission'
-#: visualization_msgs/MarkerArray of the whole fleet (orbit_markers), frame ``eci``, metres.
-ORBITS_TOPIC = '/orbits'
-#: Relative names, resolved in the planner's namespace (/<sc>/state, …).
-STATE = 'state'
-ELEMENTS = 'elements'
-PLAN = 'plan'
-COMMAND = 'dv_command'
-
-
-def state_topic(name: str) -> str:
-    return f'/{name}/{STATE}'
-
-
-def elements_topic(name: str) -> str:
-    return f'/{name}/{ELEMENTS}'
-
-
-def plan_topic(name: str) -> str:
-    return f'/{name}/{PLAN}'
-
-
-def command_topic(name: str) -> str:
-    return f'/{name}/{COMMAND}'
-
 
 def _qos(depth: int, *, reliable: bool = True, latched: bool = False) -> QoSProfile:
     """Keep-last ``depth``; reliable or best effort; latched (transient local) or volatile."""
@@ -76,10 +56,8 @@ PLAN_QOS = _qos(1, latched=True)
 #: Markers are latched too: a viewer that opens late draws the fleet at once.
 ORBITS_QOS = _qos(1, latched=True)
 
-#: The fleet negotiation (orbit_planner.fleet_link): every planner publishes and subscribes
-#: diagnostic_msgs/DiagnosticStatus with named values. Reliable and deep, so a recorder keeps
-#: every message; the protocol itself survives loss (it retransmits on every heartbeat).
-FLEET_TOPIC = '/fleet'
+#: The fleet negotiation: reliable and deep, so a recorder keeps every message; the
+#: protocol itself survives loss (it retransmits on every heartbeat).
 FLEET_QOS = _qos(100)
 
 _MISSION_NAME = 'orbit_sim: mission'

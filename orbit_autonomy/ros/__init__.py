@@ -1,0 +1,1 @@
+"""ROS 2 faces: recorder, replay, Foxglove bridge, the one-process demo and recording plots."""
