@@ -1,7 +1,7 @@
 """``orbit_autonomy campaign``: Monte Carlo campaigns of dispersed closed-loop missions.
 
 Each run flies the whole fleet through the ROS-free closed loop
-(``orbit_planner.autonomy.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``,
+(``orbit_planner.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``,
 lockstep: every slot's command exists before the slot is applied). Run i
 draws everything random from ``numpy.random.SeedSequence([campaign seed, i])``:
 the initial-orbit dispersions, the execution errors and the planners' seeds.
@@ -35,7 +35,8 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from orbit_autonomy.campaign_args import SIGMA_DEFAULTS
-from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
+from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
+from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config, parse_levels_mps

@@ -5,7 +5,7 @@ The fleet's cost rows are computed from the true states at the first slot
 runs on a lossless simulated bus (the same state machine the planner nodes
 run over the fleet topic), and each assigned spacecraft then flies its plane
 as a custom goal through the same closed loop as campaigns
-(``orbit_planner.autonomy.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
+(``orbit_planner.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
 replanning, J2 and execution errors all apply). An unassigned spacecraft has
 no cycle and flies idle.
 """
@@ -18,7 +18,8 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
+from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
+from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
                                          Constellation, cost_row_kms)
 from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment

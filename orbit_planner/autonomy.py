@@ -36,7 +36,7 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
-from typing import Callable, Iterator, Mapping, Sequence
+from typing import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,8 +45,7 @@ from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan
 from orbit_planner.goals import Goal
 from orbit_sim.dynamics import propagate_kepler
 
-__all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle',
-           'fly_closed_loop', 'ClosedLoopResult']
+__all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle']
 
 
 class Level(IntEnum):
@@ -458,69 +457,3 @@ class OnboardCycle:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)
         yield self.report(k, res, missed=missed)
-
-
-# --------------------------------------------------------------------------- the ROS-free loop
-
-@dataclass
-class ClosedLoopResult:
-    """What one ROS-free mission produced: commands per spacecraft and every report."""
-
-    commands: dict[str, dict[int, NDArray[np.float64]]]
-    reports: dict[str, list[Report]]
-    rejected: dict[str, list[str]]
-
-
-def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
-                    state_period_s: float = 60.0) -> ClosedLoopResult:
-    """Fly ``sim`` (a fresh ``MissionSim``) to its end with one cycle per spacecraft, lockstep.
-
-    At each slot time every cycle gets its spacecraft's true state and its
-    commands are submitted before the slot is applied. The truth is advanced
-    in steps of ``state_period_s`` between slots, as the simulator node does
-    (it publishes a state at each), so both hosts take the same truth steps.
-    """
-    if set(cycles) - set(sim.names):
-        raise ValueError(f'cycles for unknown spacecraft {sorted(set(cycles) - set(sim.names))}')
-    if not (math.isfinite(state_period_s) and state_period_s > 0):
-        raise ValueError('state_period_s must be a positive number of seconds')
-    commands = {n: {} for n in cycles}
-    reports = {n: [] for n in cycles}
-    rejected = {n: [] for n in cycles}
-    next_state_t = sim.t_s
-    while True:
-        # Advance the truth as the node's step loop does: to the next state or slot time.
-        while True:
-            t_next = min(next_state_t, sim.next_slot_time, sim.end_time_s)
-            if t_next > sim.t_s + 1e-9:
-                sim.advance_to(t_next)
-            if abs(sim.t_s - next_state_t) < 1e-9:
-                next_state_t += state_period_s
-            if sim.next_slot < sim.n_slots and abs(sim.t_s - sim.next_slot_time) < 1e-9:
-                break
-            if sim.t_s >= sim.end_time_s - 1e-9:
-                return ClosedLoopResult(commands, reports, rejected)
-        k = sim.next_slot
-        for name, cyc in cycles.items():
-            sc = sim.craft[name]
-            if getattr(sc, 'lost', False):
-                continue
-            for out in cyc.handle_slot(k, sc.r_km.copy(), sc.v_kms.copy()):
-                if isinstance(out, Command):
-                    commands[name][out.slot] = out.dv_kms
-                    try:
-                        sim.submit_command(name, out.dv_kms, out.t_s, 'eci')
-                    except ValueError as exc:     # CommandRejected: counted by the sim
-                        rejected[name].append(str(exc))
-                elif isinstance(out, Report):
-                    reports[name].append(out)
-        sim.apply_slot()
-
-
-def cycles_for(names: Sequence[str], goal: Goal, ga_config: GAConfig, grid: SlotGrid,
-               config: CycleConfig) -> dict[str, OnboardCycle]:
-    """One cycle per spacecraft with the same settings (lockstep, no sim-time stops)."""
-    return {n: OnboardCycle(goal, ga_config, grid, config) for n in names}
-
-
-__all__ += ['cycles_for']

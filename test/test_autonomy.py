@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
-                                    SlotGrid, fly_closed_loop)
+                                    SlotGrid)
+from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import goal_from_name
 from orbit_sim.dynamics import propagate_kepler

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from orbit_planner import ga
+from orbit_planner import _kernel, ga
 from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
@@ -10,7 +10,7 @@ from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 DEG = np.pi / 180
 #: Shown in the pytest summary (-rs) whenever the compiled kernel's cross-checks do not run.
-NO_JIT = pytest.mark.skipif(not ga._kernel.AVAILABLE,
+NO_JIT = pytest.mark.skipif(not _kernel.AVAILABLE,
                             reason='numba kernel unavailable or disabled '
                                    '(ORBIT_AUTONOMY_NO_JIT=1): its cross-check against numpy '
                                    'did not run')
@@ -283,7 +283,7 @@ def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
                 ev = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba')
                 genes = ga.random_population(400, n_slots, rng, cfg.n_values,
                                              1.0 - min(0.3, 9.0 / n_slots))
-                r, v, ok = ga._kernel.evaluate_plans(r0, v0, ev._dv_table, genes, cfg.slot_s,
+                r, v, ok = _kernel.evaluate_plans(r0, v0, ev._dv_table, genes, cfg.slot_s,
                                                      cfg.mu, ev.rp_min_km, vnb=True)
                 v[:5] *= 1.5                                    # escapes
                 r[5:8] = np.nan                                 # a failed flight

@@ -790,7 +790,8 @@ def test_planner_custom_goal_and_plan_deadline_through_parameters():
 
 def test_ros_closed_loop_and_ros_free_loop_agree():
     """Same seeds, lockstep: the same commands and the same true final states."""
-    from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid, fly_closed_loop
+    from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
+    from orbit_planner.closed_loop import fly_closed_loop
     from orbit_sim.mission import ExecutionError, MissionSim
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = ['sat4']
