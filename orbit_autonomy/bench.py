@@ -58,7 +58,7 @@ def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: in
 def bench_ga(repeats: int = 5) -> list:
     """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots), per profile."""
     from orbit_planner.ga import PlanEvaluator, plan_report, run_ga
-    from orbit_planner.goals import PRESETS
+    from orbit_planner.goals import PRESETS, dv_reference_kms
     from orbit_planner.profiles import ga_config
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
@@ -78,7 +78,7 @@ def bench_ga(repeats: int = 5) -> list:
             walls.append(res.wall_s)
             steps.append(res.evaluations * cfg.n_slots)
             fits.append(res.fitness)
-            ratios.append(rep['dv_used_kms'] / rep['dv_bound_kms'])
+            ratios.append(rep['dv_used_kms'] / dv_reference_kms(ev.goal, r0, v0, cfg.mu))
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
                      'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
@@ -99,12 +99,12 @@ def bench_campaign(runs: int = 4, worker_counts=(1, 2), missions: int = 7) -> di
     """
     import tempfile
 
-    from orbit_autonomy.campaign import CampaignConfig, _dask_client, run_campaign, run_one
+    from orbit_autonomy.campaign import CampaignConfig, dask_client, run_campaign, run_one
     cfg = CampaignConfig(runs=runs)
     out = time_missions(cfg, missions)
     rates = {}
     for k in worker_counts:
-        client, cluster = _dask_client(k, None, 1)
+        client, cluster = dask_client(k, None, 1)
         try:
             client.run(run_one, CampaignConfig(runs=1), 0)     # warm every worker
             with tempfile.TemporaryDirectory() as tmp:

@@ -51,7 +51,7 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--seed', type=int, default=0)
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
     add_plan_options(d, 'fuel')
-    from orbit_autonomy.campaign_args import add_constellation_arguments
+    from orbit_autonomy.campaign.args import add_constellation_arguments
     add_constellation_arguments(d)
     d.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     d.add_argument('--json', action='store_true', help='print the result as one JSON object')
@@ -95,7 +95,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser('campaign', help='Monte Carlo campaign of dispersed closed-loop missions '
                                         '(ROS-free loop, in-process or on Dask)')
-    from orbit_autonomy.campaign_args import add_arguments
+    from orbit_autonomy.campaign.args import add_arguments
     add_arguments(c)
 
     pl = sub.add_parser('plot', help="draw the paper's figures from an MCAP recording")

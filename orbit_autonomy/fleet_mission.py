@@ -31,7 +31,7 @@ from orbit_sim.scenario import Spacecraft
 
 __all__ = ['fly_constellation', 'spacecraft_row', 'negotiation_table']
 
-_DEG = 180.0 / math.pi
+DEG_PER_RAD = 180.0 / math.pi
 
 
 def spacecraft_row(constellation: Constellation, name: str, plane: int, final, *,
@@ -41,7 +41,7 @@ def spacecraft_row(constellation: Constellation, name: str, plane: int, final, *
            'assigned_raan_deg': (float(constellation.raans_deg()[plane])
                                  if plane != UNASSIGNED else None),
            'target_i_deg': float(constellation.i_deg),
-           'raan_deg': float(final.raan_rad) * _DEG, 'i_deg': float(final.i_rad) * _DEG,
+           'raan_deg': float(final.raan_rad) * DEG_PER_RAD, 'i_deg': float(final.i_rad) * DEG_PER_RAD,
            'e': float(final.e), 'a_km': float(final.a_km),
            'fitness': (float(fitness(constellation.goal_for(plane), final))
                        if plane != UNASSIGNED else None),
@@ -94,8 +94,8 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
         r = spacecraft_row(constellation, n, plane[n], sim.elements(n),
                            dv_used_kms=sim.craft[n].dv_total_kms, dv_ref_kms=dv_ref[n])
         r['initial'] = {'a_km': float(initial[n].a_km), 'e': float(initial[n].e),
-                        'i_deg': float(initial[n].i_rad) * _DEG,
-                        'raan_deg': float(initial[n].raan_rad) * _DEG}
+                        'i_deg': float(initial[n].i_rad) * DEG_PER_RAD,
+                        'raan_deg': float(initial[n].raan_rad) * DEG_PER_RAD}
         r['plan_wall_s'] = float(sum(h['wall_s'] for h in cycles[n].history)) if n in cycles \
             else 0.0
         r['refused_burns'] = int(sim.craft[n].refused_burns)

@@ -8,7 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
-from orbit_planner.goals import PRESETS, goal_from_name
+from orbit_planner.goals import PRESETS, dv_reference_kms, goal_from_name
 from orbit_planner.profiles import describe, ga_config, parse_levels_mps, settings_of
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
@@ -30,6 +30,8 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
     for goal in goal_objs:
         for sc in crafts:
             r0, v0 = sc.state_km()
+            # The textbook reference (as plan_report's), from the initial state.
+            dv_ref = float(dv_reference_kms(goal, r0, v0, cfg.mu))
             for seed in range(seeds):
                 ev = PlanEvaluator(r0, v0, goal, cfg)
                 backend = ev.backend
@@ -37,8 +39,8 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                 rep = plan_report(ev, res.plan)
                 run = {'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
-                       'dv_used_kms': rep['dv_used_kms'], 'dv_bound_kms': rep['dv_bound_kms'],
-                       'dv_ratio': rep['dv_used_kms'] / rep['dv_bound_kms'],
+                       'dv_used_kms': rep['dv_used_kms'], 'dv_ref_kms': dv_ref,
+                       'dv_ratio': rep['dv_used_kms'] / dv_ref,
                        'n_impulses': rep['n_impulses'],
                        'generations': res.generations, 'evaluations': res.evaluations,
                        'wall_s': res.wall_s, 'plan': res.plan.tolist()}
@@ -79,7 +81,7 @@ def format_table(result: dict) -> str:
         ratio = np.array([r['dv_ratio'] for r in sel])
         lines.append(f'{goal:15s} {orbit:6s} {np.median(fit):8.4f} {fit.max():8.4f} '
                      f'{np.median([r["dv_used_kms"] for r in sel]):8.2f} '
-                     f'{sel[0]["dv_bound_kms"]:7.2f} {np.median(ratio):6.2f} {ratio.max():6.2f} '
+                     f'{sel[0]["dv_ref_kms"]:7.2f} {np.median(ratio):6.2f} {ratio.max():6.2f} '
                      f'{int(np.median([r["n_impulses"] for r in sel])):5d} '
                      f'{np.median([r["wall_s"] for r in sel]):7.3f}')
     s = summary(result)

@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
-from orbit_planner.goals import goal_from_name
+from orbit_planner.goals import dv_reference_kms, goal_from_name
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 DEFAULT_TOLERANCES = (0.1, 0.05, 0.02, 0.01, 0.005)
@@ -36,6 +36,7 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
     points = []
     for sc in crafts:
         r0, v0 = sc.state_km()
+        dv_ref = float(dv_reference_kms(g, r0, v0, config.mu))     # textbook, as plan_report
         for tol in tolerances:
             cfg = replace(config, objective='fuel', goal_tolerance=float(tol))
             for seed in range(seeds):
@@ -44,7 +45,7 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
                 rep = plan_report(ev, res.plan)
                 point = {'orbit': sc.name, 'tolerance': float(tol), 'seed': seed,
                          'fitness': res.fitness, 'dv_used_kms': rep['dv_used_kms'],
-                         'dv_bound_kms': rep['dv_bound_kms'], 'wall_s': res.wall_s}
+                         'dv_ref_kms': dv_ref, 'wall_s': res.wall_s}
                 points.append(point)
                 if progress:
                     progress(point)
@@ -57,8 +58,8 @@ def format_tradeoff(result: dict) -> str:
              f'{"ratio":>6s}']
     for p in result['points']:
         lines.append(f'{p["orbit"]:6s} {p["tolerance"]:9.3g} {p["fitness"]:8.4f} '
-                     f'{p["dv_used_kms"]:8.2f} {p["dv_bound_kms"]:7.2f} '
-                     f'{p["dv_used_kms"] / p["dv_bound_kms"]:6.2f}')
+                     f'{p["dv_used_kms"]:8.2f} {p["dv_ref_kms"]:7.2f} '
+                     f'{p["dv_used_kms"] / p["dv_ref_kms"]:6.2f}')
     return '\n'.join(lines)
 
 
@@ -75,7 +76,7 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
         color = f'C{k}'
         ax.plot([p['dv_used_kms'] for p in sel], [max(p['fitness'], 1e-5) for p in sel],
                 'o-', color=color, label=orbit)
-        ax.axvline(sel[0]['dv_bound_kms'], color=color, linestyle='--', linewidth=1)
+        ax.axvline(sel[0]['dv_ref_kms'], color=color, linestyle='--', linewidth=1)
     ax.set_yscale('log')
     ax.set_xlabel('Δv used [km/s] (dashed: textbook reference)')
     ax.set_ylabel(f'final fitness ({result["goal"]})')

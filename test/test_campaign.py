@@ -66,8 +66,8 @@ def test_run_i_depends_only_on_campaign_seed_and_i(uninterrupted):
 
 
 def test_dask_local_cluster_with_two_workers_gives_the_in_process_rows(uninterrupted, tmp_path):
-    from orbit_autonomy.campaign import _dask_client
-    client, cluster = _dask_client(2, None, 1)
+    from orbit_autonomy.campaign import dask_client
+    client, cluster = dask_client(2, None, 1)
     try:
         # Each worker's kernel pool was limited before it started (no oversubscription).
         env = client.run(lambda: os.environ.get('NUMBA_NUM_THREADS'))
@@ -164,7 +164,7 @@ def test_summary_counts_runs_and_losses_and_leaves_unassigned_spacecraft_out():
 
 
 def test_dispersions_are_independent_valid_and_above_the_minimum_perigee():
-    from orbit_autonomy.campaign import Dispersions, _dispersed
+    from orbit_autonomy.campaign.runs import Dispersions, _dispersed
     from orbit_sim.dynamics import R_EARTH_KM
     # A circular orbit with its perigee 30 km above the 200 km minimum: with σ_a = 100 km
     # and σ_e = 0.01, 58 % of raw draws go below (numpy, 1e5 draws) and must be redrawn; e is

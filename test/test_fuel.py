@@ -341,7 +341,7 @@ def test_reproduce_and_tradeoff_print_dv_beside_the_reference(capsys, tmp_path):
     out = json.loads(capsys.readouterr().out)
     run = out['runs'][0]
     assert out['settings']['frame'] == 'vnb' and out['settings']['objective'] == 'fuel'
-    assert run['dv_ratio'] == pytest.approx(run['dv_used_kms'] / run['dv_bound_kms'])
+    assert run['dv_ratio'] == pytest.approx(run['dv_used_kms'] / run['dv_ref_kms'])
     assert out['summary']['runs'] == 1
     assert main(['tradeoff', '--orbits', 'sat2', '--tolerances', '0.05', '--generations', '20',
                  '--out', str(tmp_path)]) == 0

@@ -1,9 +1,20 @@
-"""The ``campaign`` verb's options: light (argparse only), so building the CLI loads no numba.
+"""The ``campaign`` verb's options and the scenario it flies: argument and YAML parsing.
 
-The dispersion defaults live here and ``orbit_autonomy.campaign.Dispersions``
+Light at import (the standard library only), so building the CLI loads no numba;
+what turns options into a ``CampaignConfig`` imports the rest when called.
+The dispersion defaults live here and ``orbit_autonomy.campaign.config.Dispersions``
 takes them, so the help text and the code cannot disagree.
 """
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+#: The goal under which the fleet negotiates the planes of the bundled constellation first
+#: (orbit_planner.fleet, issue #11); the default scenario is then its fleet.
+CONSTELLATION = 'constellation'
+#: A spacecraft's initial classical elements (km, -, degrees), as orbit_sim's parameters.
+ELEMENTS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
 
 #: 1-σ dispersions of the initial orbit (km, -, degrees, degrees, degrees, degrees).
 SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp_deg': 5.0,
@@ -90,3 +101,101 @@ def add_arguments(c) -> None:
     c.add_argument('--no-plots', action='store_true')
     c.add_argument('--no-progress', action='store_true')
     c.add_argument('--json', action='store_true', help='print the summary as JSON')
+
+
+# --------------------------------------------------------------------------- scenario
+
+
+def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
+    """``paper`` (the four bundled orbits) or a ROS parameters file with an orbit_sim section."""
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
+    if spec == 'paper':
+        fleet = DEFAULT_SPACECRAFT
+    elif spec == CONSTELLATION:
+        from orbit_planner.constellation import CONSTELLATION_FLEET
+        fleet = CONSTELLATION_FLEET
+    else:
+        import yaml
+        path = Path(spec)
+        if not path.is_file():
+            raise ValueError(f"scenario {spec!r} is neither 'paper', 'constellation' nor a "
+                             'parameters file')
+        doc = yaml.safe_load(path.read_text()) or {}
+        try:
+            params = doc['orbit_sim']['ros__parameters']
+            fleet = tuple(Spacecraft(n, **{k: float(params[n][k]) for k in ELEMENTS})
+                          for n in params['spacecraft'])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f'scenario file {spec} lacks orbit_sim.ros__parameters '
+                             f'spacecraft and their elements ({exc})') from None
+    if names:
+        known = {s.name: s for s in fleet}
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ValueError(f'unknown spacecraft {", ".join(unknown)}; the scenario has '
+                             f'{", ".join(known)}')
+        fleet = tuple(known[n] for n in names)
+    return fleet
+
+
+# --------------------------------------------------------------------------- options → config
+
+def config_from_args(args, runs: int):
+    """The ``CampaignConfig`` the parsed options describe (one sentence on bad input)."""
+    from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
+    from orbit_planner.autonomy import CycleConfig
+    from orbit_planner.profiles import ga_config, parse_levels_mps
+    fleet = load_scenario(args.scenario or (CONSTELLATION if args.goal == CONSTELLATION
+                                            else 'paper'), args.spacecraft)
+    levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
+    over = {k: getattr(args, k) for k in ('generations', 'pop_size', 'polish_rounds')
+            if getattr(args, k) is not None}
+    if 'pop_size' in over:
+        over['elite'] = max(1, over['pop_size'] // 5)
+    # The demo's planner: the fuel profile unless told otherwise.
+    ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
+                   directions=args.directions, objective=args.objective,
+                   goal_tolerance=args.goal_tolerance, **over)
+    disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in ELEMENTS})
+    return CampaignConfig(
+        runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,
+        constellation=constellation_from_args(args),
+        truth_model='two_body' if args.no_j2 else 'j2',
+        exec_error_magnitude=args.exec_error_magnitude,
+        exec_error_pointing_deg=args.exec_error_pointing_deg, dispersions=disp, ga=ga,
+        replan_generations=(args.replan_generations if args.replan_generations is not None
+                            else CycleConfig.replan_generations),
+        replan=not args.no_replan, replan_when=args.replan_when,
+        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance)
+
+
+def constellation_from_args(args):
+    """The design for ``--goal constellation``: the bundled one, or the planner section of a
+    ``--scenario`` parameters file (``constellation_*``), then the ``--constellation-*``
+    options; None for another goal (one sentence if design options come with one)."""
+    from orbit_planner.params import constellation_from_values
+    given = constellation_overrides(args)
+    if args.goal != CONSTELLATION:
+        if given:
+            raise ValueError(f'--{next(iter(given)).replace("_", "-")} is for --goal '
+                             'constellation only')
+        return None
+    values = {'goal': CONSTELLATION}
+    scenario = getattr(args, 'scenario', None)
+    if scenario not in (None, 'paper', CONSTELLATION):
+        values.update(planner_section(scenario))
+    values.update(given)
+    return constellation_from_values(values)
+
+
+def planner_section(path: str) -> dict:
+    """The ``constellation_*`` planner parameters of a ROS parameters file (any key that ends
+    in ``orbit_planner``, as ``/**/orbit_planner``), or none."""
+    import yaml
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    out = {}
+    for key, section in doc.items():
+        if str(key).rstrip('/').endswith('orbit_planner') and isinstance(section, dict):
+            params = section.get('ros__parameters') or {}
+            out.update({k: v for k, v in params.items() if str(k).startswith('constellation_')})
+    return out

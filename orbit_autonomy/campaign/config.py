@@ -1,0 +1,138 @@
+"""A campaign's settings: what decides its rows, and the header of its results file."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import asdict, dataclass, field, fields
+
+from orbit_autonomy.campaign.args import CONSTELLATION, SIGMA_DEFAULTS
+from orbit_planner.autonomy import CycleConfig
+from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation
+from orbit_planner.ga import GAConfig
+from orbit_planner.profiles import ga_config
+from orbit_sim.goals import PRESETS
+from orbit_sim.mission import ExecutionError
+from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
+
+__all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS']
+
+#: Row fields that measure time, not outcome: they differ between identical runs.
+TIMING_FIELDS = ('plan_wall_s', 'run_wall_s')
+
+
+@dataclass(frozen=True)
+class Dispersions:
+    """1-σ Gaussian dispersions of the initial orbit (km, -, degrees).
+
+    Injection-like errors, large enough that every run needs its own plan
+    (defaults in ``orbit_autonomy.campaign.args``: 100 km, 0.01, 1°, 1°, 5°, 5°).
+    e is folded at 0 (|e0 + σN|), so it stays a valid eccentricity.
+    """
+
+    a_km: float = SIGMA_DEFAULTS['a_km']
+    e: float = SIGMA_DEFAULTS['e']
+    i_deg: float = SIGMA_DEFAULTS['i_deg']
+    raan_deg: float = SIGMA_DEFAULTS['raan_deg']
+    argp_deg: float = SIGMA_DEFAULTS['argp_deg']
+    nu_deg: float = SIGMA_DEFAULTS['nu_deg']
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f'dispersion sigma of {f.name} must be finite and >= 0, not {v}')
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """Everything that decides a campaign's rows (the header of the results file)."""
+
+    runs: int = 100
+    seed: int = 0
+    fleet: tuple[Spacecraft, ...] = DEFAULT_SPACECRAFT
+    goal: str = 'polar_circular'
+    truth_model: str = 'j2'
+    exec_error_magnitude: float = 0.02
+    exec_error_pointing_deg: float = 1.0
+    dispersions: Dispersions = field(default_factory=Dispersions)
+    # The demo's planner (the CLI's default too): the fuel profile.
+    ga: GAConfig = field(default_factory=lambda: ga_config('fuel'))
+    replan_generations: int = CycleConfig.replan_generations
+    replan: bool = True
+    replan_when: str = CycleConfig.replan_when
+    compare_open_loop: bool = False
+    tolerance: float = 0.01
+    # goal constellation: the design the fleet negotiates (None: the bundled polar star).
+    constellation: Constellation | None = None
+
+    def __post_init__(self) -> None:
+        if self.runs < 1:
+            raise ValueError(f'--runs must be at least 1, not {self.runs}')
+        if not self.fleet:
+            raise ValueError('the fleet has no spacecraft')
+        if self.goal != CONSTELLATION and self.goal not in PRESETS:
+            raise ValueError(f'unknown goal {self.goal!r}; expected {CONSTELLATION} or one of '
+                             f'{", ".join(sorted(PRESETS))}')
+        if self.truth_model not in ('two_body', 'j2'):
+            raise ValueError(f"truth model must be 'two_body' or 'j2', not {self.truth_model!r}")
+        ExecutionError(self.exec_error_magnitude, self.exec_error_pointing_deg)
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError(f'--tolerance must be a positive number, not {self.tolerance}')
+        CycleConfig(replan_generations=self.replan_generations, replan_when=self.replan_when)
+        if self.goal == CONSTELLATION and self.constellation is None:
+            object.__setattr__(self, 'constellation', BUNDLED_CONSTELLATION)
+        if self.goal != CONSTELLATION and self.constellation is not None:
+            raise ValueError('a constellation design is for --goal constellation only')
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        first = 'replan' if self.replan else 'open_loop'
+        return (first, 'open_loop') if self.compare_open_loop and self.replan else (first,)
+
+    def header(self) -> dict:
+        """The settings as plain JSON (what ``resume`` checks)."""
+        d = asdict(self)
+        d['fleet'] = [asdict(s) for s in self.fleet]
+        d.pop('runs')
+        if self.constellation is None:
+            d.pop('constellation')                      # headers of other goals as before
+        elif math.isnan(self.constellation.a_km):
+            d['constellation']['a_km'] = None           # JSON has no NaN: None is "not given"
+        return d
+
+
+def _from_json(cls, d: dict):
+    """A dataclass from its ``asdict`` JSON: nested dataclasses rebuilt, lists as tuples."""
+    hints = typing.get_type_hints(cls)
+    unknown = set(d) - {f.name for f in fields(cls)}
+    if unknown:
+        raise TypeError(f'{cls.__name__} has no field {", ".join(sorted(unknown))}')
+    kw = {}
+    for f in fields(cls):
+        if f.name not in d:
+            continue
+        v, t = d[f.name], hints.get(f.name)
+        if isinstance(v, dict) and dataclasses.is_dataclass(t):
+            v = _from_json(t, v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[f.name] = v
+    return cls(**kw)
+
+
+def config_from_header(header: dict, runs: int) -> CampaignConfig:
+    """The campaign a results file was written with (its header), for ``--resume``."""
+    h = dict(header)
+    try:
+        h['fleet'] = tuple(_from_json(Spacecraft, s) for s in h['fleet'])
+        h['dispersions'] = _from_json(Dispersions, h['dispersions'])
+        h['ga'] = _from_json(GAConfig, h['ga'])
+        if h.get('constellation') is not None:
+            c = dict(h['constellation'])
+            c['a_km'] = math.nan if c.get('a_km') is None else c['a_km']
+            h['constellation'] = _from_json(Constellation, c)
+        return CampaignConfig(runs=runs, **h)
+    except (TypeError, KeyError) as exc:
+        raise ValueError(f'the results file was written by another version ({exc}); '
+                         'start a new campaign') from None

@@ -1,0 +1,175 @@
+"""One run of a campaign: dispersed initial orbits, the closed loop in every mode, the rows.
+
+Run i draws everything random from ``numpy.random.SeedSequence([campaign seed, i])``,
+so its rows depend on nothing else (not on the worker, nor on the other runs).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Sequence
+
+import numpy as np
+
+from orbit_autonomy.campaign.args import CONSTELLATION, ELEMENTS
+from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
+from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
+from orbit_planner.closed_loop import fly_closed_loop
+from orbit_planner.constellation import Constellation
+from orbit_sim.dynamics import R_EARTH_KM
+from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.scenario import Spacecraft
+
+__all__ = ['run_one']
+
+RAD_PER_DEG = math.pi / 180.0
+
+
+def _dispersed(sc: Spacecraft, d: Dispersions, rng: np.random.Generator,
+               min_perigee_alt_km: float) -> tuple[Spacecraft, dict]:
+    """The spacecraft with dispersed elements, redrawn until its perigee is above the minimum."""
+    for _ in range(100):
+        n = rng.standard_normal(6)
+        delta = dict(zip(ELEMENTS, (d.a_km * n[0], d.e * n[1], d.i_deg * n[2],
+                                    d.raan_deg * n[3], d.argp_deg * n[4], d.nu_deg * n[5])))
+        e = abs(sc.e + delta['e'])
+        i = min(max(sc.i_deg + delta['i_deg'], 0.0), 180.0)
+        a = sc.a_km + delta['a_km']
+        if e < 0.95 and a * (1 - e) > R_EARTH_KM + min_perigee_alt_km:
+            # dataclasses.replace keeps everything else, the spacecraft's own tank included.
+            new = replace(sc, a_km=a, e=e, i_deg=i,
+                          raan_deg=(sc.raan_deg + delta['raan_deg']) % 360.0,
+                          argp_deg=(sc.argp_deg + delta['argp_deg']) % 360.0,
+                          nu_deg=(sc.nu_deg + delta['nu_deg']) % 360.0)
+            return new, {f'd_{k}': float(v) for k, v in delta.items()}
+    raise ValueError(f'{sc.name}: the dispersions keep its perigee below the minimum altitude')
+
+
+def _set_threads(threads: int) -> None:
+    """Limit numba's pool in this process (a Dask worker: one per core)."""
+    try:
+        import numba
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    except ImportError:  # pragma: no cover - numpy backend
+        pass
+
+
+def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
+    """Fly run ``i`` of the campaign in every mode; one row per mode and spacecraft."""
+    if threads is not None:
+        _set_threads(threads)
+    ss = np.random.SeedSequence([cfg.seed, i])
+    disp_ss, exec_ss, plan_ss = ss.spawn(3)
+    disp_rng = np.random.default_rng(disp_ss)
+    fleet, deltas = [], {}
+    for sc in cfg.fleet:
+        new, delta = _dispersed(sc, cfg.dispersions, disp_rng, cfg.ga.min_perigee_alt_km)
+        fleet.append(new)
+        deltas[sc.name] = delta
+    planner_seed = int(plan_ss.generate_state(1)[0])
+    # One goal per spacecraft: the preset, or the plane the fleet agrees on from the
+    # dispersed states (None: no plane, the spacecraft flies idle).
+    goals, planes = (_negotiated_goals(fleet, cfg.constellation) if cfg.goal == CONSTELLATION
+                     else ({sc.name: goal_from_name(cfg.goal) for sc in fleet}, {}))
+    rows = []
+    # The modes fly the same first plans (same state, seed and settings): computed once.
+    caches: dict[str, dict] = {sc.name: {} for sc in fleet}
+    for mode in cfg.modes:
+        rows += _fly_mode(cfg, i, mode, fleet, goals, exec_ss, planner_seed, caches,
+                          {n: {**deltas[n], **planes.get(n, {})} for n in deltas})
+    return rows
+
+
+def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft],
+              goals: dict, exec_ss: np.random.SeedSequence, planner_seed: int,
+              caches: dict[str, dict], extra: dict[str, dict]) -> list[dict]:
+    """One mode of run ``i``: the closed loop from the dispersed fleet, one row per spacecraft."""
+    t0 = time.perf_counter()
+    grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
+    # The same exec-error stream in every mode: paired comparison of the same run.
+    sim = MissionSim(fleet, slot_s=grid.slot_s, n_slots=grid.n_slots,
+                     truth_model=cfg.truth_model,
+                     execution_error=ExecutionError(cfg.exec_error_magnitude,
+                                                    cfg.exec_error_pointing_deg),
+                     rng=np.random.default_rng(exec_ss))
+    initial = {n: sim.elements(n) for n in sim.names}
+    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+              if goals[n] is not None else 0.0 for n in sim.names}
+    ccfg = CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
+                       replan_when=cfg.replan_when, seed=planner_seed)
+    # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
+    cycles = {n: OnboardCycle(goals[n], replace(cfg.ga, dv_budget_kms=float(
+                  sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg,
+                  plan_cache=caches[n])
+              for n in sim.names if goals[n] is not None}
+    # One truth step per slot (the node steps 60 s to publish states; same physics,
+    # J2 then differs at the integrator's tolerance, see README "Campaigns").
+    fly_closed_loop(sim, cycles, state_period_s=grid.slot_s)
+    run_wall = time.perf_counter() - t0
+    return [_row(cfg, i, mode, n, sim, cycles.get(n), goals[n], initial[n], dv_ref[n],
+                 extra[n], run_wall) for n in sim.names]
+
+
+def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
+         cyc: OnboardCycle | None, goal, initial, dv_ref_kms: float, extra: dict,
+         run_wall_s: float) -> dict:
+    """The results row of spacecraft ``n`` after one mode of run ``i``."""
+    sc = sim.craft[n]
+    final = sim.elements(n)
+    f = float(fitness(goal, final)) if cyc is not None else None
+    hist = cyc.history if cyc is not None else []
+    row = {'run': i, 'seed': [cfg.seed, i], 'mode': mode, 'spacecraft': n,
+           **{k: v for k, v in extra.items() if k.startswith('d_')},
+           'initial': _el(initial), 'final': _el(final),
+           **{k: v for k, v in extra.items() if not k.startswith('d_')},
+           'fitness': f, 'success': f is not None and f <= cfg.tolerance,
+           'dv_used_kms': float(sc.dv_total_kms), 'dv_ref_kms': float(dv_ref_kms),
+           'plans': len(hist),
+           'kept_slots': int(cyc.kept_slots) if cyc else 0,
+           'infeasible_plans': sum(not h['feasible'] for h in hist),
+           'stopped_early_plans': sum(bool(h['stopped_early']) for h in hist),
+           'missed_slots': int(sc.missed_slots), 'rejected_commands': int(sc.rejected),
+           'plan_wall_s': float(sum(h['wall_s'] for h in hist)) if cyc else 0.0,
+           'run_wall_s': run_wall_s}
+    # Propellant and loss (MissionSim gains them with the spacecraft model).
+    for key in ('propellant_used_kg', 'propellant_left_kg', 'lost', 'escaping'):
+        val = getattr(sc, key, None)
+        if val is not None:
+            row[key] = bool(val) if key in ('lost', 'escaping') else float(val)
+    return row
+
+
+def _negotiated_goals(fleet: Sequence[Spacecraft],
+                      design: Constellation) -> tuple[dict, dict]:
+    """Goals from the fleet's negotiation over ``design`` (a lossless bus).
+
+    Returns each spacecraft's plane goal (None without a plane) and its row fields:
+    the plane, the plane's RAAN, and whether the agreed total is the centralised optimum.
+    """
+    from orbit_planner.constellation import cost_row_kms
+    from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
+    rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms())
+            for sc in fleet}
+    agreements, _ = negotiate_offline(rows, design.key())
+    ag = agreements[fleet[0].name]
+    _, optimum = solve_assignment(np.array(list(rows.values())))
+    goals, info = {}, {}
+    for sc in fleet:
+        k = ag.plane_of(sc.name)
+        goals[sc.name] = design.goal_for(k) if k != UNASSIGNED else None
+        info[sc.name] = {'assigned_plane': k,
+                         'assigned_raan_deg': (float(design.raans_deg()[k])
+                                               if k != UNASSIGNED else None),
+                         'negotiated_total_kms': ag.total_cost_kms,
+                         'negotiation_optimal': bool(abs(ag.total_cost_kms - optimum)
+                                                     <= 1e-12 * max(1.0, optimum))}
+    return goals, info
+
+
+def _el(el) -> dict:
+    """Classical elements for a row: km, -, degrees."""
+    return {'a_km': float(el.a_km), 'e': float(el.e), 'i_deg': float(el.i_rad) / RAD_PER_DEG,
+            'raan_deg': float(el.raan_rad) / RAD_PER_DEG,
+            'argp_deg': float(el.argp_rad) / RAD_PER_DEG}

@@ -1,0 +1,68 @@
+"""A campaign's summary: per mode, the success rate and percentiles of fitness and Δv."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ['summarize', 'format_summary']
+
+
+def _pct(values: Sequence[float]) -> dict:
+    a = np.asarray(values, dtype=float)
+    if a.size == 0:
+        return {}
+    return {'p50': float(np.percentile(a, 50)), 'p95': float(np.percentile(a, 95)),
+            'p99': float(np.percentile(a, 99)), 'worst': float(a.max())}
+
+
+def summarize(rows: Sequence[dict], cfg) -> dict:
+    """Per mode: success rate at the tolerance, percentiles of fitness, Δv and Δv/dv_ref.
+
+    Only outcome fields enter (no wall times), so identical rows give an
+    identical summary whatever the order they finished in.
+    """
+    rows = sorted(rows, key=lambda r: (r['run'], r['mode'], r['spacecraft']))
+    out = {}
+    for mode in cfg.modes:
+        every = [r for r in rows if r['mode'] == mode]
+        # A spacecraft the fleet gave no plane (constellation) flies idle: not scored.
+        rs = [r for r in every if r.get('assigned_plane', 0) != -1]
+        if not rs:
+            continue
+        fit = [r['fitness'] for r in rs]
+        out[mode] = {
+            'spacecraft_runs': len(rs), 'runs': len({r['run'] for r in rs}),
+            **({'unassigned': len(every) - len(rs)} if len(every) > len(rs) else {}),
+            'success_rate': sum(r['success'] for r in rs) / len(rs),
+            'fitness': _pct(fit),
+            'dv_used_kms': _pct([r['dv_used_kms'] for r in rs]),
+            'dv_ratio': _pct([r['dv_used_kms'] / r['dv_ref_kms'] for r in rs]),
+            'infeasible_plans': sum(r['infeasible_plans'] for r in rs),
+            'missed_slots': sum(r['missed_slots'] for r in rs),
+            'rejected_commands': sum(r['rejected_commands'] for r in rs),
+            'lost': sum(bool(r.get('lost', False)) for r in rs),
+            'escaping': sum(bool(r.get('escaping', False)) for r in rs),
+        }
+    return out
+
+
+def format_summary(summary: dict, cfg) -> str:
+    """The summary as a text table, one line per mode, and a line of settings and flags."""
+    lines = [f'{"mode":10s} {"sc-runs":>7s} {"success":>8s} | {"fitness p50":>11s} '
+             f'{"p95":>7s} {"p99":>7s} {"worst":>7s} | {"dv p50":>6s} {"p95":>5s} {"p99":>5s} '
+             f'{"worst":>5s} | {"dv/ref p50":>10s} {"worst":>5s}']
+    for mode, s in summary.items():
+        f, d, q = s['fitness'], s['dv_used_kms'], s['dv_ratio']
+        lines.append(f'{mode:10s} {s["spacecraft_runs"]:7d} {100 * s["success_rate"]:7.1f}% | '
+                     f'{f["p50"]:11.4f} {f["p95"]:7.4f} {f["p99"]:7.4f} {f["worst"]:7.4f} | '
+                     f'{d["p50"]:6.2f} {d["p95"]:5.2f} {d["p99"]:5.2f} {d["worst"]:5.2f} | '
+                     f'{q["p50"]:10.2f} {q["worst"]:5.2f}')
+    flags = '; '.join(f'{m}: {s["infeasible_plans"]} infeasible plans, {s["missed_slots"]} '
+                      f'missed slots, {s["rejected_commands"]} rejected commands, '
+                      f'{s["lost"]} lost, {s.get("escaping", 0)} escaping'
+                      for m, s in summary.items())
+    lines.append(f'success = true final fitness <= {cfg.tolerance:g} (goal {cfg.goal}); dv in '
+                 f'km/s; truth {cfg.truth_model}, exec error {cfg.exec_error_magnitude:g} / '
+                 f'{cfg.exec_error_pointing_deg:g} deg; {flags}')
+    return '\n'.join(lines)
