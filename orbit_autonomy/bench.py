@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 
+from orbit_autonomy.campaign.stats import dv_ratio
 from orbit_sim import _jit
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
@@ -55,21 +56,28 @@ def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: in
     return rows
 
 
-def bench_ga(repeats: int = 5) -> list:
-    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots), per profile."""
+#: (backend, profile, polish rounds) of ``bench_ga``; None: the profile's.
+GA_CASES = (('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', None),
+            ('numpy', 'paper', 0), ('numpy', 'paper', 20))
+
+
+def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) -> list:
+    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots), per profile.
+
+    ``spacecraft`` (default sat2) plans for polar_circular; ``overrides`` go to
+    ``ga_config`` (tests use a small budget).
+    """
     from orbit_planner.ga import PlanEvaluator, plan_report, run_ga
     from orbit_planner.goals import PRESETS, dv_reference_kms
     from orbit_planner.profiles import ga_config
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
-    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    r0, v0 = (spacecraft or DEFAULT_SPACECRAFT[1]).state_km()
     rows = []
-    cases = [('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', None),
-             ('numpy', 'paper', 0), ('numpy', 'paper', 20)]
     for backend, profile, polish in cases:
         if backend == 'numba' and not _jit.AVAILABLE:
             continue
-        cfg = ga_config(profile, polish_rounds=polish)
+        cfg = ga_config(profile, polish_rounds=polish, **overrides)
         walls, steps, fits, ratios = [], [], [], []
         for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
             ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
@@ -78,12 +86,15 @@ def bench_ga(repeats: int = 5) -> list:
             walls.append(res.wall_s)
             steps.append(res.evaluations * cfg.n_slots)
             fits.append(res.fitness)
-            ratios.append(rep['dv_used_kms'] / dv_reference_kms(ev.goal, r0, v0, cfg.mu))
+            ratio = dv_ratio(rep['dv_used_kms'], dv_reference_kms(ev.goal, r0, v0, cfg.mu))
+            if ratio is not None:                    # None: already on the goal
+                ratios.append(ratio)
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
                      'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
                      'median_fitness': float(np.median(fits)),
-                     'median_dv_ratio': float(np.median(ratios)), 'runs': len(walls)})
+                     'median_dv_ratio': float(np.median(ratios)) if ratios else None,
+                     'runs': len(walls)})
     return rows
 
 
@@ -171,7 +182,8 @@ def main_bench(args) -> int:
         print(f'  {row["backend"]:6s} {row["profile"]:5s} polish_rounds={row["polish_rounds"]:3d}: '
               f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
-              f'{row["median_fitness"]:.4f}, dv/dv_ref {row["median_dv_ratio"]:.2f}')
+              f'{row["median_fitness"]:.4f}, dv/dv_ref '
+              + (f'{row["median_dv_ratio"]:.2f}' if row['median_dv_ratio'] is not None else '—'))
     if not getattr(args, 'skip_campaign', False):
         print('== campaign: ROS-free closed loop (orbit_planner.autonomy + orbit_sim.mission), '
               'Dask LocalCluster, 1 numba thread per worker')

@@ -41,7 +41,8 @@ def spacecraft_row(constellation: Constellation, name: str, plane: int, final, *
            'assigned_raan_deg': (float(constellation.raans_deg()[plane])
                                  if plane != UNASSIGNED else None),
            'target_i_deg': float(constellation.i_deg),
-           'raan_deg': float(final.raan_rad) * DEG_PER_RAD, 'i_deg': float(final.i_rad) * DEG_PER_RAD,
+           'raan_deg': float(final.raan_rad) * DEG_PER_RAD,
+           'i_deg': float(final.i_rad) * DEG_PER_RAD,
            'e': float(final.e), 'a_km': float(final.a_km),
            'fitness': (float(fitness(constellation.goal_for(plane), final))
                        if plane != UNASSIGNED else None),
@@ -157,7 +158,7 @@ def format_constellation(res: dict) -> str:
                      f'{r["target_i_deg"]:5.1f} | {r["raan_deg"]:7.2f} '
                      f'{r["raan_error_deg"]:6.3f} {r["i_deg"]:7.2f} {r["i_error_deg"]:5.3f} '
                      f'{r["e"]:7.4f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_ref_kms"]:6.2f} {r["dv_used_kms"] / r["dv_ref_kms"]:5.2f} '
+                     f'{r["dv_ref_kms"]:6.2f} {_ratio_cell(r["dv_used_kms"], r["dv_ref_kms"])} '
                      f'{r.get("plan_wall_s", 0.0):6.2f}')
     assigned = [r for r in res['spacecraft'] if r['assigned_plane'] != UNASSIGNED]
     if assigned:
@@ -172,6 +173,13 @@ def format_constellation(res: dict) -> str:
     for fpath in res.get('figures', []):
         lines.append(f'figure:    {fpath}')
     return '\n'.join(lines)
+
+
+def _ratio_cell(dv_used_kms: float, dv_ref_kms: float) -> str:
+    """Δv used / reference for the table; '—' for a spacecraft already in its plane."""
+    from orbit_autonomy.campaign.stats import dv_ratio
+    ratio = dv_ratio(dv_used_kms, dv_ref_kms)
+    return f'{ratio:5.2f}' if ratio is not None else f'{"—":>5s}'
 
 
 def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float] | None) -> str:

@@ -7,23 +7,27 @@ from typing import Sequence
 
 import numpy as np
 
+from orbit_autonomy.campaign.stats import dv_ratio
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
 from orbit_planner.goals import PRESETS, dv_reference_kms, goal_from_name
 from orbit_planner.profiles import describe, ga_config, parse_levels_mps, settings_of
-from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 
 def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                   goals: Sequence[str] | None = None, config: GAConfig | None = None,
-                  progress=None) -> dict:
-    """Run every orbit × goal × seed with one paper-scale plan each; return the runs."""
+                  progress=None, fleet: Sequence[Spacecraft] = DEFAULT_SPACECRAFT) -> dict:
+    """Run every orbit × goal × seed with one paper-scale plan each; return the runs.
+
+    ``fleet``: the orbits to choose from (the paper's four by default).
+    """
     cfg = config or GAConfig()
-    crafts = [sc for sc in DEFAULT_SPACECRAFT if orbits is None or sc.name in orbits]
+    crafts = [sc for sc in fleet if orbits is None or sc.name in orbits]
     if orbits is not None:
-        unknown = sorted(set(orbits) - {sc.name for sc in DEFAULT_SPACECRAFT})
+        unknown = sorted(set(orbits) - {sc.name for sc in fleet})
         if unknown:
             raise ValueError(f'unknown orbit {", ".join(unknown)}; expected '
-                             f'{", ".join(sc.name for sc in DEFAULT_SPACECRAFT)}')
+                             f'{", ".join(sc.name for sc in fleet)}')
     goal_objs = [goal_from_name(g) for g in (goals or list(PRESETS))]
     runs = []
     backend = None
@@ -40,7 +44,7 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                 run = {'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
                        'dv_used_kms': rep['dv_used_kms'], 'dv_ref_kms': dv_ref,
-                       'dv_ratio': rep['dv_used_kms'] / dv_ref,
+                       'dv_ratio': dv_ratio(rep['dv_used_kms'], dv_ref),   # None: on goal
                        'n_impulses': rep['n_impulses'],
                        'generations': res.generations, 'evaluations': res.evaluations,
                        'wall_s': res.wall_s, 'plan': res.plan.tolist()}
@@ -56,12 +60,24 @@ def summary(result: dict) -> dict:
     runs = result['runs']
     tol = result['settings']['goal_tolerance']
     fit = np.array([r['fitness'] for r in runs])
-    ratio = np.array([r['dv_ratio'] for r in runs])
+    ratio = _ratios(runs)
     return {'runs': len(runs), 'median_fitness': float(np.median(fit)),
             'worst_fitness': float(fit.max()), 'below_0.1': int(np.sum(fit < 0.1)),
             'within_tolerance': int(np.sum(fit <= tol)), 'tolerance': tol,
-            'median_dv_ratio': float(np.median(ratio)), 'worst_dv_ratio': float(ratio.max()),
+            # None when no run had a Δv reference (every spacecraft already on its goal).
+            'median_dv_ratio': float(np.median(ratio)) if ratio.size else None,
+            'worst_dv_ratio': float(ratio.max()) if ratio.size else None,
             'median_wall_s': float(np.median([r['wall_s'] for r in runs]))}
+
+
+def _ratios(runs: Sequence[dict]) -> np.ndarray:
+    """The defined Δv ratios of ``runs`` (a run already on its goal has none)."""
+    return np.array([r['dv_ratio'] for r in runs if r['dv_ratio'] is not None], dtype=float)
+
+
+def _num(x: float | None, width: int, digits: int = 2) -> str:
+    """A number for the table, or '—' for an undefined one."""
+    return f'{x:{width}.{digits}f}' if x is not None else f'{"—":>{width}s}'
 
 
 def format_table(result: dict) -> str:
@@ -78,10 +94,12 @@ def format_table(result: dict) -> str:
     for goal, orbit in keys:
         sel = [r for r in runs if r['goal'] == goal and r['orbit'] == orbit]
         fit = np.array([r['fitness'] for r in sel])
-        ratio = np.array([r['dv_ratio'] for r in sel])
+        ratio = _ratios(sel)
         lines.append(f'{goal:15s} {orbit:6s} {np.median(fit):8.4f} {fit.max():8.4f} '
                      f'{np.median([r["dv_used_kms"] for r in sel]):8.2f} '
-                     f'{sel[0]["dv_ref_kms"]:7.2f} {np.median(ratio):6.2f} {ratio.max():6.2f} '
+                     f'{sel[0]["dv_ref_kms"]:7.2f} '
+                     f'{_num(float(np.median(ratio)) if ratio.size else None, 6)} '
+                     f'{_num(float(ratio.max()) if ratio.size else None, 6)} '
                      f'{int(np.median([r["n_impulses"] for r in sel])):5d} '
                      f'{np.median([r["wall_s"] for r in sel]):7.3f}')
     s = summary(result)
@@ -89,7 +107,7 @@ def format_table(result: dict) -> str:
     lines.append(f'{s["runs"]} runs: median fitness {s["median_fitness"]:.4f}, worst '
                  f'{s["worst_fitness"]:.4f}, {s["below_0.1"]}/{s["runs"]} below 0.1, '
                  f'{s["within_tolerance"]}/{s["runs"]} within {s["tolerance"]:g}; dv/dv_ref '
-                 f'median {s["median_dv_ratio"]:.2f}, worst {s["worst_dv_ratio"]:.2f}; '
+                 f'median {_num(s["median_dv_ratio"], 0)}, worst {_num(s["worst_dv_ratio"], 0)}; '
                  f'median plan wall time {s["median_wall_s"]:.3f} s ({result["backend"]})')
     lines.append('dv in km/s; dv_ref is the textbook single-revolution estimate (see README); '
                  'ratio = dv_used / dv_ref.')
@@ -113,7 +131,7 @@ def main_reproduce(args) -> int:
         if not args.json:
             print(f'  {run["goal"]:15s} {run["orbit"]} seed {run["seed"]}: fitness '
                   f'{run["fitness"]:.4f}, dv {run["dv_used_kms"]:.2f} km/s '
-                  f'({run["dv_ratio"]:.2f} x ref) in {run["wall_s"]:.2f} s', file=sys.stderr,
+                  f'({_num(run["dv_ratio"], 0)} x ref) in {run["wall_s"]:.2f} s', file=sys.stderr,
                   flush=True)
 
     result = run_reproduce(seeds=args.seeds, orbits=args.orbits, goals=args.goals,

@@ -59,8 +59,15 @@ def format_tradeoff(result: dict) -> str:
     for p in result['points']:
         lines.append(f'{p["orbit"]:6s} {p["tolerance"]:9.3g} {p["fitness"]:8.4f} '
                      f'{p["dv_used_kms"]:8.2f} {p["dv_ref_kms"]:7.2f} '
-                     f'{p["dv_used_kms"] / p["dv_ref_kms"]:6.2f}')
+                     f'{_ratio_cell(p["dv_used_kms"], p["dv_ref_kms"])}')
     return '\n'.join(lines)
+
+
+def _ratio_cell(dv_used_kms: float, dv_ref_kms: float) -> str:
+    """Δv used / reference for the table; '—' for an orbit already on its goal."""
+    from orbit_autonomy.campaign.stats import dv_ratio
+    ratio = dv_ratio(dv_used_kms, dv_ref_kms)
+    return f'{ratio:6.2f}' if ratio is not None else f'{"—":>6s}'
 
 
 def plot_tradeoff(result: dict, path: Path) -> Path:

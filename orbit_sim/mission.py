@@ -168,7 +168,7 @@ class MissionSim:
     def __init__(self, spacecraft: Sequence[Spacecraft], *, slot_s: float = 1200.0,
                  n_slots: int = 30, start_time_s: float = 0.0, truth_model: str = 'two_body',
                  max_dv_kms: float = 1.0, execution_error: ExecutionError | None = None,
-                 rng: np.random.Generator | None = None, mu: float = MU_EARTH_KM3_S2,
+                 rng: np.random.Generator | dict | None = None, mu: float = MU_EARTH_KM3_S2,
                  min_altitude_km: float = 100.0, warn_perigee_alt_km: float = 200.0,
                  j2_check_step_s: float = 60.0) -> None:
         if not spacecraft:
@@ -480,7 +480,8 @@ class MissionSim:
                         f'it needs {need:.2f} kg of propellant and {sc.propellant_left_kg:.2f} '
                         f'kg are left (Δv {sc.dv_left_kms * 1000:.1f} m/s); flying idle.')
             return np.zeros(3)
-        dv = self.execution_error.apply(cmd_kms, self.rng)
+        rng = self.rng[sc.spec.name] if isinstance(self.rng, dict) else self.rng  # own stream
+        dv = self.execution_error.apply(cmd_kms, rng)
         dv_norm = float(np.linalg.norm(dv))
         need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
         if need > sc.propellant_left_kg:

@@ -113,10 +113,16 @@ def test_killed_process_keeps_finished_runs_and_resume_completes(uninterrupted, 
     deadline = time.monotonic() + 60
     while finished_runs() < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)                              # polling the file, not synchronising
+    still_running = proc.poll() is None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=10)
     kept = finished_runs()
-    assert 2 <= kept <= 5, (tmp_path / 'log').read_text()[-2000:]
+    log = (tmp_path / 'log').read_text()[-2000:]
+    assert time.monotonic() < deadline and still_running, log    # killed mid-campaign
+    # The kill follows the poll that saw run 2 by milliseconds; a run takes ~0.45 s here
+    # (0.4-0.5 s measured, one spacecraft, tiny GA), so at most the run in flight can land
+    # in between: 2 measured (5 of 5 tries), 3 allowed.
+    assert kept in (2, 3), log
     with open(path, 'a') as fh:                       # a write torn by the kill
         fh.write('{"run": 4, "mode": "replan", "spac')
     assert cli.main([*TINY_ARGS, '--workers', '0', '--out', str(out), '--resume',
@@ -190,7 +196,7 @@ def test_open_loop_alone_is_one_mode():
 
 
 def test_success_is_the_configured_tolerance(uninterrupted):
-    # The tiny GA leaves run 0 far from the goal (measured fitness 0.114 replan, 0.270 open
+    # The tiny GA leaves run 0 far from the goal (measured fitness 0.185 replan, 0.326 open
     # loop), so a 1.0 tolerance makes every row a success and 1e-9 none.
     again = run_one(CampaignConfig(**{**TINY.__dict__, 'tolerance': 1.0}), 0)
     assert any(r['fitness'] > 0.01 for r in again)

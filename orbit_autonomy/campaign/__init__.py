@@ -46,7 +46,7 @@ _EXPORTS = {
     'add_constellation_arguments': 'args', 'constellation_overrides': 'args',
     'run_one': 'runs', 'RESULTS_NAME': 'results', 'FORMAT_VERSION': 'results',
     'read_results': 'results', 'dask_client': 'cluster', 'summarize': 'stats',
-    'format_summary': 'stats', 'make_campaign_figures': 'figures',
+    'format_summary': 'stats', 'dv_ratio': 'stats', 'make_campaign_figures': 'figures',
     'run_campaign': 'driver', 'main_campaign': 'driver',
 }
 

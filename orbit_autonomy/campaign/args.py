@@ -8,7 +8,10 @@ takes them, so the help text and the code cannot disagree.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
+
+if TYPE_CHECKING:
+    from orbit_sim.scenario import Spacecraft
 
 #: The goal under which the fleet negotiates the planes of the bundled constellation first
 #: (orbit_planner.fleet, issue #11); the default scenario is then its fleet.
@@ -107,27 +110,16 @@ def add_arguments(c) -> None:
 
 
 def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
-    """``paper`` (the four bundled orbits) or a ROS parameters file with an orbit_sim section."""
-    from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
+    """``paper`` (the four bundled orbits), ``constellation`` (its fleet) or a ROS parameters
+    file with an orbit_sim section, read as the simulator reads it (``spacecraft_from_section``)."""
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
     if spec == 'paper':
         fleet = DEFAULT_SPACECRAFT
     elif spec == CONSTELLATION:
         from orbit_planner.constellation import CONSTELLATION_FLEET
         fleet = CONSTELLATION_FLEET
     else:
-        import yaml
-        path = Path(spec)
-        if not path.is_file():
-            raise ValueError(f"scenario {spec!r} is neither 'paper', 'constellation' nor a "
-                             'parameters file')
-        doc = yaml.safe_load(path.read_text()) or {}
-        try:
-            params = doc['orbit_sim']['ros__parameters']
-            fleet = tuple(Spacecraft(n, **{k: float(params[n][k]) for k in ELEMENTS})
-                          for n in params['spacecraft'])
-        except (KeyError, TypeError) as exc:
-            raise ValueError(f'scenario file {spec} lacks orbit_sim.ros__parameters '
-                             f'spacecraft and their elements ({exc})') from None
+        fleet = _fleet_from_file(spec)
     if names:
         known = {s.name: s for s in fleet}
         unknown = [n for n in names if n not in known]
@@ -136,6 +128,81 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
                              f'{", ".join(known)}')
         fleet = tuple(known[n] for n in names)
     return fleet
+
+
+def _fleet_from_file(spec: str) -> tuple:
+    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+    import yaml
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"scenario {spec!r} is neither 'paper', 'constellation' nor a "
+                         'parameters file')
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f'scenario file {spec} is not YAML ({exc})') from None
+    params = (doc.get('orbit_sim') or {}).get('ros__parameters') if isinstance(doc, dict) \
+        else None
+    names = params.get('spacecraft') if isinstance(params, dict) else None
+    if not isinstance(names, list) or not names:
+        raise ValueError(f'scenario file {spec} lacks orbit_sim.ros__parameters.spacecraft, '
+                         'the list of spacecraft names')
+    try:
+        return tuple(spacecraft_from_section(str(n), params.get(n)) for n in names)
+    except ValueError as exc:
+        raise ValueError(f'scenario file {spec}: {exc}') from None
+
+
+def spacecraft_from_section(name: str, section) -> Spacecraft:
+    """One spacecraft from its ``<name>: {...}`` parameters, as ``orbit_sim`` reads them.
+
+    The keys and their checks are the simulator's own table
+    (``orbit_sim.parameters.SIM_CRAFT_PARAMS`` and ``check``: the same sentence as
+    ``orbit_sim`` gives); each key goes to the ``Spacecraft`` or ``Propulsion`` field of
+    its name, so a parameter both gain (thrust) comes along. As in the simulator, a
+    bundled spacecraft defaults to its bundled values, another must give its elements
+    and defaults to the default propulsion. An unknown key (a typo), a bad or a missing
+    value: ValueError, one sentence naming ``<name>.<key>``.
+    """
+    from dataclasses import MISSING, fields, replace
+
+    from orbit_sim.parameters import SIM_CRAFT_PARAMS, check
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
+    from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
+    section = {} if section is None else section
+    if not isinstance(section, dict):
+        raise ValueError(f'{name} must map its parameters to values, not {section!r}')
+    specs = {s.name.split('.', 1)[1]: s for s in SIM_CRAFT_PARAMS}
+    for key, value in section.items():
+        if key not in specs:
+            raise ValueError(f'{name}.{key} is not a spacecraft parameter of orbit_sim (it '
+                             f'has {", ".join(specs)})')
+        why = check(replace(specs[key], name=f'{name}.{key}'), value)
+        if why:
+            raise ValueError(why)
+    base = {s.name: s for s in DEFAULT_SPACECRAFT}.get(name)
+    own = {f.name: f for f in fields(Spacecraft) if f.name not in ('name', 'propulsion')}
+    prop_keys = {f.name for f in fields(Propulsion)}
+    stray = sorted(set(section) - set(own) - prop_keys)
+    if stray:
+        raise ValueError(f'{name}.{stray[0]} is an orbit_sim parameter campaigns cannot fly')
+    values, missing = {}, []
+    for key, f in own.items():
+        if key in section:
+            values[key] = float(section[key])
+        elif base is not None:
+            values[key] = getattr(base, key)
+        elif f.default is MISSING and f.default_factory is MISSING:
+            missing.append(f'{name}.{key}')
+    if missing:
+        raise ValueError(f'spacecraft {name!r} is not bundled, so its elements must be given; '
+                         f'{", ".join(missing)} {"is" if len(missing) == 1 else "are"} not set')
+    try:
+        propulsion = replace(base.propulsion if base is not None else DEFAULT_PROPULSION,
+                             **{k: float(v) for k, v in section.items() if k in prop_keys})
+    except ValueError as exc:
+        raise ValueError(f'{name}.{exc}') from None
+    return Spacecraft(name, **values, propulsion=propulsion)
 
 
 # --------------------------------------------------------------------------- options → config

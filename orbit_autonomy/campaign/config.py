@@ -15,10 +15,39 @@ from orbit_sim.goals import PRESETS
 from orbit_sim.mission import ExecutionError
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
-__all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS']
+__all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS', 'build_info']
 
 #: Row fields that measure time, not outcome: they differ between identical runs.
 TIMING_FIELDS = ('plan_wall_s', 'run_wall_s')
+
+
+def build_info() -> dict:
+    """What else decides the rows bit for bit: the kernel backend and the package version.
+
+    The backend is numba when ``orbit_sim._jit`` compiled its kernels (numba imports and
+    ``ORBIT_AUTONOMY_NO_JIT`` is unset or 0), numpy otherwise; the two agree to rounding,
+    not bit for bit, so a campaign's rows must all come from one of them.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    from orbit_sim import _jit
+    try:
+        package = version('orbit_autonomy')
+    except PackageNotFoundError:          # run from a source tree that is not installed
+        package = 'not installed'
+    return {'backend': 'numba' if _jit.AVAILABLE else 'numpy', 'package_version': package}
+
+
+def build_difference(written: dict | None, here: dict, *, labels=('in the file', 'here')
+                     ) -> str | None:
+    """Why rows made with build ``here`` must not join rows made with ``written``
+    (one clause naming both, ``labels`` saying where each is), or None when they may."""
+    written = written or {}
+    for key, what in (('backend', 'backend'), ('package_version', 'orbit_autonomy version')):
+        if written.get(key) != here[key]:
+            return (f'the {what} differs ({written.get(key) or "not recorded"} {labels[0]}, '
+                    f'{here[key]} {labels[1]})')
+    return None
 
 
 @dataclass(frozen=True)

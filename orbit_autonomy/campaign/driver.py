@@ -81,7 +81,11 @@ def _finished_runs(cfg: CampaignConfig, todo: Sequence[int], threads: int,
     if not todo:
         return
     from dask.distributed import as_completed
-    futures = client.map(run_one, [cfg] * len(todo), todo, threads=threads, pure=False)
+
+    from orbit_autonomy.campaign.cluster import run_on_worker
+    from orbit_autonomy.campaign.config import build_info
+    futures = client.map(run_on_worker, [cfg] * len(todo), todo, threads=threads,
+                         build=build_info(), pure=False)
     for fut in as_completed(futures):
         yield fut.result()
 

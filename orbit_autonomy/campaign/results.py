@@ -1,36 +1,61 @@
-"""The results file (JSON Lines): a header with the settings, then whole runs; and resume."""
+"""The results file (JSON Lines): a header with the settings, then whole runs; and resume.
+
+The header holds the campaign's settings (``CampaignConfig.header``), the
+planned number of runs, the file format and the build (kernel backend and
+package version, ``config.build_info``): a resume must match all of them.
+"""
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
 from typing import Iterable
 
-from orbit_autonomy.campaign.config import CampaignConfig
+from orbit_autonomy.campaign.config import CampaignConfig, build_difference, build_info
 
 __all__ = ['RESULTS_NAME', 'FORMAT_VERSION', 'read_results', 'ResultsFile', 'kept_runs']
 
 RESULTS_NAME = 'results.jsonl'
-FORMAT_VERSION = 1
+#: 2: per-spacecraft execution-error streams and planner seeds, 'dv_ratio' in the rows,
+#: a lost spacecraft is never a success, the build in the header.
+FORMAT_VERSION = 2
+_ROW_KEYS = ('run', 'mode', 'spacecraft')
+log = logging.getLogger(__name__)
 
 
 def read_results(path: Path) -> tuple[dict | None, list[dict]]:
-    """Header and rows of a results file; a torn last line (a killed writer) is dropped."""
+    """Header and rows of a results file.
+
+    Only the last line may be torn (a writer killed mid-write: no newline at
+    its end); it is dropped with a warning. Any other line that is not a JSON
+    row is an error naming its line number (ValueError): dropping it would make
+    ``--resume`` rewrite the file without every run after it.
+    """
     header, rows = None, []
     with open(path, encoding='utf-8') as fh:
-        for line in fh:
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError:
-                break                      # the line being written when the process died
-            if not line.endswith('\n'):
-                break
-            if header is None:
-                if 'campaign' not in obj:
-                    raise ValueError(f'{path} is not a campaign results file')
-                header = obj
-            else:
-                rows.append(obj)
+        lines = fh.readlines()
+    for k, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        if k == len(lines) and not line.endswith('\n'):
+            log.warning('%s: dropped its torn last line %d (a write the writer did not finish)',
+                        path, k)
+            break
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f'line {k} of {path} is not JSON ({exc.msg}); the file is '
+                             'damaged, repair or remove that line') from None
+        if header is None:
+            if not isinstance(obj, dict) or 'campaign' not in obj:
+                raise ValueError(f'{path} is not a campaign results file')
+            header = obj
+        elif not isinstance(obj, dict) or not all(key in obj for key in _ROW_KEYS):
+            raise ValueError(f'line {k} of {path} is not a results row (it lacks '
+                             f'{", ".join(_ROW_KEYS)})')
+        else:
+            rows.append(obj)
     return header, rows
 
 
@@ -48,7 +73,8 @@ def kept_runs(cfg: CampaignConfig, path: Path, resume: bool) -> dict[int, list[d
     """The finished runs ``resume`` keeps from ``path`` (none for a new campaign).
 
     A file that exists without ``resume``, ``resume`` without a file, a file
-    without a header or with other settings: one sentence each (ValueError).
+    without a header, of another format, build or settings: one sentence each
+    (ValueError).
     """
     if not path.exists():
         if resume:
@@ -60,6 +86,14 @@ def kept_runs(cfg: CampaignConfig, path: Path, resume: bool) -> dict[int, list[d
     header, rows = read_results(path)
     if header is None:
         raise ValueError(f'{path} has no campaign header; it cannot be resumed')
+    if header.get('version') != FORMAT_VERSION:
+        raise ValueError(f'{path} is results format {header.get("version")}, this is format '
+                         f'{FORMAT_VERSION} (other rows for the same seed); start a new '
+                         'campaign')
+    why = build_difference(header.get('build'), build_info())
+    if why:
+        raise ValueError(f'{path} cannot be resumed here: {why}, and rows of different '
+                         'builds are not bit-identical (ORBIT_AUTONOMY_NO_JIT selects numpy)')
     want = json.loads(json.dumps(cfg.header()))
     if header['campaign'] != want:
         diff = sorted(k for k in want if want[k] != header['campaign'].get(k))
@@ -75,7 +109,7 @@ class ResultsFile:
         tmp = path.with_suffix('.tmp')
         with open(tmp, 'w', encoding='utf-8') as fh:
             fh.write(json.dumps({'campaign': cfg.header(), 'runs': cfg.runs,
-                                 'version': FORMAT_VERSION}) + '\n')
+                                 'version': FORMAT_VERSION, 'build': build_info()}) + '\n')
             for i in sorted(kept):
                 fh.write(''.join(json.dumps(r) + '\n' for r in kept[i]))
             fh.flush()

@@ -1,7 +1,13 @@
 """One run of a campaign: dispersed initial orbits, the closed loop in every mode, the rows.
 
 Run i draws everything random from ``numpy.random.SeedSequence([campaign seed, i])``,
-so its rows depend on nothing else (not on the worker, nor on the other runs).
+so its rows depend on nothing else (not on the worker, nor on the other runs). It
+spawns three children: the dispersions (one stream, drawn in fleet order before
+anything flies), the execution errors and the planner seeds; the last two are
+spawned again, one child per spacecraft in fleet order. So each spacecraft's
+execution errors and GA stream are its own: another spacecraft's refused or idle
+burn shifts none of them, and in every mode a spacecraft draws from the same
+stream (paired modes stay paired until that spacecraft itself burns differently).
 """
 from __future__ import annotations
 
@@ -14,6 +20,7 @@ import numpy as np
 
 from orbit_autonomy.campaign.args import CONSTELLATION, ELEMENTS
 from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
+from orbit_autonomy.campaign.stats import dv_ratio
 from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
 from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.constellation import Constellation
@@ -60,15 +67,16 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     """Fly run ``i`` of the campaign in every mode; one row per mode and spacecraft."""
     if threads is not None:
         _set_threads(threads)
-    ss = np.random.SeedSequence([cfg.seed, i])
-    disp_ss, exec_ss, plan_ss = ss.spawn(3)
+    disp_ss, exec_ss, plan_ss = np.random.SeedSequence([cfg.seed, i]).spawn(3)
     disp_rng = np.random.default_rng(disp_ss)
     fleet, deltas = [], {}
     for sc in cfg.fleet:
         new, delta = _dispersed(sc, cfg.dispersions, disp_rng, cfg.ga.min_perigee_alt_km)
         fleet.append(new)
         deltas[sc.name] = delta
-    planner_seed = int(plan_ss.generate_state(1)[0])
+    names = [sc.name for sc in cfg.fleet]
+    streams = dict(zip(names, exec_ss.spawn(len(names))))
+    seeds = {n: int(s.generate_state(1)[0]) for n, s in zip(names, plan_ss.spawn(len(names)))}
     # One goal per spacecraft: the preset, or the plane the fleet agrees on from the
     # dispersed states (None: no plane, the spacecraft flies idle).
     goals, planes = (_negotiated_goals(fleet, cfg.constellation) if cfg.goal == CONSTELLATION
@@ -77,31 +85,35 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     # The modes fly the same first plans (same state, seed and settings): computed once.
     caches: dict[str, dict] = {sc.name: {} for sc in fleet}
     for mode in cfg.modes:
-        rows += _fly_mode(cfg, i, mode, fleet, goals, exec_ss, planner_seed, caches,
+        rows += _fly_mode(cfg, i, mode, fleet, goals, streams, seeds, caches,
                           {n: {**deltas[n], **planes.get(n, {})} for n in deltas})
     return rows
 
 
 def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft],
-              goals: dict, exec_ss: np.random.SeedSequence, planner_seed: int,
+              goals: dict, streams: dict[str, np.random.SeedSequence], seeds: dict[str, int],
               caches: dict[str, dict], extra: dict[str, dict]) -> list[dict]:
-    """One mode of run ``i``: the closed loop from the dispersed fleet, one row per spacecraft."""
+    """One mode of run ``i``: the closed loop from the dispersed fleet, one row per spacecraft.
+
+    ``streams``: each spacecraft's execution-error seed sequence; ``seeds``: its planner's.
+    """
     t0 = time.perf_counter()
     grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
-    # The same exec-error stream in every mode: paired comparison of the same run.
+    # Each spacecraft's own exec-error stream, the same in every mode (paired comparison).
     sim = MissionSim(fleet, slot_s=grid.slot_s, n_slots=grid.n_slots,
                      truth_model=cfg.truth_model,
                      execution_error=ExecutionError(cfg.exec_error_magnitude,
                                                     cfg.exec_error_pointing_deg),
-                     rng=np.random.default_rng(exec_ss))
+                     rng={n: np.random.default_rng(s) for n, s in streams.items()})
     initial = {n: sim.elements(n) for n in sim.names}
     dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
               if goals[n] is not None else 0.0 for n in sim.names}
-    ccfg = CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
-                       replan_when=cfg.replan_when, seed=planner_seed)
-    # Each planner knows its tank: plans needing more Δv than it holds are infeasible.
+    # Each planner has its own seed and knows its tank (plans needing more Δv than it
+    # holds are infeasible).
     cycles = {n: OnboardCycle(goals[n], replace(cfg.ga, dv_budget_kms=float(
-                  sim.craft[n].spec.propulsion.dv_capacity_kms())), grid, ccfg,
+                  sim.craft[n].spec.propulsion.dv_capacity_kms())), grid,
+                  CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
+                              replan_when=cfg.replan_when, seed=seeds[n]),
                   plan_cache=caches[n])
               for n in sim.names if goals[n] is not None}
     # One truth step per slot (the node steps 60 s to publish states; same physics,
@@ -124,8 +136,10 @@ def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
            **{k: v for k, v in extra.items() if k.startswith('d_')},
            'initial': _el(initial), 'final': _el(final),
            **{k: v for k, v in extra.items() if not k.startswith('d_')},
-           'fitness': f, 'success': f is not None and f <= cfg.tolerance,
+           # A lost spacecraft is never a success, however well its last orbit scores.
+           'fitness': f, 'success': f is not None and f <= cfg.tolerance and not sc.lost,
            'dv_used_kms': float(sc.dv_total_kms), 'dv_ref_kms': float(dv_ref_kms),
+           'dv_ratio': dv_ratio(sc.dv_total_kms, dv_ref_kms) if cyc is not None else None,
            'plans': len(hist),
            'kept_slots': int(cyc.kept_slots) if cyc else 0,
            'infeasible_plans': sum(not h['feasible'] for h in hist),

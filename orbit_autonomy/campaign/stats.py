@@ -3,9 +3,29 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import math
+
 import numpy as np
 
-__all__ = ['summarize', 'format_summary']
+__all__ = ['summarize', 'format_summary', 'dv_ratio', 'DV_REF_FLOOR_KMS']
+
+#: Below this textbook Δv reference (1 mm/s) a spacecraft is already on its goal: the
+#: reference is float noise (8.9e-16 km/s measured for a polar circular orbit and
+#: polar_circular), so Δv used / reference is undefined (None, JSON null), not a number.
+DV_REF_FLOOR_KMS = 1e-6
+
+
+def dv_ratio(dv_used_kms: float, dv_ref_kms: float | None) -> float | None:
+    """Δv used over the textbook reference; None when the reference is under 1 mm/s (or
+    missing or not finite): a spacecraft already on its goal has no ratio."""
+    if dv_ref_kms is None or not math.isfinite(dv_ref_kms) or dv_ref_kms < DV_REF_FLOOR_KMS:
+        return None
+    return float(dv_used_kms) / float(dv_ref_kms)
+
+
+def _defined(values) -> list[float]:
+    """The values that are numbers (None: undefined, e.g. a ratio without a reference)."""
+    return [v for v in values if v is not None]
 
 
 def _pct(values: Sequence[float]) -> dict:
@@ -34,10 +54,12 @@ def summarize(rows: Sequence[dict], cfg) -> dict:
         out[mode] = {
             'spacecraft_runs': len(rs), 'runs': len({r['run'] for r in rs}),
             **({'unassigned': len(every) - len(rs)} if len(every) > len(rs) else {}),
-            'success_rate': sum(r['success'] for r in rs) / len(rs),
-            'fitness': _pct(fit),
+            # Lost is never success (rows of any origin).
+            'success_rate': sum(r['success'] and not r.get('lost', False) for r in rs) / len(rs),
+            'fitness': _pct(_defined(fit)),
             'dv_used_kms': _pct([r['dv_used_kms'] for r in rs]),
-            'dv_ratio': _pct([r['dv_used_kms'] / r['dv_ref_kms'] for r in rs]),
+            # Only spacecraft that had somewhere to go (a reference of 1 mm/s or more).
+            'dv_ratio': _pct(_defined(dv_ratio(r['dv_used_kms'], r['dv_ref_kms']) for r in rs)),
             'infeasible_plans': sum(r['infeasible_plans'] for r in rs),
             'missed_slots': sum(r['missed_slots'] for r in rs),
             'rejected_commands': sum(r['rejected_commands'] for r in rs),
@@ -45,6 +67,11 @@ def summarize(rows: Sequence[dict], cfg) -> dict:
             'escaping': sum(bool(r.get('escaping', False)) for r in rs),
         }
     return out
+
+
+def _cell(pct: dict, key: str, width: int, digits: int) -> str:
+    """A percentile for the table, or '—' when no value was defined (e.g. no Δv reference)."""
+    return f'{pct[key]:{width}.{digits}f}' if key in pct else f'{"—":>{width}s}'
 
 
 def format_summary(summary: dict, cfg) -> str:
@@ -55,9 +82,11 @@ def format_summary(summary: dict, cfg) -> str:
     for mode, s in summary.items():
         f, d, q = s['fitness'], s['dv_used_kms'], s['dv_ratio']
         lines.append(f'{mode:10s} {s["spacecraft_runs"]:7d} {100 * s["success_rate"]:7.1f}% | '
-                     f'{f["p50"]:11.4f} {f["p95"]:7.4f} {f["p99"]:7.4f} {f["worst"]:7.4f} | '
-                     f'{d["p50"]:6.2f} {d["p95"]:5.2f} {d["p99"]:5.2f} {d["worst"]:5.2f} | '
-                     f'{q["p50"]:10.2f} {q["worst"]:5.2f}')
+                     f'{_cell(f, "p50", 11, 4)} {_cell(f, "p95", 7, 4)} '
+                     f'{_cell(f, "p99", 7, 4)} {_cell(f, "worst", 7, 4)} | '
+                     f'{_cell(d, "p50", 6, 2)} {_cell(d, "p95", 5, 2)} {_cell(d, "p99", 5, 2)} '
+                     f'{_cell(d, "worst", 5, 2)} | {_cell(q, "p50", 10, 2)} '
+                     f'{_cell(q, "worst", 5, 2)}')
     flags = '; '.join(f'{m}: {s["infeasible_plans"]} infeasible plans, {s["missed_slots"]} '
                       f'missed slots, {s["rejected_commands"]} rejected commands, '
                       f'{s["lost"]} lost, {s.get("escaping", 0)} escaping'
