@@ -350,3 +350,23 @@ def test_same_seed_same_rows_bit_for_bit_also_resumed(tmp_path):
     # JSON text equality: every float the same to the last bit.
     assert json.dumps(outcome(a['rows'])) == json.dumps(outcome(b['rows']))
     assert len(a['rows']) == 3 * 2 * 2
+
+
+def test_tradeoff_and_constellation_tables_print_a_spacecraft_on_its_goal():
+    from orbit_autonomy.fleet_mission import format_constellation, spacecraft_row
+    from orbit_autonomy.tradeoff import format_tradeoff
+    from orbit_planner.constellation import Constellation
+    from orbit_sim.dynamics import elements_from_state
+    text = format_tradeoff({'goal': 'polar_circular', 'points': [
+        {'orbit': 'polar1', 'tolerance': 0.01, 'fitness': 0.0, 'dv_used_kms': 0.0,
+         'dv_ref_kms': 0.0}]})
+    assert 'polar1' in text and '—' in text
+    # A spacecraft that starts in the plane it is assigned: dv_ref 0, no ratio.
+    design = Constellation(1, 'star', 10.0, 90.0)
+    final = elements_from_state(*POLAR.state_km())
+    row = spacecraft_row(design, 'polar1', 0, final, dv_used_kms=0.0, dv_ref_kms=0.0)
+    neg = {'costs_kms': [[0.0]], 'assignment': [0], 'total_cost_kms': 0.0, 'optimum_kms': 0.0,
+           'hash': 'h', 'rounds': 1, 'messages': 1, 'wall_s': 0.0}
+    text = format_constellation({'spacecraft': [row], 'negotiation': neg,
+                                 'constellation': design.describe()})
+    assert 'polar1' in text and '—' in text
