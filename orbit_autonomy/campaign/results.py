@@ -45,8 +45,8 @@ def read_results(path: Path) -> tuple[dict | None, list[dict]]:
         try:
             obj = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise ValueError(f'line {k} of {path} is not JSON ({exc.msg}); the file is '
-                             'damaged, repair or remove that line') from None
+            raise ValueError(f'line {k} of {path} is not JSON ({exc.msg} at column {exc.colno}); '
+                             'the file is damaged, repair or remove that line') from None
         if header is None:
             if not isinstance(obj, dict) or 'campaign' not in obj:
                 raise ValueError(f'{path} is not a campaign results file')
