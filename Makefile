@@ -9,20 +9,24 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all venv test demo bench reproduce clean
+.PHONY: all venv test docs demo bench reproduce clean
 
 all: test
 
 $(STAMP): setup.py setup.cfg package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip 2>/dev/null || true
-	$(PY) -m pip install --quiet -e '.[ros,plot,test]'
+	$(PY) -m pip install --quiet -e '.[ros,plot,test,docs]'
 	@touch $(STAMP)
 
 venv: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q test
+
+# The documentation site into docs/_build/html (warnings as errors, as test/test_docs.py builds it).
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -n -q -b html docs docs/_build/html
 
 demo: $(STAMP)
 	$(VENV)/bin/orbit_autonomy demo $(DEMO_ARGS)
@@ -34,4 +38,4 @@ reproduce: $(STAMP)
 	$(VENV)/bin/orbit_autonomy reproduce $(REPRODUCE_ARGS)
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache runs
+	rm -rf $(VENV) build *.egg-info .pytest_cache runs docs/_build

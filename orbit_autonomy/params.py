@@ -1,15 +1,17 @@
 """Parameter tables of the recording, replay and live-view nodes (pure, no rclpy).
 
 Like ``orbit_sim.parameters``: each node declares from its table, and
-``readme_tables`` renders every node's table for the README (a test checks
-that the README holds exactly this text).
+``parameter_tables`` renders every node's table for the parameter reference page
+(docs/reference/parameters.md, written by ``python -m orbit_autonomy.docgen``; a test
+checks that the page holds exactly this text).
 """
 from __future__ import annotations
 
+from orbit_autonomy.docgen import markdown_escape
 from orbit_sim.parameters import (SIM_CRAFT_PARAMS, SIM_PARAMS, MARKERS_PARAMS, ParamSpec,
                                   markdown_table)
 
-__all__ = ['RECORDER_PARAMS', 'REPLAY_PARAMS', 'BRIDGE_PARAMS', 'readme_tables', 'main']
+__all__ = ['RECORDER_PARAMS', 'REPLAY_PARAMS', 'BRIDGE_PARAMS', 'parameter_tables', 'main']
 
 _RO = dict(read_only=True)
 _FLEET = ['sat1', 'sat2', 'sat3', 'sat4']
@@ -67,21 +69,23 @@ def _planner_params():
     return PLANNER_PARAMS
 
 
-def readme_tables() -> str:
-    """Every node's parameter table, as the README's "Parameters" section holds it."""
+def parameter_tables() -> str:
+    """Every node's parameter table under a ``##`` heading, as the reference page holds it."""
     parts = []
     for title, specs in (('orbit_sim', SIM_PARAMS), ('orbit_sim, per spacecraft',
                                                      SIM_CRAFT_PARAMS),
                          ('orbit_planner', _planner_params()), ('orbit_markers', MARKERS_PARAMS),
                          ('orbit_recorder', RECORDER_PARAMS), ('orbit_replay', REPLAY_PARAMS),
                          ('orbit_foxglove_bridge', BRIDGE_PARAMS)):
-        parts.append(f'#### {title}\n\n{markdown_table(specs)}\n')
+        table = '\n'.join(markdown_escape(line, '*<>')
+                          for line in markdown_table(specs).splitlines())
+        parts.append(f'## {title}\n\n{table}\n')
     return '\n'.join(parts)
 
 
 def main() -> None:
-    """Print the tables (``python -m orbit_autonomy.params``), to paste into the README."""
-    print(readme_tables(), end='')
+    """Print the tables (``python -m orbit_autonomy.params``); ``docgen`` writes them."""
+    print(parameter_tables(), end='')
 
 
 if __name__ == '__main__':

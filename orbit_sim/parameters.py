@@ -65,7 +65,7 @@ def _fmt(x: Any) -> str:
 
 
 def type_name(spec: ParamSpec) -> str:
-    """The ROS parameter type the default has (bool, integer, double, string, *_array)."""
+    """The ROS parameter type the default has (bool, integer, double, string, ``*_array``)."""
     d = spec.default
     if isinstance(d, bool):
         return 'bool'

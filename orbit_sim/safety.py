@@ -16,6 +16,7 @@ sample.
   the J2 trajectory (ṙ = r·v/|r|, each evaluation a Dormand-Prince
   integration from the step's start) makes it exact to the integrator's
   tolerance. See ``orbit_sim.mission`` for the step length and what it can miss.
+
 Units: km, km/s, s.
 """
 from __future__ import annotations

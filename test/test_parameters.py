@@ -1,13 +1,13 @@
-"""Parameter tables, the README's copy of them, the Foxglove layout and the marker geometry."""
+"""Parameter tables, the reference page's copy of them, the Foxglove layout and the marker geometry."""
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from orbit_autonomy.params import readme_tables
+from orbit_autonomy.docgen import generated_block
+from orbit_autonomy.params import parameter_tables
 from orbit_sim.dynamics import elements_from_state, propagate_kepler
 from orbit_sim.markers import burn_arrows_km, fleet_markers, orbit_points_km, predicted_path_km
 from orbit_sim.parameters import SIM_PARAMS, ParamSpec, check
@@ -16,12 +16,15 @@ from orbit_sim.scenario import DEFAULT_SPACECRAFT
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_readme_parameter_tables_are_the_ones_the_nodes_declare():
-    text = (ROOT / 'README.md').read_text()
-    m = re.search(r'<!-- parameters:begin -->\n(.*?)<!-- parameters:end -->', text, re.S)
-    assert m, 'README lacks the generated parameter section'
-    assert m.group(1) == readme_tables(), \
-        'README parameter tables differ: paste `python -m orbit_autonomy.params`'
+def test_parameter_reference_page_holds_the_tables_the_nodes_declare():
+    text = (ROOT / 'docs' / 'reference' / 'parameters.md').read_text()
+    block = generated_block(text)
+    assert block is not None, 'docs/reference/parameters.md lacks its generated block'
+    assert block == parameter_tables(), \
+        'parameter page differs from the code: run python -m orbit_autonomy.docgen'
+    for node in ('orbit_sim', 'orbit_planner', 'orbit_markers', 'orbit_recorder', 'orbit_replay',
+                 'orbit_foxglove_bridge'):
+        assert f'\n## {node}\n' in '\n' + block
 
 
 def test_check_ranges_sentinels_and_choices():
