@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>orbit_autonomy</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Onboard orbit-change autonomy: a genetic-algorithm planner, a two-body/J2 simulator on sim time, and MCAP recording and replay.</description>
   <maintainer email="dev@orbit-autonomy.invalid">orbit_autonomy developers</maintainer>
   <license>Apache-2.0</license>

@@ -7,7 +7,7 @@ PACKAGE = 'orbit_autonomy'
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
@@ -32,6 +32,9 @@ setup(
         # hypothesis: property tests over the whole elliptic domain (test_dynamics.py);
         # websockets: the Foxglove client of the bridge test.
         'test': ['pytest', 'rosbags', 'scipy', 'hypothesis', 'websockets'],
+        # The documentation site (make docs, test/test_docs.py): Sphinx with MyST Markdown,
+        # as rosdoc2 builds ROS 2 package docs.
+        'docs': ['sphinx>=7', 'myst-parser>=3'],
     },
     zip_safe=True,
     maintainer='orbit_autonomy developers',
