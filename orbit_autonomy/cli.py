@@ -46,7 +46,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         '--constellation-* options, then flies them)')
     d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
     d.add_argument('--exec-error', action='store_true',
-                   help='Δv execution errors (1%% magnitude, 0.5° pointing, seeded)')
+                   help='Δv execution errors (2%% magnitude, 1° pointing, 1σ, seeded)')
     d.add_argument('--no-replan', action='store_true', help='fly the first plan open loop')
     d.add_argument('--seed', type=int, default=0)
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
