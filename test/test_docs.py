@@ -121,3 +121,27 @@ def test_the_readme_is_one_page_with_the_two_commands():
     assert len(text.splitlines()) <= 250
     head = '\n'.join(text.splitlines()[:40])
     assert 'make demo' in head and 'make test' in head
+
+
+def test_the_topic_table_names_every_topic_with_its_qos():
+    """docs/reference/topics.md against orbit_sim.topics and the QoS profiles in interface.py."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from orbit_sim import topics
+    from orbit_sim.ros import interface
+    text = (DOCS / 'reference' / 'topics.md').read_text()
+    rows = {m.group(1): m.group(2) for m in
+            re.finditer(r'^\| `(/[^`]+)` \| `[^`]+` \| `(\w+_QOS)`[^|]*\|', text, re.M)}
+    names = {topics.CLOCK_TOPIC, topics.DIAGNOSTICS_TOPIC, topics.MISSION_TOPIC,
+             topics.ORBITS_TOPIC, topics.FLEET_TOPIC, topics.state_topic('<sc>'),
+             topics.elements_topic('<sc>'), topics.plan_topic('<sc>'),
+             topics.command_topic('<sc>')}
+    assert set(rows) == names, set(rows) ^ names
+    for qos_name in sorted(set(rows.values())):
+        qos = getattr(interface, qos_name)
+        line = re.search(rf'`{qos_name}`: ([^|]+)\|', text).group(1)
+        reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+        assert ('reliable' in line) == reliable and ('best effort' in line) != reliable, line
+        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert ('transient local' in line) == latched, line
+        assert re.search(rf'(depth|keep last) {qos.depth}\b', line), (qos_name, qos.depth, line)
