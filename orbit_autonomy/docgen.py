@@ -47,6 +47,7 @@ def _default(action: argparse.Action) -> str:
 
 
 def _options_table(parser: argparse.ArgumentParser) -> list[str]:
+    # argparse has no public API for its actions; reading them is what sphinx-argparse does.
     fmt = argparse.HelpFormatter(parser.prog)
     rows = ['| option | value | default | description |', '|---|---|---|---|']
     for action in parser._actions:

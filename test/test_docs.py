@@ -1,4 +1,4 @@
-"""The documentation site builds with no warning, its links resolve, generated pages are current."""
+"""The docs site builds with no warning, its links resolve, the generated pages are current."""
 import re
 import subprocess
 import sys

@@ -1,4 +1,4 @@
-"""Parameter tables, the reference page's copy of them, the Foxglove layout and the marker geometry."""
+"""Parameter tables and the reference page's copy, the Foxglove layout, the marker geometry."""
 import json
 import math
 from pathlib import Path
