@@ -145,3 +145,12 @@ def test_the_topic_table_names_every_topic_with_its_qos():
         latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         assert ('transient local' in line) == latched, line
         assert re.search(rf'(depth|keep last) {qos.depth}\b', line), (qos_name, qos.depth, line)
+
+
+def test_docgen_check_passes_on_the_tree_and_replace_keeps_the_hand_written_text(capsys):
+    from orbit_autonomy.docgen import BEGIN, END, main, replace_block
+    assert main(['--check']) == 0, capsys.readouterr().err
+    page = f'# Title\n\nintro\n\n{BEGIN}old\n{END}\nafter\n'
+    assert replace_block(page, 'new\n') == f'# Title\n\nintro\n\n{BEGIN}new\n{END}\nafter\n'
+    with pytest.raises(ValueError):
+        replace_block('# no markers\n', 'x')
