@@ -1,4 +1,5 @@
 """The docs site builds with no warning, its links resolve, the generated pages are current."""
+import importlib.util
 import re
 import subprocess
 import sys
@@ -26,6 +27,9 @@ PAGES = ['index', 'tutorial/first-mission', 'howto/run-nodes', 'howto/change-goa
 @pytest.fixture(scope='module')
 def site(tmp_path_factory):
     """The site built as ``make docs`` builds it: -W (warnings are errors), -n (nitpicky)."""
+    for module in ('sphinx', 'myst_parser'):
+        if importlib.util.find_spec(module) is None:
+            pytest.fail(f"{module} is not installed: pip install -e '.[docs]' (make venv does)")
     out = tmp_path_factory.mktemp('site')
     t0 = time.monotonic()
     run = subprocess.run([sys.executable, '-m', 'sphinx', '-W', '--keep-going', '-n', '-q',
