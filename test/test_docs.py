@@ -141,6 +141,8 @@ def test_the_topic_table_names_every_topic_with_its_qos():
              topics.elements_topic('<sc>'), topics.plan_topic('<sc>'),
              topics.command_topic('<sc>')}
     assert set(rows) == names, set(rows) ^ names
+    readme = set(re.findall(r'^\| `(/[^`]+)` \|', (ROOT / 'README.md').read_text(), re.M))
+    assert readme == names, f'README topic table: {readme ^ names}'
     for qos_name in sorted(set(rows.values())):
         qos = getattr(interface, qos_name)
         line = re.search(rf'`{qos_name}`: ([^|]+)\|', text).group(1)
