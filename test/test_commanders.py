@@ -46,3 +46,36 @@ def test_a_publisher_or_a_command_brings_a_departed_commander_back():
 def test_a_negative_grace_is_one_sentence():
     with pytest.raises(ValueError, match='grace_s must be >= 0'):
         CommanderWatch(grace_s=-1.0)
+
+
+def test_a_spacecraft_never_commanded_is_not_waited_for_after_a_hold_timed_out():
+    """Issue #21: one planner never started must not hold every slot for the timeout."""
+    w = CommanderWatch(grace_s=1.0)
+    pubs = {'sat1': 1, 'sat2': 0}                    # sat2's planner was never started
+    assert w.hold(['sat1', 'sat2'], pubs.get, 0.0).waiting == ['sat1', 'sat2']
+    assert w.hold(['sat2'], pubs.get, 29.9).waiting == ['sat2']     # slot 0: still held
+    # The simulator's hold times out (30 s) waiting for sat2: it is absent from now on.
+    assert w.hold_timed_out(['sat2']) == ['sat2'] and w.absent == {'sat2'}
+    assert w.hold_timed_out(['sat2']) == []                         # reported once
+    h = w.hold(['sat1', 'sat2'], pubs.get, 30.0)                    # slot 1: not held for it
+    assert (h.waiting, h.departed, h.back) == (['sat1'], [], [])
+    assert w.hold(['sat2'], pubs.get, 1e6).waiting == [] and not w.departed
+    pubs['sat2'] = 1                                 # its planner starts, late
+    h = w.hold(['sat2'], pubs.get, 1e6 + 1.0)
+    assert (h.waiting, h.back, w.absent) == (['sat2'], ['sat2'], set())
+
+
+def test_a_timed_out_hold_for_a_commander_that_is_there_keeps_waiting_for_it():
+    """A deactivated planner keeps its publisher: each slot waits for it (up to the timeout),
+    so a quick autonomy off/on loses no slot. A command brings an absent one back too."""
+    w = CommanderWatch(grace_s=1.0)
+    pubs = {'sat1': 1, 'sat2': 0}
+    w.hold(['sat1', 'sat2'], pubs.get, 0.0)
+    assert w.hold_timed_out(['sat1', 'sat2']) == ['sat2']           # sat1 has a publisher
+    assert w.hold(['sat1', 'sat2'], pubs.get, 30.0).waiting == ['sat1']
+    assert w.command_received('sat2') and not w.absent               # a command: back
+    assert not w.command_received('sat2')
+    pubs['sat2'] = 0                                 # seen once: the grace applies, as before
+    assert w.hold(['sat2'], pubs.get, 40.0).waiting == ['sat2']
+    assert w.hold(['sat2'], pubs.get, 41.0).departed == ['sat2']
+    assert w.hold_timed_out(['sat2']) == [] and not w.absent

@@ -302,6 +302,10 @@ class SimNode(Node):
             self.get_logger().warning(
                 f'slot {self.sim.next_slot}: no command from {", ".join(waiting)} within '
                 f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
+            for name in self.commanders.hold_timed_out(waiting):
+                self.get_logger().warning(
+                    f'{name}: no node has ever published {command_topic(name)}: its slots '
+                    'fly idle without a lockstep hold until a publisher or a command appears.')
         self._hold_since = None
         self.sim.apply_slot()
         self._log_events()
@@ -330,8 +334,8 @@ class SimNode(Node):
         return hold.waiting
 
     def _commander_back(self, name: str) -> None:
-        self.get_logger().info(f'{name}: a commander is back on {command_topic(name)}; '
-                               'lockstep holds wait for it again.')
+        self.get_logger().info(f'{name}: a commander is on {command_topic(name)} (again); '
+                               'lockstep holds wait for it.')
 
     def _log_events(self) -> None:
         """Log what the core recorded (refusals, losses, low perigee), one sentence each."""
