@@ -86,3 +86,12 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=timeout_s)
     return proc.returncode
+
+
+def collect_rosout(node, into: list) -> None:
+    """Append every /rosout record (rcl_interfaces/Log) the graph publishes to ``into`` as
+    ``(logger name, level, text)``: a log line is an event a test can wait for."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import QoSProfile
+    node.create_subscription(Log, '/rosout', lambda m: into.append((m.name, m.level, m.msg)),
+                             QoSProfile(depth=1000))

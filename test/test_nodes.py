@@ -14,7 +14,8 @@ from orbit_sim.ros import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.ros.sim_node import COMMAND_QOS, STATE_QOS, SimNode
 
-from rosutil import executor_with, ros_context, spin_until, start_process, stop_process
+from rosutil import (collect_rosout, executor_with, ros_context, spin_until, start_process,
+                     stop_process)
 
 # Smaller GA budgets than the defaults keep the suite quick; the goal is the paper's < 0.1.
 FAST_GA = [Parameter('generations', value=60), Parameter('replan_generations', value=15),
@@ -220,9 +221,14 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
                               parameter_overrides=FAST_GA)
         probe = __import__('rclpy').create_node('probe', context=ctx)
         pub = probe.create_publisher(Odometry, '/sat1/state', STATE_QOS)
-        plans, diags = [], []
+        plans, diags, logs = [], [], []
         probe.create_subscription(MultiDOFJointTrajectory, '/sat1/plan', plans.append, STATE_QOS)
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        collect_rosout(probe, logs)
+
+        def ignored() -> list[str]:
+            return [text for name, _, text in logs
+                    if name == 'sat1.orbit_planner' and text.startswith('ignored')]
         with executor_with(ctx, planner, probe) as ex:
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
             r, v = np.array([7000.0, 0, 0]), np.array([0, 7.5, 0])
@@ -230,7 +236,10 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
             wrong = conv.state_to_odometry(r, v, 0.0, 'sat1')
             wrong.header.frame_id = 'map'
             pub.publish(wrong)
-            spin_until(ex, lambda: False, 1.0)
+            # Both were taken and refused (one ERROR each), and nothing was planned from them.
+            assert spin_until(ex, lambda: len(ignored()) == 2, 10), logs
+            assert ignored()[0] == 'ignored a non-finite state.'
+            assert 'map' in ignored()[1], ignored()
             assert not planner._handled and planner.plan is None
             pub.publish(conv.state_to_odometry(r * 1.5, v / np.sqrt(1.5) * 1.05, 0.0, 'sat1'))
             assert spin_until(ex, lambda: len(plans) >= 1, 60)
@@ -386,6 +395,8 @@ def test_sim_diagnostics_carry_mass_propellant_refusals_and_loss():
         diags, doomed_states = [], []
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
         probe.create_subscription(Odometry, '/doomed/state', doomed_states.append, STATE_QOS)
+        published = _PublishCount(sim.state_pubs['doomed'])
+        sim.state_pubs['doomed'] = published        # counts what the simulator sends
         with executor_with(ctx, sim, probe) as ex:
             # 1 kg cannot give the goal's 2.04 km/s: known at start-up, before any slot.
             assert set(sim._capacity_short) == {'sat1', 'doomed'}
@@ -404,11 +415,9 @@ def test_sim_diagnostics_carry_mass_propellant_refusals_and_loss():
             v1 = {kv.key: kv.value for kv in s1.values}
             vd = {kv.key: kv.value for kv in sd.values}
             t_lost = sim.sim.craft['doomed'].lost_time_s
-            assert spin_until(ex, lambda: any(abs(conv.time_s(m.header.stamp) - t_lost) < 1e-6
-                                              for m in doomed_states), 10)
-            # Negative check: the simulator has finished, so everything it published is in
-            # the local queues; 1 s of spinning drains them (that takes milliseconds).
-            spin_until(ex, lambda: False, 1.0)
+            # The simulator has finished: every state it sent has arrived once this many have.
+            assert spin_until(ex, lambda: len(doomed_states) == published.count, 10), \
+                (len(doomed_states), published.count)
     from diagnostic_msgs.msg import DiagnosticStatus
     assert s1.level == DiagnosticStatus.WARN
     assert v1['refused_burns'] == '1' and v1['lost'] == 'false'
@@ -421,6 +430,18 @@ def test_sim_diagnostics_carry_mass_propellant_refusals_and_loss():
     stamps = [conv.time_s(m.header.stamp) for m in doomed_states]
     assert stamps[-1] == pytest.approx(t_lost, abs=1e-6)
     assert max(stamps) == stamps[-1] and len(stamps) == 2554 // 60 + 2   # every 60 s, + loss
+    assert published.count == len(stamps)
+
+
+class _PublishCount:
+    """A publisher that counts what goes through it (the sender's side of a delivery)."""
+
+    def __init__(self, pub) -> None:
+        self.pub, self.count = pub, 0
+
+    def publish(self, msg) -> None:
+        self.count += 1
+        self.pub.publish(msg)
 
 
 def test_closed_loop_a_spacecraft_commanded_into_reentry_is_lost_while_others_fly_on():
@@ -579,7 +600,9 @@ def test_sim_with_autostart_false_starts_through_its_start_service(tmp_path):
 
 
 def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
-    """No planner: the sim holds each slot for lockstep_timeout_s of wall time, then idles."""
+    """No planner for sat1: the sim holds slot 0 for lockstep_timeout_s of wall time, then
+    idles; as no commander has ever appeared for sat1, slot 1 is not held for it (issue #21:
+    one planner never started must not stall every slot)."""
     import time
     timeout_s = 0.6
     with ros_context() as ctx:
@@ -608,9 +631,10 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
                 st.hardware_id == 'sat1' and st.values and
                 {kv.key: kv.value for kv in st.values}['missed_slots'] == '2'
                 for d in diags for st in d.status), 10)
-    # Each slot waited the timeout for sat1 (measured ~0.61 s), not longer than 0.5 s more.
+    # Slot 0 waited the timeout for sat1 (measured ~0.61 s), not longer than 0.5 s more;
+    # slot 1 (sat2's command already there) did not hold (measured 0.00x s).
     waits = [applied[1] - t0, applied[2] - applied[1]]
-    assert all(timeout_s <= w < timeout_s + 0.5 for w in waits), waits
+    assert timeout_s <= waits[0] < timeout_s + 0.5 and waits[1] < timeout_s / 2, waits
     s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
     assert s1.missed_slots == 2 and s1.dv_total_kms == 0.0      # flown idle
     assert s2.missed_slots == 0 and s2.dv_total_kms == pytest.approx(0.4)
@@ -632,6 +656,10 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
         probe = __import__('rclpy').create_node('probe', context=ctx)
         diags = []
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        sat2_stamps = []
+        probe.create_subscription(Odometry, '/sat2/state',
+                                  lambda m: sat2_stamps.append(conv.time_s(m.header.stamp)),
+                                  STATE_QOS)
         pubs = {}
 
         def join(name):
@@ -643,9 +671,10 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
             pubs[name].publish(conv.dv_to_command([0.0, 0.01, 0.0], k * 1200.0))
 
         def holds(k):
-            """True if the clock stays at slot k for 0.5 s of spinning (the timeout is 30 s)."""
-            spin_until(ex, lambda: False, 0.5)
-            return sim.sim.next_slot == k
+            """True if the clock holds at slot k: while it holds, the simulator sends the
+            slot's state again every second of wall time (the timeout is 30 s)."""
+            return spin_until(ex, lambda: sat2_stamps.count(k * 1200.0) >= 2, 5) and \
+                sim.sim.next_slot == k
 
         with executor_with(ctx, sim, probe) as ex:
             join('sat1')
@@ -680,9 +709,10 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
                 probe.destroy_publisher(p)
             assert spin_until(ex, lambda: sim.finished, 20)
             # The probe's copies of the last statuses may still be queued behind the sim.
-            spin_until(ex, lambda: any(kv.key == 'slot_index' and kv.value == '8'
-                                       for d in diags for st in d.status for kv in st.values
-                                       if st.hardware_id == 'sat1'), 5)
+            assert spin_until(ex, lambda: any(kv.key == 'slot_index' and kv.value == '8'
+                                              for d in diags for st in d.status
+                                              for kv in st.values if st.hardware_id == 'sat1'),
+                              5)
     s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
     assert (s1.missed_slots, s2.missed_slots) == (6, 3)
     assert s1.dv_total_kms == pytest.approx(0.02) and s2.dv_total_kms == pytest.approx(0.05)
