@@ -56,6 +56,13 @@ def _record_burst(path, n_each):
             _p('output', str(path)), _p('topics', list(MAKERS)), _p('discovery_period_s', 0.1)])
         src = __import__('rclpy').create_node('source', context=ctx)
         pubs = {t: src.create_publisher(cls, t, DEEP) for t, (cls, _) in MAKERS.items()}
+        written = {t: [] for t in MAKERS}           # what the recorder hands its writer
+        write = rec.writer.write
+
+        def spy(topic, data, *times):
+            written[topic].append(bytes(data))
+            write(topic, data, *times)
+        rec.writer.write = spy
         with executor_with(ctx, rec, src) as ex:
             assert spin_until(ex, lambda: len(rec.subscribed) == 3 and all(
                 p.get_subscription_count() for p in pubs.values()), 20)
@@ -67,12 +74,13 @@ def _record_burst(path, n_each):
                     pubs[t].publish(data)
                     sent[t].append(data)
             total = 3 * n_each
-            assert spin_until(ex, lambda: rec.writer.message_count >= total, 60), \
+            # Each topic's last message written: one publisher's messages come in order, so
+            # everything before it on that topic has been written too.
+            assert spin_until(ex, lambda: all(w and w[-1] == sent[t][-1]
+                                              for t, w in written.items()), 60), \
                 rec.writer.message_count
-            # Negative check: no duplicate or extra message arrives. 0.3 s is ~100x the
-            # time a message takes on loopback here, and 3 discovery periods.
-            spin_until(ex, lambda: rec.writer.message_count > total, 0.3)
-            assert rec.writer.message_count == total
+            # No duplicate or extra message: exactly what was sent, in order.
+            assert written == sent and rec.writer.message_count == total
             rec.destroy_node()
             ex.remove_node(rec)
     return sent
@@ -416,7 +424,8 @@ def test_second_type_on_a_topic_is_warned_about_and_not_recorded(tmp_path, capfd
             stranger.create_publisher(Odometry, '/m', DEEP)
             assert spin_until(ex, lambda: len(dict(rec.get_topic_names_and_types())
                                                   .get('/m', [])) == 2, 10)
-            spin_until(ex, lambda: False, 0.5)     # 5 discovery periods of 0.1 s
+            # The recorder has seen the second type (and warned) before the first message.
+            assert spin_until(ex, lambda: '/m' in rec._type_conflicts, 10)
             first.publish(_cmd(1))
             assert spin_until(ex, lambda: rec.writer.message_count == 1, 10)
             rec.destroy_node()

@@ -174,10 +174,6 @@ def test_a_late_subscriber_gets_the_latched_plan_and_replan_answers_with_the_fit
             assert spin_until(ex, lambda: late, 10), 'the late subscriber got no plan'
             t0, _, _, _ = conv.msg_to_plan(late[0])
             assert t0 == 1200.0                   # the current plan (from slot 1), not slot 0's
-            # Negative check: depth 1, so exactly one plan arrives; 0.5 s of spinning is
-            # far longer than a local delivery (ms) of anything else queued.
-            spin_until(ex, lambda: False, 0.5)
-            assert len(late) == 1
             # ~/replan: from the latest state (slot 0's), after the last command (slot 1).
             ans = call(ex, probe.create_client(Trigger, '/sat1/orbit_planner/replan'),
                        Trigger.Request(), timeout_s=60)
@@ -185,8 +181,11 @@ def test_a_late_subscriber_gets_the_latched_plan_and_replan_answers_with_the_fit
             assert ans.success and h['slot'] == 2
             assert f'fitness {h["fitness"]:.6g}' in ans.message
             assert ans.message.startswith('replanned slots 2..29 from the state at t = 0 s')
-            assert spin_until(ex, lambda: len(late) == 2, 10)   # and it is published
-            assert conv.msg_to_plan(late[1])[0] == 2400.0
+            # And it is published. Depth 1: the late subscriber got exactly one latched plan
+            # before it (one publisher, delivered in order), so the replan's is the second.
+            assert spin_until(ex, lambda: any(conv.msg_to_plan(m)[0] == 2400.0 for m in late),
+                              10)
+            assert [conv.msg_to_plan(m)[0] for m in late] == [1200.0, 2400.0]
 
 
 # --------------------------------------------------------------------------- lifecycle
