@@ -122,12 +122,17 @@ def test_failure_while_running_is_exit_1_with_where_and_the_recording_is_closed(
     assert len(got) >= 20 and got == sent[:len(got)]
 
 
-def _signal_twice(proc, first, second):
-    """A signal, then another while the process is shutting down (what ros2 run can do)."""
+def _signal_twice(proc, first, second) -> bool:
+    """A signal, then another while the process is shutting down (what ros2 run can do);
+    False if the process had exited before the second could be sent."""
     os.killpg(proc.pid, first)
-    time.sleep(0.03)      # stimulus timing, not synchronisation: lands during clean-up
-    if proc.poll() is None:
-        os.killpg(proc.pid, second)
+    # Stimulus timing, not synchronisation: the nodes take 0.3-0.5 s to exit after the first
+    # signal (measured), so the second lands during clean-up, ten times that margin.
+    time.sleep(0.03)
+    if proc.poll() is not None:
+        return False
+    os.killpg(proc.pid, second)
+    return True
 
 
 @pytest.mark.parametrize('first, second', [(signal.SIGINT, signal.SIGINT),
@@ -152,13 +157,13 @@ def test_double_signal_shuts_sim_and_recorder_down_cleanly(tmp_path, first, seco
                                   and states, 40)
                 n = len(states)
                 assert spin_until(ex, lambda: len(states) >= n + 2, 10)
-        _signal_twice(sim, first, second)
-        _signal_twice(rec, first, second)
+        sent = [_signal_twice(p, first, second) for p in (sim, rec)]
         codes = [p.wait(timeout=15) for p in (sim, rec)]
     finally:
         for p in (sim, rec):
             stop_process(p)
     logs = {n: (tmp_path / f'{n}.log').read_text() for n in ('sim', 'rec')}
+    assert sent == [True, True], 'a process exited before its second signal'
     assert codes == [0, 0], (codes, logs)
     for text in logs.values():
         assert 'Traceback' not in text and 'RCLError' not in text, text
