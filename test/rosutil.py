@@ -90,8 +90,10 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
 
 def collect_rosout(node, into: list) -> None:
     """Append every /rosout record (rcl_interfaces/Log) the graph publishes to ``into`` as
-    ``(logger name, level, text)``: a log line is an event a test can wait for."""
+    ``(logger name, level, text)``: a log line is an event a test can wait for. Transient
+    local, as /rosout is published: lines logged before the match are delivered too."""
     from rcl_interfaces.msg import Log
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     node.create_subscription(Log, '/rosout', lambda m: into.append((m.name, m.level, m.msg)),
-                             QoSProfile(depth=1000))
+                             QoSProfile(depth=1000,
+                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))

@@ -7,6 +7,8 @@ out destroy the node and shut down. The exit code says what happened:
   ``kill``) or until its own loop ended;
 * 2: bad start-up input (a malformed ``--ros-args``, a bad parameter, an
   unwritable output): one sentence on stderr, never a traceback;
+  a parameter the node does not have (``-p generatons:=10``) is not an error,
+  as in ROS, but gets one WARN naming the closest parameter it does have;
 * 1: a failure while running: logged as a run-time failure with the
   exception and where it was raised, one line.
 
@@ -34,6 +36,8 @@ import rclpy.exceptions
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
+
+from orbit_sim.ros.node_params import warn_unknown_overrides
 
 __all__ = ['GIL_SWITCH_INTERVAL_S', 'run_node', 'ros_args_error']
 
@@ -144,6 +148,7 @@ def run_node(prog: str, make_node: Callable, args: list[str] | None = None, *,
         except (*STARTUP_ERRORS, *user_errors) as exc:
             print(f'{prog}: {exc}', file=sys.stderr)
             return 2
+        warn_unknown_overrides(node)      # a mistyped -p name=value deserves a WARN
         if stop.requested:
             return 0
         executor = SingleThreadedExecutor()

@@ -9,6 +9,7 @@ are refused with the reason, which ``ros2 param set`` prints.
 """
 from __future__ import annotations
 
+import difflib
 import math
 from typing import Any, Callable, Iterable, Mapping
 
@@ -18,7 +19,8 @@ from rclpy.parameter import Parameter
 
 from orbit_sim.parameters import ParamSpec, check
 
-__all__ = ['descriptor', 'declare', 'guard', 'describe_builtin']
+__all__ = ['descriptor', 'declare', 'guard', 'describe_builtin', 'unknown_overrides',
+           'warn_unknown_overrides']
 
 #: ROS parameter type numbers (rcl_interfaces/ParameterType) by our type names.
 _TYPES = {'bool': 1, 'integer': 2, 'double': 3, 'string': 4, 'bool_array': 6,
@@ -154,3 +156,24 @@ def number(value: Any) -> float:
 def merged_values(node, specs: Iterable[ParamSpec]) -> Mapping[str, Any]:
     """The current values of ``specs`` on ``node``."""
     return {s.name: _plain(node.get_parameter(s.name).value) for s in specs}
+
+
+def unknown_overrides(given: Iterable[str], known: Iterable[str]) -> list[tuple[str, str]]:
+    """The ``given`` parameter names that are not ``known``, each with the closest known one
+    (``difflib``; '' when none is close), sorted by name."""
+    known = sorted(set(known))
+    return [(name, next(iter(difflib.get_close_matches(name, known, n=1)), ''))
+            for name in sorted(set(given) - set(known))]
+
+
+def warn_unknown_overrides(node) -> list[str]:
+    """One WARN per parameter given on the command line or in a parameters file that the
+    node never declared (ROS ignores it silently); returns the unknown names."""
+    known = node.list_parameters([], 0).names
+    unknown = unknown_overrides(node._parameter_overrides, known)
+    for name, closest in unknown:
+        hint = f"; did you mean '{closest}'?" if closest else ''
+        node.get_logger().warning(
+            f"unknown parameter '{name}' ignored: {node.get_fully_qualified_name()} has no "
+            f'such parameter{hint}')
+    return [name for name, _ in unknown]
