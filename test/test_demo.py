@@ -30,11 +30,11 @@ def test_demo_result_has_four_spacecraft_and_files(demo_result):
         # Measured (seed 1, 60 generations, pop 40): 0.0019 0.0080 0.0027 0.0038, Δv/dv_ref
         # 1.20 1.35 1.16 1.26: the planner's tolerance (0.01) and the 1.5 goal are the bounds.
         assert 0 <= r['fitness'] < 0.01 and r['dv_ratio'] < 1.5, r
-        assert r['dv_used_kms'] > 0 and r['dv_bound_kms'] > 0
+        assert r['dv_used_kms'] > 0 and r['dv_ref_kms'] > 0
         assert r['plan_wall_s'] > 0 and r['rejected_commands'] == 0 and r['missed_slots'] == 0
         # The default fuel profile fits the bundled tank: nothing refused, propellant left.
         assert r['refused_burns'] == 0 and r['propellant_left_kg'] > 0 and not r['lost']
-        assert r['dv_ratio'] == pytest.approx(r['dv_used_kms'] / r['dv_bound_kms'])
+        assert r['dv_ratio'] == pytest.approx(r['dv_used_kms'] / r['dv_ref_kms'])
     assert res['settings']['planner'].startswith('frame vnb, diagonal')
     assert res['mcap'].endswith('mission.mcap')
     assert [f.split('/')[-1] for f in res['figures']] == list(FIGURES)
@@ -52,9 +52,19 @@ def test_demo_recording_read_by_independent_reader(demo_result):
     expected = {'/clock', '/diagnostics', '/mission', '/orbits'} | {
         f'/sat{k}/{t}' for k in range(1, 5) for t in ('state', 'elements', 'plan', 'dv_command')}
     assert expected <= set(topics)
-    assert all(topics[t] > 0 for t in expected)
-    assert topics['/sat1/dv_command'] == 30            # one command per slot
-    assert topics['/sat1/state'] >= 601                # every 60 s over 10 h, plus the end
+    wall_s = demo_result['wall_s']
+    for k in range(1, 5):
+        # One command and one plan (replanned or kept) per slot; states every 60 s over 10 h
+        # (601), plus the boundary state a holding simulator sends again every wall second
+        # (measured 639 in 115 s); elements go out with every state.
+        assert topics[f'/sat{k}/dv_command'] == topics[f'/sat{k}/plan'] == 30, topics
+        assert 601 <= topics[f'/sat{k}/state'] <= 601 + wall_s, (topics, wall_s)
+        assert topics[f'/sat{k}/elements'] == topics[f'/sat{k}/state'], topics
+    assert topics['/mission'] == 1                     # latched, sent once
+    # The simulator after each of the 30 slots and at the end (31), each planner once per
+    # slot (120), plus GA progress (measured 181 in all); /clock at least with every state.
+    assert topics['/diagnostics'] >= 31 + 4 * 30, topics
+    assert topics['/clock'] >= 601, topics
     assert last.header.stamp.sec == 36000              # the final state is in the file
     # /orbits: at every plan (31 per spacecraft at most) and every 600 s of states.
     assert 60 <= topics['/orbits'] <= 4 * 31 + 61, topics['/orbits']
@@ -84,12 +94,31 @@ def test_figures_are_pngs_drawn_from_the_recording(demo_result, tmp_path):
     assert [p.name for p in paths] == list(FIGURES)
     data = read_recording(demo_result['mcap'])
     assert set(data['curves']) == {'sat1', 'sat2', 'sat3', 'sat4'}
-    # One point per generation: the fuel profile's evolutions (restarts) of 60 each, fewer
-    # when the planner's 10 s wall deadline cut the first plan short (a loaded machine).
-    assert all(10 <= len(c) <= 60 * ga_config('fuel').restarts
-               for c in data['curves'].values()), \
-        [len(c) for c in data['curves'].values()]
+    # One point per generation the first plan ran, as its report counts them: the fuel
+    # profile's evolutions (restarts) of 60 each (measured: 180 each, in 8-9 s), fewer only
+    # when the planner's 10 s wall deadline cut it short (a loaded machine).
+    for name, first in _first_plan_reports(demo_result['mcap']).items():
+        assert len(data['curves'][name]) == int(first['generation']), (name, first)
+        assert first['stopped_early'] == 'True' or \
+            int(first['generation']) == 60 * ga_config('fuel').restarts, (name, first)
     assert len(data['elements']['sat2']) == len(data['states']['sat2'])
+
+
+def _first_plan_reports(mcap) -> dict:
+    """Per planner, the values of its first 'planned slot' report on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from orbit_autonomy.recording import mcap_io
+    out = {}
+    for ch, m in mcap_io.iter_messages(mcap):
+        if ch.topic != '/diagnostics':
+            continue
+        for st in deserialize_message(m.data, DiagnosticArray).status:
+            if st.name.startswith('orbit_planner: ') and st.message.startswith('planned slot'):
+                out.setdefault(st.hardware_id, {kv.key: kv.value for kv in st.values})
+    assert set(out) == {'sat1', 'sat2', 'sat3', 'sat4'}, out
+    return out
 
 
 def test_plot_cli_on_bad_input(tmp_path, capsys):
@@ -133,7 +162,8 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
             spin_until(ex, lambda: not planner.busy and planner._jobs.empty(), 10)
             slots = sorted(h['slot'] for h in planner.history)
     # It planned from the recorded slot states: slot 0 or 1 first, then replans onward
-    # (on a loaded machine it skips slots it is too late for, as in real time).
-    assert slots and slots[0] <= 1 and len(slots) >= 5 and slots == sorted(set(slots)), slots
+    # (it skips slots it is too late for at 4000x, as in real time: measured 12 of the 30,
+    # [0, 1, 2, 5, 13, 14, 15, 18, 21, 22, 23, 24]; two thirds of that is the bound).
+    assert slots and slots[0] <= 1 and len(slots) >= 8 and slots == sorted(set(slots)), slots
     # The slot grid came from the recorded mission description.
     assert planner.mission is not None and planner.mission.n_slots == 30

@@ -12,8 +12,10 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rclpy.parameter import Parameter
@@ -23,7 +25,6 @@ from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
 
-_DEG = 180.0 / math.pi
 
 
 def _fresh_run_dir(parent: Path) -> Path:
@@ -37,8 +38,25 @@ def _fresh_run_dir(parent: Path) -> Path:
 
 
 def _el_dict(el) -> dict:
-    return {'a_km': float(el.a_km), 'e': float(el.e), 'i_deg': float(el.i_rad) * _DEG,
-            'raan_deg': float(el.raan_rad) * _DEG}
+    return {'a_km': float(el.a_km), 'e': float(el.e), 'i_deg': math.degrees(float(el.i_rad)),
+            'raan_deg': math.degrees(float(el.raan_rad))}
+
+
+@dataclass
+class _Mission:
+    """The nodes of one demo mission and what was known of the spacecraft at the start."""
+
+    sim: Any
+    planners: list
+    recorder: Any
+    nodes: list
+    wanted: set
+    initial: dict = field(default_factory=dict)        # name -> initial elements
+    initial_state: dict = field(default_factory=dict)  # name -> (r_km, v_kms) at the start
+
+    @property
+    def names(self) -> list[str]:
+        return self.sim.sim.names
 
 
 def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool = False,
@@ -61,22 +79,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
-    from orbit_planner.ros.planner_node import PlannerNode
-    from orbit_sim.ros.markers_node import MarkersNode
-    from orbit_sim.ros.sim_node import SimNode
-
-    fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
-    if not fleet and goal not in PRESETS:
-        raise ValueError(f'unknown goal {goal!r}; expected constellation or one of '
-                         f'{", ".join(sorted(PRESETS))}')
-    if constellation is not None and not fleet:
-        raise ValueError('a constellation design is for --goal constellation only')
+    fleet = _check_arguments(goal, constellation, generations, pop_size)
     g = None if fleet else goal_from_name(goal)
-    if generations is not None and generations < 1:
-        raise ValueError('--generations must be at least 1')
-    if pop_size is not None and pop_size < 4:
-        raise ValueError('--pop-size must be at least 4')
     run_dir = _fresh_run_dir(Path(out))
     mcap_path = run_dir / 'mission.mcap'
     t_wall0 = time.monotonic()
@@ -84,137 +88,210 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     rclpy.init(context=ctx, args=[])
     nodes = []
     try:
-        sim_params = [] if fleet else [Parameter('goal', value=goal)]
-        if fleet:
-            sim_params += [Parameter(k, value=v) for k, v in fm.sim_parameters().items()]
-        sim_params += [Parameter('seed', value=seed),
-                      Parameter('autostart', value=False),
-                      Parameter('truth_model', value='j2' if j2 else 'two_body')]
-        if exec_error:
-            sim_params += [Parameter('exec_error_magnitude', value=0.02),
-                           Parameter('exec_error_pointing_deg', value=1.0)]
-        sim = SimNode(context=ctx, parameter_overrides=sim_params)
-        names = sim.sim.names
-        initial = {n: sim.sim.elements(n) for n in names}
-        initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
-                         for n in names}
-        ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
-        ga += [Parameter(k, value=v) for k, v in
-               (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
-                else {'goal': goal}).items()]
-        ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
-        if generations is not None:
-            ga.append(Parameter('generations', value=generations))
-        if pop_size is not None:
-            ga += [Parameter('pop_size', value=pop_size),
-                   Parameter('elite', value=max(1, pop_size // 5))]
-        planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
-                    for n in names]
-        planners_config = planners[0].base_config
-        planners_constellation = planners[0].constellation
-        wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
-        recorder = RecorderNode(context=ctx, parameter_overrides=[
-            Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
-            Parameter('topics', value=sorted(wanted)),
-            Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
-        markers = MarkersNode(context=ctx, parameter_overrides=[
-            Parameter('spacecraft', value=names)])
-        nodes = [sim, *planners, markers, recorder]
+        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, j2=j2, exec_error=exec_error,
+                        seed=seed, planner=planner, constellation=constellation,
+                        replan=replan, generations=generations, pop_size=pop_size,
+                        mcap_path=mcap_path)
         if foxglove_port is not None:
-            from orbit_autonomy.ros.foxglove_bridge import FoxgloveBridgeNode
-            bridge = FoxgloveBridgeNode(context=ctx, parameter_overrides=[
-                Parameter('port', value=int(foxglove_port)),
-                Parameter('host', value=foxglove_host),
-                Parameter('spacecraft', value=names), Parameter('discovery_period_s', value=0.1)])
-            nodes.append(bridge)
-            if on_foxglove is not None:
-                on_foxglove(bridge)
+            _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
         for n in nodes:
             ex.add_node(n)
-        t_end = time.monotonic() + 10.0
-        while set(recorder.subscribed) != wanted and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.02)
-        sim.start()
-        last_slot, last_print = -1, 0.0
-        deadline = time.monotonic() + timeout_s
-        while not sim.finished:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'the mission did not finish within {timeout_s:g} s '
-                                   f'(at slot {sim.sim.next_slot})')
-            ex.spin_once(timeout_sec=0.01)
-            now = time.monotonic()
-            if progress and (sim.sim.next_slot != last_slot or now - last_print > 2.0):
-                last_slot, last_print = sim.sim.next_slot, now
-                parts = []
-                for p in planners:
-                    h = p.history[-1] if p.history else None
-                    parts.append(f'{p.craft} ' + (f'f={h["fitness"]:.4f} g{h["generations"]}'
-                                                  if h else 'planning…'))
-                progress(f'slot {min(sim.sim.next_slot, 30):2d}/{sim.sim.n_slots} | '
-                         + ' | '.join(parts) + f' | {now - t_wall0:5.1f} s')
-        # Let the last messages reach the recorder: spin until nothing new arrives.
-        count, quiet_since, t_stop = -1, time.monotonic(), time.monotonic() + 10.0
-        while time.monotonic() - quiet_since < 0.5 and time.monotonic() < t_stop:
-            ex.spin_once(timeout_sec=0.01)
-            if recorder.writer.message_count != count:
-                count, quiet_since = recorder.writer.message_count, time.monotonic()
+        _fly(ex, m, timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
         wall_s = time.monotonic() - t_wall0
-        rows = []
-        for n, p in zip(names, planners):
-            final = sim.sim.elements(n)
-            if fleet:
-                ag = p.fleet.agreement
-                plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
-                g = p.goal
-            bound = dv_reference_kms(g, *initial_state[n])
-            extra = fm.spacecraft_row(p.constellation, n, plane, final,
-                                      dv_used_kms=sim.sim.craft[n].dv_total_kms,
-                                      dv_ref_kms=bound) if fleet else {}
-            rows.append({
-                'name': n,
-                'fitness': float(fitness(g, final)),
-                'dv_used_kms': sim.sim.craft[n].dv_total_kms,
-                'dv_bound_kms': bound,
-                'dv_ratio': sim.sim.craft[n].dv_total_kms / bound if bound > 0 else math.nan,
-                'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
-                'plans': len(p.history),
-                'initial': _el_dict(initial[n]),
-                'final': _el_dict(final),
-                'rejected_commands': sim.sim.craft[n].rejected,
-                'missed_slots': sim.sim.craft[n].missed_slots,
-                'propellant_used_kg': sim.sim.craft[n].propellant_used_kg,
-                'propellant_left_kg': sim.sim.craft[n].propellant_left_kg,
-                'refused_burns': sim.sim.craft[n].refused_burns,
-                'lost': sim.sim.craft[n].lost,
-                'lost_time_s': (sim.sim.craft[n].lost_time_s if sim.sim.craft[n].lost
-                                else None),
-            })
-            rows[-1].update(extra)
-        negotiation = fm.negotiation_of(planners) if fleet else None
-        recorder.destroy_node()
-        nodes.remove(recorder)
+        rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
+        negotiation = fm.negotiation_of(m.planners) if fleet else None
+        m.recorder.destroy_node()
+        nodes.remove(m.recorder)
         ex.shutdown(timeout_sec=1.0)
     finally:
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    figures = []
-    if plots:
-        from orbit_autonomy.ros.plots import make_figures
-        figures = [str(p) for p in make_figures(mcap_path, run_dir)]
-        if fleet:
-            from orbit_autonomy.ros.fleet_plots import constellation_figure
-            figures.append(str(constellation_figure(
-                mcap_path, run_dir, planners_constellation,
-                {r['name']: r['assigned_plane'] for r in rows})))
+    planners_constellation = m.planners[0].constellation
+    figures = _figures(mcap_path, run_dir, rows, planners_constellation, fleet) if plots else []
     extra = {'negotiation': negotiation,
              'constellation': planners_constellation.describe()} if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
             'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
-                         'seed': seed, 'planner': describe(planners_config),
+                         'seed': seed, 'planner': describe(m.planners[0].base_config),
                          'planner_parameters': dict(planner or {})}}
+
+
+def _check_arguments(goal: str, constellation, generations: int | None,
+                     pop_size: int | None) -> bool:
+    """One sentence (ValueError) for a bad argument; True for the fleet (constellation) goal."""
+    fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
+    if not fleet and goal not in PRESETS:
+        raise ValueError(f'unknown goal {goal!r}; expected constellation or one of '
+                         f'{", ".join(sorted(PRESETS))}')
+    if constellation is not None and not fleet:
+        raise ValueError('a constellation design is for --goal constellation only')
+    if generations is not None and generations < 1:
+        raise ValueError('--generations must be at least 1')
+    if pop_size is not None and pop_size < 4:
+        raise ValueError('--pop-size must be at least 4')
+    return fleet
+
+
+def _sim_parameters(goal: str, fleet: bool, seed: int, j2: bool,
+                    exec_error: bool) -> list[Parameter]:
+    """The simulator's parameters: started by the demo (autostart false), seeded."""
+    params = [] if fleet else [Parameter('goal', value=goal)]
+    if fleet:
+        params += [Parameter(k, value=v) for k, v in fm.sim_parameters().items()]
+    params += [Parameter('seed', value=seed), Parameter('autostart', value=False),
+               Parameter('truth_model', value='j2' if j2 else 'two_body')]
+    if exec_error:
+        params += [Parameter('exec_error_magnitude', value=0.02),
+                   Parameter('exec_error_pointing_deg', value=1.0)]
+    return params
+
+
+def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
+                        seed: int, replan: bool, generations: int | None,
+                        pop_size: int | None) -> list[Parameter]:
+    """Every planner's parameters: the encoding options, the goal (or the constellation
+    design), the seed and the GA budget."""
+    ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
+    ga += [Parameter(k, value=v) for k, v in
+           (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
+            else {'goal': goal}).items()]
+    ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
+    if generations is not None:
+        ga.append(Parameter('generations', value=generations))
+    if pop_size is not None:
+        ga += [Parameter('pop_size', value=pop_size),
+               Parameter('elite', value=max(1, pop_size // 5))]
+    return ga
+
+
+def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_error: bool,
+                seed: int, planner: dict | None, constellation, replan: bool,
+                generations: int | None, pop_size: int | None, mcap_path: Path) -> _Mission:
+    """The simulator, one planner per spacecraft, the markers node and the recorder, in
+    ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
+    from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
+    from orbit_planner.ros.planner_node import PlannerNode
+    from orbit_sim.ros.markers_node import MarkersNode
+    from orbit_sim.ros.sim_node import SimNode
+
+    sim = SimNode(context=ctx,
+                  parameter_overrides=_sim_parameters(goal, fleet, seed, j2, exec_error))
+    names = sim.sim.names
+    initial = {n: sim.sim.elements(n) for n in names}
+    initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
+                     for n in names}
+    ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
+                             seed=seed, replan=replan, generations=generations,
+                             pop_size=pop_size)
+    planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
+                for n in names]
+    wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
+    recorder = RecorderNode(context=ctx, parameter_overrides=[
+        Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
+        Parameter('topics', value=sorted(wanted)),
+        Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
+    markers = MarkersNode(context=ctx, parameter_overrides=[
+        Parameter('spacecraft', value=names)])
+    nodes.extend([sim, *planners, markers, recorder])
+    return _Mission(sim, planners, recorder, nodes, wanted, initial, initial_state)
+
+
+def _add_foxglove_bridge(ctx, m: _Mission, port: int, host: str, on_foxglove) -> None:
+    """Serve every recorded topic live to Foxglove; ``on_foxglove(bridge)`` once it listens."""
+    from orbit_autonomy.ros.foxglove_bridge import FoxgloveBridgeNode
+    bridge = FoxgloveBridgeNode(context=ctx, parameter_overrides=[
+        Parameter('port', value=int(port)), Parameter('host', value=host),
+        Parameter('spacecraft', value=m.names), Parameter('discovery_period_s', value=0.1)])
+    m.nodes.append(bridge)
+    if on_foxglove is not None:
+        on_foxglove(bridge)
+
+
+def _fly(ex, m: _Mission, *, timeout_s: float, progress, t_wall0: float) -> None:
+    """Start the simulator once the recorder listens, spin until the mission is complete
+    (TimeoutError after ``timeout_s``), then until the recorder has the last messages."""
+    t_end = time.monotonic() + 10.0
+    while set(m.recorder.subscribed) != m.wanted and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.02)
+    sim = m.sim
+    sim.start()
+    last_slot, last_print = -1, 0.0
+    deadline = time.monotonic() + timeout_s
+    while not sim.finished:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'the mission did not finish within {timeout_s:g} s '
+                               f'(at slot {sim.sim.next_slot})')
+        ex.spin_once(timeout_sec=0.01)
+        now = time.monotonic()
+        if progress and (sim.sim.next_slot != last_slot or now - last_print > 2.0):
+            last_slot, last_print = sim.sim.next_slot, now
+            progress(_progress_line(m, now - t_wall0))
+    # Let the last messages reach the recorder: spin until nothing new arrives.
+    count, quiet_since, t_stop = -1, time.monotonic(), time.monotonic() + 10.0
+    while time.monotonic() - quiet_since < 0.5 and time.monotonic() < t_stop:
+        ex.spin_once(timeout_sec=0.01)
+        if m.recorder.writer.message_count != count:
+            count, quiet_since = m.recorder.writer.message_count, time.monotonic()
+
+
+def _progress_line(m: _Mission, elapsed_s: float) -> str:
+    """'slot k/N | sat1 f=… g… | … | t s': the latest plan of each planner."""
+    parts = []
+    for p in m.planners:
+        h = p.history[-1] if p.history else None
+        parts.append(f'{p.craft} ' + (f'f={h["fitness"]:.4f} g{h["generations"]}'
+                                      if h else 'planning…'))
+    return (f'slot {min(m.sim.sim.next_slot, 30):2d}/{m.sim.sim.n_slots} | '
+            + ' | '.join(parts) + f' | {elapsed_s:5.1f} s')
+
+
+def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
+    """One spacecraft's line of the result table (``g``: the goal, None for the fleet's)."""
+    sc = m.sim.sim.craft[n]
+    final = m.sim.sim.elements(n)
+    if fleet:
+        ag = p.fleet.agreement
+        plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
+        g = p.goal
+    dv_ref_kms = dv_reference_kms(g, *m.initial_state[n])
+    row = {
+        'name': n,
+        'fitness': float(fitness(g, final)),
+        'dv_used_kms': sc.dv_total_kms,
+        'dv_ref_kms': dv_ref_kms,
+        'dv_ratio': sc.dv_total_kms / dv_ref_kms if dv_ref_kms > 0 else math.nan,
+        'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
+        'plans': len(p.history),
+        'initial': _el_dict(m.initial[n]),
+        'final': _el_dict(final),
+        'rejected_commands': sc.rejected,
+        'missed_slots': sc.missed_slots,
+        'propellant_used_kg': sc.propellant_used_kg,
+        'propellant_left_kg': sc.propellant_left_kg,
+        'refused_burns': sc.refused_burns,
+        'lost': sc.lost,
+        'lost_time_s': sc.lost_time_s if sc.lost else None,
+    }
+    if fleet:
+        row.update(fm.spacecraft_row(p.constellation, n, plane, final,
+                                     dv_used_kms=sc.dv_total_kms, dv_ref_kms=dv_ref_kms))
+    return row
+
+
+def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
+             fleet: bool) -> list[str]:
+    """The figures drawn from the recording (and the constellation's, for the fleet)."""
+    from orbit_autonomy.ros.plots import make_figures
+    figures = [str(p) for p in make_figures(mcap_path, run_dir)]
+    if fleet:
+        from orbit_autonomy.ros.fleet_plots import constellation_figure
+        figures.append(str(constellation_figure(
+            mcap_path, run_dir, constellation,
+            {r['name']: r['assigned_plane'] for r in rows})))
+    return figures
 
 
 def format_result(res: dict) -> str:
@@ -229,7 +306,7 @@ def format_result(res: dict) -> str:
         lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
                      f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
                      f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_bound_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
+                     f'{r["dv_ref_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
                      f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
                      + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
                      + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else ''))
