@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import importlib
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ __all__ = ['message_definition', 'type_hash', 'message_class', 'find_interface_f
 _PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
                'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
 _SEPARATOR = '=' * 80
+_log = logging.getLogger(__name__)
 
 
 class MessageDefinitionError(LookupError):
@@ -121,11 +123,18 @@ def dependencies(type_name: str) -> list[str]:
 
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The RIHS01 type hash from the installed type description (.json), or '' if absent."""
+    """The RIHS01 type hash from the installed type description (.json), or '' if absent
+    (a damaged .json is logged as a warning, once per type, and counts as absent)."""
     pkg, name = _split(type_name)
     try:
-        data = json.loads(find_interface_file(type_name, '.json').read_text())
-    except (MessageDefinitionError, ValueError):
+        path = find_interface_file(type_name, '.json')
+    except MessageDefinitionError:
+        return ''                                      # no type description installed
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as exc:                          # not JSON, or not UTF-8
+        _log.warning('%s: the installed type description %s is not valid JSON (%s); no '
+                     'type hash is recorded for it', type_name, path, exc)
         return ''
     for entry in data.get('type_hashes', []):
         if entry.get('type_name') == f'{pkg}/msg/{name}':

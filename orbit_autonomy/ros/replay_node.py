@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 from collections import deque
+from typing import Callable
 
 import yaml
 from rclpy.node import Node
@@ -37,14 +38,20 @@ TIMING_WINDOW = 10000
 
 
 
-def qos_from_metadata(metadata: dict) -> QoSProfile:
-    """A publisher QoS from a channel's offered_qos_profiles (reliable, volatile by default)."""
+def qos_from_metadata(metadata: dict, warn: Callable[[str], None] | None = None
+                      ) -> QoSProfile:
+    """A publisher QoS from a channel's offered_qos_profiles (reliable, volatile by default);
+    ``warn(sentence)`` is told when the profiles are not YAML and the default is used."""
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     try:
         profiles = yaml.safe_load(metadata.get('offered_qos_profiles', '') or '[]') or []
-    except yaml.YAMLError:
+    except yaml.YAMLError as exc:
+        if warn is not None:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            warn(f'its offered_qos_profiles are not YAML ({first}); replaying it reliable '
+                 'and volatile')
         return qos
     if profiles:
         first = profiles[0]
@@ -95,8 +102,9 @@ class ReplayNode(Node):
             except msgdefs.MessageDefinitionError as exc:
                 self.get_logger().warning(f'not replaying {ch.topic}: {exc}.')
                 continue
-            self._pubs[ch.id] = self.create_publisher(cls, ch.topic,
-                                                      qos_from_metadata(ch.metadata))
+            qos = qos_from_metadata(ch.metadata, lambda text, t=ch.topic:
+                                    self.get_logger().warning(f'{t}: {text}.'))
+            self._pubs[ch.id] = self.create_publisher(cls, ch.topic, qos)
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS) \
             if self.publish_clock else None
         self.published = 0

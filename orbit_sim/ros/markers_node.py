@@ -43,6 +43,7 @@ class MarkersNode(Node):
         self.names: list[str] = []
         self.grid = (0.0, 1200.0, 30)               # start_s, slot_s, n_slots
         self.published = 0
+        self.ignored_states: dict[str, int] = {}   # per spacecraft: bad states not drawn
         self._last_t = -float('inf')
         named = [n for n in v['spacecraft'] if n]
         if named:
@@ -71,13 +72,23 @@ class MarkersNode(Node):
     def _on_state(self, name: str, msg: Odometry) -> None:
         try:
             r, v, t = conv.odometry_to_state(msg)
-        except ValueError:
+        except ValueError as exc:              # another frame
+            self._ignore_state(name, str(exc))
             return
         if not conv.finite(r, v, [t]):
+            self._ignore_state(name, 'the state is not finite')
             return
         self.states[name] = (r, v, t)
         if t >= self._last_t + self.period_s - 1e-6:
             self.publish(t)
+
+    def _ignore_state(self, name: str, why: str) -> None:
+        """Count a state that is not drawn; say why the first time for each spacecraft
+        (states come every state_period_s: one WARN each would flood the log)."""
+        n = self.ignored_states[name] = self.ignored_states.get(name, 0) + 1
+        if n == 1:
+            self.get_logger().warning(f'{name}: ignored a state ({why}); further ones are '
+                                      'counted in ignored_states, not logged.')
 
     def _on_plan(self, name: str, msg: MultiDOFJointTrajectory) -> None:
         t0, offs, dv, pos = conv.msg_to_plan(msg)
