@@ -370,3 +370,27 @@ def test_tradeoff_and_constellation_tables_print_a_spacecraft_on_its_goal():
     text = format_constellation({'spacecraft': [row], 'negotiation': neg,
                                  'constellation': design.describe()})
     assert 'polar1' in text and '—' in text
+
+
+def test_a_fleet_naming_one_spacecraft_twice_is_refused_before_any_file(tmp_path, capsys):
+    """Review finding: ``--spacecraft sat1 sat1`` failed inside the first run, after the
+    results file (with the bad settings in its header) was written."""
+    out = tmp_path / 'out'
+    code = cli.main(['campaign', '--spacecraft', 'sat1', 'sat1', '--runs', '1', '--out',
+                     str(out), *TINY_OPTIONS])
+    err = capsys.readouterr().err
+    assert code == 2 and 'sat1 more than once' in err and 'Traceback' not in err, err
+    assert not (out / RESULTS_NAME).exists()
+
+
+def test_resume_says_a_torn_last_line_once(tmp_path, capsys, caplog):
+    """The header is read alone on --resume; only the resume reads (and warns about) rows."""
+    out = tmp_path / 'out'
+    args = ['campaign', '--spacecraft', 'sat1', '--runs', '1', '--out', str(out),
+            *TINY_OPTIONS, '--no-plots']
+    assert cli.main(args) == 0
+    with open(out / RESULTS_NAME, 'a') as fh:
+        fh.write('{"run": 1, "mo')
+    with caplog.at_level(logging.WARNING):
+        assert cli.main([*args, '--resume', '--runs', '2']) == 0
+    assert caplog.text.count('dropped its torn last line') == 1, caplog.text

@@ -100,6 +100,11 @@ class CampaignConfig:
             raise ValueError(f'--runs must be at least 1, not {self.runs}')
         if not self.fleet:
             raise ValueError('the fleet has no spacecraft')
+        names = [sc.name for sc in self.fleet]
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f'the fleet names {", ".join(dup)} more than once: each spacecraft '
+                             'needs its own name')
         if self.goal != CONSTELLATION and self.goal not in PRESETS:
             raise ValueError(f'unknown goal {self.goal!r}; expected {CONSTELLATION} or one of '
                              f'{", ".join(sorted(PRESETS))}')

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 from orbit_autonomy.campaign.config import CampaignConfig, config_from_header
-from orbit_autonomy.campaign.results import RESULTS_NAME, ResultsFile, kept_runs, read_results
+from orbit_autonomy.campaign.results import (RESULTS_NAME, ResultsFile, kept_runs, read_header)
 from orbit_autonomy.campaign.runs import run_one
 from orbit_autonomy.campaign.stats import format_summary, summarize
 
@@ -113,7 +113,7 @@ def main_campaign(args) -> int:
     if args.resume:
         path = Path(args.out) / RESULTS_NAME
         if path.exists():
-            header, _ = read_results(path)
+            header = read_header(path)        # the rows are read once, by the resume
             if header is not None:
                 # The file's settings win on resume; only --runs may extend it.
                 cfg = config_from_header(header['campaign'],

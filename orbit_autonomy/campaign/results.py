@@ -14,7 +14,8 @@ from typing import Iterable
 
 from orbit_autonomy.campaign.config import CampaignConfig, build_difference, build_info
 
-__all__ = ['RESULTS_NAME', 'FORMAT_VERSION', 'read_results', 'ResultsFile', 'kept_runs']
+__all__ = ['RESULTS_NAME', 'FORMAT_VERSION', 'read_header', 'read_results', 'ResultsFile',
+           'kept_runs']
 
 RESULTS_NAME = 'results.jsonl'
 #: 2: per-spacecraft execution-error streams and planner seeds, 'dv_ratio' in the rows,
@@ -57,6 +58,22 @@ def read_results(path: Path) -> tuple[dict | None, list[dict]]:
         else:
             rows.append(obj)
     return header, rows
+
+
+def read_header(path: Path) -> dict | None:
+    """The header of a results file alone (its first line), without reading the rows."""
+    with open(path, encoding='utf-8') as fh:
+        for k, line in enumerate(fh, start=1):
+            if line.strip():
+                try:
+                    obj = json.loads(line)
+                except json.JSONDecodeError as exc:
+                    raise ValueError(f'line {k} of {path} is not JSON ({exc.msg}); the header '
+                                     'is damaged') from None
+                if not isinstance(obj, dict) or 'campaign' not in obj:
+                    raise ValueError(f'{path} is not a campaign results file')
+                return obj
+    return None
 
 
 def complete_runs(cfg: CampaignConfig, rows: Iterable[dict]) -> dict[int, list[dict]]:
