@@ -394,3 +394,14 @@ def test_resume_says_a_torn_last_line_once(tmp_path, capsys, caplog):
     with caplog.at_level(logging.WARNING):
         assert cli.main([*args, '--resume', '--runs', '2']) == 0
     assert caplog.text.count('dropped its torn last line') == 1, caplog.text
+
+
+def test_a_scenario_without_a_spacecraft_list_flies_the_bundled_four_as_the_simulator(tmp_path):
+    """orbit_sim's ``spacecraft`` defaults to the bundled names; the campaign reads the same."""
+    path = tmp_path / 'tanks.yaml'
+    path.write_text(yaml.safe_dump({'orbit_sim': {'ros__parameters': {
+        'sat3': {'propellant_kg': 99.0}}}}))
+    fleet = load_scenario(str(path))
+    assert [s.name for s in fleet] == [s.name for s in DEFAULT_SPACECRAFT]
+    assert fleet[2].propulsion.propellant_kg == 99.0
+    assert fleet[0].propulsion == DEFAULT_SPACECRAFT[0].propulsion

@@ -143,10 +143,14 @@ def _fleet_from_file(spec: str) -> tuple:
         raise ValueError(f'scenario file {spec} is not YAML ({exc})') from None
     params = (doc.get('orbit_sim') or {}).get('ros__parameters') if isinstance(doc, dict) \
         else None
-    names = params.get('spacecraft') if isinstance(params, dict) else None
+    if not isinstance(params, dict):
+        raise ValueError(f'scenario file {spec} lacks an orbit_sim.ros__parameters section')
+    # As the simulator: without a list, the bundled four.
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    names = params.get('spacecraft', [s.name for s in DEFAULT_SPACECRAFT])
     if not isinstance(names, list) or not names:
-        raise ValueError(f'scenario file {spec} lacks orbit_sim.ros__parameters.spacecraft, '
-                         'the list of spacecraft names')
+        raise ValueError(f'scenario file {spec}: orbit_sim.ros__parameters.spacecraft must be '
+                         'a non-empty list of spacecraft names')
     try:
         return tuple(spacecraft_from_section(str(n), params.get(n)) for n in names)
     except ValueError as exc:
