@@ -21,7 +21,8 @@ import numpy as np
 from orbit_sim.constants import ANGLE_TOL, DP_A, DP_B4, DP_B5, ECC_TOL, J2_EARTH, R_EARTH_KM
 from orbit_sim.dynamics import Elements, solve_kepler_markley
 
-__all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state', 'integrate_cowell']
+__all__ = ['AVAILABLE', 'kepler_step_batch', 'elements_from_state', 'integrate_cowell',
+           'integrate_burn']
 
 AVAILABLE = False
 if os.environ.get('ORBIT_AUTONOMY_NO_JIT', '0') in ('', '0'):
@@ -136,34 +137,69 @@ if AVAILABLE:
             out[j, 0], out[j, 1], out[j, 2] = y[j, 3], y[j, 4], y[j, 5]
             out[j, 3], out[j, 4], out[j, 5] = ax, ay, az
 
+    @numba.njit(cache=True, inline='always', error_model='numpy')
+    def _deriv_burn(y, mu, with_j2, thr, vnb, out):
+        """d/dτ of (N, 7) states r, v, m over a burn, as propagators._burn_deriv: thr rows
+        duration (s), thrust (N), mass flow (kg/s), direction (inertial, or VNB if vnb)."""
+        _deriv(y, mu, with_j2, out)
+        for j in range(y.shape[0]):
+            ux, uy, uz = thr[j, 3], thr[j, 4], thr[j, 5]
+            if vnb:
+                x, yy, z = y[j, 0], y[j, 1], y[j, 2]
+                vx, vy, vz = y[j, 3], y[j, 4], y[j, 5]
+                vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+                hx, hy, hz = yy * vz - z * vy, z * vx - x * vz, x * vy - yy * vx
+                hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+                vx, vy, vz = vx / vn, vy / vn, vz / vn
+                hx, hy, hz = hx / hn, hy / hn, hz / hn
+                bx, by, bz = vy * hz - vz * hy, vz * hx - vx * hz, vx * hy - vy * hx
+                ux, uy, uz = (thr[j, 3] * vx + thr[j, 4] * hx + thr[j, 5] * bx,
+                              thr[j, 3] * vy + thr[j, 4] * hy + thr[j, 5] * by,
+                              thr[j, 3] * vz + thr[j, 4] * hz + thr[j, 5] * bz)
+            a = thr[j, 1] / (y[j, 6] * 1000.0)         # N / kg = m/s² -> km/s²
+            dur = thr[j, 0]
+            out[j, 0], out[j, 1], out[j, 2] = dur * out[j, 0], dur * out[j, 1], dur * out[j, 2]
+            out[j, 3] = dur * (out[j, 3] + a * ux)
+            out[j, 4] = dur * (out[j, 4] + a * uy)
+            out[j, 5] = dur * (out[j, 5] + a * uz)
+            out[j, 6] = -dur * thr[j, 2]
+
     @numba.njit(cache=True, nogil=True, error_model='numpy')
-    def _cowell(y, t_end, h, mu, with_j2, rtol, atol, max_steps, a_tab, b5, b4):
+    def _cowell(y, t_end, h, mu, with_j2, rtol, atol, max_steps, a_tab, b5, b4, thr, vnb):
         """propagators.integrate_cowell's loop (Dormand–Prince 5(4), one step size for the
-        batch, the same controller); returns the steps taken, or -1 past max_steps."""
-        n = y.shape[0]
-        k = np.empty((7, n, 6))
-        yi = np.empty((n, 6))
-        y5 = np.empty((n, 6))
+        batch, the same controller); returns the steps taken, or -1 past max_steps. With
+        ``thr`` rows (N, 7) states fly burns (``_deriv_burn``), else (N, 6) states coast."""
+        n, nc = y.shape[0], y.shape[1]
+        burn = thr.shape[0] > 0
+        k = np.empty((7, n, nc))
+        yi = np.empty((n, nc))
+        y5 = np.empty((n, nc))
         direction = 1.0 if t_end >= 0 else -1.0
         t = 0.0
         steps = 0
         while direction * (t_end - t) > 1e-12 * max(1.0, abs(t_end)):
             if direction * (t + h - t_end) > 0:
                 h = t_end - t
-            _deriv(y, mu, with_j2, k[0])
+            if burn:
+                _deriv_burn(y, mu, with_j2, thr, vnb, k[0])
+            else:
+                _deriv(y, mu, with_j2, k[0])
             for stage in range(1, 7):
                 for j in range(n):
-                    for c in range(6):
+                    for c in range(nc):
                         acc = 0.0
                         for q in range(stage):
                             if a_tab[stage, q] != 0.0:
                                 acc += a_tab[stage, q] * k[q, j, c]
                         yi[j, c] = y[j, c] + h * acc
-                _deriv(yi, mu, with_j2, k[stage])
+                if burn:
+                    _deriv_burn(yi, mu, with_j2, thr, vnb, k[stage])
+                else:
+                    _deriv(yi, mu, with_j2, k[stage])
             worst = 0.0
             for j in range(n):
                 ms = 0.0
-                for c in range(6):
+                for c in range(nc):
                     acc5 = 0.0
                     acc_err = 0.0
                     for q in range(7):
@@ -174,15 +210,19 @@ if AVAILABLE:
                     scale = atol + rtol * max(abs(y[j, c]), abs(y5[j, c]))
                     ratio = h * acc_err / scale
                     ms += ratio * ratio
-                ms /= 6.0
-                if not ms <= worst:           # NaN propagates, as np.max does
+                ms /= nc
+                if not math.isfinite(ms):     # NaN from here on; it steers nothing
+                    for c in range(nc):
+                        y[j, c] = math.nan
+                        y5[j, c] = math.nan
+                elif ms > worst:
                     worst = ms
             err_norm = math.sqrt(worst)
-            if err_norm <= 1.0 or not math.isfinite(err_norm):
+            if err_norm <= 1.0:
                 t += h
                 y[:, :] = y5
             factor = 0.9 * err_norm ** -0.2 if err_norm > 0 else 5.0
-            h *= min(max(factor, 0.2), 5.0) if math.isfinite(factor) else 0.2
+            h *= min(max(factor, 0.2), 5.0)
             steps += 1
             if steps > max_steps:
                 return -1
@@ -226,6 +266,19 @@ def integrate_cowell(yf, t_end: float, h: float, mu: float, j2: bool, rtol: floa
     """Compiled loop of ``orbit_sim.propagators.integrate_cowell`` on finite ``(N, 6)`` states,
     in place. The numpy loop is the reference (tests: 1e-9 km over a slot)."""
     steps = _cowell(yf, float(t_end), float(h), float(mu), bool(j2), float(rtol),
-                    float(atol_km), int(max_steps), _A_TAB, DP_B5, DP_B4)
+                    float(atol_km), int(max_steps), _A_TAB, DP_B5, DP_B4, _NO_THRUST, False)
     if steps < 0:
         raise RuntimeError('integrate_cowell exceeded max_steps')
+
+
+_NO_THRUST = np.empty((0, 6))
+
+
+def integrate_burn(yf, thr, vnb: bool, h: float, mu: float, j2: bool, rtol: float,
+                   atol_km: float, max_steps: int) -> None:
+    """Compiled loop of ``orbit_sim.propagators.integrate_burn`` on finite ``(N, 7)`` states
+    (r, v, m) over τ in [0, 1], in place; ``thr`` as there. The numpy loop is the reference."""
+    steps = _cowell(yf, 1.0, float(h), float(mu), bool(j2), float(rtol), float(atol_km),
+                    int(max_steps), _A_TAB, DP_B5, DP_B4, thr, bool(vnb))
+    if steps < 0:
+        raise RuntimeError('integrate_burn exceeded max_steps')

@@ -399,3 +399,22 @@ def test_compiled_cowell_matches_the_numpy_loop():
             assert np.nanmax(np.abs(ref[1] - got[1])) < tol_km * 1e-2, (dt, j2)
     with pytest.raises(ValueError, match="backend must be 'auto' or 'numpy'"):
         prop.integrate_cowell(r, v, 60.0, backend='cuda')
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'auto'])
+def test_a_row_that_turns_non_finite_mid_integration_is_nan_at_once(backend):
+    """A row that overflows after a few steps (|v| = 1e306 km/s: its position reaches inf
+    within the slot) becomes NaN at once; the finite rows get exactly what they get alone,
+    and the batch does not stall (with the defect the step shrinks until max_steps)."""
+    from orbit_sim import _jit
+    if backend == 'auto' and not _jit.AVAILABLE:
+        pytest.skip('numba kernel unavailable or disabled (ORBIT_AUTONOMY_NO_JIT=1)')
+    r, v = dyn.state_from_elements(np.array([7000.0, 9000.0]), np.array([0.01, 0.2]),
+                                   1.0, 0.5, 0.3, np.array([0.0, 2.0]))
+    r_bad = np.vstack([r[:1], [[7000.0, 0.0, 0.0]], r[1:]])
+    v_bad = np.vstack([v[:1], [[0.0, 1e306, 0.0]], v[1:]])
+    alone = prop.integrate_cowell(r, v, 1200.0, j2=True, max_steps=2000, backend=backend)
+    got = prop.integrate_cowell(r_bad, v_bad, 1200.0, j2=True, max_steps=2000, backend=backend)
+    assert np.all(np.isnan(got[0][1])) and np.all(np.isnan(got[1][1]))
+    np.testing.assert_allclose(got[0][[0, 2]], alone[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[1][[0, 2]], alone[1], rtol=0, atol=1e-12)
