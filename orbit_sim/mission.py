@@ -6,11 +6,14 @@ execution-error model, each spacecraft's mass and propellant, and the safety
 of the truth. The ROS node drives it from a steady clock and publishes what
 it reports; the tests drive it directly.
 
-Propellant: every executed impulse burns propellant by the rocket equation
+Propellant: every executed burn burns propellant by the rocket equation
 (``orbit_sim.spacecraft``). A commanded burn the tank cannot deliver is
 refused (counted in ``refused_burns``; the spacecraft flies that slot idle).
 If the execution error makes the delivered burn larger than what is left,
-the engine burns to depletion and delivers only the Δv the tank held.
+the engine burns to depletion and delivers only the Δv the tank held. With a
+finite thrust the burn is a constant-thrust arc centred on the slot time, and
+one longer than its window or overlapping the previous burn is refused too
+(``orbit_sim.burns``); with ``thrust_n`` inf it is an impulse.
 
 Safety: a spacecraft whose true orbit reaches ``r_min = R_earth +
 min_altitude_km`` at any time is lost at that instant: its state is frozen
@@ -39,12 +42,13 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from orbit_sim.burns import BurnRecord, execute_command
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
                                 orbit_energy, perigee_radius_km, propagate_kepler)
 from orbit_sim.propagators import propagate
 from orbit_sim.safety import first_descent_time_s, refine_crossing_j2
 from orbit_sim.scenario import Spacecraft
-from orbit_sim.spacecraft import dv_capacity_kms, propellant_for_dv_kg
+from orbit_sim.spacecraft import dv_capacity_kms
 
 __all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
            'slot_index_at', 'SpacecraftState', 'SimEvent']
@@ -141,6 +145,10 @@ class SpacecraftState:
     perigee_alt_km: float = math.nan
     perigee_low: bool = False
     escaping: bool = False                         # unbound orbit (specific energy >= 0)
+    last_burn: BurnRecord | None = None            # the last burn flown (orbit_sim.burns)
+    burn_end_s: float = -math.inf                  # when it ended (a next one may not overlap)
+    burn_s_total: float = 0.0
+    burn_s_max: float = 0.0
 
     @property
     def dry_mass_kg(self) -> float:
@@ -455,8 +463,7 @@ class MissionSim:
             if cmd is None:
                 sc.missed_slots += 1
                 cmd = np.zeros(3)
-            dv = self._burn(sc, k, np.asarray(cmd, dtype=float))
-            sc.v_kms = sc.v_kms + dv
+            dv = execute_command(self, sc, k, np.asarray(cmd, dtype=float))
             sc.last_dv_kms = dv
             sc.dv_total_kms += float(np.linalg.norm(dv))
             delivered[name] = dv
@@ -465,35 +472,6 @@ class MissionSim:
                 self._update_escape(sc, k)
         self.next_slot += 1
         return delivered
-
-    def _burn(self, sc: SpacecraftState, k: int, cmd_kms: np.ndarray) -> np.ndarray:
-        """The Δv the engine delivers for a command, with the propellant it burns."""
-        norm = float(np.linalg.norm(cmd_kms))
-        if norm == 0.0:
-            return np.zeros(3)
-        prop = sc.spec.propulsion
-        need = float(propellant_for_dv_kg(sc.mass_kg, norm, prop.isp_s))
-        if need > sc.propellant_left_kg * (1 + 1e-12):
-            sc.refused_burns += 1
-            self._event('warn', sc.spec.name,
-                        f'{sc.spec.name}: burn of {norm * 1000:.1f} m/s at slot {k} refused: '
-                        f'it needs {need:.2f} kg of propellant and {sc.propellant_left_kg:.2f} '
-                        f'kg are left (Δv {sc.dv_left_kms * 1000:.1f} m/s); flying idle.')
-            return np.zeros(3)
-        dv = self.execution_error.apply(cmd_kms, self.rng)
-        dv_norm = float(np.linalg.norm(dv))
-        need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
-        if need > sc.propellant_left_kg:
-            # The execution error asked for more than is left: the engine burns to depletion.
-            left = sc.dv_left_kms
-            self._event('warn', sc.spec.name,
-                        f'{sc.spec.name}: the tank ran dry during the burn at slot {k}, '
-                        f'{left * 1000:.1f} of {dv_norm * 1000:.1f} m/s delivered.')
-            dv = dv * (left / dv_norm)
-            sc.propellant_left_kg = 0.0
-        else:
-            sc.propellant_left_kg -= need
-        return dv
 
     def elements(self, name: str):
         sc = self.craft[name]

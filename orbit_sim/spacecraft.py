@@ -23,7 +23,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ['G0_MPS2', 'Propulsion', 'exhaust_speed_kms', 'propellant_for_dv_kg',
-           'dv_capacity_kms', 'BUNDLED_PROPULSION', 'DEFAULT_PROPULSION']
+           'dv_capacity_kms', 'burn_duration_s', 'check_thrust', 'STEERINGS',
+           'BUNDLED_PROPULSION', 'DEFAULT_PROPULSION', 'BUNDLED_THRUST_N']
+
+#: How a finite burn points: fixed in the inertial frame along the command, or fixed in
+#: the local VNB frame (``orbit_sim.frames``), turning with it.
+STEERINGS = ('inertial', 'vnb')
 
 #: Standard gravity (m/s²), the constant that turns Isp in seconds into an exhaust speed.
 G0_MPS2 = 9.80665
@@ -60,6 +65,30 @@ def dv_capacity_kms(m0_kg: ArrayLike, m_dry_kg: ArrayLike, isp_s: ArrayLike) -> 
     return exhaust_speed_kms(isp_s) * np.log(m0 / np.asarray(m_dry_kg, dtype=np.float64))
 
 
+def burn_duration_s(m0_kg: ArrayLike, dv_kms: ArrayLike, isp_s: ArrayLike,
+                    thrust_n: ArrayLike) -> FloatArray:
+    """Seconds a constant thrust F (N) takes to deliver |Δv| from mass m0 (kg).
+
+    t_b = m0 · Isp g0 · (1 − exp(−Δv / (Isp g0))) / F = (propellant burnt) / (mass flow
+    F / (Isp g0)); 0 for an impulsive engine (F = inf). Batched as ``propellant_for_dv_kg``.
+    """
+    dm = propellant_for_dv_kg(m0_kg, dv_kms, isp_s)
+    flow = _leading(np.asarray(thrust_n, dtype=np.float64), dm.ndim) / \
+        _leading(np.asarray(isp_s, dtype=np.float64) * G0_MPS2, dm.ndim)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(np.isinf(flow), 0.0, dm / flow)
+
+
+def check_thrust(thrust_n: float, label: str = 'thrust_n') -> str | None:
+    """Why ``thrust_n`` is not an engine thrust (one sentence), or None: > 0 N, or inf."""
+    if isinstance(thrust_n, bool) or not isinstance(thrust_n, (int, float, np.floating,
+                                                               np.integer)):
+        return f'{label}={thrust_n!r} must be a number of newtons (or inf for impulses)'
+    if math.isnan(thrust_n) or thrust_n <= 0:
+        return f'{label}={thrust_n} must be a positive thrust in N (or inf for impulses)'
+    return None
+
+
 def _check_positive(label: str, value: float, *, allow_zero: bool = False) -> None:
     ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
     if not ok:
@@ -72,13 +101,16 @@ class Propulsion:
     """A spacecraft's propulsion at the start of the mission: dry mass, propellant, Isp.
 
     ``propellant_kg`` may be 0 (an empty tank: every burn is then refused);
-    dry mass and Isp must be positive. ``label`` prefixes error messages
-    (the simulator passes the spacecraft name).
+    dry mass and Isp must be positive. ``thrust_n`` is the engine's thrust (N);
+    ``inf`` (the default here) means impulsive burns. ``steering`` (``STEERINGS``)
+    is how a finite burn points (``orbit_sim.burns``).
     """
 
     dry_mass_kg: float
     propellant_kg: float
     isp_s: float
+    thrust_n: float = math.inf
+    steering: str = 'inertial'
 
     def __post_init__(self) -> None:
         for key in ('dry_mass_kg', 'propellant_kg', 'isp_s'):
@@ -90,6 +122,23 @@ class Propulsion:
         _check_positive('dry_mass_kg', self.dry_mass_kg)
         _check_positive('propellant_kg', self.propellant_kg, allow_zero=True)
         _check_positive('isp_s', self.isp_s)
+        reason = check_thrust(self.thrust_n)
+        if reason:
+            raise ValueError(reason)
+        object.__setattr__(self, 'thrust_n', float(self.thrust_n))
+        if self.steering not in STEERINGS:
+            raise ValueError(f"steering={self.steering!r} must be one of "
+                             f"{', '.join(STEERINGS)}")
+
+    @property
+    def impulsive(self) -> bool:
+        """True for an infinite thrust: burns are impulses."""
+        return math.isinf(self.thrust_n)
+
+    @property
+    def mass_flow_kgps(self) -> float:
+        """Propellant flow F / (Isp g0) at full thrust (kg/s; inf when impulsive)."""
+        return self.thrust_n / (self.isp_s * G0_MPS2)
 
     @property
     def wet_mass_kg(self) -> float:
@@ -110,7 +159,8 @@ class Propulsion:
 
 
 # The bundled spacecraft: the same small bus (150 kg dry) with a bipropellant (MMH/MON)
-# 400 N-class engine, Isp 310 s, and a tank per spacecraft sized to 1.6x the largest
+# 400 N engine, Isp 310 s (burns are finite: sat1's 200 m/s at 440 kg take 213 s), and a
+# tank per spacecraft sized to 1.6x the largest
 # textbook Δv of its three preset goals (orbit_sim.goals.dv_reference_kms):
 #   sat1 2.04 km/s (polar_circular)  -> 290 kg, capacity 3.27 km/s (1.60x)
 #   sat2 1.76 km/s (raan_circular)   -> 230 kg, capacity 2.83 km/s (1.61x)
@@ -121,11 +171,13 @@ class Propulsion:
 # plane changes of 20-24 degrees, which cost about as much as a whole GTO-to-GEO transfer.
 _BUS_DRY_KG = 150.0
 _BIPROP_ISP_S = 310.0
+#: The bundled engine's thrust (N).
+BUNDLED_THRUST_N = 400.0
 BUNDLED_PROPULSION: dict[str, Propulsion] = {
-    'sat1': Propulsion(_BUS_DRY_KG, 290.0, _BIPROP_ISP_S),
-    'sat2': Propulsion(_BUS_DRY_KG, 230.0, _BIPROP_ISP_S),
-    'sat3': Propulsion(_BUS_DRY_KG, 235.0, _BIPROP_ISP_S),
-    'sat4': Propulsion(_BUS_DRY_KG, 165.0, _BIPROP_ISP_S),
+    'sat1': Propulsion(_BUS_DRY_KG, 290.0, _BIPROP_ISP_S, BUNDLED_THRUST_N),
+    'sat2': Propulsion(_BUS_DRY_KG, 230.0, _BIPROP_ISP_S, BUNDLED_THRUST_N),
+    'sat3': Propulsion(_BUS_DRY_KG, 235.0, _BIPROP_ISP_S, BUNDLED_THRUST_N),
+    'sat4': Propulsion(_BUS_DRY_KG, 165.0, _BIPROP_ISP_S, BUNDLED_THRUST_N),
 }
 #: For a spacecraft that is not bundled and names no propulsion: sat1's, the largest tank.
 DEFAULT_PROPULSION = BUNDLED_PROPULSION['sat1']

@@ -1,5 +1,6 @@
 """The simulator's ROS-free core (orbit_sim/mission.py), driven directly: no rclpy.init."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,7 +10,10 @@ from orbit_sim.mission import (SLOT_TIME_TOL_S, CommandRejected, ExecutionError,
                                slot_index_at)
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
-SAT1, SAT2 = DEFAULT_SPACECRAFT[:2]
+# Impulsive copies of the bundled sat1, sat2: these tests check the slot grid and the
+# impulse bookkeeping; finite burns (the bundled 400 N) are test_burns.py's.
+SAT1, SAT2 = (replace(s, propulsion=replace(s.propulsion, thrust_n=math.inf))
+              for s in DEFAULT_SPACECRAFT[:2])
 
 
 def _sim(**kw):

@@ -295,7 +295,7 @@ def test_a_burn_that_lowers_the_perigee_warns_once_and_is_a_loss_at_the_crossing
     r0, rp = R_EARTH_KM + 500.0, R_EARTH_KM + 150.0
     dv1 = math.sqrt(MU / r0) - math.sqrt(MU * (2 / r0 - 2 / (r0 + rp)))
     low = Spacecraft('low', a_km=r0, e=0.0, i_deg=51.6, raan_deg=10.0, argp_deg=0.0,
-                     nu_deg=0.0)
+                     nu_deg=0.0, propulsion=Propulsion(150.0, 290.0, 310.0))   # impulses
     sim = MissionSim([low], min_altitude_km=100.0, warn_perigee_alt_km=200.0)
     sc = sim.craft['low']
     assert sim.pop_events() == []

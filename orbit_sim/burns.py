@@ -1,0 +1,202 @@
+"""Finite burns: constant thrust centred on the slot time, flown under the truth model.
+
+Pure numpy, no rclpy. A command of |Δv| for slot k at mass m is a burn of
+constant thrust F (``Propulsion.thrust_n``) lasting
+
+    t_b = m · Isp g0 · (1 − exp(−Δv / (Isp g0))) / F       (``spacecraft.burn_duration_s``)
+
+from t_k − t_b/2 to t_k + t_b/2, with mass flow F / (Isp g0), so the Δv it
+delivers, Isp g0 ln(m0 / m1), is the commanded one (the rocket equation). Its
+direction is fixed in the inertial frame along the command (``steering``
+``inertial``), or fixed in the local VNB frame (``vnb``: the VNB components
+of the command at the slot time, turning with the frame during the burn).
+The arc is integrated with the project's Dormand–Prince loop
+(``propagators.integrate_burn``) under two-body or J2 gravity.
+
+The simulator steps its truth from slot to slot, so ``fly_centred`` takes the
+coast state at t_k (as if there were no burn), coasts it back to the burn's
+start, flies the burn, and coasts the result back from the burn's end to t_k:
+the *equivalent* state at t_k whose coast is the true trajectory after the
+burn (exact for two-body, to the integrator's tolerance for J2). States the
+simulator publishes inside a burn are those of the coast arcs (before the slot
+time: the arc before the burn; after it: the arc after it).
+
+Refusals (``execute_command``, one sentence each, counted in
+``refused_burns``, the slot flown idle): not enough propellant (as for
+impulses), a commanded burn longer than its window (half a slot on each side
+of t_k, i.e. t_b > slot_s), and a burn that would start before the previous
+one ended (execution errors can lengthen a burn past its window).
+With ``thrust_n`` inf the burn is today's impulse, bit for bit.
+Units: km, km/s, s, kg, N.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from orbit_sim.dynamics import MU_EARTH_KM3_S2, propagate_kepler
+from orbit_sim.frames import eci_to_vnb
+from orbit_sim.propagators import integrate_burn
+from orbit_sim.spacecraft import burn_duration_s, propellant_for_dv_kg
+
+__all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'deliverable_dv_kms',
+           'slots_needed']
+
+FloatArray = NDArray[np.float64]
+
+
+class BurnRecord(NamedTuple):
+    """One flown burn: slot, start and end (sim s), duration (s), delivered |Δv| (km/s)."""
+
+    slot: int
+    start_s: float
+    end_s: float
+    duration_s: float
+    dv_kms: float
+
+
+def coast(r_km: FloatArray, v_kms: FloatArray, dt_s: ArrayLike, model: str,
+          mu: float = MU_EARTH_KM3_S2) -> tuple[FloatArray, FloatArray]:
+    """Coast ``(N, 3)`` states by per-row ``dt_s`` (s) under ``model`` (two_body: Kepler)."""
+    if model == 'two_body':
+        return propagate_kepler(r_km, v_kms, dt_s, mu)
+    r, v, _ = integrate_burn(r_km, v_kms, 1.0, dt_s, np.zeros(3), thrust_n=0.0, isp_s=1.0,
+                             j2=True, mu=mu)
+    return r, v
+
+
+def fly_centred(r_km: ArrayLike, v_kms: ArrayLike, m_kg: ArrayLike, dv_kms: ArrayLike, *,
+                thrust_n: ArrayLike, isp_s: ArrayLike, steering: str = 'inertial',
+                model: str = 'two_body', mu: float = MU_EARTH_KM3_S2,
+                duration_s: ArrayLike | None = None
+                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Burns of Δv centred on the slot time, from the coast states there; batch-first.
+
+    ``r_km``, ``v_kms``, ``dv_kms`` ``(N, 3)`` (inertial Δv, the direction and size of
+    each burn), ``m_kg`` ``(N,)``; thrust (N) and Isp (s) per row or scalar.
+    ``duration_s`` overrides t_b (a tank that runs dry). Returns the equivalent states
+    at the slot time (see the module), the masses after the burns (kg) and t_b (s).
+    An infinite thrust is an impulse v + Δv; a zero Δv leaves the row as it is.
+    """
+    r = np.atleast_2d(np.asarray(r_km, dtype=np.float64))
+    v = np.atleast_2d(np.asarray(v_kms, dtype=np.float64))
+    dv = np.atleast_2d(np.asarray(dv_kms, dtype=np.float64))
+    n = r.shape[0]
+    m = np.broadcast_to(np.asarray(m_kg, dtype=np.float64), (n,)).copy()
+    thrust = np.broadcast_to(np.asarray(thrust_n, dtype=np.float64), (n,))
+    isp = np.broadcast_to(np.asarray(isp_s, dtype=np.float64), (n,))
+    norm = np.linalg.norm(dv, axis=1)
+    tb = burn_duration_s(m, norm, isp, thrust) if duration_s is None else \
+        np.broadcast_to(np.asarray(duration_s, dtype=np.float64), (n,)).copy()
+    m_end = m - np.minimum(tb * thrust / (isp * 9.80665), m)
+    impulse = np.isinf(thrust) & (norm > 0)
+    m_end[impulse] = m[impulse] - propellant_for_dv_kg(m[impulse], norm[impulse],
+                                                       isp[impulse])
+    r_out, v_out = r.copy(), v.copy()
+    v_out[impulse] = v[impulse] + dv[impulse]
+    fly = ~np.isinf(thrust) & (norm > 0) & (tb > 0)
+    if np.any(fly):
+        u = dv[fly] / norm[fly, None]
+        if steering == 'vnb':
+            u = eci_to_vnb(r[fly], v[fly], u)
+        half = 0.5 * tb[fly]
+        r0, v0 = coast(r[fly], v[fly], -half, model, mu)
+        r1, v1, m1 = integrate_burn(r0, v0, m[fly], tb[fly], u, thrust_n=thrust[fly],
+                                    isp_s=isp[fly], steering=steering, j2=model == 'j2', mu=mu)
+        r_out[fly], v_out[fly] = coast(r1, v1, -half, model, mu)
+        m_end[fly] = m1
+    return r_out, v_out, m_end, tb
+
+
+def _refuse(sim, sc, text: str) -> np.ndarray:
+    sc.refused_burns += 1
+    sim._event('warn', sc.spec.name, f'{sc.spec.name}: {text}; flying idle.')
+    return np.zeros(3)
+
+
+def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
+    """Fly spacecraft ``sc``'s command for slot ``k`` of ``sim`` (a ``MissionSim``).
+
+    Refusals, execution errors and the propellant it burns; updates the state and the
+    burn record of ``sc`` in place and returns the delivered Δv (km/s, inertial; zero
+    when refused). A tank that the execution error empties burns to depletion.
+    """
+    norm = float(np.linalg.norm(cmd_kms))
+    if norm == 0.0:
+        return np.zeros(3)
+    prop = sc.spec.propulsion
+    need = float(propellant_for_dv_kg(sc.mass_kg, norm, prop.isp_s))
+    if need > sc.propellant_left_kg * (1 + 1e-12):
+        return _refuse(sim, sc, f'burn of {norm * 1000:.1f} m/s at slot {k} refused: it needs '
+                       f'{need:.2f} kg of propellant and {sc.propellant_left_kg:.2f} kg are '
+                       f'left (Δv {sc.dv_left_kms * 1000:.1f} m/s)')
+    t_k = sim.slot_time(k)
+    if not prop.impulsive and need / prop.mass_flow_kgps > sim.slot_s * (1 + 1e-12):
+        return _refuse(sim, sc, f'burn of {norm * 1000:.1f} m/s at slot {k} refused: at '
+                       f'{prop.thrust_n:g} N from {sc.mass_kg:.1f} kg it lasts '
+                       f'{need / prop.mass_flow_kgps:.0f} s, longer than its window of '
+                       f'{sim.slot_s:g} s (half a slot on each side)')
+    dv = sim.execution_error.apply(cmd_kms, sim.rng)
+    dv_norm = float(np.linalg.norm(dv))
+    need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
+    depleted = need > sc.propellant_left_kg
+    if depleted:
+        need = sc.propellant_left_kg
+    duration = 0.0 if prop.impulsive else need / prop.mass_flow_kgps
+    if not prop.impulsive and t_k - 0.5 * duration < sc.burn_end_s - 1e-9:
+        return _refuse(sim, sc, f'burn at slot {k} refused: it would start at t = '
+                       f'{t_k - 0.5 * duration:.1f} s, before the previous burn ends at t = '
+                       f'{sc.burn_end_s:.1f} s')
+    if depleted:
+        left = sc.dv_left_kms
+        sim._event('warn', sc.spec.name,
+                   f'{sc.spec.name}: the tank ran dry during the burn at slot {k}, '
+                   f'{left * 1000:.1f} of {dv_norm * 1000:.1f} m/s delivered.')
+        dv = dv * (left / dv_norm)
+        sc.propellant_left_kg = 0.0
+    else:
+        sc.propellant_left_kg -= need
+    if prop.impulsive:
+        sc.v_kms = sc.v_kms + dv
+    else:
+        r, v, _, _ = fly_centred(sc.r_km, sc.v_kms, sc.mass_kg + need, dv,
+                                 thrust_n=prop.thrust_n, isp_s=prop.isp_s,
+                                 steering=prop.steering, model=sim.truth_model, mu=sim.mu,
+                                 duration_s=duration)
+        sc.r_km, sc.v_kms = r[0], v[0]
+    _record(sc, BurnRecord(k, t_k - 0.5 * duration, t_k + 0.5 * duration, duration,
+                           float(np.linalg.norm(dv))))
+    return dv
+
+
+def _record(sc, burn: BurnRecord) -> None:
+    sc.last_burn = burn
+    sc.burn_end_s = burn.end_s
+    sc.burn_s_total += burn.duration_s
+    sc.burn_s_max = max(sc.burn_s_max, burn.duration_s)
+
+
+def deliverable_dv_kms(m_kg: float, *, thrust_n: float, isp_s: float, slot_s: float,
+                       n_slots: int, m_dry_kg: float) -> float:
+    """Δv (km/s) an engine can deliver over ``n_slots`` slots, one full-window burn each.
+
+    A burn lasting a whole slot burns F·slot_s / (Isp g0) kg; summed over the slots (and
+    capped by the tank) the Δv is Isp g0 ln(m0 / m_end). The issue's simpler bound
+    F·slot_s/m per slot is ``n_slots · F · slot_s / m0`` (larger than this at high usage).
+    """
+    if math.isinf(thrust_n):
+        return math.inf
+    ve_kms = isp_s * 9.80665 / 1000.0
+    m_end = max(m_kg - n_slots * thrust_n * slot_s / (isp_s * 9.80665), m_dry_kg)
+    return ve_kms * math.log(m_kg / m_end)
+
+
+def slots_needed(m_kg: float, dv_kms: float, *, thrust_n: float, isp_s: float,
+                 slot_s: float) -> int:
+    """Slots of full-window burns that deliver ``dv_kms`` from ``m_kg``: ceil(t_b / slot_s)."""
+    if math.isinf(thrust_n) or dv_kms <= 0:
+        return 0
+    return math.ceil(float(burn_duration_s(m_kg, dv_kms, isp_s, thrust_n)) / slot_s - 1e-9)
