@@ -2,19 +2,20 @@
 #   orbit_sim --ros-args --params-file config/mission.yaml
 #   orbit_planner --ros-args -r __ns:=/sat1 --params-file config/mission.yaml
 # Elements are osculating classical elements at start_time_s (km, degrees). Propulsion:
-# dry mass and propellant at the start (kg), Isp (s); a 150 kg bus with a bipropellant
+# dry mass and propellant at the start (kg), Isp (s), thrust (N; .inf = impulses; steering:
+# inertial or vnb); a 150 kg bus with a 400 N bipropellant
 # engine, tanks sized to 1.6x each spacecraft's costliest textbook goal (README).
 orbit_sim:
   ros__parameters:
     spacecraft: [sat1, sat2, sat3, sat4]
     sat1: {a_km: 10000.0, e: 0.12, i_deg: 70.0, raan_deg: 20.0, argp_deg: 40.0, nu_deg: 0.0,
-           dry_mass_kg: 150.0, propellant_kg: 290.0, isp_s: 310.0}
+           dry_mass_kg: 150.0, propellant_kg: 290.0, isp_s: 310.0, thrust_n: 400.0}
     sat2: {a_km: 12000.0, e: 0.20, i_deg: 75.0, raan_deg: 340.0, argp_deg: 120.0, nu_deg: 90.0,
-           dry_mass_kg: 150.0, propellant_kg: 230.0, isp_s: 310.0}
+           dry_mass_kg: 150.0, propellant_kg: 230.0, isp_s: 310.0, thrust_n: 400.0}
     sat3: {a_km: 17000.0, e: 0.25, i_deg: 66.0, raan_deg: 12.0, argp_deg: 200.0, nu_deg: 180.0,
-           dry_mass_kg: 150.0, propellant_kg: 235.0, isp_s: 310.0}
+           dry_mass_kg: 150.0, propellant_kg: 235.0, isp_s: 310.0, thrust_n: 400.0}
     sat4: {a_km: 21000.0, e: 0.15, i_deg: 110.0, raan_deg: 345.0, argp_deg: 300.0, nu_deg: 270.0,
-           dry_mass_kg: 150.0, propellant_kg: 165.0, isp_s: 310.0}
+           dry_mass_kg: 150.0, propellant_kg: 165.0, isp_s: 310.0, thrust_n: 400.0}
     min_altitude_km: 100.0       # a spacecraft reaching this altitude is lost (entry interface)
     min_perigee_alt_km: 200.0    # an osculating perigee below this is a WARN (planner minimum)
     slot_s: 1200.0

@@ -43,7 +43,7 @@ from orbit_sim.propagators import integrate_burn
 from orbit_sim.spacecraft import burn_duration_s, propellant_for_dv_kg
 
 __all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'deliverable_dv_kms',
-           'slots_needed']
+           'slots_needed', 'burn_values', 'engines']
 
 FloatArray = NDArray[np.float64]
 
@@ -200,3 +200,26 @@ def slots_needed(m_kg: float, dv_kms: float, *, thrust_n: float, isp_s: float,
     if math.isinf(thrust_n) or dv_kms <= 0:
         return 0
     return math.ceil(float(burn_duration_s(m_kg, dv_kms, isp_s, thrust_n)) / slot_s - 1e-9)
+
+
+def burn_values(sc) -> dict[str, str]:
+    """The /diagnostics fields of a spacecraft's engine and its last burn (SI, strings).
+
+    ``thrust_n`` (``inf``: impulses), ``burn_s_total`` and ``burn_s_max`` over the mission;
+    the last burn flown: ``burn_slot``, ``burn_start_s``, ``burn_end_s`` (sim s),
+    ``burn_duration_s`` and ``burn_dv_mps`` (delivered |Δv|); absent before the first.
+    """
+    out = {'thrust_n': f'{sc.spec.propulsion.thrust_n:g}',
+           'burn_s_total': f'{sc.burn_s_total:.3f}', 'burn_s_max': f'{sc.burn_s_max:.3f}'}
+    b = sc.last_burn
+    if b is not None:
+        out.update(burn_slot=str(b.slot), burn_start_s=f'{b.start_s:.3f}',
+                   burn_end_s=f'{b.end_s:.3f}', burn_duration_s=f'{b.duration_s:.3f}',
+                   burn_dv_mps=f'{b.dv_kms * 1000:.3f}')
+    return out
+
+
+def engines(sim) -> tuple[tuple[str, float, float, float], ...]:
+    """(name, thrust N, Isp s, mass kg now) of every spacecraft of ``sim``, for /mission."""
+    return tuple((n, sc.spec.propulsion.thrust_n, sc.spec.propulsion.isp_s, sc.mass_kg)
+                 for n, sc in sim.craft.items())

@@ -218,6 +218,11 @@ SIM_CRAFT_PARAMS: tuple[ParamSpec, ...] = (
               number=True, doc_default='bundled', **_RO),
     ParamSpec('<sc>.isp_s', 310.0, 'specific impulse', 's', (1.0, 1e5), number=True,
               doc_default='bundled', **_RO),
+    ParamSpec('<sc>.thrust_n', 400.0, 'engine thrust: burns are constant-thrust arcs '
+              'centred on the slot; inf flies impulses', 'N', number=True,
+              doc_default='bundled (400)', **_RO),
+    ParamSpec('<sc>.steering', 'inertial', 'a finite burn points fixed inertially along the '
+              'command, or fixed in the local VNB frame', choices=('inertial', 'vnb'), **_RO),
 )
 
 

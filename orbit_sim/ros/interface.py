@@ -13,7 +13,9 @@ TRANSIENT_LOCAL, depth 1) is published once by the simulator. Its ``values``
 are named fields: ``start_time_s``, ``slot_s``, ``n_slots`` (the slot grid,
 slot k at start_time_s + k·slot_s), ``spacecraft`` (comma-separated names),
 ``lockstep`` (``true`` when the clock holds at a slot until every command
-arrives) and ``real_time_factor``. Planners learn the grid from it.
+arrives) and ``real_time_factor``. Planners learn the grid from it. ``<sc>.engine``
+(optional) is ``thrust_n,isp_s,mass_kg`` of spacecraft ``<sc>`` (thrust ``inf``: impulses;
+mass at the start); a missing one reads as unknown.
 """
 from __future__ import annotations
 
@@ -73,6 +75,8 @@ class MissionInfo:
     spacecraft: tuple[str, ...]
     lockstep: bool
     real_time_factor: float
+    #: (name, thrust N, Isp s, mass kg) per spacecraft; () = unknown (an older simulator).
+    engines: tuple[tuple[str, float, float, float], ...] = ()
 
 
 def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
@@ -80,11 +84,24 @@ def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
     values = {'start_time_s': repr(float(info.start_time_s)), 'slot_s': repr(float(info.slot_s)),
               'n_slots': str(int(info.n_slots)), 'spacecraft': ','.join(info.spacecraft),
               'lockstep': 'true' if info.lockstep else 'false',
-              'real_time_factor': repr(float(info.real_time_factor))}
+              'real_time_factor': repr(float(info.real_time_factor)),
+              **{f'{e[0]}.engine': ','.join(repr(float(x)) for x in e[1:]) for e in info.engines}}
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
                             message=f'{info.n_slots} slots of {info.slot_s:g} s from '
                                     f'{info.start_time_s:g} s',
                             values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+def _engines(vals: dict[str, str]) -> tuple[tuple[str, float, float, float], ...]:
+    """The ``<sc>.engine`` fields: (name, thrust N, Isp s, mass kg); ValueError if bad."""
+    out = []
+    for key, value in vals.items():
+        if key.endswith('.engine'):
+            parts = [float(x) for x in value.split(',')]
+            if len(parts) != 3:
+                raise ValueError(f'{key}={value!r} is not thrust_n,isp_s,mass_kg')
+            out.append((key[:-len('.engine')], *parts))
+    return tuple(out)
 
 
 def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
@@ -95,7 +112,7 @@ def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
                            int(vals['n_slots']),
                            tuple(n for n in vals.get('spacecraft', '').split(',') if n),
                            vals.get('lockstep', 'false') == 'true',
-                           float(vals.get('real_time_factor', 'nan')))
+                           float(vals.get('real_time_factor', 'nan')), _engines(vals))
     except KeyError as exc:
         raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
     except ValueError as exc:

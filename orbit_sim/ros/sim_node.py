@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -31,6 +32,7 @@ from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
                                  MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
                                  command_topic, elements_topic, mission_to_msg, state_topic)
+from orbit_sim.burns import burn_values, engines
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
 from orbit_sim.ros.node_main import run_node
 from orbit_sim.ros.node_params import declare, describe_builtin, descriptor, guard
@@ -39,7 +41,7 @@ from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 
 _ELEMENT_KEYS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
-_PROPULSION_KEYS = ('dry_mass_kg', 'propellant_kg', 'isp_s')
+_PROPULSION_KEYS = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
 BUNDLED = {s.name: s for s in DEFAULT_SPACECRAFT}
 
 
@@ -76,7 +78,7 @@ class SimNode(Node):
         self.mission_pub = self.create_publisher(DiagnosticStatus, MISSION_TOPIC, MISSION_QOS)
         self.mission_pub.publish(mission_to_msg(MissionInfo(
             self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
-            self.lockstep, self.real_time_factor)))
+            self.lockstep, self.real_time_factor, engines=engines(self.sim))))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
@@ -163,6 +165,10 @@ class SimNode(Node):
         prop0 = base.propulsion if base is not None else DEFAULT_PROPULSION
         prop_vals = {key: self._float_param(f'{name}.{key}', getattr(prop0, key), cspecs[key])
                      for key in _PROPULSION_KEYS}
+        steering = cspecs['steering']
+        prop_vals['steering'] = declare(self, [replace(steering, name=f'{name}.steering',
+                                                       default=prop0.steering)])[
+            f'{name}.steering']
         try:
             propulsion = Propulsion(**prop_vals)
         except ValueError as exc:
@@ -401,6 +407,7 @@ class SimNode(Node):
                 'commander_left': 'true' if name in self.departed else 'false',
                 'lost': 'true' if sc.lost else 'false',
             }
+            values.update(burn_values(sc))
             if sc.lost:
                 values['lost_time_s'] = f'{sc.lost_time_s:.3f}'
                 values['lost_reason'] = sc.lost_reason

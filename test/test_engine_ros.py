@@ -1,0 +1,92 @@
+"""The engine through the simulator node: <sc>.thrust_n / <sc>.steering, burns on
+/diagnostics, engines on /mission."""
+import math
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.parameter import Parameter
+
+from orbit_sim.ros import conversions as conv
+from orbit_sim.ros.interface import (MISSION_QOS, MISSION_TOPIC, MissionInfo, mission_to_msg,
+                                     msg_to_mission)
+from orbit_sim.ros.sim_node import COMMAND_QOS, STATE_QOS, SimNode
+
+from rosutil import executor_with, ros_context, spin_until
+
+
+def P(name, value):
+    return Parameter(name, value=value)
+
+
+@pytest.mark.parametrize('overrides, message', [
+    ([P('sat1.thrust_n', -5.0)], 'sat1.thrust_n=-5.0 must be a positive thrust in N (or inf '
+                                 'for impulses)'),
+    ([P('sat2.thrust_n', 0)], 'sat2.thrust_n=0.0 must be a positive thrust in N'),
+    ([P('sat1.thrust_n', math.nan)], 'sat1.thrust_n=nan must be a positive thrust in N'),
+    ([P('sat1.thrust_n', 'big')], "sat1.thrust_n='big' must be a number"),
+    ([P('sat3.steering', 'body')], "sat3.steering must be one of inertial, vnb, not 'body'"),
+])
+def test_a_bad_thrust_or_steering_parameter_is_rejected_with_one_sentence(overrides, message):
+    with ros_context() as ctx:
+        with pytest.raises(ValueError) as info:
+            SimNode(context=ctx, parameter_overrides=overrides)
+        assert message in str(info.value)
+        assert '\n' not in str(info.value)
+
+
+def test_engines_on_mission_round_trip_and_a_missing_field_is_unknown():
+    info = MissionInfo(0.0, 1200.0, 30, ('sat1', 'sat2'), True, 0.0,
+                       engines=(('sat1', 400.0, 310.0, 440.0), ('sat2', math.inf, 300.0, 1.5)))
+    assert msg_to_mission(mission_to_msg(info)) == info
+    old = mission_to_msg(MissionInfo(0.0, 1200.0, 30, ('sat1',), True, 0.0))
+    assert msg_to_mission(old).engines == ()
+    bad = mission_to_msg(info)
+    bad.values[-1].value = '400.0,310.0'
+    with pytest.raises(ValueError, match="sat2.engine='400.0,310.0' is not thrust_n,isp_s"):
+        msg_to_mission(bad)
+
+
+def test_sim_flies_a_finite_burn_and_reports_it_on_diagnostics():
+    """sat1 at 100 N, sat2 impulsive (inf): a 200 m/s command at slot 1 is a 853 s burn
+    centred on t = 1200 s for sat1 and an impulse for sat2; /mission carries both engines."""
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1', 'sat2']), P('sat1.thrust_n', 100.0),
+            P('sat2.thrust_n', math.inf), P('sat1.steering', 'vnb'), P('n_slots', 3),
+            P('lockstep', False), P('autostart', False)])
+        assert sim.sim.craft['sat1'].spec.propulsion.steering == 'vnb'
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pubs = {n: probe.create_publisher(Vector3Stamped, f'/{n}/dv_command', COMMAND_QOS)
+                for n in ('sat1', 'sat2')}
+        diags, missions = [], []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
+        probe.create_subscription(DiagnosticStatus, MISSION_TOPIC, missions.append, MISSION_QOS)
+        with executor_with(ctx, sim, probe) as ex:
+            assert spin_until(ex, lambda: missions, 20), 'no /mission'
+            assert msg_to_mission(missions[0]).engines == (('sat1', 100.0, 310.0, 440.0),
+                                                           ('sat2', math.inf, 310.0, 380.0))
+            assert spin_until(ex, lambda: all(p.get_subscription_count() for p in
+                                              pubs.values()), 20)
+            for p in pubs.values():
+                p.publish(conv.dv_to_command([0.0, 0.2, 0.0], 1200.0))
+            assert spin_until(ex, lambda: all(1 in sc.commands for sc in
+                                              sim.sim.craft.values()), 20)
+            sim.start()
+            assert spin_until(ex, lambda: sim.finished, 60), 'the mission did not finish'
+
+            def last(name):
+                st = [s for d in diags for s in d.status if s.name == f'orbit_sim: {name}']
+                return {kv.key: kv.value for kv in st[-1].values} if st else {}
+            assert spin_until(ex, lambda: last('sat2').get('burn_slot') == '1' and
+                              last('sat1').get('burn_slot') == '1', 10)
+            v1, v2 = last('sat1'), last('sat2')
+    t_b = 440.0 * 310 * 9.80665 * -math.expm1(-200 / (310 * 9.80665)) / 100.0     # 852.6 s
+    assert float(v1['burn_duration_s']) == pytest.approx(t_b, abs=1e-3)
+    assert float(v1['burn_start_s']) == pytest.approx(1200 - t_b / 2, abs=1e-3)
+    assert float(v1['burn_end_s']) == pytest.approx(1200 + t_b / 2, abs=1e-3)
+    assert v1['burn_dv_mps'] == '200.000' and v1['thrust_n'] == '100'
+    assert v1['burn_s_max'] == v1['burn_s_total'] == v1['burn_duration_s']
+    assert v2['thrust_n'] == 'inf' and v2['burn_duration_s'] == '0.000'
+    assert v2['burn_start_s'] == v2['burn_end_s'] == '1200.000'
+    assert v2['burn_dv_mps'] == '200.000'
