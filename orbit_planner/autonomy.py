@@ -41,6 +41,7 @@ from typing import Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_planner.engine import engine_outputs
 from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan_report, run_ga
 from orbit_planner.goals import Goal
 from orbit_sim.dynamics import propagate_kepler
@@ -453,6 +454,8 @@ class OnboardCycle:
             yield Report(k, Level.WARN, f'the propellant left gives {have * 1000:.0f} m/s, less '
                          f'than the textbook {need * 1000:.0f} m/s of goal {self.goal.name}',
                          {'dv_budget_mps': have * 1000, 'dv_bound_mps': need * 1000})
+        r_pred, engine_reports = engine_outputs(self, k, ev, self.plan_dv_kms, need, r_pred)
+        yield from engine_reports                  # finite burns (orbit_planner.engine)
         if res.feasible:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)

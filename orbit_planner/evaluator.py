@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from orbit_planner import _kernel
 from orbit_planner.encoding import PlanEncoding, validate_genes
+from orbit_planner.engine import capped_levels_kms
 from orbit_planner.goals import Goal, dv_reference_from_elements, dv_reference_kms, fitness
 from orbit_sim.dynamics import (
     MU_EARTH_KM3_S2,
@@ -80,6 +81,9 @@ class GAConfig:
                                       # may bring nothing before it stops
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
+    #: Finite burns (orbit_planner.engine): (thrust N, Isp s, mass kg at the start); the
+    #: levels are then capped to what one slot's burn delivers. None: impulses.
+    engine: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
@@ -116,7 +120,9 @@ class GAConfig:
 
     @property
     def encoding(self) -> PlanEncoding:
-        return PlanEncoding(self.frame, self.dv_levels_kms, self.directions)
+        levels = self.dv_levels_kms if self.engine is None else \
+            capped_levels_kms(self.dv_levels_kms, self.engine, self.slot_s)
+        return PlanEncoding(self.frame, levels, self.directions)
 
     @property
     def n_values(self) -> int:

@@ -19,6 +19,7 @@ from typing import Any, Mapping
 
 from orbit_planner.autonomy import REPLAN_WHEN, CycleConfig
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
+from orbit_planner.engine import BURN_MODELS
 from orbit_planner.fleet import FleetMember
 from orbit_planner.ga import GAConfig
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
@@ -30,7 +31,7 @@ from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 __all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_from',
            'goal_from_values', 'ga_config_from_values', 'propulsion_from_values',
            'constellation_from_values', 'fleet_options_from_values',
-           'planner_specs']
+           'planner_specs', 'engine_from_values']
 
 TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
 _NAN = math.nan
@@ -102,6 +103,12 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               'Δv budget)', 'kg', (0.0, 1e7), doc_default='bundled', **_RO),
     ParamSpec('isp_s', DEFAULT_PROPULSION.isp_s, 'specific impulse (the Δv budget)', 's',
               (1.0, 1e5), doc_default='bundled', **_RO),
+    ParamSpec('thrust_n', DEFAULT_PROPULSION.thrust_n, 'engine thrust: levels are capped to '
+              "one slot's burn (inf = impulses)", 'N', number=True,
+              doc_default='bundled (400)', **_RO),
+    ParamSpec('burn_model', 'finite', 'finite: cap the levels and predict the plan with '
+              'finite burns (when thrust_n is finite); impulsive: plan as impulses',
+              choices=BURN_MODELS, **_RO),
     ParamSpec('replan', True, 'replan the remaining slots after every slot'),
     ParamSpec('replan_when', CycleConfig.replan_when, "when to replan: 'needed' keeps a plan "
               "whose prediction still meets goal_tolerance, 'every_slot' always replans, "
@@ -135,7 +142,7 @@ def planner_specs(craft: str) -> list[ParamSpec]:
     bundled = {s.name: s.propulsion for s in DEFAULT_SPACECRAFT}.get(craft, DEFAULT_PROPULSION)
     out = []
     for s in PLANNER_PARAMS:
-        if s.name in ('dry_mass_kg', 'propellant_kg', 'isp_s'):
+        if s.name in ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n'):
             s = with_default(s, getattr(bundled, s.name))
         out.append(s)
     return out
@@ -192,11 +199,23 @@ def ga_config_from_values(v: Mapping[str, Any]) -> GAConfig:
         goal_tolerance=None if math.isnan(tol) else tol,
         mutation_rate=None if math.isnan(mutation) else mutation,
         min_perigee_alt_km=float(v.get('min_perigee_alt_km', 200.0)),
+        engine=engine_from_values(v) if 'dry_mass_kg' in v else None,
         **{k: (n or None) for k, n in counts.items()})
 
 
 def propulsion_from_values(v: Mapping[str, Any]) -> Propulsion:
-    return Propulsion(float(v['dry_mass_kg']), float(v['propellant_kg']), float(v['isp_s']))
+    """The tank and engine; ``thrust_n`` absent = impulses (ValueError: one sentence)."""
+    return Propulsion(float(v['dry_mass_kg']), float(v['propellant_kg']), float(v['isp_s']),
+                      v.get('thrust_n', math.inf))
+
+
+def engine_from_values(v: Mapping[str, Any]) -> tuple[float, float, float] | None:
+    """``GAConfig.engine`` (thrust N, Isp s, wet mass kg) for ``burn_model: finite`` and a
+    finite thrust, else None (impulses)."""
+    p = propulsion_from_values(v)
+    if str(v.get('burn_model', 'finite')) != 'finite' or p.impulsive:
+        return None
+    return (p.thrust_n, p.isp_s, p.wet_mass_kg)
 
 
 def cycle_config_from_values(v: Mapping[str, Any]) -> CycleConfig:

@@ -42,8 +42,8 @@ from orbit_sim.frames import eci_to_vnb
 from orbit_sim.propagators import integrate_burn
 from orbit_sim.spacecraft import burn_duration_s, propellant_for_dv_kg
 
-__all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'deliverable_dv_kms',
-           'slots_needed', 'burn_values', 'engines']
+__all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'slots_needed',
+           'burn_values', 'engines']
 
 FloatArray = NDArray[np.float64]
 
@@ -177,21 +177,6 @@ def _record(sc, burn: BurnRecord) -> None:
     sc.burn_end_s = burn.end_s
     sc.burn_s_total += burn.duration_s
     sc.burn_s_max = max(sc.burn_s_max, burn.duration_s)
-
-
-def deliverable_dv_kms(m_kg: float, *, thrust_n: float, isp_s: float, slot_s: float,
-                       n_slots: int, m_dry_kg: float) -> float:
-    """Δv (km/s) an engine can deliver over ``n_slots`` slots, one full-window burn each.
-
-    A burn lasting a whole slot burns F·slot_s / (Isp g0) kg; summed over the slots (and
-    capped by the tank) the Δv is Isp g0 ln(m0 / m_end). The issue's simpler bound
-    F·slot_s/m per slot is ``n_slots · F · slot_s / m0`` (larger than this at high usage).
-    """
-    if math.isinf(thrust_n):
-        return math.inf
-    ve_kms = isp_s * 9.80665 / 1000.0
-    m_end = max(m_kg - n_slots * thrust_n * slot_s / (isp_s * 9.80665), m_dry_kg)
-    return ve_kms * math.log(m_kg / m_end)
 
 
 def slots_needed(m_kg: float, dv_kms: float, *, thrust_n: float, isp_s: float,

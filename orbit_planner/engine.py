@@ -1,0 +1,143 @@
+"""The planner's engine: level caps, the weak-engine warning and finite-burn predictions.
+
+Pure numpy, no rclpy. What the planner does with a finite thrust F
+(``burn_model: finite``, the default when ``thrust_n`` is finite):
+
+* **Levels are capped** (``capped_levels_kms``): no level exceeds
+  ``CAP_MARGIN`` × the Δv one burn filling a whole window (one slot) delivers
+  at the mass at the start, ve ln(m / (m − F slot_s / ve)). The mass only drops,
+  so a level that fits at the start fits at every later slot, and burns that
+  fit their windows never overlap: the GA never proposes a burn the truth
+  refuses for its length. The margin leaves room for execution errors.
+* **Populations are evaluated impulsively** (the GA's compiled kernel); the
+  chosen plan is then **predicted with finite burns** by the truth's own core
+  (``orbit_sim.burns.fly_centred``, ``predict_plan``): without execution errors
+  that prediction is the truth's to the integrator's tolerance (tested). The
+  closed loop replans from the true state at every slot, so what the impulsive
+  search misses of the finite arcs is corrected as the mission flies.
+* **A weak engine is said up front** (``engine_shortfall``): when the goal's
+  textbook Δv exceeds what the engine can deliver over the remaining slots, one
+  WARN with both numbers and the slots that would be needed; the planner then
+  flies its best partial plan.
+Units: km, km/s, s, kg, N.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from orbit_sim.burns import coast, fly_centred, slots_needed
+from orbit_sim.dynamics import MU_EARTH_KM3_S2
+from orbit_sim.spacecraft import G0_MPS2
+
+__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'one_slot_dv_kms', 'capped_levels_kms',
+           'deliverable_dv_kms', 'engine_shortfall', 'predict_plan']
+
+BURN_MODELS = ('finite', 'impulsive')
+#: Levels stay this far below one full window's Δv (execution errors lengthen burns).
+CAP_MARGIN = 0.98
+
+
+def one_slot_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float) -> float:
+    """Δv (km/s) of a burn lasting one whole slot from ``mass_kg``; inf for impulses."""
+    if math.isinf(thrust_n):
+        return math.inf
+    ve_mps = isp_s * G0_MPS2
+    burnt = thrust_n * slot_s / ve_mps
+    if burnt >= mass_kg:
+        return math.inf
+    return ve_mps / 1000.0 * math.log(mass_kg / (mass_kg - burnt))
+
+
+def capped_levels_kms(levels_kms: Sequence[float], engine: tuple[float, float, float],
+                      slot_s: float) -> tuple[float, ...]:
+    """``levels_kms`` clipped to ``CAP_MARGIN`` × one slot's Δv for ``engine`` = (thrust N,
+    Isp s, mass kg); order kept, levels that clip to the same value merged."""
+    thrust_n, isp_s, mass_kg = engine
+    cap = CAP_MARGIN * one_slot_dv_kms(mass_kg, thrust_n, isp_s, slot_s)
+    return tuple(dict.fromkeys(min(float(x), cap) for x in levels_kms))
+
+
+def deliverable_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
+                       n_slots: int) -> float:
+    """What the engine delivers over ``n_slots`` slots: F·slot_s/m per slot, summed, the
+    mass falling by F·slot_s/(Isp g0) each slot (km/s; inf for impulses)."""
+    if math.isinf(thrust_n):
+        return math.inf
+    flow = thrust_n / (isp_s * G0_MPS2)
+    m = mass_kg - flow * slot_s * np.arange(n_slots)
+    m = m[m > 0]
+    return float(np.sum(thrust_n * slot_s / m)) / 1000.0
+
+
+def engine_shortfall(dv_needed_kms: float, mass_kg: float, thrust_n: float, isp_s: float,
+                     slot_s: float, n_slots: int) -> tuple[str, dict] | None:
+    """One sentence and its numbers when the goal's Δv exceeds what the engine delivers over
+    the remaining ``n_slots`` slots; None when it fits (or the Δv is unknown)."""
+    if not math.isfinite(dv_needed_kms) or dv_needed_kms <= 0:
+        return None
+    can = deliverable_dv_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)
+    if dv_needed_kms <= can:
+        return None
+    need_slots = slots_needed(mass_kg, dv_needed_kms, thrust_n=thrust_n, isp_s=isp_s,
+                              slot_s=slot_s)
+    text = (f'the engine is too weak for the goal: its textbook {dv_needed_kms * 1000:.0f} m/s '
+            f'need {need_slots} slots of full {slot_s:g} s burns at {thrust_n:g} N from '
+            f'{mass_kg:.0f} kg, but the {n_slots} remaining slots deliver at most '
+            f'{can * 1000:.0f} m/s; flying the best partial plan')
+    return text, {'dv_needed_mps': dv_needed_kms * 1000, 'dv_deliverable_mps': can * 1000,
+                  'slots_needed': need_slots, 'slots_left': n_slots}
+
+
+def predict_plan(r0_km, v0_kms, dv_kms: NDArray[np.float64], *, mass_kg: float,
+                 thrust_n: float, isp_s: float, slot_s: float, steering: str = 'inertial',
+                 model: str = 'two_body', mu: float = MU_EARTH_KM3_S2
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """A plan's inertial Δv per slot ``(n, 3)`` flown as the truth flies it (finite burns
+    centred on each slot, ``orbit_sim.burns``): the states at every slot boundary
+    ``(n + 1, 3)`` (row k before slot k's burn, as coast states) and the mass (kg) there."""
+    dv = np.asarray(dv_kms, dtype=np.float64)
+    n = dv.shape[0]
+    r = np.empty((n + 1, 3))
+    v = np.empty((n + 1, 3))
+    m = np.empty(n + 1)
+    r[0], v[0], m[0] = r0_km, v0_kms, mass_kg
+    for k in range(n):
+        rk, vk, mk, _ = fly_centred(r[k], v[k], m[k], dv[k], thrust_n=thrust_n, isp_s=isp_s,
+                                    steering=steering, model=model, mu=mu)
+        r1, v1 = coast(rk, vk, slot_s, model, mu)
+        r[k + 1], v[k + 1], m[k + 1] = r1[0], v1[0], mk[0]
+    return r, v, m
+
+
+def engine_outputs(cycle, k: int, ev, plan_dv_kms: NDArray[np.float64], need_kms: float,
+                   r_pred: NDArray[np.float64]) -> tuple[NDArray[np.float64], list]:
+    """The finite-burn view of a chosen plan, for ``OnboardCycle`` (impulses: unchanged).
+
+    Returns the positions to publish (the plan flown with finite burns, ``predict_plan``,
+    from the mass the commands so far leave) and the reports to send: the weak-engine
+    WARN, once. The plan's finite-burn fitness goes into ``cycle.history[-1]``.
+    """
+    from orbit_planner.autonomy import Level, Report       # autonomy imports the GA config
+    from orbit_sim.dynamics import elements_from_state
+    from orbit_sim.goals import fitness
+    cfg = ev.config
+    if cfg.engine is None:
+        return r_pred, []
+    thrust_n, isp_s, m0 = cfg.engine
+    spent = sum(float(np.linalg.norm(dv)) for j, dv in cycle.commanded.items() if j < k)
+    mass = m0 * math.exp(-spent * 1000.0 / (isp_s * G0_MPS2))
+    reports = []
+    short = None if getattr(cycle, '_warned_engine', False) else engine_shortfall(
+        need_kms, mass, thrust_n, isp_s, cfg.slot_s, cfg.n_slots)
+    if short is not None:
+        cycle._warned_engine = True
+        reports.append(Report(k, Level.WARN, short[0], short[1]))
+    r, v, _ = predict_plan(ev.r0, ev.v0, plan_dv_kms, mass_kg=mass, thrust_n=thrust_n,
+                           isp_s=isp_s, slot_s=cfg.slot_s, mu=cfg.mu)
+    cycle.history[-1]['finite_fitness'] = float(fitness(cycle.goal,
+                                                        elements_from_state(r[-1], v[-1])))
+    return r[:-1], reports

@@ -1,0 +1,108 @@
+"""The planner's engine (orbit_planner/engine.py): level caps, the finite-burn prediction
+against the truth, the weak-engine WARN, and the parameters."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from orbit_planner import engine
+from orbit_planner.autonomy import Level, SlotGrid
+from orbit_planner.closed_loop import cycles_for, fly_closed_loop
+from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
+from orbit_sim.mission import MissionSim
+from orbit_sim.parameters import check
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
+from orbit_sim.spacecraft import G0_MPS2, burn_duration_s
+
+SAT1 = DEFAULT_SPACECRAFT[0]
+
+
+def _values(**over):
+    v = {s.name: s.default for s in planner_specs('sat1')}
+    v.update(over)
+    return v
+
+
+def test_levels_are_capped_to_what_one_slot_delivers_at_the_start_mass():
+    """100 N from 440 kg burns 39.5 kg in a 1200 s window: 285.7 m/s; the 400 m/s level
+    becomes 0.98 of that, and every gene's burn then fits its window at any later mass."""
+    assert engine.one_slot_dv_kms(440.0, 100.0, 310.0, 1200.0) == pytest.approx(
+        310 * G0_MPS2 / 1000 * math.log(440 / (440 - 100 * 1200 / (310 * G0_MPS2))), rel=1e-14)
+    cfg = settings_from(_values(thrust_n=100.0)).ga_config
+    assert cfg.engine == (100.0, 310.0, 440.0)
+    levels = cfg.encoding.levels_kms
+    assert levels[:3] == (0.05, 0.1, 0.2) and levels[3] == pytest.approx(0.98 * 0.285745, abs=1e-5)
+    mags = cfg.encoding.magnitudes_kms
+    for mass in (440.0, 300.0, 160.0):
+        assert np.all(burn_duration_s(mass, mags, 310.0, 100.0) <= 1200.0)
+    # 22 N: the levels above 59 m/s merge into one full-window level.
+    assert len(settings_from(_values(thrust_n=22.0)).ga_config.encoding.levels_kms) == 2
+    # Impulses (inf, or burn_model impulsive): the profile's levels.
+    for over in (dict(thrust_n=math.inf), dict(thrust_n=100.0, burn_model='impulsive')):
+        cfg = settings_from(_values(**over)).ga_config
+        assert cfg.engine is None and cfg.encoding.levels_kms == (0.05, 0.1, 0.2, 0.4)
+
+
+@pytest.mark.parametrize('model', ['two_body', 'j2'])
+def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model):
+    """Six slots of commands at 100 N (a 1015 s burn among them), no execution errors: the
+    planner's predict_plan and the simulator's truth agree to 1e-6 km (measured ~1e-10)."""
+    spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=100.0))
+    dv = np.array([[0.0, 0.24, 0.0], [0, 0, 0], [0.1, -0.1, 0.05], [0, 0, 0.2],
+                   [0, 0, 0], [-0.05, 0.0, 0.0]])
+    sim = MissionSim([spec], n_slots=6, truth_model=model)
+    sc = sim.craft['sat1']
+    r0, v0 = sc.r_km.copy(), sc.v_kms.copy()
+    for k in range(6):
+        sim.advance_to(sim.slot_time(k))
+        sim.submit_command('sat1', dv[k], sim.slot_time(k), 'eci')
+        sim.apply_slot()
+    sim.advance_to(sim.end_time_s)
+    assert sc.refused_burns == 0 and sc.burn_s_max == pytest.approx(1015.4, abs=0.1)
+    r, v, m = engine.predict_plan(r0, v0, dv, mass_kg=440.0, thrust_n=100.0, isp_s=310.0,
+                                  slot_s=1200.0, model=model)
+    assert np.linalg.norm(r[-1] - sc.r_km) < 1e-6
+    assert np.linalg.norm(v[-1] - sc.v_kms) < 1e-9
+    assert m[-1] == pytest.approx(sc.mass_kg, abs=1e-6)
+
+
+def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
+    """22 N from 440 kg: F·slot_s/m per slot, summed over 10 slots, is 661 m/s; 2040 m/s
+    need 25 full-window slots (29 700 s of burning)."""
+    can = engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 10)
+    flow = 22.0 / (310 * G0_MPS2)
+    assert can == pytest.approx(sum(22 * 1200 / (440 - flow * 1200 * j) for j in range(10))
+                                / 1000, rel=1e-12)
+    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10)
+    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 25 slots '
+                    'of full 1200 s burns at 22 N from 440 kg, but the 10 remaining slots '
+                    'deliver at most 661 m/s; flying the best partial plan')
+    assert values['slots_needed'] == 25 and values['dv_deliverable_mps'] == pytest.approx(
+        can * 1000)
+    assert engine.engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
+    assert engine.engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
+
+
+def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan():
+    """22 N, 8 slots, a small GA: one WARN at the first plan, the mission flies to its end
+    without a refused burn, and every plan's finite-burn prediction is recorded."""
+    v = _values(thrust_n=22.0, generations=8, pop_size=16, elite=4, polish_rounds=1)
+    st = settings_from(v)
+    spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=22.0))
+    sim = MissionSim([spec], n_slots=8)
+    cfg = replace(st.ga_config, dv_budget_kms=st.propulsion.dv_capacity_kms())
+    cycles = cycles_for(['sat1'], st.goal, cfg, SlotGrid(0.0, 1200.0, 8), st.cycle_config)
+    out = fly_closed_loop(sim, cycles)
+    warns = [r for r in out.reports['sat1'] if r.level == Level.WARN and 'too weak' in r.message]
+    assert len(warns) == 1 and warns[0].slot == 0
+    assert warns[0].values['slots_needed'] == 25 and warns[0].values['slots_left'] == 8
+    assert sim.complete and sim.craft['sat1'].refused_burns == 0
+    assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
+
+
+def test_bad_engine_parameters_are_one_sentence():
+    spec = {s.name: s for s in PLANNER_PARAMS}['burn_model']
+    assert check(spec, 'rocket') == "burn_model must be one of finite, impulsive, not 'rocket'"
+    with pytest.raises(ValueError, match=r'^thrust_n=-1.0 must be a positive thrust in N'):
+        settings_from(_values(thrust_n=-1.0))
