@@ -33,6 +33,19 @@ def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
     p.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
 
 
+def thrust_arg(text: str) -> float:
+    """``--thrust-n``: a positive number of newtons or inf (one sentence otherwise)."""
+    from orbit_sim.spacecraft import check_thrust
+    try:
+        value = float(text)
+    except ValueError:
+        value = text
+    reason = check_thrust(value, '--thrust-n')
+    if reason:
+        raise argparse.ArgumentTypeError(reason)
+    return value
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest='verb', required=True)
@@ -49,6 +62,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help='Δv execution errors (1%% magnitude, 0.5° pointing, seeded)')
     d.add_argument('--no-replan', action='store_true', help='fly the first plan open loop')
     d.add_argument('--seed', type=int, default=0)
+    d.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
+                   help="every spacecraft's engine thrust in N (inf = impulses; default: the "
+                        'bundled 400 N)')
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
     add_plan_options(d, 'fuel')
     from orbit_autonomy.campaign_args import add_constellation_arguments

@@ -166,6 +166,8 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
                                  thrust_n=prop.thrust_n, isp_s=prop.isp_s,
                                  steering=prop.steering, model=sim.truth_model, mu=sim.mu,
                                  duration_s=duration)
+        # The finite-burn loss: delivered |Δv| less the equivalent impulse at the slot time.
+        sc.burn_loss_kms += float(np.linalg.norm(dv)) - float(np.linalg.norm(v[0] - sc.v_kms))
         sc.r_km, sc.v_kms = r[0], v[0]
     _record(sc, BurnRecord(k, t_k - 0.5 * duration, t_k + 0.5 * duration, duration,
                            float(np.linalg.norm(dv))))
@@ -190,12 +192,14 @@ def slots_needed(m_kg: float, dv_kms: float, *, thrust_n: float, isp_s: float,
 def burn_values(sc) -> dict[str, str]:
     """The /diagnostics fields of a spacecraft's engine and its last burn (SI, strings).
 
-    ``thrust_n`` (``inf``: impulses), ``burn_s_total`` and ``burn_s_max`` over the mission;
+    ``thrust_n`` (``inf``: impulses), ``burn_s_total``, ``burn_s_max`` and
+    ``finite_burn_loss_mps`` (Σ delivered |Δv| − |equivalent impulse|) over the mission;
     the last burn flown: ``burn_slot``, ``burn_start_s``, ``burn_end_s`` (sim s),
     ``burn_duration_s`` and ``burn_dv_mps`` (delivered |Δv|); absent before the first.
     """
     out = {'thrust_n': f'{sc.spec.propulsion.thrust_n:g}',
-           'burn_s_total': f'{sc.burn_s_total:.3f}', 'burn_s_max': f'{sc.burn_s_max:.3f}'}
+           'burn_s_total': f'{sc.burn_s_total:.3f}', 'burn_s_max': f'{sc.burn_s_max:.3f}',
+           'finite_burn_loss_mps': f'{sc.burn_loss_kms * 1000:.3f}'}
     b = sc.last_burn
     if b is not None:
         out.update(burn_slot=str(b.slot), burn_start_s=f'{b.start_s:.3f}',

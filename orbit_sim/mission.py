@@ -149,6 +149,7 @@ class SpacecraftState:
     burn_end_s: float = -math.inf                  # when it ended (a next one may not overlap)
     burn_s_total: float = 0.0
     burn_s_max: float = 0.0
+    burn_loss_kms: float = 0.0                     # Σ delivered |Δv| − |equivalent impulse|
 
     @property
     def dry_mass_kg(self) -> float:

@@ -90,3 +90,38 @@ def test_sim_flies_a_finite_burn_and_reports_it_on_diagnostics():
     assert v2['thrust_n'] == 'inf' and v2['burn_duration_s'] == '0.000'
     assert v2['burn_start_s'] == v2['burn_end_s'] == '1200.000'
     assert v2['burn_dv_mps'] == '200.000'
+
+
+def test_demo_thrust_option_parameters_and_burn_columns(capsys):
+    """--thrust-n: one sentence and exit 2 when bad; every spacecraft (and its planner) gets
+    the thrust; the demo row's burn columns come from the truth's burn record."""
+    from dataclasses import replace
+
+    from orbit_autonomy import cli
+    from orbit_autonomy.ros.demo import engine_columns, engine_parameters
+    from orbit_sim.mission import MissionSim
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    for bad in ('0', '-3', 'nan', 'big'):
+        with pytest.raises(SystemExit) as exc:
+            cli._build_parser().parse_args(['demo', '--thrust-n', bad])
+        assert exc.value.code == 2
+        assert 'must be a' in capsys.readouterr().err
+    assert cli._build_parser().parse_args(['demo', '--thrust-n', 'inf']).thrust_n == math.inf
+    sim_p, plan_p = engine_parameters(22.0, [P('spacecraft', ['node1', 'node2'])])
+    assert [(p.name, p.value) for p in sim_p] == [('node1.thrust_n', 22.0),
+                                                  ('node2.thrust_n', 22.0)]
+    assert [(p.name, p.value) for p in plan_p] == [('thrust_n', 22.0)]
+    assert len(engine_parameters(100.0, [])[0]) == 4 and engine_parameters(None, []) == ([], [])
+    s = DEFAULT_SPACECRAFT[0]
+    sim = MissionSim([replace(s, propulsion=replace(s.propulsion, thrust_n=100.0))], n_slots=2)
+    for k, dv in enumerate(([0.0, 0.0, 0.1], [0.05, 0.0, 0.0])):
+        sim.advance_to(sim.slot_time(k))
+        sim.submit_command('sat1', dv, sim.slot_time(k), 'eci')
+        sim.apply_slot()
+    cols = engine_columns(sim.craft['sat1'])
+    t0 = 440.0 * 310 * 9.80665 * -math.expm1(-100 / (310 * 9.80665)) / 100.0     # 435 s
+    assert cols['burn_s_max'] == pytest.approx(t0, abs=1e-6)
+    assert cols['burn_s_total'] == pytest.approx(t0 + sim.craft['sat1'].last_burn.duration_s)
+    # Σ delivered |Δv| − |equivalent impulse|: second order in the burn length, either sign.
+    assert cols['finite_burn_loss_mps'] == pytest.approx(-0.00728, abs=1e-4)
+    assert cols['thrust_n'] == 100.0

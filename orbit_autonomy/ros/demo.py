@@ -22,6 +22,7 @@ from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
+from orbit_sim.parameters import SIM_PARAMS
 
 _DEG = 180.0 / math.pi
 
@@ -47,7 +48,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              planner: dict | None = None, plots: bool = True, progress=None,
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
-             constellation=None) -> dict:
+             constellation=None, thrust_n: float | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -56,6 +57,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``constellation``: the design for ``goal='constellation'`` (default: the bundled one).
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
+    ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
     """
     import rclpy
     from rclpy.context import Context
@@ -93,7 +95,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         if exec_error:
             sim_params += [Parameter('exec_error_magnitude', value=0.02),
                            Parameter('exec_error_pointing_deg', value=1.0)]
-        sim = SimNode(context=ctx, parameter_overrides=sim_params)
+        sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
+        sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
         names = sim.sim.names
         initial = {n: sim.sim.elements(n) for n in names}
         initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
@@ -102,7 +105,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         ga += [Parameter(k, value=v) for k, v in
                (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
                 else {'goal': goal}).items()]
-        ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
+        ga += [Parameter('seed', value=seed), Parameter('replan', value=replan),
+               *planner_engine]
         if generations is not None:
             ga.append(Parameter('generations', value=generations))
         if pop_size is not None:
@@ -190,7 +194,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                 'lost_time_s': (sim.sim.craft[n].lost_time_s if sim.sim.craft[n].lost
                                 else None),
             })
-            rows[-1].update(extra)
+            rows[-1].update(extra, **engine_columns(sim.sim.craft[n]))
         negotiation = fm.negotiation_of(planners) if fleet else None
         recorder.destroy_node()
         nodes.remove(recorder)
@@ -217,6 +221,24 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                          'planner_parameters': dict(planner or {})}}
 
 
+def engine_parameters(thrust_n: float | None, sim_params: list) -> tuple[list, list]:
+    """(simulator, planner) parameters giving every spacecraft ``thrust_n`` (N); none for
+    None (the bundled 400 N engines)."""
+    if thrust_n is None:
+        return [], []
+    names = next((p.value for p in sim_params if p.name == 'spacecraft'),
+                 SIM_PARAMS[0].default)
+    return ([Parameter(f'{n}.thrust_n', value=float(thrust_n)) for n in names],
+            [Parameter('thrust_n', value=float(thrust_n))])
+
+
+def engine_columns(sc) -> dict:
+    """A spacecraft's burn columns: longest and total burn (s) and the finite-burn loss
+    (m/s: Σ delivered |Δv| − |equivalent impulse at the slot time|, orbit_sim.burns)."""
+    return {'thrust_n': sc.spec.propulsion.thrust_n, 'burn_s_max': sc.burn_s_max,
+            'burn_s_total': sc.burn_s_total, 'finite_burn_loss_mps': sc.burn_loss_kms * 1000}
+
+
 def format_result(res: dict) -> str:
     if res.get('negotiation') is not None:
         return fm.format_constellation(res)
@@ -232,7 +254,10 @@ def format_result(res: dict) -> str:
                      f'{r["dv_bound_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
                      f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
                      + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
-                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else ''))
+                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else '')
+                     + (f' | burns {r["burn_s_max"]:.0f} s max, {r["burn_s_total"]:.0f} s in all,'
+                        f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
+                        else ''))
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max(r['dv_ratio'] for r in res['spacecraft'])
     lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
@@ -278,6 +303,7 @@ def main_demo(args) -> int:
     from orbit_autonomy.campaign import constellation_from_args
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
+                   thrust_n=getattr(args, 'thrust_n', None),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,
