@@ -430,6 +430,7 @@ def test_closed_loop_a_spacecraft_commanded_into_reentry_is_lost_while_others_fl
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat2', 'leo']), *_element_params('leo', LEO_ELEMENTS),
+            P('leo.thrust_n', math.inf),        # an impulse: the oracle below is impulsive
             P('n_slots', n_slots), P('goal', 'polar_circular'), P('lockstep_timeout_s', 60.0)])
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=[
             P('goal', 'polar_circular'), *FAST_GA, P('n_slots', n_slots)])
