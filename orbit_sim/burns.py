@@ -60,9 +60,21 @@ class BurnRecord(NamedTuple):
 
 def coast(r_km: FloatArray, v_kms: FloatArray, dt_s: ArrayLike, model: str,
           mu: float = MU_EARTH_KM3_S2) -> tuple[FloatArray, FloatArray]:
-    """Coast ``(N, 3)`` states by per-row ``dt_s`` (s) under ``model`` (two_body: Kepler)."""
+    """Coast ``(N, 3)`` states by per-row ``dt_s`` (s) under ``model`` (two_body: Kepler).
+
+    One elliptic two-body row takes the compiled scalar Kepler step (``orbit_sim._jit``,
+    ~100x less overhead than the batched numpy solver); anything else the numpy one.
+    """
     if model == 'two_body':
-        return propagate_kepler(r_km, v_kms, dt_s, mu)
+        r = np.atleast_2d(np.asarray(r_km, dtype=np.float64))
+        v = np.atleast_2d(np.asarray(v_kms, dtype=np.float64))
+        if r.shape[0] == 1 and np.size(dt_s) == 1:
+            from orbit_sim import _jit
+            if _jit.AVAILABLE:
+                out = _jit._kepler(*r[0], *v[0], float(np.ravel(dt_s)[0]), mu)
+                if all(math.isfinite(x) for x in out[:6]):
+                    return np.array([out[:3]]), np.array([out[3:6]])
+        return propagate_kepler(r, v, dt_s, mu)
     r, v, _ = integrate_burn(r_km, v_kms, 1.0, dt_s, np.zeros(3), thrust_n=0.0, isp_s=1.0,
                              j2=True, mu=mu)
     return r, v
