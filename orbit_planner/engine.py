@@ -34,7 +34,8 @@ from orbit_sim.dynamics import MU_EARTH_KM3_S2
 from orbit_sim.spacecraft import G0_MPS2
 
 __all__ = ['BURN_MODELS', 'CAP_MARGIN', 'one_slot_dv_kms', 'capped_levels_kms',
-           'deliverable_dv_kms', 'engine_shortfall', 'predict_plan']
+           'deliverable_dv_kms', 'engine_shortfall', 'predict_plan', 'engine_outputs',
+           'engine_mismatch']
 
 BURN_MODELS = ('finite', 'impulsive')
 #: Levels stay this far below one full window's Δv (execution errors lengthen burns).
@@ -141,3 +142,21 @@ def engine_outputs(cycle, k: int, ev, plan_dv_kms: NDArray[np.float64], need_kms
     cycle.history[-1]['finite_fitness'] = float(fitness(cycle.goal,
                                                         elements_from_state(r[-1], v[-1])))
     return r[:-1], reports
+
+
+def engine_mismatch(engines, craft: str, propulsion) -> str | None:
+    """One sentence when the simulator's engine for ``craft`` (``/mission`` ``engines``:
+    (name, thrust N, Isp s, mass kg)) differs from the planner's ``propulsion``; None when
+    they agree or the simulator does not say."""
+    theirs = next((e for e in engines if e[0] == craft), None)
+    if theirs is None:
+        return None
+    ours = (propulsion.thrust_n, propulsion.isp_s, propulsion.wet_mass_kg)
+    same = all(a == b or (math.isfinite(a) and math.isfinite(b)
+                          and abs(a - b) <= 1e-9 * max(abs(a), abs(b)))
+               for a, b in zip(ours, theirs[1:]))
+    if same:
+        return None
+    return (f'{craft}: the simulator flies thrust {theirs[1]:g} N, Isp {theirs[2]:g} s, '
+            f'{theirs[3]:g} kg, but the planner assumes {ours[0]:g} N, {ours[1]:g} s, '
+            f'{ours[2]:g} kg: set thrust_n, isp_s, dry_mass_kg and propellant_kg to match')

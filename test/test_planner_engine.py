@@ -106,3 +106,16 @@ def test_bad_engine_parameters_are_one_sentence():
     assert check(spec, 'rocket') == "burn_model must be one of finite, impulsive, not 'rocket'"
     with pytest.raises(ValueError, match=r'^thrust_n=-1.0 must be a positive thrust in N'):
         settings_from(_values(thrust_n=-1.0))
+
+
+def test_a_planner_and_a_simulator_that_disagree_on_the_engine_get_one_sentence():
+    p = settings_from(_values(thrust_n=100.0)).propulsion
+    same = (('sat1', 100.0, 310.0, 440.0),)
+    assert engine.engine_mismatch(same, 'sat1', p) is None
+    assert engine.engine_mismatch((), 'sat1', p) is None                # unknown: no WARN
+    assert engine.engine_mismatch((('sat1', math.inf, 310.0, 440.0),), 'sat1',
+                                  replace(p, thrust_n=math.inf)) is None
+    text = engine.engine_mismatch((('sat1', 400.0, 310.0, 440.0),), 'sat1', p)
+    assert text == ('sat1: the simulator flies thrust 400 N, Isp 310 s, 440 kg, but the '
+                    'planner assumes 100 N, 310 s, 440 kg: set thrust_n, isp_s, dry_mass_kg '
+                    'and propellant_kg to match')

@@ -38,6 +38,7 @@ from orbit_planner.fleet import UNASSIGNED
 from orbit_planner.ros.fleet_link import FleetLink
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
+from orbit_planner.engine import engine_mismatch
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
 from orbit_planner.profiles import describe
 from orbit_sim.ros import conversions as conv
@@ -291,6 +292,9 @@ class PlannerNode(LifecycleNode):
         if self.craft not in info.spacecraft:
             self.get_logger().warning(f'the simulator does not fly {self.craft} '
                                       f'(it flies {", ".join(info.spacecraft)})')
+        engine_warn = engine_mismatch(info.engines, self.craft, self.propulsion)
+        if engine_warn:                                 # orbit_planner.engine
+            self.get_logger().warning(engine_warn)
         diff = grid_mismatch(self.grid_override, info)
         if self.grid is not None and not diff:
             sim_grid = SlotGrid(info.start_time_s, info.slot_s, info.n_slots)
