@@ -24,6 +24,7 @@ from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
+from orbit_sim.parameters import SIM_PARAMS
 
 
 
@@ -65,7 +66,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              planner: dict | None = None, plots: bool = True, progress=None,
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
-             constellation=None) -> dict:
+             constellation=None, thrust_n: float | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -74,6 +75,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``constellation``: the design for ``goal='constellation'`` (default: the bundled one).
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
+    ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
     """
     import rclpy
     from rclpy.context import Context
@@ -91,7 +93,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, j2=j2, exec_error=exec_error,
                         seed=seed, planner=planner, constellation=constellation,
                         replan=replan, generations=generations, pop_size=pop_size,
-                        mcap_path=mcap_path)
+                        mcap_path=mcap_path, thrust_n=thrust_n)
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
@@ -169,7 +171,8 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
 
 def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
-                generations: int | None, pop_size: int | None, mcap_path: Path) -> _Mission:
+                generations: int | None, pop_size: int | None, mcap_path: Path,
+                thrust_n: float | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
@@ -177,15 +180,16 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
-    sim = SimNode(context=ctx,
-                  parameter_overrides=_sim_parameters(goal, fleet, seed, j2, exec_error))
+    sim_params = _sim_parameters(goal, fleet, seed, j2, exec_error)
+    sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
+    sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
     names = sim.sim.names
     initial = {n: sim.sim.elements(n) for n in names}
     initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
                      for n in names}
     ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
                              seed=seed, replan=replan, generations=generations,
-                             pop_size=pop_size)
+                             pop_size=pop_size) + planner_engine
     planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
                 for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
@@ -278,7 +282,26 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
     if fleet:
         row.update(fm.spacecraft_row(p.constellation, n, plane, final,
                                      dv_used_kms=sc.dv_total_kms, dv_ref_kms=dv_ref_kms))
+    row.update(engine_columns(sc))
     return row
+
+
+def engine_parameters(thrust_n: float | None, sim_params: list) -> tuple[list, list]:
+    """(simulator, planner) parameters giving every spacecraft ``thrust_n`` (N); none for
+    None (the bundled 400 N engines)."""
+    if thrust_n is None:
+        return [], []
+    names = next((p.value for p in sim_params if p.name == 'spacecraft'),
+                 SIM_PARAMS[0].default)
+    return ([Parameter(f'{n}.thrust_n', value=float(thrust_n)) for n in names],
+            [Parameter('thrust_n', value=float(thrust_n))])
+
+
+def engine_columns(sc) -> dict:
+    """A spacecraft's burn columns: longest and total burn (s) and the finite-burn loss
+    (m/s: Σ delivered |Δv| − |equivalent impulse at the slot time|, orbit_sim.burns)."""
+    return {'thrust_n': sc.spec.propulsion.thrust_n, 'burn_s_max': sc.burn_s_max,
+            'burn_s_total': sc.burn_s_total, 'finite_burn_loss_mps': sc.burn_loss_kms * 1000}
 
 
 def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
@@ -309,7 +332,10 @@ def format_result(res: dict) -> str:
                      f'{r["dv_ref_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
                      f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
                      + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
-                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else ''))
+                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else '')
+                     + (f' | burns {r["burn_s_max"]:.0f} s max, {r["burn_s_total"]:.0f} s in all,'
+                        f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
+                        else ''))
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max(r['dv_ratio'] for r in res['spacecraft'])
     lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
@@ -355,6 +381,7 @@ def main_demo(args) -> int:
     from orbit_autonomy.campaign import constellation_from_args
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
+                   thrust_n=getattr(args, 'thrust_n', None),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,
