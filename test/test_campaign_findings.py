@@ -71,9 +71,9 @@ def test_scenario_values_come_from_the_file_not_from_the_bundled_spacecraft(tmp_
     path = tmp_path / 'own.yaml'
     path.write_text(yaml.safe_dump(doc))
     sat2, extra = load_scenario(str(path))
-    assert sat2.propulsion == Propulsion(120.0, 100.0, 250.5) and sat2.a_km == 12000.0
+    assert sat2.propulsion == Propulsion(120.0, 100.0, 250.5, thrust_n=400.0) and sat2.a_km == 12000.0
     # Not bundled: the simulator's default propulsion for what it does not give.
-    assert extra.propulsion == Propulsion(150.0, 80.0, 310.0) and extra.i_deg == 50.0
+    assert extra.propulsion == Propulsion(150.0, 80.0, 310.0, thrust_n=400.0) and extra.i_deg == 50.0
 
 
 @pytest.mark.parametrize('change, message', [
