@@ -37,8 +37,8 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                 rep = plan_report(ev, res.plan)
                 run = {'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
-                       'dv_used_kms': rep['dv_used_kms'], 'dv_bound_kms': rep['dv_bound_kms'],
-                       'dv_ratio': rep['dv_used_kms'] / rep['dv_bound_kms'],
+                       'dv_used_kms': rep['dv_used_kms'], 'dv_bound_kms': rep['dv_ref_kms'],
+                       'dv_ratio': rep['dv_used_kms'] / rep['dv_ref_kms'],
                        'n_impulses': rep['n_impulses'],
                        'generations': res.generations, 'evaluations': res.evaluations,
                        'wall_s': res.wall_s, 'plan': res.plan.tolist()}

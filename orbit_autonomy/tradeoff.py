@@ -44,7 +44,7 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
                 rep = plan_report(ev, res.plan)
                 point = {'orbit': sc.name, 'tolerance': float(tol), 'seed': seed,
                          'fitness': res.fitness, 'dv_used_kms': rep['dv_used_kms'],
-                         'dv_bound_kms': rep['dv_bound_kms'], 'wall_s': res.wall_s}
+                         'dv_bound_kms': rep['dv_ref_kms'], 'wall_s': res.wall_s}
                 points.append(point)
                 if progress:
                     progress(point)

@@ -20,13 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from orbit_sim import _jit
-from orbit_sim.goals import TERM_NAMES, Goal
+from orbit_sim.goals import RAD_PER_DEG, TERM_NAMES, Goal
 
 __all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state', 'GoalArrays',
            'goal_arrays', 'score_plans']
 
 AVAILABLE = _jit.AVAILABLE
-_DEG = math.pi / 180.0
 #: Positions of the goal terms in ``orbit_sim.goals.TERM_NAMES``, the order in which
 #: ``goal_terms`` lists them and ``fitness`` adds them (a new term must be added here too).
 _A, _E, _I, _RAAN, _ARGP = (TERM_NAMES.index(k) for k in
@@ -164,7 +163,7 @@ if AVAILABLE:
     @numba.njit(cache=True, nogil=True, error_model='numpy')
     def _score_plans(r, v, ok_in, dv_used, mu, rp_min, budget, budget_cap, has, target,
                      weight, fuel, tol, fuel_weight, dv_scale, infeasible, cap, lex_offset,
-                     lex_tie, out_el, out_fit, out_ok, out_score, out_lex):
+                     out_el, out_fit, out_ok, out_score, out_lex):
         _jit._elements(r, v, mu, out_el)
         for j in range(dv_used.shape[0]):
             dv = dv_used[j]
@@ -179,7 +178,7 @@ if AVAILABLE:
                     if not math.isfinite(to_go):          # np.nan_to_num(nan=0, posinf=0)
                         to_go = 0.0 if (to_go != to_go or to_go > 0) else -1.7976931348623157e308
                     score = max(fit, tol) + fuel_weight * (dv + to_go) / dv_scale
-                    lex = dv + lex_tie * fit if fit <= tol else lex_offset + fit
+                    lex = dv if fit <= tol else lex_offset + fit
                 else:
                     score = lex = fit
             else:
@@ -297,8 +296,9 @@ def goal_arrays(goal: Goal) -> GoalArrays:
     """``goal`` as ``GoalArrays``."""
     t = goal.targets
     return GoalArrays(np.array([k in t for k in TERM_NAMES]),
-                      np.array([0.0 if k not in t else float(t[k]) * _DEG if k.endswith('_deg')
-                                else float(t[k]) for k in TERM_NAMES]),
+                      np.array([0.0 if k not in t else
+                                float(t[k]) * RAD_PER_DEG if k.endswith('_deg') else
+                                float(t[k]) for k in TERM_NAMES]),
                       np.array([goal.weight(k) if k in t else 0.0 for k in TERM_NAMES]))
 
 
@@ -306,7 +306,7 @@ def score_plans(r_km: NDArray[np.float64], v_kms: NDArray[np.float64], ok: NDArr
                 genes: NDArray[np.int8], mags_kms: NDArray[np.float64], mu: float,
                 rp_min_km: float, budget_kms: float, goal: GoalArrays, *, fuel: bool,
                 tol: float, fuel_weight: float, dv_scale_kms: float, infeasible: float,
-                cap: float, lex_offset: float, lex_tie: float):
+                cap: float, lex_offset: float):
     """Compiled ``PlanEvaluator._finish``: (elements ``(M, 6)`` as a, e, i, Ω, ω, ν in km
     and rad, fitness, feasible, Δv used (km/s), evolution score, lexicographic score) of
     plans whose final states are ``r_km``, ``v_kms`` ``(M, 3)`` (NaN when the flight was
@@ -328,6 +328,6 @@ def score_plans(r_km: NDArray[np.float64], v_kms: NDArray[np.float64], ok: NDArr
                  dv, float(mu), float(rp_min_km), float(budget_kms),
                  float(budget_kms) * (1 + 1e-12), has, target, weight, bool(fuel), float(tol),
                  float(fuel_weight), float(dv_scale_kms), float(infeasible), float(cap),
-                 float(lex_offset), float(lex_tie), el, *out)
+                 float(lex_offset), el, *out)
     fit, ok, score, lex = out
     return el, fit, ok, dv, score, lex

@@ -180,6 +180,8 @@ class OnboardCycle:
         self._warned_budget = False
         self._pending: dict = {}                      # retarget(): applied at the next plan
         self._pending_lock = threading.Lock()
+        #: (next slot, Δv used in km/s before it) from the last tank report (``measure_used``).
+        self.measured: tuple[int, float] | None = None
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -214,6 +216,22 @@ class OnboardCycle:
         self.goal = goal
         self._warned_budget = False
         return True
+
+    def measure_used(self, next_slot: int, dv_used_kms: float) -> None:
+        """The Δv the tank has given before slot ``next_slot``, measured (thread-safe).
+
+        The simulator reports the propellant left after each slot; as Δv (the start
+        tank's capacity less the capacity left) it replaces the sum of the commands
+        before ``next_slot`` in the budget, so refused burns, rejected commands and
+        execution errors count as they were flown. An older report than the one held
+        is ignored.
+        """
+        used = float(dv_used_kms)
+        if not math.isfinite(used):
+            raise ValueError(f'a measured Δv used must be finite, not {used}')
+        with self._pending_lock:
+            if self.measured is None or next_slot >= self.measured[0]:
+                self.measured = (int(next_slot), used)
 
     def discard_command(self, k: int) -> None:
         """Forget slot k's command: it was never sent (the node was deactivated)."""
@@ -351,13 +369,18 @@ class OnboardCycle:
         return [tail] if tail.size == self.grid.n_slots - k else []
 
     def dv_budget_kms(self, k: int) -> float:
-        """Δv the tank still holds for slots k..: the start budget less the commands before k.
+        """Δv the tank still holds for slots k..: the start budget less what was used before k.
 
-        Impulsive burns add up in Δv (the rocket equation), so this is exact for the
-        commands; the truth's execution errors make the real tank differ a little.
+        Used: the last measurement (``measure_used``, before slot n ≤ k) plus the
+        commands n..k-1, or without one every command before k. Impulsive burns
+        add up in Δv (the rocket equation), so the commands add exactly; the
+        measurement brings in what the truth consumed instead.
         """
-        spent = sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items() if j < k)
-        return max(self.ga_config.dv_budget_kms - spent, 0.0)
+        measured = self.measured
+        first, used = (0, 0.0) if measured is None or measured[0] > k else measured
+        used += sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items()
+                    if first <= j < k)
+        return max(self.ga_config.dv_budget_kms - used, 0.0)
 
     def plan_from(self, k: int, r_km, v_kms, generations: int, seeds) -> tuple:
         """Run the GA for slots k.. from the predicted state at slot k; keeps the result."""
@@ -413,7 +436,7 @@ class OnboardCycle:
     def describe(self, planned: tuple) -> NDArray[np.float64]:
         """After the command is out: the plan's predicted positions and its Δv reference."""
         res, ev = planned
-        self.history[-1]['dv_bound_kms'] = plan_report(ev, res.plan)['dv_bound_kms']
+        self.history[-1]['dv_ref_kms'] = plan_report(ev, res.plan)['dv_ref_kms']
         return ev.trajectory(res.plan)[0][:-1]
 
     def choose_command(self, k: int) -> Command:
@@ -447,12 +470,12 @@ class OnboardCycle:
     def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
         res, ev = planned
         r_pred = self.describe(planned)
-        need, have = self.history[-1]['dv_bound_kms'], ev.config.dv_budget_kms
+        need, have = self.history[-1]['dv_ref_kms'], ev.config.dv_budget_kms
         if need > have and not self._warned_budget:
             self._warned_budget = True
             yield Report(k, Level.WARN, f'the propellant left gives {have * 1000:.0f} m/s, less '
                          f'than the textbook {need * 1000:.0f} m/s of goal {self.goal.name}',
-                         {'dv_budget_mps': have * 1000, 'dv_bound_mps': need * 1000})
+                         {'dv_budget_mps': have * 1000, 'dv_ref_mps': need * 1000})
         if res.feasible:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)

@@ -15,8 +15,17 @@ from numpy.typing import NDArray
 from orbit_planner.autonomy import Command, CycleConfig, OnboardCycle, Report, SlotGrid
 from orbit_planner.ga import GAConfig
 from orbit_planner.goals import Goal
+from orbit_planner.planner_core import dv_used_kms
 
-__all__ = ['ClosedLoopResult', 'fly_closed_loop', 'cycles_for']
+__all__ = ['ClosedLoopResult', 'fly_closed_loop', 'cycles_for', 'reported_dv_used_kms']
+
+
+def reported_dv_used_kms(sc) -> float:
+    """The Δv a ``SpacecraftState``'s tank has given, as the planner node learns it: from
+    the propellant left the simulator reports on /diagnostics (to the gram, as it prints
+    it), with the tank's dry mass and Isp (``planner_core.dv_used_kms``)."""
+    return dv_used_kms(sc.spec.propulsion, float(f'{sc.propellant_left_kg:.3f}'))
+
 
 @dataclass
 class ClosedLoopResult:
@@ -32,7 +41,8 @@ def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
     """Fly ``sim`` (a fresh ``MissionSim``) to its end with one cycle per spacecraft, lockstep.
 
     At each slot time every cycle gets its spacecraft's true state and its
-    commands are submitted before the slot is applied. The truth is advanced
+    commands are submitted before the slot is applied; after it, the propellant
+    left (as the simulator node reports it) is the cycle's measured Δv used. The truth is advanced
     in steps of ``state_period_s`` between slots, as the simulator node does
     (it publishes a state at each), so both hosts take the same truth steps.
     """
@@ -71,6 +81,8 @@ def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
                 elif isinstance(out, Report):
                     reports[name].append(out)
         sim.apply_slot()
+        for name, cyc in cycles.items():
+            cyc.measure_used(sim.next_slot, reported_dv_used_kms(sim.craft[name]))
 
 
 def cycles_for(names: Sequence[str], goal: Goal, ga_config: GAConfig, grid: SlotGrid,

@@ -34,7 +34,11 @@ DIRECTION_SETS = {'axes': AXES, 'diagonal': np.concatenate([AXES, DIAGONALS])}
 
 @dataclass(frozen=True)
 class PlanEncoding:
-    """The frame and impulse levels (km/s) that give genes their meaning."""
+    """The frame and impulse levels (km/s) that give genes their meaning.
+
+    The levels are kept sorted, smallest first, in whatever order they are given:
+    level index l is the l-th smallest impulse.
+    """
 
     frame: str = 'eci'
     levels_kms: tuple[float, ...] = (0.2,)
@@ -53,7 +57,8 @@ class PlanEncoding:
             raise ValueError(f'impulse levels must be finite and > 0, got {list(levels)}')
         if len(set(levels)) != len(levels):
             raise ValueError(f'impulse levels must be distinct, got {list(levels)}')
-        object.__setattr__(self, 'levels_kms', levels)
+        # Increasing: a lower level index is a smaller burn (the transfer moves rely on it).
+        object.__setattr__(self, 'levels_kms', tuple(sorted(levels)))
         if self.n_values > 127:
             raise ValueError(f'{len(levels)} levels of {self.n_dir} directions do not fit an '
                              'int8 gene (at most 126 impulses)')

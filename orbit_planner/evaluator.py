@@ -29,7 +29,7 @@ from orbit_sim.dynamics import (
 from orbit_sim.frames import vnb_basis
 
 __all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
-           'PlanEvaluator', 'Evaluation']
+           'PlanEvaluator', 'Evaluation', 'lex_best', 'lex_better']
 
 #: Gene values of the paper's encoding (idle and six inertial directions).
 N_GENE_VALUES = 7
@@ -42,7 +42,9 @@ _FEASIBLE_CAP = 0.5 * INFEASIBLE
 #: Lexicographic score of a plan above the tolerance: this plus its fitness, so any plan
 #: within the tolerance (score = its Δv in km/s, far below this) ranks first.
 _LEX_OFFSET = 1.0e3
-_LEX_TIE = 1.0
+#: Two lexicographic scores this close (km/s) are the same Δv: sums of the same impulses
+#: added in another order differ by rounding only (~1e-15 km/s), never by this much.
+_LEX_SAME = 1e-9
 #: A local-search move must gain at least this much score (fitness or km/s): smaller gains
 #: are noise-level and cost a whole neighbourhood evaluation each.
 _MIN_GAIN = 1e-4
@@ -82,7 +84,9 @@ class GAConfig:
     mu: float = MU_EARTH_KM3_S2
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
+        # Sorted, as the encoding keeps them (smallest first), so both say the same.
+        object.__setattr__(self, 'dv_levels_kms',
+                           tuple(sorted(float(x) for x in self.dv_levels_kms)))
         checks = [
             (self.n_slots >= 1, 'n_slots must be >= 1'),
             (self.slot_s > 0, 'slot_s must be > 0'),
@@ -288,7 +292,7 @@ class PlanEvaluator:
             r, v, ok, genes, self._mags, cfg.mu, self.rp_min_km, cfg.dv_budget_kms,
             self._goal_arrays, fuel=cfg.objective == 'fuel', tol=cfg.goal_tolerance,
             fuel_weight=cfg.fuel_weight, dv_scale_kms=self.dv_scale_kms, infeasible=INFEASIBLE,
-            cap=_FEASIBLE_CAP, lex_offset=_LEX_OFFSET, lex_tie=_LEX_TIE)
+            cap=_FEASIBLE_CAP, lex_offset=_LEX_OFFSET)
         self.evaluations += r.shape[0]
         return Evaluation(fit, ok, Elements(*el.T), dv, score, lex)
 
@@ -337,9 +341,9 @@ class PlanEvaluator:
         tol = cfg.goal_tolerance
         cost = dv_kms if dv_to_go_kms is None else dv_kms + dv_to_go_kms
         score = np.maximum(fit, tol) + cfg.fuel_weight * cost / self.dv_scale_kms
-        # Within the tolerance: Δv, ties broken towards the goal (km/s per unit of fitness,
-        # far below one Δv level, so it never buys Δv).
-        lex = np.where(fit <= tol, dv_kms + _LEX_TIE * fit, _LEX_OFFSET + fit)
+        # Within the tolerance: Δv. Ties (the same Δv) go towards the goal in a second key,
+        # the fitness (``lex_best``, ``lex_better``): a sum could let fitness buy Δv.
+        lex = np.where(fit <= tol, dv_kms, _LEX_OFFSET + fit)
         return np.where(infeasible, INFEASIBLE, score), np.where(infeasible, INFEASIBLE, lex)
 
     def trajectory(self, plan: Genes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -366,3 +370,28 @@ class PlanEvaluator:
         return r, v, ok
 
 
+
+
+def lex_best(lex: NDArray[np.float64], fit: NDArray[np.float64]) -> int:
+    """Index of the first plan in the exact lexicographic order: ``lex``, then the fitness.
+
+    ``lex`` is the infeasible excess, the fitness above the tolerance or the Δv
+    (``PlanEvaluator.scores``); among plans of the same ``lex`` (within ``_LEX_SAME``,
+    rounding) the one nearest the goal wins. The fitness never outweighs any Δv.
+    """
+    lex, fit = np.asarray(lex), np.asarray(fit)
+    tied = lex <= lex.min() + _LEX_SAME
+    return int(np.argmin(np.where(tied, fit, np.inf)))
+
+
+def lex_better(lex: float, fit: float, base_lex: float, base_fit: float, *,
+               min_gain: float = 0.0) -> bool:
+    """Whether (``lex``, ``fit``) comes before (``base_lex``, ``base_fit``) lexicographically.
+
+    Better: ``lex`` lower by more than ``min_gain``; or ``lex`` not higher (within
+    rounding, ``_LEX_SAME``) and the fitness lower by more than ``min_gain``. So a
+    plan that needs more Δv is never better, however much nearer the goal it ends.
+    """
+    if lex < base_lex - max(min_gain, _LEX_SAME):
+        return True
+    return lex <= base_lex + _LEX_SAME and fit < base_fit - min_gain

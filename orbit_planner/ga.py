@@ -43,6 +43,8 @@ from orbit_planner.evaluator import (  # noqa: F401
     GAConfig,
     Genes,
     PlanEvaluator,
+    lex_best,
+    lex_better,
 )
 from orbit_planner.goals import dv_reference_kms, goal_terms
 from orbit_planner.local_search import (  # noqa: F401
@@ -165,6 +167,7 @@ class _Evolution:
 
     plan: Genes
     lex: float
+    fitness: float
     generations: int
     stopped: bool
     immigrant_generations: int
@@ -212,12 +215,12 @@ def _evolve(evaluator: PlanEvaluator, rng: np.random.Generator, seeds, logbook: 
         logbook.append(record)
         if callback is not None:
             callback(record)
-    # The final choice uses the lexicographic score (= the fitness for the paper).
+    # The final choice uses the lexicographic order (= the fitness for the paper).
     final = np.concatenate(state.pops)
-    lex = np.concatenate(state.cols['lex'])
-    best = int(np.argmin(lex))
-    return _Evolution(final[best].copy(), float(lex[best]), gen, stopped, n_immigrant,
-                      n_interbred)
+    lex, fit = np.concatenate(state.cols['lex']), np.concatenate(state.cols['fitness'])
+    best = lex_best(lex, fit)
+    return _Evolution(final[best].copy(), float(lex[best]), float(fit[best]), gen, stopped,
+                      n_immigrant, n_interbred)
 
 
 def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
@@ -243,7 +246,7 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
     def stop() -> bool:
         return _should_stop(should_stop, deadline)
 
-    best: tuple[float, Genes] | None = None
+    best: tuple[float, float, Genes] | None = None   # (lex, fitness, plan)
     gens = improvements = n_immigrant = n_interbred = 0
     stopped = False
     for _ in range(cfg.restarts):
@@ -251,17 +254,17 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
         gens += evo.generations
         n_immigrant += evo.immigrant_generations
         n_interbred += evo.interbreed_generations
-        plan, lex = evo.plan, evo.lex
+        plan, lex, fit = evo.plan, evo.lex, evo.fitness
         if cfg.polish_rounds:
-            plan, lex, k = polish(evaluator, plan, lex, cfg.polish_rounds, should_stop=stop,
-                                  rng=rng)
+            plan, lex, fit, k = polish(evaluator, plan, lex, cfg.polish_rounds,
+                                       should_stop=stop, rng=rng, plan_fitness=fit)
             improvements += k
-        if best is None or lex < best[0]:
-            best = (lex, plan)
+        if best is None or lex_better(lex, fit, best[0], best[1]):
+            best = (lex, fit, plan)
         stopped = evo.stopped or stop()
         if stopped:
             break
-    best_plan = best[1]
+    best_plan = best[2]
     out = evaluator.evaluate(best_plan[None])
     return GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gens,
                     evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
@@ -282,6 +285,6 @@ def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:
         'terms': terms,
         'n_impulses': int(np.count_nonzero(plan)),
         'dv_used_kms': float(ev.dv_kms[0]),
-        'dv_bound_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu),
+        'dv_ref_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu),
         'final_elements': {k: float(np.asarray(v)[0]) for k, v in ev.elements._asdict().items()},
     }

@@ -6,15 +6,33 @@ lexicographic score improves.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from orbit_planner.encoding import PlanEncoding
-from orbit_planner.evaluator import _MIN_GAIN, N_GENE_VALUES, Genes, PlanEvaluator
+from orbit_planner.evaluator import (
+    _MIN_GAIN,
+    N_GENE_VALUES,
+    Genes,
+    PlanEvaluator,
+    lex_best,
+    lex_better,
+)
 
-__all__ = ['window_neighbours', 'transfer_neighbours', 'transfer_count', 'polish']
+__all__ = ['window_neighbours', 'transfer_neighbours', 'transfer_count', 'polish', 'Polished']
+
+
+class Polished(NamedTuple):
+    """What ``polish`` returns: the plan, its lexicographic score and fitness, and the
+    number of improving rounds."""
+
+    plan: Genes
+    lex: float
+    fitness: float
+    improvements: int
+
 
 def window_neighbours(plan: Genes, width: int, *, n_values: int = N_GENE_VALUES,
                       with_start: bool = False):
@@ -103,7 +121,7 @@ def _max_window(n_values: int, max_batch: int = 700) -> int:
 def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int, *,
            max_width: int | None = None, should_stop: Callable[[], bool] | None = None,
            rng: np.random.Generator | None = None, transfer_sample: int = 3000,
-           transfer_tries: int | None = None) -> tuple[Genes, float, int]:
+           transfer_tries: int | None = None, plan_fitness: float | None = None) -> Polished:
     """Greedy best-improvement local search on the lexicographic score.
 
     A round evaluates a neighbourhood as one batch and moves to its best plan
@@ -115,12 +133,15 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     random ``transfer_sample`` of it (from ``rng``), and the search ends after
     ``transfer_tries`` (default ``config.transfer_tries``) samples in a row bring nothing. For ``paper`` the score
     is the goal fitness; for ``fuel`` it is lexicographic (tolerance first,
-    then Δv). Deterministic for a given ``rng``. Returns the plan, its score
-    and the number of improving rounds.
+    then Δv, then the fitness as the tie-break: ``lex_better``, exact, so nearing
+    the goal never buys Δv). ``plan_fitness`` is the start plan's fitness (evaluated
+    here when not given). Deterministic for a given ``rng``.
     """
     cfg = evaluator.config
     transfer_tries = transfer_tries or cfg.transfer_tries
     best, best_score = np.asarray(plan, dtype=np.int8).copy(), float(plan_score)
+    best_fit = float(evaluator.evaluate(best[None]).fitness[0]) if plan_fitness is None \
+        else float(plan_fitness)
     width_max = max_width or cfg.polish_width or _max_window(cfg.n_values)
     steps: list = [('window', w) for w in range(1, width_max + 1)]
     if cfg.objective == 'fuel':
@@ -139,15 +160,15 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
                 pick = np.sort(rng.choice(n_all, transfer_sample, replace=False))
             neigh, start = transfer_neighbours(best, evaluator.encoding, with_start=True,
                                                pick=pick)
-        if neigh.shape[0] == 0:
-            score = np.empty(0)
-        else:
+        j = -1
+        if neigh.shape[0]:
             r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
-            score = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
-                                            ok_traj[start]).lex
-        j = int(np.argmin(score)) if score.size else -1
-        if j >= 0 and score[j] < best_score - _MIN_GAIN:
-            best, best_score = neigh[j].copy(), float(score[j])
+            out = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
+                                          ok_traj[start])
+            j = lex_best(out.lex, out.fitness)
+        if j >= 0 and lex_better(float(out.lex[j]), float(out.fitness[j]), best_score, best_fit,
+                                 min_gain=_MIN_GAIN):
+            best, best_score, best_fit = neigh[j].copy(), float(out.lex[j]), float(out.fitness[j])
             improved += 1
             step, failed_samples = 0, 0
         elif step < len(steps) - 1:
@@ -156,6 +177,6 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
             failed_samples += 1
         else:
             break
-    return best, best_score, improved
+    return Polished(best, best_score, best_fit, improved)
 
 

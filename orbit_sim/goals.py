@@ -8,8 +8,12 @@ are presets:
   150 km, so one unit of the a-term weighs like one unit of eccentricity);
 * ``raan_circular``: angular distance of RAAN from 0, wrapped to [0, π] (rad) + e.
 
-Terms: ``a_km`` relative error |a − a*| / a*; ``e`` |e − e*|; angles (``i``,
-``raan``, ``argp``) in radians, wrapped to [0, π] for the node and periapsis.
+A goal is defined by targets named as ``TERM_NAMES`` (``a_km`` in km, ``e``,
+``i_deg``, ``raan_deg``, ``argp_deg`` in degrees). The terms it scores, as
+``goal_terms`` returns them, are named for their own units (``TERM_KEYS``):
+``a_rel`` the relative error |a − a*| / a*; ``e`` |e − e*|; ``i_rad``,
+``raan_rad``, ``argp_rad`` angles in radians, wrapped to [0, π] for the node and
+periapsis.
 The goal functions score an orbit, so they live beside the dynamics: the
 simulator scores its true orbit with them, the planner optimises them
 (``orbit_planner.goals`` re-exports this module). Pure numpy; no rclpy.
@@ -25,11 +29,14 @@ from numpy.typing import NDArray
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
 
 __all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
-           'dv_reference_from_elements',
-           'TERM_NAMES']
+           'dv_reference_from_elements', 'TERM_NAMES', 'TERM_KEYS', 'RAD_PER_DEG']
 
+#: The goal's target names (user-facing, in km and degrees).
 TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
-_DEG = np.pi / 180.0
+#: The key of each target's term in ``goal_terms``, named for the term's unit.
+TERM_KEYS = {'a_km': 'a_rel', 'e': 'e', 'i_deg': 'i_rad', 'raan_deg': 'raan_rad',
+             'argp_deg': 'argp_rad'}
+RAD_PER_DEG = np.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -87,26 +94,29 @@ def _wrapped(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def goal_terms(goal: Goal, el: Elements) -> dict[str, NDArray[np.float64]]:
-    """Unweighted terms of the goal for a batch of element sets."""
+    """Unweighted terms of the goal for a batch of element sets, keyed by ``TERM_KEYS``
+    (``a_rel`` relative, ``e`` dimensionless, ``i_rad``/``raan_rad``/``argp_rad`` radians),
+    in ``TERM_NAMES`` order."""
     out: dict[str, NDArray[np.float64]] = {}
     t = goal.targets
     if 'a_km' in t:
-        out['a_km'] = np.abs(np.asarray(el.a_km) - t['a_km']) / t['a_km']
+        out['a_rel'] = np.abs(np.asarray(el.a_km) - t['a_km']) / t['a_km']
     if 'e' in t:
         out['e'] = np.abs(np.asarray(el.e) - t['e'])
     if 'i_deg' in t:
-        out['i_deg'] = np.abs(np.asarray(el.i_rad) - t['i_deg'] * _DEG)
+        out['i_rad'] = np.abs(np.asarray(el.i_rad) - t['i_deg'] * RAD_PER_DEG)
     if 'raan_deg' in t:
-        out['raan_deg'] = _wrapped(np.asarray(el.raan_rad) - t['raan_deg'] * _DEG)
+        out['raan_rad'] = _wrapped(np.asarray(el.raan_rad) - t['raan_deg'] * RAD_PER_DEG)
     if 'argp_deg' in t:
-        out['argp_deg'] = _wrapped(np.asarray(el.argp_rad) - t['argp_deg'] * _DEG)
+        out['argp_rad'] = _wrapped(np.asarray(el.argp_rad) - t['argp_deg'] * RAD_PER_DEG)
     return out
 
 
 def fitness(goal: Goal, el: Elements) -> NDArray[np.float64]:
     """Weighted sum of the goal's terms; lower is better, 0 is the goal."""
     terms = goal_terms(goal, el)
-    return sum(goal.weight(k) * v for k, v in terms.items())
+    return sum(goal.weight(name) * terms[TERM_KEYS[name]] for name in TERM_NAMES
+               if name in goal.targets)
 
 
 def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> float:
@@ -145,10 +155,10 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
     with np.errstate(all='ignore'):
         theta = np.zeros_like(a)
         if 'i_deg' in t:
-            theta = np.abs(inc - t['i_deg'] * _DEG)
+            theta = np.abs(inc - t['i_deg'] * RAD_PER_DEG)
         if 'raan_deg' in t:
-            dn = _wrapped(raan - t['raan_deg'] * _DEG)
-            i_end = t['i_deg'] * _DEG if 'i_deg' in t else inc
+            dn = _wrapped(raan - t['raan_deg'] * RAD_PER_DEG)
+            i_end = t['i_deg'] * RAD_PER_DEG if 'i_deg' in t else inc
             cos_th = np.cos(inc) * np.cos(i_end) + np.sin(inc) * np.sin(i_end) * np.cos(dn)
             theta = np.arccos(np.clip(cos_th, -1, 1))
         rp, ra = a * (1 - e), a * (1 + e)

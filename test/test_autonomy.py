@@ -143,7 +143,10 @@ def test_lockstep_loop_commands_every_slot_before_it_is_applied_and_is_determini
         assert sc.dv_total_kms == pytest.approx(total, rel=1e-12)
         np.testing.assert_array_equal(sc.r_km, sim_b.craft[n].r_km)
         assert all(np.array_equal(res_a.commands[n][k], res_b.commands[n][k]) for k in range(30))
-        assert float(fitness(GOAL, sim_a.elements(n))) < 0.02   # measured 0.003-0.008
+        # Measured (seeded, numba and numpy alike): sat2 0.00653, sat4 0.01130; 25 % margin
+        # for platform rounding. (The paper's encoding on sat4 stops short of 0.01.)
+        measured = {'sat2': 0.00653, 'sat4': 0.01130}[n]
+        assert float(fitness(GOAL, sim_a.elements(n))) < 1.25 * measured
 
 
 def test_replanning_beats_open_loop_with_j2_and_execution_errors():
@@ -188,8 +191,9 @@ def test_the_cycle_plans_within_the_tank_and_warns_when_it_is_short():
     total = sum(float(np.linalg.norm(dv)) for dv in res.commands['sat2'].values())
     assert 0.0 < total <= 0.6 + 1e-9
     # Each plan had what was left: the budget falls by what was commanded before it.
+    # (From the tank the simulator reports, to its 1 g: ~1e-6 km/s of rounding.)
     budgets = [h['dv_budget_kms'] for h in cyc.history]
-    assert budgets[0] == pytest.approx(0.6) and all(b2 <= b1 + 1e-12 for b1, b2 in
+    assert budgets[0] == pytest.approx(0.6) and all(b2 <= b1 + 1e-5 for b1, b2 in
                                                      zip(budgets, budgets[1:]))
     warns = [r for r in res.reports['sat2'] if r.level == Level.WARN and 'propellant' in r.message]
     assert len(warns) == 1 and 'less than the textbook 1413 m/s' in warns[0].message
@@ -431,3 +435,49 @@ def test_a_slot_before_the_current_plan_is_flown_idle():
     outs = list(cyc.handle_slot(1, r1, v1))
     (cmd,) = [o for o in outs if isinstance(o, Command)]
     assert cmd.slot == 2 and np.all(cmd.dv_kms == 0.0)
+
+
+# --------------------------------------------------------------------------- issue #21
+
+def test_a_measured_tank_replaces_the_commands_in_the_budget():
+    """measure_used(n, u): the budget for slot k >= n is the start less u and the commands
+    n..k-1; before n (or without a report) the start less every command."""
+    cyc = small_cycle(ga=replace(SMALL_GA, dv_budget_kms=1.0))
+    cyc.commanded.update({0: np.array([0.1, 0.0, 0.0]), 1: np.array([0.0, 0.2, 0.0]),
+                          2: np.array([0.0, 0.0, 0.05])})
+    assert cyc.dv_budget_kms(3) == pytest.approx(1.0 - 0.35, abs=1e-15)
+    cyc.measure_used(2, 0.1)                   # slot 1's burn was refused: 0.1 used, not 0.3
+    assert cyc.dv_budget_kms(3) == pytest.approx(1.0 - 0.1 - 0.05, abs=1e-15)
+    assert cyc.dv_budget_kms(2) == pytest.approx(0.9, abs=1e-15)
+    assert cyc.dv_budget_kms(1) == pytest.approx(0.9, abs=1e-15)   # before it: the commands
+    cyc.measure_used(1, 0.5)                   # an older report does not replace a newer one
+    assert cyc.measured == (2, 0.1)
+    with pytest.raises(ValueError, match='must be finite'):
+        cyc.measure_used(3, math.nan)
+
+
+def test_the_closed_loop_budget_is_what_the_simulator_reports_the_tank_gave():
+    """A simulator that accepts at most 0.1 km/s per command rejects every 0.2 km/s
+    command: the tank gives nothing, and the budget stays the start's (5 km/s) instead of
+    falling by every command sent (measured 5.8 km/s commanded, 29 rejected)."""
+    from orbit_planner.closed_loop import reported_dv_used_kms
+    ga = replace(SMALL_GA, dv_budget_kms=5.0)
+    crafts = [replace(s, propulsion=Propulsion(s.propulsion.dry_mass_kg, 2000.0,
+                                               s.propulsion.isp_s))
+              for s in DEFAULT_SPACECRAFT if s.name == 'sat2']
+    sim = MissionSim(crafts, max_dv_kms=0.1, rng=np.random.default_rng(3))
+    cyc = OnboardCycle(GOAL, ga, GRID, CycleConfig(replan_generations=6))
+    res = fly_closed_loop(sim, {'sat2': cyc}, state_period_s=GRID.slot_s)
+    sc = sim.craft['sat2']
+    commanded = sum(float(np.linalg.norm(dv)) for dv in res.commands['sat2'].values())
+    print(f'budget after the mission {cyc.dv_budget_kms(30):.4f} km/s; commanded '
+          f'{commanded:.4f}, rejected {sc.rejected}')
+    assert sc.rejected == len(res.rejected['sat2']) > 10 and sc.dv_total_kms == 0.0
+    assert cyc.measured == (30, reported_dv_used_kms(sc)) and cyc.measured[1] == 0.0
+    assert cyc.dv_budget_kms(30) == 5.0 and commanded > 1.0
+    # Each plan for slot k >= 1, made at slot k-1's state after slot k-2's report, had the
+    # whole tank less slot k-1's command (sent, not yet flown): 4.8 or 5.0 km/s, where
+    # "start less every command" falls to 0 by slot 25.
+    late = [h for h in cyc.history if h['slot'] >= 1]
+    assert len(late) == 29 and all(h['dv_budget_kms'] == pytest.approx(
+        5.0 - np.linalg.norm(res.commands['sat2'][h['slot'] - 1]), abs=1e-12) for h in late)

@@ -5,7 +5,7 @@ import pytest
 
 from orbit_planner import ga
 from orbit_planner.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
-from orbit_planner.goals import PRESETS, dv_reference_from_elements, dv_reference_kms
+from orbit_planner.goals import PRESETS, Goal, dv_reference_from_elements, dv_reference_kms
 from orbit_planner.profiles import ga_config, parse_levels_mps
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
@@ -202,8 +202,9 @@ def test_scores_paper_and_lexicographic_exact():
     s = ev.dv_scale_kms
     np.testing.assert_allclose(score[:4], [0.01 + 0.5 * 3.0 / s, 0.01 + 0.5 * 1.2 / s,
                                            0.02 + 0.5 * 0.8 / s, 0.5 + 0.5 * 2.0 / s])
-    # Within the tolerance: Δv (ties towards the goal); above it: after every such plan.
-    np.testing.assert_allclose(lex[:4], [3.005, 1.009, 1e3 + 0.02, 1e3 + 0.5])
+    # Within the tolerance: Δv alone (ties go to the fitness, a second key); above it:
+    # after every such plan.
+    np.testing.assert_allclose(lex[:4], [3.0, 1.0, 1e3 + 0.02, 1e3 + 0.5], rtol=0, atol=0)
     assert score[4] == lex[4] == ga.INFEASIBLE
     assert np.argsort(lex).tolist() == [1, 0, 2, 3, 4]
     paper = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ga.GAConfig())
@@ -364,3 +365,58 @@ def test_sparse_random_genes_for_the_fuel_objective():
     child = ga.mate(m, f, 0.0, rng, 73, 0.9)
     assert np.all(child[:, :15] == 0)
     assert abs(np.mean(child[:, 15:] == 0) - 0.9) < 0.01
+
+
+# --------------------------------------------------------------------------- issue #21
+
+@pytest.mark.parametrize('levels', [(0.4, 0.05), (0.05, 0.4), (0.2, 0.05, 0.1)])
+def test_transfer_moves_make_a_burn_cheaper_whatever_order_the_levels_come_in(levels):
+    """dv_levels_mps:=[400, 50] must not make the "cheaper" transfer moves dearer: the burn
+    a move makes cheaper becomes idle or a smaller impulse in its own direction."""
+    enc = PlanEncoding('vnb', levels, 'diagonal')
+    mags = enc.magnitudes_kms
+    for lv in levels:
+        plan = np.zeros(6, dtype=np.int8)
+        plan[2] = enc.gene(enc.levels_kms.index(lv), 3)
+        rows = ga.transfer_neighbours(plan, enc)
+        smaller = sum(x < lv for x in levels)
+        assert rows.shape[0] == ga.transfer_count(plan, enc) == \
+            (1 + smaller) * 5 * (enc.n_values - 1)
+        assert np.all(mags[rows[:, 2]] < lv), (lv, sorted(set(mags[rows[:, 2]])))
+        assert set(enc.direction(rows[:, 2][rows[:, 2] > 0])) <= {3}
+    assert enc.levels_kms == tuple(sorted(levels))
+    assert ga.GAConfig(dv_levels_kms=levels).dv_levels_kms == tuple(sorted(levels))
+
+
+def test_the_lexicographic_order_never_lets_the_fitness_buy_dv():
+    """Within the tolerance Δv comes first, exactly: a plan 5 m/s dearer is never better,
+    however much nearer the goal (the old dv + 1·fitness let 0.009 of fitness buy 9 m/s)."""
+    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          ga.GAConfig(objective='fuel', goal_tolerance=0.01,
+                                      dv_levels_kms=(0.005,)))
+    fit = np.array([0.009, 0.0, 0.004])
+    dv = np.array([0.010, 0.015, 0.010 + 1e-16])    # the third: the first's Δv, rounded
+    _, lex = ev.scores(fit, dv)
+    assert ga.lex_best(lex, fit) == 2                 # least Δv; of those, nearest the goal
+    assert not ga.lex_better(lex[1], fit[1], lex[0], fit[0])
+    assert ga.lex_better(lex[0], fit[0], lex[1], fit[1])
+    assert ga.lex_better(lex[2], fit[2], lex[0], fit[0], min_gain=1e-4)
+    assert not ga.lex_better(lex[0], fit[0], lex[2], fit[2])
+
+
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_polish_keeps_the_least_dv_plan_when_a_burn_would_near_the_goal(backend):
+    """A goal whose fitness falls 0.06 per 5 m/s burn, every plan within the tolerance: the
+    idle plan (0 m/s) is the lexicographic optimum and the polish must not leave it."""
+    goal = Goal('steep', {'a_km': 15000.0, 'e': 0.0}, {'a_km': 100.0})
+    cfg = ga.GAConfig(n_slots=6, objective='fuel', goal_tolerance=100.0,
+                      dv_levels_kms=(0.005,), frame='vnb')
+    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), goal, cfg, backend=backend)
+    idle = np.zeros(6, dtype=np.int8)
+    one_burn = idle.copy()
+    one_burn[0] = 1                                   # +V, 5 m/s: a rises ~9 km
+    out = ev.evaluate(np.stack([idle, one_burn]))
+    assert out.fitness[0] - out.fitness[1] > 0.05     # the burn buys fitness ...
+    plan, lex, fit, _ = ga.polish(ev, idle, float(out.lex[0]), 10, rng=np.random.default_rng(0))
+    assert plan.tolist() == idle.tolist() and lex == 0.0   # ... but never Δv
+    assert fit == out.fitness[0]

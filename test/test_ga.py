@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from orbit_planner import _kernel, ga
-from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name
+from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name, goal_terms
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
@@ -162,6 +162,12 @@ def test_goal_terms_by_hand():
     assert fitness(PRESETS['raan_circular'], el)[0] == pytest.approx(10 * DEG + 0.02)
     custom = Goal('custom', {'a_km': 15000.0, 'i_deg': 90.0}, {'a_km': 2.0})
     assert fitness(custom, el)[0] == pytest.approx(2 * 0.1 + 10 * DEG)
+    # The terms are keyed by their own units: a relative error and radians, not km/degrees.
+    terms = goal_terms(Goal('all', {'a_km': 15000.0, 'e': 0.0, 'i_deg': 90.0,
+                                    'raan_deg': 0.0, 'argp_deg': 0.0}), el)
+    assert list(terms) == ['a_rel', 'e', 'i_rad', 'raan_rad', 'argp_rad']
+    assert [float(x[0]) for x in terms.values()] == pytest.approx(
+        [0.1, 0.02, 10 * DEG, 10 * DEG, 0.0], rel=1e-12, abs=1e-15)
     with pytest.raises(ValueError, match='unknown goal term'):
         Goal('bad', {'mass': 1.0})
     with pytest.raises(ValueError, match='unknown goal'):
@@ -339,8 +345,8 @@ def test_polish_never_worsens_and_is_deterministic():
     ev = _evaluator(sc_index=2)
     plan = ga.random_population(1, 30, np.random.default_rng(8))[0]
     f0 = ev.evaluate(plan[None]).fitness[0]
-    p1, f1, n1 = ga.polish(ev, plan, f0, 6)
-    p2, f2, _ = ga.polish(ev, plan, f0, 6)
+    p1, f1, _, n1 = ga.polish(ev, plan, f0, 6)
+    p2, f2, _, _ = ga.polish(ev, plan, f0, 6)
     assert f1 < f0 and n1 >= 1 and p1.tobytes() == p2.tobytes() and f1 == f2
     assert ev.evaluate(p1[None]).fitness[0] == pytest.approx(f1, rel=1e-12)
 

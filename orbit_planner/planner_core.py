@@ -1,0 +1,91 @@
+"""The planner node's ROS-free decisions: the slot grid, the measured tank, the Δv limit.
+
+``orbit_planner.ros.planner_node`` converts messages and calls these; they take
+plain values (a ``MissionInfo``-like object with ``start_time_s``, ``slot_s``,
+``n_slots``, ``max_dv_mps``; dicts of a diagnostics status's named values), so
+they are tested without ROS. No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Mapping, Sequence
+
+from orbit_planner.autonomy import SlotGrid
+from orbit_sim.spacecraft import Propulsion
+
+__all__ = ['DEFAULT_GRID', 'SIM_STATUS_PREFIX', 'grid_mismatch', 'grid_from',
+           'dv_used_kms', 'sim_tank_report', 'max_dv_warning', 'replan_answer']
+
+#: The grid used when neither /mission nor a parameter gives it (the bundled mission).
+DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
+#: The simulator's per-spacecraft /diagnostics status is named ``orbit_sim: <name>``.
+SIM_STATUS_PREFIX = 'orbit_sim: '
+
+
+def grid_mismatch(override: Mapping[str, float], info) -> list[str]:
+    """Human-readable differences between the planner's grid parameters and the simulator's."""
+    sim = {'mission_start_s': info.start_time_s, 'slot_s': info.slot_s, 'n_slots': info.n_slots}
+    return [f'{k} {override[k]:g} (simulator: {sim[k]:g})' for k in override
+            if abs(override[k] - sim[k]) > 1e-9]
+
+
+def grid_from(override: Mapping[str, float], info=None) -> SlotGrid:
+    """The simulator's grid (``DEFAULT_GRID`` without one), with the parameters that are set."""
+    base = DEFAULT_GRID if info is None else SlotGrid(info.start_time_s, info.slot_s,
+                                                      info.n_slots)
+    return SlotGrid(override.get('mission_start_s', base.start_time_s),
+                    override.get('slot_s', base.slot_s),
+                    int(override.get('n_slots', base.n_slots)))
+
+
+def dv_used_kms(propulsion: Propulsion, propellant_left_kg: float) -> float:
+    """Δv (km/s) the tank has given when ``propellant_left_kg`` is left: its full
+    capacity less what is left gives (the rocket equation, its dry mass and Isp); below
+    0 when more is left than it started with."""
+    left = replace(propulsion, propellant_kg=float(propellant_left_kg)).dv_capacity_kms()
+    return propulsion.dv_capacity_kms() - left
+
+
+def sim_tank_report(craft: str, name: str, values: Mapping[str, str]) -> tuple[int, float] | None:
+    """(next slot, propellant left in kg) from the simulator's /diagnostics status for
+    ``craft`` (``name`` and its named ``values``); None for any other status.
+
+    The simulator reports after each slot: ``slot_index`` is the next slot still to
+    fly, ``propellant_left_kg`` what its tank holds before it. ValueError, one
+    sentence, for a status of this spacecraft with a missing or bad value.
+    """
+    if name != SIM_STATUS_PREFIX + craft or 'propellant_left_kg' not in values:
+        return None
+    try:
+        slot, left = int(values['slot_index']), float(values['propellant_left_kg'])
+    except (KeyError, ValueError):
+        raise ValueError(f'the simulator\'s diagnostics for {craft} have no valid '
+                         f'slot_index and propellant_left_kg ({dict(values)})') from None
+    if not (math.isfinite(left) and left >= 0 and slot >= 0):
+        raise ValueError(f'the simulator reports {left} kg of propellant left for {craft} '
+                         f'before slot {slot}')
+    return slot, left
+
+
+def max_dv_warning(levels_kms: Sequence[float], max_dv_mps: float) -> str | None:
+    """A one-sentence warning when the largest impulse level exceeds what the simulator
+    accepts per slot (``max_dv_mps``; NaN when the simulator does not say), else None."""
+    largest_mps = max(levels_kms) * 1000.0
+    if not math.isfinite(max_dv_mps) or largest_mps <= max_dv_mps * (1 + 1e-12):
+        return None
+    return (f'the largest impulse level is {largest_mps:g} m/s but the simulator accepts at '
+            f'most {max_dv_mps:g} m/s per slot (max_dv_mps): plans that use it will be '
+            'rejected; lower dv_levels_mps or raise the simulator\'s max_dv_mps')
+
+
+def replan_answer(history: list[dict], n_before: int, n_slots: int, t_s: float
+                  ) -> tuple[bool, str]:
+    """``~/replan``'s (success, message) from the cycle's history after the replan."""
+    if len(history) <= n_before:
+        return False, 'no slot is left to plan'
+    h = history[-1]
+    return bool(h['feasible']), (
+        f'replanned slots {h["slot"]}..{n_slots - 1} from the state at t = {t_s:g} s: '
+        f'fitness {h["fitness"]:.6g}, dv {h["dv_kms"] * 1000:.1f} m/s'
+        + ('' if h['feasible'] else ' (infeasible: not flown)'))
