@@ -54,7 +54,7 @@ def fleet_to_msg(m: FleetMessage) -> DiagnosticStatus:
               'assignment': ','.join(str(k) for k in m.assignment),
               'total_cost_kms': repr(float(m.total_cost_kms))}
     text = (f'{m.phase}: {len(m.members)} members, proposal {m.proposal}' if m.phase == 'collect'
-            else f'closed: ' + ', '.join(f'{n}->{k}' for n, k in zip(m.members, m.assignment)))
+            else 'closed: ' + ', '.join(f'{n}->{k}' for n, k in zip(m.members, m.assignment)))
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_PREFIX + m.sender,
                             hardware_id=m.sender, message=text,
                             values=[KeyValue(key=k, value=v) for k, v in values.items()])

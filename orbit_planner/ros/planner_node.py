@@ -11,9 +11,14 @@ latched) and ``/diagnostics``.
 
 A managed node: ``autostart`` (default) configures and activates it at once;
 deactivating it is the autonomy-off switch. ``~/replan`` (std_srvs/Trigger)
-replans now. Parameters come from ``orbit_planner.params``: bad or inconsistent
-sets are refused with the reason, and those that may change take effect at
-the next plan (a new goal retargets the spacecraft from the next slot).
+replans now, served as a coroutine in its own callback group: the worker plans
+while the executor goes on (fleet ticks, states, parameters). Parameters come
+from ``orbit_planner.params``: bad or inconsistent sets are refused with the
+reason, and those that may change take effect at the next plan (a new goal
+retargets the spacecraft from the next slot). The simulator's ``/diagnostics``
+(its tank) is the Δv budget once it reports; ``/mission``'s ``max_dv_mps`` is
+checked against the largest impulse level (one WARN). The ROS-free decisions
+are in ``orbit_planner.planner_core``.
 """
 from __future__ import annotations
 
@@ -22,12 +27,14 @@ import queue
 import sys
 import threading
 import time
+import types
 from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
@@ -39,27 +46,32 @@ from orbit_planner.ros.fleet_link import FleetLink
 from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
+from orbit_planner.planner_core import (
+    DEFAULT_GRID,  # noqa: F401  (re-exported: the grid without /mission)
+    dv_used_kms,
+    grid_from,
+    grid_mismatch,
+    max_dv_warning,
+    sim_tank_report,
+)
 from orbit_planner.profiles import describe
+from orbit_planner.slot_jobs import SlotJobs
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
-from orbit_sim.mission import slot_index_at
 from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, run_node
 from orbit_sim.ros.node_params import declare, default_sim_time, guard, merged_values
 
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
-#: The grid used when neither /mission nor a parameter gives it (the bundled mission).
-DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
 
 
-def grid_mismatch(override: dict, info: iface.MissionInfo) -> list[str]:
-    """Human-readable differences between the planner's grid parameters and the simulator's."""
-    sim = {'mission_start_s': info.start_time_s, 'slot_s': info.slot_s, 'n_slots': info.n_slots}
-    return [f'{k} {override[k]:g} (simulator: {sim[k]:g})' for k in override
-            if abs(override[k] - sim[k]) > 1e-9]
+@types.coroutine
+def _next_wake():
+    """Give the executor back until it wakes again (a timer, a message, the worker's guard)."""
+    yield
 
 
-class PlannerNode(LifecycleNode):
+class PlannerNode(SlotJobs, LifecycleNode):
     """Plans and commands one spacecraft's slots: a managed (lifecycle) node.
 
     Parameters are declared in ``__init__`` (from ``orbit_planner.params``); with
@@ -91,6 +103,8 @@ class PlannerNode(LifecycleNode):
         self.fleet_options = dict(settings.fleet_options)
         self.fleet: FleetLink | None = None
         self._fleet_plane: int | None = None       # the agreed plane, once planned for
+        # Orders the two goal sources: a parameter set and the fleet's agreement.
+        self._goal_lock = threading.Lock()
         # The slot grid comes from the simulator's /mission; these parameters, when set,
         # override it (and a disagreement is reported as an ERROR).
         grid_params = {'mission_start_s': values['mission_start_s'],
@@ -100,7 +114,7 @@ class PlannerNode(LifecycleNode):
         self.mission_wait_s = float(values['mission_wait_s'])
         self.backend = self.cycle_config.backend
         # Fails now, with one sentence, for a bad grid override or backend.
-        self._grid_from(None)
+        grid_from(self.grid_override)
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), self.goal,
                       self.base_config, backend=self.backend)
         guard(self, self.specs, consistent=self._consistent, applied=self._on_parameters_set)
@@ -109,6 +123,8 @@ class PlannerNode(LifecycleNode):
         self.grid: SlotGrid | None = None
         self.cycle: OnboardCycle | None = None
         self.grid_errors: list[str] = []
+        self.config_warnings: list[str] = []       # e.g. levels above the sim's max_dv_mps
+        self._max_dv_checked: tuple | None = None  # (largest level, max_dv_mps) warned about
         self.active = False
         self._active_lock = threading.Lock()
         self._latest_state: tuple | None = None   # (r_km, v_kms, t_s): for ~/replan
@@ -135,6 +151,7 @@ class PlannerNode(LifecycleNode):
         self._jobs: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._handled: set[int] = set()
+        self._tank: tuple[int, float] | None = None   # (next slot, Δv used km/s) measured
         self.busy = False
         self._last_progress = 0.0
 
@@ -150,16 +167,22 @@ class PlannerNode(LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
                                               iface.STATE_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wake = self.create_guard_condition(lambda: None)   # a ~/replan is answered
         self._entities = [
+            # Before the state: the tank after slot k-1 is taken before slot k's state.
+            self.create_subscription(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
+                                     self._on_diagnostics, iface.STATE_QOS),
             self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS),
             self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
                                      iface.MISSION_QOS),
             self.create_timer(0.1, self._check_mission_wait, clock=steady),
-            self.create_service(Trigger, '~/replan', self._on_replan)]
+            self.create_service(Trigger, '~/replan', self._on_replan,
+                                callback_group=MutuallyExclusiveCallbackGroup()),
+            self._wake]
         if self.constellation is not None and self.fleet is None:   # kept across cleanup
             self.fleet = FleetLink(self, self.craft, self.constellation, **self.fleet_options)
         if len(self.grid_override) == 3:          # fully given: no need to wait for /mission
-            self._set_grid(self._grid_from(None))
+            self._set_grid(grid_from(self.grid_override))
         self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}',
                                         daemon=True)
         self._worker.start()
@@ -199,7 +222,8 @@ class PlannerNode(LifecycleNode):
         for e in self._entities:
             kind = type(e).__name__
             {'Subscription': self.destroy_subscription, 'Timer': self.destroy_timer,
-             'Service': self.destroy_service}[kind](e)
+             'Service': self.destroy_service,
+             'GuardCondition': self.destroy_guard_condition}[kind](e)
         self._entities = []
         for pub in ('plan_pub', 'cmd_pub'):
             if hasattr(self, pub):
@@ -225,23 +249,29 @@ class PlannerNode(LifecycleNode):
         self.base_config, self.cycle_config = s.ga_config, s.cycle_config
         self.get_logger().info(f'set {", ".join(f"{k}={v!r}" for k, v in changed.items())}: '
                                'takes effect at the next plan')
-        goal = s.goal
-        if values['goal'] == 'constellation' and self._fleet_plane not in (None, UNASSIGNED):
-            goal = self.constellation.goal_for(self._fleet_plane)    # keep the agreed plane
-        self.retarget(goal)
+        with self._goal_lock:        # after or before an agreement, never in its middle
+            goal = s.goal
+            if values['goal'] == 'constellation':
+                # The agreement is the one source of a constellation goal: before it (or
+                # without a plane) the goal stays; settings.goal is only plane 0's stand-in.
+                plane = self._fleet_plane
+                goal = (self.constellation.goal_for(plane)
+                        if plane not in (None, UNASSIGNED) else None)
+            self.retarget(goal)
+        self._check_max_dv()
 
-    def retarget(self, goal: Goal) -> None:
+    def retarget(self, goal: Goal | None) -> None:
         """The one place the planner's goal changes: from the next slot on.
 
-        Also hands the current GA and cycle settings to the cycle. Called after a
-        parameter set (with the goal the parameters describe); other goal sources
-        (a fleet assignment) call it too. A later parameter set rebuilds the goal
-        from the parameters again.
+        Also hands the current GA and cycle settings to the cycle (``goal`` None:
+        only those). Called after a parameter set (with the goal the parameters
+        describe) and by the fleet's agreement (the agreed plane's goal).
         """
-        if goal != self.goal:
-            self.get_logger().info(f'{self.craft}: new goal {goal.name}, retargeting from '
-                                   'the next slot')
-        self.goal = goal
+        if goal is not None:
+            if goal != self.goal:
+                self.get_logger().info(f'{self.craft}: new goal {goal.name}, retargeting '
+                                       'from the next slot')
+            self.goal = goal
         if self.cycle is not None:
             self.cycle.retarget(goal, self._cycle_ga_config(), self.cycle_config)
 
@@ -249,27 +279,7 @@ class PlannerNode(LifecycleNode):
         return replace(self.base_config,
                        dv_budget_kms=float(self.propulsion.dv_capacity_kms()))
 
-    # ------------------------------------------------------------------ views for callers
-    @property
-    def history(self) -> list[dict]:
-        return self.cycle.history if self.cycle else []
-
-    @property
-    def commanded(self) -> dict:
-        return self.cycle.commanded if self.cycle else {}
-
-    @property
-    def plan(self):
-        return self.cycle.plan if self.cycle else None
-
     # ------------------------------------------------------------------ the slot grid
-    def _grid_from(self, info: iface.MissionInfo | None) -> SlotGrid:
-        base = DEFAULT_GRID if info is None else SlotGrid(info.start_time_s, info.slot_s,
-                                                          info.n_slots)
-        o = self.grid_override
-        return SlotGrid(o.get('mission_start_s', base.start_time_s), o.get('slot_s', base.slot_s),
-                        int(o.get('n_slots', base.n_slots)))
-
     def _set_grid(self, grid: SlotGrid) -> None:
         self.grid = grid
         self.cycle = OnboardCycle(
@@ -277,6 +287,8 @@ class PlannerNode(LifecycleNode):
             clock_holds=lambda: self.mission is not None and self.mission.lockstep,
             should_stop=lambda: self._stop.is_set() or not self.active,
             on_progress=self._on_progress)
+        if self._tank is not None:
+            self.cycle.measure_used(*self._tank)
         pending, self._pending = self._pending, []
         for r, v, t in pending:
             self._route(r, v, t)
@@ -299,14 +311,27 @@ class PlannerNode(LifecycleNode):
         if diff:
             self._grid_error('slot grid disagrees with the simulator: ' + '; '.join(diff)
                              + '; using the planner\'s parameters')
+        self._check_max_dv()
         if self.grid is None:
-            self._set_grid(self._grid_from(info))
+            self._set_grid(grid_from(self.grid_override, info))
+
+    def _check_max_dv(self) -> None:
+        """One WARN when the largest impulse level exceeds the simulator's max_dv_mps."""
+        if self.mission is None:
+            return
+        key = (max(self.base_config.dv_levels_kms), self.mission.max_dv_mps)
+        text = max_dv_warning(self.base_config.dv_levels_kms, self.mission.max_dv_mps)
+        if text is None or key == self._max_dv_checked:
+            return
+        self._max_dv_checked = key
+        self.config_warnings.append(text)
+        self._publish(Report(-1, Level.WARN, text))
 
     def _check_mission_wait(self) -> None:
         """No /mission within mission_wait_s of the first state: fall back, with a warning."""
         if self.grid is None and self._pending_since is not None and \
                 time.monotonic() - self._pending_since > self.mission_wait_s:
-            grid = self._grid_from(None)
+            grid = grid_from(self.grid_override)
             self.get_logger().warning(f'no mission description on {iface.MISSION_TOPIC} within '
                                       f'{self.mission_wait_s:g} s; using the slot grid {grid}')
             self._set_grid(grid)
@@ -317,6 +342,20 @@ class PlannerNode(LifecycleNode):
         self._publish(Report(-1, Level.ERROR, text))
 
     # ------------------------------------------------------------------ input
+    def _on_diagnostics(self, arr: DiagnosticArray) -> None:
+        """The simulator's tank report for this spacecraft: the measured Δv budget."""
+        for st in arr.status:
+            try:
+                tank = sim_tank_report(self.craft, st.name,
+                                       {kv.key: kv.value for kv in st.values})
+            except ValueError as exc:
+                self.get_logger().warning(f'ignored a tank report: {exc}', once=True)
+                continue
+            if tank is not None:
+                self._tank = (tank[0], dv_used_kms(self.propulsion, tank[1]))
+                if self.cycle is not None:
+                    self.cycle.measure_used(*self._tank)
+
     def _on_state(self, msg: Odometry) -> None:
         try:
             r, v, t = conv.odometry_to_state(msg)
@@ -333,28 +372,14 @@ class PlannerNode(LifecycleNode):
             return
         self._route(r, v, t)
 
-    def _route(self, r, v, t) -> None:
-        self._latest_state = (r, v, t)
-        k = slot_index_at(t, self.grid.start_time_s, self.grid.slot_s)
-        if k is None or not 0 <= k < self.grid.n_slots or k in self._handled:
-            return
-        if not self.active:
-            return           # autonomy off: the slot is not handled (it may be, once active)
-        self._handled.add(k)
-        if self.fleet is not None:        # negotiate now, while the GA kernels warm up
-            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected())
-        self._jobs.put(('slot', k, r, v))
-
-    def slot_time(self, k: int) -> float:
-        return self.grid.time_s(k)
-
     # ------------------------------------------------------------------ ~/replan
-    def _on_replan(self, _request: Trigger.Request, response: Trigger.Response
-                   ) -> Trigger.Response:
+    async def _on_replan(self, _request: Trigger.Request, response: Trigger.Response
+                         ) -> Trigger.Response:
         """``~/replan`` (std_srvs/Trigger): replan now from the latest state; answer the fitness.
 
-        Blocks this node's executor until the plan is done (one GA run, at most
-        plan_deadline_s of wall time): the answer carries the plan's fitness.
+        A coroutine in its own callback group: the worker plans (one GA run, at
+        most plan_deadline_s of wall time) while this waits without holding the
+        executor, so the fleet timer, states and parameters go on meanwhile.
         """
         why = ('the planner is not active' if not self.active else
                'no slot grid yet (no /mission)' if self.cycle is None else
@@ -365,131 +390,15 @@ class PlannerNode(LifecycleNode):
         done = threading.Event()
         result: dict = {}
         self._jobs.put(('replan', done, result))
-        if not done.wait(self.cycle_config.plan_deadline_s + 30.0):
-            response.success, response.message = False, 'the replan did not finish in time'
-            return response
+        deadline = time.monotonic() + self.cycle_config.plan_deadline_s + 30.0
+        while not done.is_set():
+            if time.monotonic() > deadline or self._stop.is_set():
+                response.success, response.message = False, 'the replan did not finish in time'
+                return response
+            await _next_wake()
         response.success = bool(result.get('success'))
         response.message = result.get('message', '')
         return response
-
-    def _replan(self, done: threading.Event, result: dict) -> None:
-        """In the worker: ~/replan's plan from the latest state (no command is sent)."""
-        r, v, t = self._latest_state
-        n_before = len(self.cycle.history)
-        try:
-            for out in self.cycle.replan_now(t, r, v):
-                if not self.active:
-                    break
-                self._publish(out)
-        finally:
-            if len(self.cycle.history) > n_before:
-                h = self.cycle.history[-1]
-                result['success'] = bool(h['feasible'])
-                result['message'] = (f'replanned slots {h["slot"]}..{self.grid.n_slots - 1} '
-                                     f'from the state at t = {t:g} s: fitness '
-                                     f'{h["fitness"]:.6g}, dv {h["dv_kms"] * 1000:.1f} m/s'
-                                     + ('' if h['feasible'] else ' (infeasible: not flown)'))
-                result['fitness'] = h['fitness']
-            else:
-                result['success'], result['message'] = False, 'no slot is left to plan'
-            done.set()
-
-    # ------------------------------------------------------------------ worker
-    def _warm_up(self) -> None:
-        """Load or compile the GA kernels now, so the first slot is not late."""
-        r, v = np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0])
-        ev = PlanEvaluator(r, v, self.goal, replace(self.base_config, n_slots=2),
-                           backend=self.backend)
-        ev.evaluate(np.zeros((2, 2), dtype=np.int8))
-        plan, start = np.zeros(2, dtype=np.int8), np.zeros(1, dtype=np.int64)
-        rr, vv, ok = ev.prefix_states(plan)
-        ev.evaluate_from(plan[None], start, rr[start], vv[start], ok[start])
-
-    def _next_job(self):
-        """The next job. Of several queued slot states only the newest when the simulator runs
-        in real time (the older slots are past: planning for them would only make the next
-        command late). In lockstep every slot state is handled in order, as the ROS-free loop
-        does: a simulator that flew slot k on the command sent one slot ahead has already
-        queued slot k+1's state while slot k's is still waiting, and skipping k would plan
-        k+1 from another start than the ROS-free loop (the two-hosts test caught it)."""
-        job = self._jobs.get(timeout=0.1)
-        if self.mission is not None and self.mission.lockstep:
-            return job
-        while job[0] == 'slot':
-            try:
-                nxt = self._jobs.get_nowait()
-            except queue.Empty:
-                break
-            if nxt[0] != 'slot':
-                self._jobs.put(nxt)            # a replan request: after this slot
-                break
-            job = nxt
-        return job
-
-    def _work(self) -> None:
-        try:
-            self._warm_up()
-        except Exception as exc:  # the GA still runs; only the first call is slower
-            self.get_logger().warning(f'GA warm-up failed: {exc!r}')
-        self.ready = True
-        while not self._stop.is_set():
-            try:
-                job = self._next_job()
-            except queue.Empty:
-                continue
-            try:
-                self.busy = True
-                if job[0] == 'replan':
-                    self._replan(*job[1:])
-                else:
-                    self._fly_slot(*job[1:])
-            except Exception as exc:  # keep the node alive; say what happened
-                self.get_logger().error(f'planning ({job[0]}) failed: {exc!r}')
-            finally:
-                self.busy = False
-
-    def _fleet_expected(self) -> tuple[str, ...]:
-        return self.mission.spacecraft if self.mission is not None else ()
-
-    def _fleet_goal(self, k: int, r, v) -> bool:
-        """Constellation: wait for the agreement, then plan for the agreed plane.
-
-        False (the slot flies idle: zero commands, so a lockstep simulator does not wait)
-        while the spacecraft has no plane.
-        """
-        # Waits only until the agreement (the executor joined at the first slot state).
-        ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
-                                  self._fleet_expected(),
-                                  should_stop=lambda: self._stop.is_set() or not self.active)
-        if ag is None and not self._stop.is_set():
-            self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
-                                 'flying idle and waiting for it again at the next slot'))
-        elif ag is not None and self._fleet_plane is None:    # once: plan for the plane
-            self._fleet_plane = ag.plane_of(self.craft)
-            if self._fleet_plane != UNASSIGNED:
-                self.retarget(self.constellation.goal_for(self._fleet_plane))
-        if ag is None or ag.plane_of(self.craft) == UNASSIGNED:
-            for j in (k, k + 1):
-                if j < self.grid.n_slots and j not in self.cycle.commanded:
-                    self.cycle.commanded[j] = np.zeros(3)
-                    self._publish(Command(j, self.grid.time_s(j), np.zeros(3)))
-            return False
-        return True
-
-    def _fly_slot(self, k: int, r, v) -> None:
-        """The cycle's outputs for slot k; stops (sending nothing more) once deactivated."""
-        if self.fleet is not None and not self._fleet_goal(k, r, v):
-            return
-        outputs = self.cycle.handle_slot(k, r, v)
-        for out in outputs:
-            with self._active_lock:
-                if not self.active:
-                    if isinstance(out, Command):
-                        self.cycle.discard_command(out.slot)
-                    outputs.close()
-                    self._handled.discard(k)   # handled again if activated at this slot
-                    return
-                self._publish(out)
 
     def _sim_now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -73,6 +73,8 @@ class MissionInfo:
     spacecraft: tuple[str, ...]
     lockstep: bool
     real_time_factor: float
+    #: The largest |Δv| the simulator accepts per command (m/s); NaN: not said (older sims).
+    max_dv_mps: float = math.nan
 
 
 def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
@@ -80,7 +82,8 @@ def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
     values = {'start_time_s': repr(float(info.start_time_s)), 'slot_s': repr(float(info.slot_s)),
               'n_slots': str(int(info.n_slots)), 'spacecraft': ','.join(info.spacecraft),
               'lockstep': 'true' if info.lockstep else 'false',
-              'real_time_factor': repr(float(info.real_time_factor))}
+              'real_time_factor': repr(float(info.real_time_factor)),
+              'max_dv_mps': repr(float(info.max_dv_mps))}
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
                             message=f'{info.n_slots} slots of {info.slot_s:g} s from '
                                     f'{info.start_time_s:g} s',
@@ -95,7 +98,8 @@ def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
                            int(vals['n_slots']),
                            tuple(n for n in vals.get('spacecraft', '').split(',') if n),
                            vals.get('lockstep', 'false') == 'true',
-                           float(vals.get('real_time_factor', 'nan')))
+                           float(vals.get('real_time_factor', 'nan')),
+                           max_dv_mps=float(vals.get('max_dv_mps', 'nan')))
     except KeyError as exc:
         raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
     except ValueError as exc:

@@ -76,7 +76,7 @@ class SimNode(Node):
         self.mission_pub = self.create_publisher(DiagnosticStatus, MISSION_TOPIC, MISSION_QOS)
         self.mission_pub.publish(mission_to_msg(MissionInfo(
             self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
-            self.lockstep, self.real_time_factor)))
+            self.lockstep, self.real_time_factor, max_dv_mps=self.sim.max_dv_kms * 1000.0)))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
