@@ -420,3 +420,19 @@ def test_polish_keeps_the_least_dv_plan_when_a_burn_would_near_the_goal(backend)
     plan, lex, fit, _ = ga.polish(ev, idle, float(out.lex[0]), 10, rng=np.random.default_rng(0))
     assert plan.tolist() == idle.tolist() and lex == 0.0   # ... but never Δv
     assert fit == out.fitness[0]
+
+
+@NO_JIT
+def test_compiled_and_numpy_lexicographic_scores_are_the_dv_within_the_tolerance():
+    """Every feasible plan within a wide tolerance: the lexicographic score is its Δv alone,
+    to the bit, in both backends (the tie-break is the fitness, a second key)."""
+    cfg = ga.GAConfig(objective='fuel', goal_tolerance=100.0, frame='vnb', n_slots=12,
+                      dv_levels_kms=(0.005, 0.05), directions='diagonal')
+    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    genes = ga.random_population(300, 12, np.random.default_rng(5), cfg.n_values, 0.7)
+    ref, jit = (ga.PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=b)
+                .evaluate(genes) for b in ('numpy', 'numba'))
+    ok = ref.feasible
+    assert jit.feasible.tolist() == ok.tolist() and ok.sum() > 200
+    assert ref.lex[ok].tolist() == ref.dv_kms[ok].tolist()
+    assert jit.lex.tolist() == ref.lex.tolist()

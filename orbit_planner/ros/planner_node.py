@@ -47,7 +47,6 @@ from orbit_planner.ga import GAConfig, PlanEvaluator
 from orbit_planner.goals import Goal
 from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
 from orbit_planner.planner_core import (
-    DEFAULT_GRID,  # noqa: F401  (re-exported: the grid without /mission)
     dv_used_kms,
     grid_from,
     grid_mismatch,
