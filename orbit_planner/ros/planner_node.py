@@ -324,7 +324,9 @@ class PlannerNode(SlotJobs, LifecycleNode):
             return
         self._max_dv_checked = key
         self.config_warnings.append(text)
-        self._publish(Report(-1, Level.WARN, text))
+        self.get_logger().warning(text)
+        if hasattr(self, 'diag_pub'):              # configured (a set may come before)
+            self._publish_diag(Report(-1, Level.WARN, text))
 
     def _check_mission_wait(self) -> None:
         """No /mission within mission_wait_s of the first state: fall back, with a warning."""
@@ -342,7 +344,7 @@ class PlannerNode(SlotJobs, LifecycleNode):
 
     # ------------------------------------------------------------------ input
     def _on_diagnostics(self, arr: DiagnosticArray) -> None:
-        """The simulator's tank report for this spacecraft: the measured Δv budget."""
+        """The simulator's tank report for this spacecraft: the cycle's measured Δv used."""
         for st in arr.status:
             try:
                 tank = sim_tank_report(self.craft, st.name,
@@ -386,12 +388,12 @@ class PlannerNode(SlotJobs, LifecycleNode):
         if why:
             response.success, response.message = False, f'cannot replan: {why}'
             return response
-        done = threading.Event()
+        done, stop = threading.Event(), self._stop      # this configuration's worker
         result: dict = {}
         self._jobs.put(('replan', done, result))
         deadline = time.monotonic() + self.cycle_config.plan_deadline_s + 30.0
         while not done.is_set():
-            if time.monotonic() > deadline or self._stop.is_set():
+            if time.monotonic() > deadline or stop.is_set():
                 response.success, response.message = False, 'the replan did not finish in time'
                 return response
             await _next_wake()
