@@ -77,6 +77,8 @@ class MissionInfo:
     real_time_factor: float
     #: (name, thrust N, Isp s, mass kg) per spacecraft; () = unknown (an older simulator).
     engines: tuple[tuple[str, float, float, float], ...] = ()
+    #: The largest |Δv| the simulator accepts per command (m/s); NaN: not said (older sims).
+    max_dv_mps: float = math.nan
 
 
 def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
@@ -85,6 +87,7 @@ def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
               'n_slots': str(int(info.n_slots)), 'spacecraft': ','.join(info.spacecraft),
               'lockstep': 'true' if info.lockstep else 'false',
               'real_time_factor': repr(float(info.real_time_factor)),
+              'max_dv_mps': repr(float(info.max_dv_mps)),
               **{f'{e[0]}.engine': ','.join(repr(float(x)) for x in e[1:]) for e in info.engines}}
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
                             message=f'{info.n_slots} slots of {info.slot_s:g} s from '
@@ -112,7 +115,8 @@ def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
                            int(vals['n_slots']),
                            tuple(n for n in vals.get('spacecraft', '').split(',') if n),
                            vals.get('lockstep', 'false') == 'true',
-                           float(vals.get('real_time_factor', 'nan')), _engines(vals))
+                           float(vals.get('real_time_factor', 'nan')), _engines(vals),
+                           max_dv_mps=float(vals.get('max_dv_mps', 'nan')))
     except KeyError as exc:
         raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
     except ValueError as exc:
