@@ -19,6 +19,7 @@ Pure numpy, no rclpy. What the planner does with a finite thrust F
   textbook Δv exceeds what the engine can deliver over the remaining slots, one
   WARN with both numbers and the slots that would be needed; the planner then
   flies its best partial plan.
+
 Units: km, km/s, s, kg, N.
 """
 from __future__ import annotations

@@ -37,7 +37,8 @@ def test_a_bad_thrust_or_steering_parameter_is_rejected_with_one_sentence(overri
 
 def test_engines_on_mission_round_trip_and_a_missing_field_is_unknown():
     info = MissionInfo(0.0, 1200.0, 30, ('sat1', 'sat2'), True, 0.0,
-                       engines=(('sat1', 400.0, 310.0, 440.0), ('sat2', math.inf, 300.0, 1.5)))
+                       engines=(('sat1', 400.0, 310.0, 440.0), ('sat2', math.inf, 300.0, 1.5)),
+                       max_dv_mps=1000.0)
     assert msg_to_mission(mission_to_msg(info)) == info
     old = mission_to_msg(MissionInfo(0.0, 1200.0, 30, ('sat1',), True, 0.0))
     assert msg_to_mission(old).engines == ()
