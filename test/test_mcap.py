@@ -4,49 +4,23 @@ import os
 import signal
 import time
 
-import numpy as np
 import pytest
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from mcap.reader import make_reader
 from nav_msgs.msg import Odometry
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from orbit_autonomy import cli
 from orbit_autonomy.recording import mcap_io, msgdefs
 from orbit_autonomy.ros.recorder_node import RecorderNode
-from orbit_autonomy.ros.replay_node import ReplayNode
 from orbit_sim.ros import conversions as conv
 
+from mcaputil import DEEP, MAKERS, _cmd, _diag, _odom, _p
 from rosutil import (clean_shm, executor_with, ros_context, shm_files, spin_until,
                      start_process)
-
-DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
-                  reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _odom(k):
-    return conv.state_to_odometry([7000.0 + k, 1.0, 2.0], [0.0, 7.5, 0.001 * k], k * 0.5, 'b')
-
-
-def _cmd(k):
-    return conv.dv_to_command([0.001 * k, 0.0, -0.2], 1200.0 * k)
-
-
-def _diag(k):
-    arr = DiagnosticArray()
-    arr.header.stamp = conv.time_msg(k)
-    arr.status = [DiagnosticStatus(name=f'n{k}', message='ü' * (k % 5),
-                                   values=[KeyValue(key='k', value=str(k))])]
-    return arr
-
-
-MAKERS = {'/b/state': (Odometry, _odom), '/b/dv_command': (Vector3Stamped, _cmd),
-          '/b/diag': (DiagnosticArray, _diag)}
-
 
 def _record_burst(path, n_each):
     """Publish a burst on three topics into an in-process recorder; return what was sent."""
@@ -84,11 +58,6 @@ def _record_burst(path, n_each):
             rec.destroy_node()
             ex.remove_node(rec)
     return sent
-
-
-def _p(name, value):
-    from rclpy.parameter import Parameter
-    return Parameter(name, value=value)
 
 
 @pytest.fixture(scope='module')
@@ -305,81 +274,6 @@ def _kill_recorder_mid_run(path, flush_s, tmp_path):
     assert proc.returncode == -signal.SIGKILL
 
 
-def _write_replay_fixture(path, n=40, dt_ns=50_000_000):
-    w = mcap_io.McapRecorderWriter(path, flush_interval_s=10)
-    w.add_topic('/r/state', 'nav_msgs/msg/Odometry', [DEEP])
-    w.add_topic('/r/dv_command', 'geometry_msgs/msg/Vector3Stamped', [DEEP])
-    w.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [DEEP])
-    t0 = 5_000_000_000
-    sent = []
-    for k in range(n):
-        topic = '/r/state' if k % 2 == 0 else '/r/dv_command'
-        data = serialize_message(_odom(k) if k % 2 == 0 else _cmd(k))
-        w.write(topic, data, t0 + k * dt_ns, 1)
-        w.write('/clock', serialize_message(ClockMsg(clock=conv.time_msg(0.0))), t0 + k * dt_ns,
-                1)
-        sent.append((topic, data, t0 + k * dt_ns))
-    w.close()
-    return sent
-
-
-def _replay(path, rate, topics=(), extra=(), until=None):
-    """Replay ``path`` into a sink; ``until(node)`` ends it (default: the replay is done)."""
-    with ros_context() as ctx:
-        node = ReplayNode(context=ctx, parameter_overrides=[
-            _p('file', str(path)), _p('rate', rate), *extra] + (
-                [_p('topics', list(topics))] if topics else []))
-        sink = __import__('rclpy').create_node('sink', context=ctx)
-        got, clocks = [], []
-        for t, cls in (('/r/state', Odometry), ('/r/dv_command', Vector3Stamped)):
-            sink.create_subscription(cls, t, lambda d, t=t: got.append((t, d, time.monotonic())),
-                                     DEEP, raw=True)
-        sink.create_subscription(ClockMsg, '/clock',
-                                 lambda m: clocks.append(conv.time_s(m.clock)),
-                                 QoSProfile(depth=1000,
-                                            reliability=ReliabilityPolicy.BEST_EFFORT))
-        with executor_with(ctx, node, sink) as ex:
-            assert spin_until(ex, lambda: all(p.get_subscription_count()
-                                              for p in node._pubs.values()), 20)
-            node.start(delay_s=0.2)
-            stop = until or (lambda n: n.done.is_set())
-            assert spin_until(ex, lambda: stop(node), 60)
-            node._stop.set()
-            assert spin_until(ex, lambda: node.done.is_set(), 10)
-            n_pub = node.published
-            # Every published message arrives (reliable, on loopback) within a few ms, and
-            # the last /clock (best effort, but on loopback and not dropped at these rates).
-            assert spin_until(ex, lambda: len(got) >= n_pub, 5)
-            if node.last_clock_ns is not None:
-                spin_until(ex, lambda: clocks and clocks[-1] >= node.last_clock_ns * 1e-9, 2)
-        return got, clocks, node
-
-
-def test_replay_reproduces_topics_order_bytes_and_clock(tmp_path):
-    path = tmp_path / 'fixture.mcap'
-    sent = _write_replay_fixture(path)
-    got, clocks, _ = _replay(path, rate=1.0)
-    assert [(t, d) for t, d, _ in got] == [(t, d) for t, d, _ in sent]
-    # /clock follows the log times (the recorded /clock, all zeros, is not replayed).
-    assert clocks == sorted(clocks) and clocks[-1] == pytest.approx(sent[-1][2] * 1e-9)
-    assert clocks[0] >= sent[0][2] * 1e-9 - 1e-9
-    only = _replay(path, rate=4.0, topics=['/r/state'])[0]
-    assert {t for t, _, _ in only} == {'/r/state'} and len(only) == 20
-
-
-def test_replay_rate_multiplier_changes_wall_time(tmp_path):
-    path = tmp_path / 'fixture.mcap'
-    sent = _write_replay_fixture(path, n=30, dt_ns=100_000_000)   # 2.9 s of log time
-    span = {}
-    for rate in (1.0, 4.0):
-        got, _, _ = _replay(path, rate=rate)
-        span[rate] = got[-1][2] - got[0][2]
-    log_span = (sent[-1][2] - sent[0][2]) * 1e-9
-    assert span[1.0] == pytest.approx(log_span, rel=0.25)
-    assert span[4.0] == pytest.approx(log_span / 4, rel=0.35)
-    assert np.isfinite(span[1.0] / span[4.0])
-
-
 def test_late_best_effort_publisher_is_recorded_too(tmp_path):
     """A publisher that appears after the subscription, offering best effort, is recorded."""
     path = tmp_path / 'late.mcap'
@@ -503,89 +397,6 @@ def test_damaged_chunk_is_reported_as_damage_and_a_library_bug_is_not(tmp_path, 
     monkeypatch.setattr(mcap_io, 'breakup_chunk', broken)
     with pytest.raises(TypeError):                   # not passed off as a damaged file
         mcap_io.scan(path)
-
-
-@pytest.mark.parametrize('line, kept', [
-    ('string NAME="a # b"  # the name', 'string NAME="a # b"  '),
-    ("string S='#' # c", "string S='#' "),
-    ('string s "say \\"#1\\"" # d', 'string s "say \\"#1\\"" '),
-    ('float64 x # plain comment', 'float64 x '),
-    ('# only a comment', ''),
-    ('int32 n', 'int32 n'),
-])
-def test_msg_comments_are_cut_outside_quotes_only(line, kept):
-    assert msgdefs.strip_comment(line) == kept
-
-
-RECORDED_TYPES = ['nav_msgs/msg/Odometry', 'std_msgs/msg/Float64MultiArray',
-                  'trajectory_msgs/msg/MultiDOFJointTrajectory', 'geometry_msgs/msg/Vector3Stamped',
-                  'diagnostic_msgs/msg/DiagnosticArray', 'rosgraph_msgs/msg/Clock']
-
-
-@pytest.mark.parametrize('type_name', RECORDED_TYPES)
-def test_definitions_of_recorded_types_match_the_installed_type_descriptions(type_name):
-    """Every dependency the schema holds is the set the installed .json description lists."""
-    desc = json.loads(msgdefs.find_interface_file(type_name, '.json').read_text())
-    installed = {t['type_name'].replace('/msg/', '/')
-                 for t in desc['type_description_msg']['referenced_type_descriptions']}
-    deps = msgdefs.dependencies(type_name)
-    assert len(deps) == len(set(deps)) and set(deps) == installed
-    text = msgdefs.message_definition(type_name)
-    for dep in deps:                                  # each one's text, verbatim
-        body = msgdefs.find_interface_file(dep).read_text().rstrip('\n')
-        assert f'{"=" * 80}\nMSG: {dep}\n{body}\n' in text
-
-
-def test_dependencies_agree_with_rosidl_adapter_on_every_installed_msg():
-    """An independent parser (rosidl_adapter, from the ROS wheels) on every .msg here."""
-    parser = pytest.importorskip('rosidl_adapter.parser', reason='rosidl_adapter is the oracle')
-    share = msgdefs.find_interface_file('std_msgs/msg/Header').parents[2]
-    files = sorted(share.glob('*/msg/*.msg'))
-    assert len(files) > 100                           # 223 in this venv
-    for f in files:
-        pkg, name = f.parts[-3], f.stem
-        spec = parser.parse_message_string(pkg, name, f.read_text())
-        theirs = [f'{fld.type.pkg_name}/{fld.type.type}' for fld in spec.fields
-                  if not fld.type.is_primitive_type()]
-        assert msgdefs._field_types(f.read_text(), pkg) == theirs, f
-
-
-def test_replay_start_offset_counts_from_the_earliest_log_time(tmp_path):
-    """The first message in file order is not the earliest: the offset is from the earliest."""
-    path = tmp_path / 'order.mcap'
-    w = mcap_io.McapRecorderWriter(path, flush_interval_s=10)
-    w.add_topic('/r/state', 'nav_msgs/msg/Odometry', [DEEP])
-    times_s = [7.0] + [5.0 + 0.1 * k for k in range(40)]        # 5.0 .. 8.9 after a 7.0
-    sent = []
-    for k, t in enumerate(times_s):
-        data = serialize_message(_odom(k))
-        w.write('/r/state', data, int(t * 1e9), 1)
-        sent.append((data, t))
-    w.close()
-    got, _, node = _replay(path, rate=4.0, extra=[_p('start_offset_s', 1.5)])
-    # From 6.5 s: the 7.0 s one first (file order), then 6.5 .. 8.9 s: 26 messages.
-    expected = [d for d, t in sent if t >= 5.0 + 1.5 - 1e-9]
-    assert [d for _, d, _ in got] == expected and len(expected) == 26
-    assert node.published == 26
-
-
-def test_replay_loop_plays_again_and_keeps_timing_stats_bounded(tmp_path, monkeypatch):
-    from orbit_autonomy.ros import replay_node
-    monkeypatch.setattr(replay_node, 'TIMING_WINDOW', 50)
-    path = tmp_path / 'fixture.mcap'
-    sent = _write_replay_fixture(path, n=40, dt_ns=5_000_000)   # 0.2 s of log time
-    got, _, node = _replay(path, rate=2.0, extra=[_p('loop', True)],
-                           until=lambda n: n.passes >= 3)
-    assert node.passes >= 3
-    # Per topic: whole passes in order, then possibly part of one more (stopped mid-pass).
-    # (Across the two topics the sink's executor may take two close messages either way.)
-    for topic in ('/r/state', '/r/dv_command'):
-        one = [d for t, d, _ in sent if t == topic]
-        theirs = [d for t, d, _ in got if t == topic]
-        assert theirs[:3 * len(one)] == one * 3
-    assert node.published == len(got) and node.timing_count == node.published
-    assert len(node.timing_errors_s) == 50                  # bounded, the latest 50
-    assert node.timing_max_s >= max(node.timing_errors_s)
 
 
 def test_late_volatile_publisher_next_to_a_transient_local_one_is_recorded(tmp_path):
