@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-from orbit_autonomy.campaign.stats import dv_ratio
+from orbit_sim.goals import dv_ratio
 from orbit_sim import _jit
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop

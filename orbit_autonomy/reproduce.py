@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_autonomy.campaign.stats import dv_ratio
+from orbit_sim.goals import dv_ratio
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
 from orbit_planner.goals import PRESETS, dv_reference_kms, goal_from_name
 from orbit_planner.profiles import describe, ga_config, parse_levels_mps, settings_of

@@ -65,7 +65,7 @@ def format_tradeoff(result: dict) -> str:
 
 def _ratio_cell(dv_used_kms: float, dv_ref_kms: float) -> str:
     """Δv used / reference for the table; '—' for an orbit already on its goal."""
-    from orbit_autonomy.campaign.stats import dv_ratio
+    from orbit_sim.goals import dv_ratio
     ratio = dv_ratio(dv_used_kms, dv_ref_kms)
     return f'{ratio:6.2f}' if ratio is not None else f'{"—":>6s}'
 

@@ -20,6 +20,8 @@ simulator scores its true orbit with them, the planner optimises them
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -29,7 +31,8 @@ from numpy.typing import NDArray
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
 
 __all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
-           'dv_reference_from_elements', 'TERM_NAMES', 'TERM_KEYS', 'RAD_PER_DEG']
+           'dv_reference_from_elements', 'dv_ratio', 'DV_REF_FLOOR_KMS', 'TERM_NAMES',
+           'TERM_KEYS', 'RAD_PER_DEG']
 
 #: The goal's target names (user-facing, in km and degrees).
 TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
@@ -186,3 +189,15 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
                                                        + 4 * v_arr * v_c * sin_half2)
             best = np.minimum(best, np.where(same, direct, transfer))
         return np.where((a > 0) & (e < 1), best, np.nan)
+
+
+#: Below this reference (km/s, 1 mm/s) a spacecraft is already on its goal: no ratio.
+DV_REF_FLOOR_KMS = 1e-6
+
+
+def dv_ratio(dv_used_kms: float, dv_ref_kms: float | None) -> float | None:
+    """Δv used over the textbook reference; None when the reference is under 1 mm/s (or
+    missing or not finite): a spacecraft already on its goal has no ratio."""
+    if dv_ref_kms is None or not math.isfinite(dv_ref_kms) or dv_ref_kms < DV_REF_FLOOR_KMS:
+        return None
+    return float(dv_used_kms) / float(dv_ref_kms)

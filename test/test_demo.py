@@ -167,3 +167,22 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
     assert slots and slots[0] <= 1 and len(slots) >= 8 and slots == sorted(set(slots)), slots
     # The slot grid came from the recorded mission description.
     assert planner.mission is not None and planner.mission.n_slots == 30
+
+
+def test_demo_table_and_json_of_a_spacecraft_already_on_its_goal():
+    """dv_ref ≈ 0 (a spacecraft on its goal): the ratio is undefined (JSON null, table '—'),
+    never a division by zero, an inf or a NaN that JSON cannot carry."""
+    import json
+
+    from orbit_autonomy.ros.demo import format_result
+    from orbit_sim.goals import dv_ratio
+    el = {'a_km': 8000.0, 'e': 0.0, 'i_deg': 90.0, 'raan_deg': 10.0}
+    row = {'name': 'polar1', 'initial': el, 'final': el, 'fitness': 0.0, 'dv_used_kms': 0.0,
+           'dv_ref_kms': 8.9e-16, 'dv_ratio': dv_ratio(0.0, 8.9e-16), 'plan_wall_s': 0.1,
+           'propellant_used_kg': 0.0, 'propellant_left_kg': 10.0, 'lost': False,
+           'refused_burns': 0, 'burn_s_total': 0.0}
+    res = {'spacecraft': [row], 'wall_s': 1.0, 'mcap': 'm.mcap', 'figures': [],
+           'settings': {'goal': 'polar_circular', 'planner': 'fuel'}}
+    text = format_result(res)
+    assert row['dv_ratio'] is None and '—' in text and 'worst dv/dv_ref —' in text, text
+    assert json.loads(json.dumps(res, allow_nan=False))['spacecraft'][0]['dv_ratio'] is None

@@ -20,7 +20,7 @@ import numpy as np
 
 from orbit_autonomy.campaign.args import CONSTELLATION, ELEMENTS
 from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
-from orbit_autonomy.campaign.stats import dv_ratio
+from orbit_sim.goals import dv_ratio
 from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
 from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.constellation import Constellation

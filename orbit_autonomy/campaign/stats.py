@@ -3,24 +3,14 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import math
-
 import numpy as np
 
-__all__ = ['summarize', 'format_summary', 'dv_ratio', 'DV_REF_FLOOR_KMS']
+from orbit_sim.goals import dv_ratio
+
+__all__ = ['summarize', 'format_summary']
 
 #: Below this textbook Δv reference (1 mm/s) a spacecraft is already on its goal: the
 #: reference is float noise (8.9e-16 km/s measured for a polar circular orbit and
-#: polar_circular), so Δv used / reference is undefined (None, JSON null), not a number.
-DV_REF_FLOOR_KMS = 1e-6
-
-
-def dv_ratio(dv_used_kms: float, dv_ref_kms: float | None) -> float | None:
-    """Δv used over the textbook reference; None when the reference is under 1 mm/s (or
-    missing or not finite): a spacecraft already on its goal has no ratio."""
-    if dv_ref_kms is None or not math.isfinite(dv_ref_kms) or dv_ref_kms < DV_REF_FLOOR_KMS:
-        return None
-    return float(dv_used_kms) / float(dv_ref_kms)
 
 
 def _defined(values) -> list[float]:

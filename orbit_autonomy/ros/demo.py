@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter
 from orbit_autonomy import fleet_mission as fm
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
-from orbit_sim.goals import PRESETS, dv_reference_kms, fitness, goal_from_name
+from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
 from orbit_sim.parameters import SIM_PARAMS
 
 
@@ -266,7 +266,7 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
         'fitness': float(fitness(g, final)),
         'dv_used_kms': sc.dv_total_kms,
         'dv_ref_kms': dv_ref_kms,
-        'dv_ratio': sc.dv_total_kms / dv_ref_kms if dv_ref_kms > 0 else math.nan,
+        'dv_ratio': dv_ratio(sc.dv_total_kms, dv_ref_kms),      # None: already on the goal
         'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
         'plans': len(p.history),
         'initial': _el_dict(m.initial[n]),
@@ -329,7 +329,7 @@ def format_result(res: dict) -> str:
         lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
                      f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
                      f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_ref_kms"]:6.2f} {r["dv_ratio"]:5.2f} {r["plan_wall_s"]:6.2f} | '
+                     f'{r["dv_ref_kms"]:6.2f} {_ratio(r["dv_ratio"])} {r["plan_wall_s"]:6.2f} | '
                      f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
                      + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
                      + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else '')
@@ -337,10 +337,11 @@ def format_result(res: dict) -> str:
                         f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
                         else ''))
     worst = max(r['fitness'] for r in res['spacecraft'])
-    ratio = max(r['dv_ratio'] for r in res['spacecraft'])
+    ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
+                default=None)
     lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
-                 f'worst dv/dv_ref {ratio:.2f}; dv in km/s; whole run {res["wall_s"]:.1f} s')
+                 f'worst dv/dv_ref {_ratio(ratio).strip()}; dv in km/s; whole run {res["wall_s"]:.1f} s')
     lines.append(f'planner: {res["settings"]["planner"]}')
     lost = [r['name'] for r in res['spacecraft'] if r['lost']]
     if lost:
@@ -349,6 +350,11 @@ def format_result(res: dict) -> str:
     for fpath in res['figures']:
         lines.append(f'figure:    {fpath}')
     return '\n'.join(lines)
+
+
+def _ratio(value: float | None) -> str:
+    """A Δv ratio for the table: '—' when undefined (a spacecraft already on its goal)."""
+    return f'{value:5.2f}' if value is not None else f'{"—":>5s}'
 
 
 def planner_parameters(args) -> dict:
