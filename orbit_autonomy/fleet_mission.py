@@ -26,7 +26,7 @@ from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config
 from orbit_sim.goals import dv_reference_kms, fitness
-from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
 from orbit_sim.scenario import Spacecraft
 
 __all__ = ['fly_constellation', 'spacecraft_row', 'negotiation_table']
@@ -70,7 +70,7 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
     grid = SlotGrid(0.0, ga.slot_s, ga.n_slots)
     sim = MissionSim(list(fleet), slot_s=grid.slot_s, n_slots=grid.n_slots,
                      truth_model=truth_model, execution_error=exec_error,
-                     rng=np.random.default_rng([seed, 1]))
+                     rng=execution_streams([seed, 1], [s.name for s in fleet]))
     names = sim.names
     cap = {n: float(sim.craft[n].spec.propulsion.dv_capacity_kms()) for n in names}
     rows = {n: cost_row_kms(constellation, sim.craft[n].r_km, sim.craft[n].v_kms, cap[n])
@@ -143,7 +143,6 @@ def format_constellation(res: dict) -> str:
     """The demo's text output for the constellation goal: negotiation, then the planes."""
     neg = res['negotiation']
     names = [r['name'] for r in res['spacecraft']]
-    raans = [r['assigned_raan_deg'] for r in res['spacecraft']]
     lines = [f'constellation: {res["constellation"]}',
              negotiation_table(neg, names, None), '',
              f'{"":6s} {"plane":>5s} {"RAAN*":>6s} {"i*":>5s} | {"RAAN":>7s} {"dRAAN":>6s} '

@@ -51,7 +51,7 @@ from orbit_sim.scenario import Spacecraft
 from orbit_sim.spacecraft import dv_capacity_kms
 
 __all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
-           'slot_index_at', 'SpacecraftState', 'SimEvent']
+           'slot_index_at', 'SpacecraftState', 'SimEvent', 'execution_streams']
 
 #: A stamp within this of a slot time is for that slot.
 SLOT_TIME_TOL_S = 1e-3
@@ -65,6 +65,17 @@ def slot_index_at(t_s: float, start_time_s: float, slot_s: float) -> int | None:
 
 class CommandRejected(ValueError):
     """A Δv command that the simulator refuses; the message is one sentence."""
+
+
+def execution_streams(seed, names: Sequence[str]) -> dict[str, np.random.Generator]:
+    """One execution-error Generator per spacecraft, spawned from ``seed`` in fleet order.
+
+    ``seed`` is an int, a sequence of ints or a ``numpy.random.SeedSequence``. Each
+    spacecraft draws from its own stream, so a burn that one spacecraft flies, skips or has
+    refused never shifts another's errors (``MissionSim(rng=...)`` takes the dict).
+    """
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return {n: np.random.default_rng(child) for n, child in zip(names, ss.spawn(len(names)))}
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ def test_ros_closed_loop_and_ros_free_loop_agree():
     """Same seeds, lockstep: the same commands and the same true final states."""
     from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
     from orbit_planner.closed_loop import fly_closed_loop
-    from orbit_sim.mission import ExecutionError, MissionSim
+    from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = ['sat4']
     ga = dict(generations=30, replan_generations=5, polish_rounds=2, pop_size=20, elite=4)
@@ -130,7 +130,8 @@ def test_ros_closed_loop_and_ros_free_loop_agree():
             assert spin_until(ex, lambda: sim.finished, 180), sim.sim.next_slot
     ros = sim.sim
     free = MissionSim([s for s in DEFAULT_SPACECRAFT if s.name in names], truth_model='j2',
-                      execution_error=ExecutionError(0.02, 1.0), rng=np.random.default_rng(5))
+                      execution_error=ExecutionError(0.02, 1.0),
+                      rng=execution_streams(5, names))   # as the node: one stream each
     # The planner node's own GA settings (the fuel profile with these overrides, and its
     # tank's Δv budget), so both hosts plan with the same configuration.
     cfg = planners[0].cycle.ga_config

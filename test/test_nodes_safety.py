@@ -180,3 +180,31 @@ def test_bad_propulsion_parameters_as_a_process_exit_2_and_a_short_tank_warns(tm
             in log.read_text()), log.read_text()
 
 
+
+
+def test_each_spacecraft_of_the_simulator_node_has_its_own_execution_error_stream():
+    """Issue #21: one stream for the fleet made sat2's burns shift sat1's errors. The node
+    gives each spacecraft its own stream from ``seed``, so sat1 flies the same Δv whether
+    or not sat2 burns."""
+    def sat1_delivered(sat2_burns):
+        with ros_context() as ctx:
+            node = SimNode(context=ctx, parameter_overrides=[
+                P('spacecraft', ['sat1', 'sat2']), P('seed', 7), P('autostart', False),
+                P('exec_error_magnitude', 0.02), P('exec_error_pointing_deg', 1.0),
+                P('sat1.thrust_n', math.inf), P('sat2.thrust_n', math.inf)])
+            sim, out = node.sim, []
+            for k in range(3):
+                sim.submit_command('sat1', np.array([0.0, 0.05, 0.0]), sim.slot_time(k), 'eci')
+                if sat2_burns:
+                    sim.submit_command('sat2', np.array([0.05, 0.0, 0.0]), sim.slot_time(k),
+                                       'eci')
+                before = sim.craft['sat1'].dv_total_kms
+                sim.advance_to(sim.slot_time(k))
+                sim.apply_slot()
+                out.append(sim.craft['sat1'].dv_total_kms - before)
+            node.destroy_node()
+            return out
+    with_sat2, alone = sat1_delivered(True), sat1_delivered(False)
+    assert with_sat2 == alone
+    # The errors are there (2 % of 50 m/s is about 1 m/s), so equality is not trivial.
+    assert all(abs(d - 0.05) > 1e-6 for d in alone), alone

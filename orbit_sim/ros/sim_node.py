@@ -15,7 +15,6 @@ import sys
 import time
 from dataclasses import replace
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -33,7 +32,7 @@ from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNO
                                  MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
                                  command_topic, elements_topic, mission_to_msg, state_topic)
 from orbit_sim.burns import burn_values, engines
-from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
+from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim, execution_streams
 from orbit_sim.ros.node_main import run_node
 from orbit_sim.ros.node_params import declare, describe_builtin, descriptor, guard
 from orbit_sim.parameters import SIM_PARAMS, ParamSpec, craft_specs
@@ -66,7 +65,7 @@ class SimNode(Node):
         self.sim = MissionSim(
             specs, slot_s=v['slot_s'], n_slots=v['n_slots'], start_time_s=v['start_time_s'],
             truth_model=v['truth_model'], max_dv_kms=v['max_dv_mps'] / 1000.0,
-            execution_error=exec_err, rng=np.random.default_rng(v['seed']),
+            execution_error=exec_err, rng=execution_streams(v['seed'], names),
             min_altitude_km=v['min_altitude_km'], warn_perigee_alt_km=v['min_perigee_alt_km'])
         # Run-time sets: lockstep_timeout_s and goal (scoring) change; the rest is read-only.
         guard(self, [*SIM_PARAMS, *(c for n in names for c in craft_specs(n, {}))],
