@@ -18,7 +18,7 @@ from orbit_sim.spacecraft import BUNDLED_PROPULSION, DEFAULT_PROPULSION, Propuls
 
 __all__ = ['Spacecraft', 'DEFAULT_SPACECRAFT', 'validate_name']
 
-_DEG = np.pi / 180.0
+RAD_PER_DEG = np.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,9 @@ class Spacecraft:
 
     def state_km(self) -> tuple[np.ndarray, np.ndarray]:
         """Initial inertial position (km) and velocity (km/s)."""
-        return state_from_elements(self.a_km, self.e, self.i_deg * _DEG, self.raan_deg * _DEG,
-                                   self.argp_deg * _DEG, self.nu_deg * _DEG)
+        return state_from_elements(self.a_km, self.e, self.i_deg * RAD_PER_DEG,
+                                   self.raan_deg * RAD_PER_DEG, self.argp_deg * RAD_PER_DEG,
+                                   self.nu_deg * RAD_PER_DEG)
 
 
 #: A ROS name token (rcl's rule for a namespace or topic part): ASCII only.
