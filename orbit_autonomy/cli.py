@@ -84,6 +84,10 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument('--orbits', nargs='+', default=None, help='subset of sat1..sat4')
     r.add_argument('--goals', nargs='+', default=None, help='subset of the goal presets')
     add_plan_options(r, 'paper')
+    r.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
+                   help="every spacecraft's engine thrust in N, with --profile fuel: levels "
+                        'capped to one slot\'s burn and each plan also flown with finite burns '
+                        "(default: impulses, the paper's model)")
     r.add_argument('--json', action='store_true', help='print the runs as one JSON object')
 
     t = sub.add_parser('tradeoff', help='final fitness against dv as the goal tolerance is '

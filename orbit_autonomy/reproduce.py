@@ -5,9 +5,14 @@ import json
 import sys
 from typing import Sequence
 
+import math
+from dataclasses import replace
+
 import numpy as np
 
-from orbit_sim.goals import dv_ratio
+from orbit_planner.engine import predict_plan
+from orbit_sim.dynamics import elements_from_state
+from orbit_sim.goals import dv_ratio, fitness
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
 from orbit_planner.goals import PRESETS, dv_reference_kms, goal_from_name
 from orbit_planner.profiles import describe, ga_config, parse_levels_mps, settings_of
@@ -16,10 +21,14 @@ from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                   goals: Sequence[str] | None = None, config: GAConfig | None = None,
-                  progress=None, fleet: Sequence[Spacecraft] = DEFAULT_SPACECRAFT) -> dict:
+                  progress=None, fleet: Sequence[Spacecraft] = DEFAULT_SPACECRAFT,
+                  thrust_n: float | None = None) -> dict:
     """Run every orbit × goal × seed with one paper-scale plan each; return the runs.
 
-    ``fleet``: the orbits to choose from (the paper's four by default).
+    ``fleet``: the orbits to choose from (the paper's four by default). ``thrust_n``: every
+    spacecraft's engine (N): the levels are capped to one slot's burn, and each run also
+    gives ``finite_fitness``, its plan flown with finite burns (None: impulses, the
+    paper's model).
     """
     cfg = config or GAConfig()
     crafts = [sc for sc in fleet if orbits is None or sc.name in orbits]
@@ -36,12 +45,13 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
             r0, v0 = sc.state_km()
             # The textbook reference (as plan_report's), from the initial state.
             dv_ref = float(dv_reference_kms(goal, r0, v0, cfg.mu))
+            sc_cfg = _with_engine(cfg, sc, thrust_n)
             for seed in range(seeds):
-                ev = PlanEvaluator(r0, v0, goal, cfg)
+                ev = PlanEvaluator(r0, v0, goal, sc_cfg)
                 backend = ev.backend
                 res = run_ga(ev, np.random.default_rng(seed))
                 rep = plan_report(ev, res.plan)
-                run = {'orbit': sc.name, 'goal': goal.name, 'seed': seed,
+                run = {'finite_fitness': _finite_fitness(ev, res.plan, goal),'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
                        'dv_used_kms': rep['dv_used_kms'], 'dv_ref_kms': dv_ref,
                        'dv_ratio': dv_ratio(rep['dv_used_kms'], dv_ref),   # None: on goal
@@ -53,6 +63,25 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                     progress(run)
     return {'runs': runs, 'settings': settings_of(cfg), 'profile': describe(cfg),
             'backend': backend}
+
+
+def _with_engine(cfg: GAConfig, sc: Spacecraft, thrust_n: float | None) -> GAConfig:
+    """``cfg`` planning with ``sc``'s tank and a ``thrust_n`` engine (None: unchanged)."""
+    if thrust_n is None or math.isinf(thrust_n):
+        return cfg
+    return replace(cfg, engine=(float(thrust_n), sc.propulsion.isp_s,
+                                sc.propulsion.wet_mass_kg))
+
+
+def _finite_fitness(ev: PlanEvaluator, plan, goal) -> float | None:
+    """The fitness of ``plan`` flown with its evaluator's engine (None: no engine)."""
+    if ev.config.engine is None:
+        return None
+    thrust_n, isp_s, mass_kg = ev.config.engine
+    r, v, _ = predict_plan(ev.r0, ev.v0, ev.impulses_kms(plan)[0], mass_kg=mass_kg,
+                           thrust_n=thrust_n, isp_s=isp_s, slot_s=ev.config.slot_s,
+                           mu=ev.config.mu)
+    return float(fitness(goal, elements_from_state(r[-1], v[-1], ev.config.mu)))
 
 
 def summary(result: dict) -> dict:
@@ -95,13 +124,15 @@ def format_table(result: dict) -> str:
         sel = [r for r in runs if r['goal'] == goal and r['orbit'] == orbit]
         fit = np.array([r['fitness'] for r in sel])
         ratio = _ratios(sel)
+        finite = [r['finite_fitness'] for r in sel if r.get('finite_fitness') is not None]
         lines.append(f'{goal:15s} {orbit:6s} {np.median(fit):8.4f} {fit.max():8.4f} '
                      f'{np.median([r["dv_used_kms"] for r in sel]):8.2f} '
                      f'{sel[0]["dv_ref_kms"]:7.2f} '
                      f'{_num(float(np.median(ratio)) if ratio.size else None, 6)} '
                      f'{_num(float(ratio.max()) if ratio.size else None, 6)} '
                      f'{int(np.median([r["n_impulses"] for r in sel])):5d} '
-                     f'{np.median([r["wall_s"] for r in sel]):7.3f}')
+                     f'{np.median([r["wall_s"] for r in sel]):7.3f}'
+                     + (f'  finite-burn fitness worst {max(finite):.4f}' if finite else ''))
     s = summary(result)
     lines.append('-' * 86)
     lines.append(f'{s["runs"]} runs: median fitness {s["median_fitness"]:.4f}, worst '
@@ -126,6 +157,10 @@ def config_from_args(args, default_profile: str) -> GAConfig:
 
 def main_reproduce(args) -> int:
     cfg = config_from_args(args, 'paper')
+    thrust_n = getattr(args, 'thrust_n', None)
+    if thrust_n is not None and not math.isinf(thrust_n) and cfg.objective == 'paper':
+        raise ValueError("--thrust-n plans for an engine, but the paper's model is impulsive: "
+                         'add --profile fuel (or --objective fuel)')
 
     def progress(run):
         if not args.json:
@@ -135,7 +170,7 @@ def main_reproduce(args) -> int:
                   flush=True)
 
     result = run_reproduce(seeds=args.seeds, orbits=args.orbits, goals=args.goals,
-                           config=cfg, progress=progress)
+                           config=cfg, progress=progress, thrust_n=thrust_n)
     result['summary'] = summary(result)
     if args.json:
         json.dump(result, sys.stdout)

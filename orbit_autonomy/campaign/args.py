@@ -56,6 +56,10 @@ def add_arguments(c) -> None:
     c.add_argument('--runs', type=int, default=None,
                    help='missions to fly (default 100; with --resume, the file\'s count)')
     c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
+    from orbit_autonomy.cli import thrust_arg
+    c.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
+                   help="every spacecraft's engine thrust in N, in the truth and its planner "
+                        '(inf = impulses; default: the scenario\'s, bundled 400 N)')
     c.add_argument('--out', default='runs/campaign', help='folder of results.jsonl and figures')
     c.add_argument('--resume', action='store_true', help='continue the results file in --out')
     c.add_argument('--workers', type=int, default=None,
@@ -227,6 +231,10 @@ def config_from_args(args, runs: int):
     ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
                    directions=args.directions, objective=args.objective,
                    goal_tolerance=args.goal_tolerance, **over)
+    if getattr(args, 'thrust_n', None) is not None:
+        from dataclasses import replace
+        fleet = tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=args.thrust_n))
+                      for sc in fleet)
     disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in ELEMENTS})
     return CampaignConfig(
         runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,

@@ -63,6 +63,15 @@ def _set_threads(threads: int) -> None:
         pass
 
 
+def _planner_ga(ga, propulsion):
+    """A planner's GA settings for its spacecraft: its tank's Δv as the budget and, for a
+    finite thrust, its engine (levels capped, plans predicted with finite burns), as the
+    planner node builds them from its parameters."""
+    engine = None if propulsion.impulsive else (propulsion.thrust_n, propulsion.isp_s,
+                                                propulsion.wet_mass_kg)
+    return replace(ga, dv_budget_kms=float(propulsion.dv_capacity_kms()), engine=engine)
+
+
 def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
     """Fly run ``i`` of the campaign in every mode; one row per mode and spacecraft."""
     if threads is not None:
@@ -110,8 +119,7 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
               if goals[n] is not None else 0.0 for n in sim.names}
     # Each planner has its own seed and knows its tank (plans needing more Δv than it
     # holds are infeasible).
-    cycles = {n: OnboardCycle(goals[n], replace(cfg.ga, dv_budget_kms=float(
-                  sim.craft[n].spec.propulsion.dv_capacity_kms())), grid,
+    cycles = {n: OnboardCycle(goals[n], _planner_ga(cfg.ga, sim.craft[n].spec.propulsion), grid,
                   CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
                               replan_when=cfg.replan_when, seed=seeds[n]),
                   plan_cache=caches[n])
@@ -152,6 +160,10 @@ def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
         val = getattr(sc, key, None)
         if val is not None:
             row[key] = bool(val) if key in ('lost', 'escaping') else float(val)
+    # The engine: refused burns, the longest and total burn, the finite-burn loss.
+    row.update(refused_burns=int(sc.refused_burns), burn_s_max=float(sc.burn_s_max),
+               burn_s_total=float(sc.burn_s_total),
+               finite_burn_loss_mps=float(sc.burn_loss_kms) * 1000.0)
     return row
 
 
