@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             from orbit_autonomy.bench import main_bench
             return main_bench(args)
         if args.verb == 'info':
-            from orbit_autonomy.recording.mcap_io import main_info
+            from orbit_autonomy.ros.recording_info import main_info
             return main_info(args)
         if args.verb == 'plot':
             from orbit_autonomy.ros.plots import main_plot

@@ -186,3 +186,27 @@ def test_demo_table_and_json_of_a_spacecraft_already_on_its_goal():
     text = format_result(res)
     assert row['dv_ratio'] is None and '—' in text and 'worst dv/dv_ref —' in text, text
     assert json.loads(json.dumps(res, allow_nan=False))['spacecraft'][0]['dv_ratio'] is None
+
+
+def test_info_shows_each_burn_the_simulator_reported(demo_result, capsys):
+    """The demo flies the bundled 400 N engines: ``info --json`` lists every burn from
+    /diagnostics, and they add up to the demo's own burn columns."""
+    import json
+
+    from orbit_autonomy import cli
+    assert cli.main(['info', demo_result['mcap'], '--json']) == 0
+    burns = json.loads(capsys.readouterr().out)['burns']
+    assert sorted(burns) == sorted(r['name'] for r in demo_result['spacecraft'])
+    for row in demo_result['spacecraft']:
+        mine = burns[row['name']]
+        assert mine and all(0 < b['duration_s'] <= 1200.0 for b in mine)
+        slots = [b['slot'] for b in mine]
+        assert slots == sorted(set(slots))
+        for b in mine:                                   # centred on its slot's time
+            assert (b['start_s'] + b['end_s']) / 2 == pytest.approx(1200.0 * b['slot'], abs=1e-3)
+        # Printed to the millisecond on /diagnostics: sums agree to that.
+        assert max(b['duration_s'] for b in mine) == pytest.approx(row['burn_s_max'], abs=2e-3)
+        assert sum(b['duration_s'] for b in mine) == pytest.approx(row['burn_s_total'],
+                                                                    abs=2e-3 * len(mine))
+    assert cli.main(['info', demo_result['mcap']]) == 0
+    assert 'duration [s]' in capsys.readouterr().out
