@@ -36,6 +36,14 @@ def _probe(ctx):
     return Node('planner_probe', context=ctx)
 
 
+def _probe_with_publishers(ctx):
+    """A probe node with node1's /mission and state publishers, as the simulator has."""
+    probe = _probe(ctx)
+    return (probe,
+            probe.create_publisher(DiagnosticStatus, iface.MISSION_TOPIC, iface.MISSION_QOS),
+            probe.create_publisher(Odometry, '/node1/state', iface.STATE_QOS))
+
+
 def _mission(names, *, max_dv_mps=math.nan, with_max_dv=True) -> DiagnosticStatus:
     msg = iface.mission_to_msg(iface.MissionInfo(0.0, 1200.0, 3, tuple(names), True, 0.0,
                                                  max_dv_mps=max_dv_mps))
@@ -64,10 +72,7 @@ def test_a_replan_during_the_negotiation_does_not_stop_the_fleet_timer():
     the replan answered. A blocking ~/replan held the executor: no heartbeat, no agreement."""
     with ros_context() as ctx:
         planner = _constellation_planner(ctx, fleet_join_timeout_s=3.0)
-        probe = _probe(ctx)
-        mission = probe.create_publisher(DiagnosticStatus, iface.MISSION_TOPIC,
-                                         iface.MISSION_QOS)
-        state = probe.create_publisher(Odometry, '/node1/state', iface.STATE_QOS)
+        probe, mission, state = _probe_with_publishers(ctx)
         beats = []
         probe.create_subscription(
             DiagnosticStatus, iface.FLEET_TOPIC,
@@ -126,10 +131,7 @@ def test_an_inactive_planner_without_a_plane_sends_no_idle_commands():
     sent = []
     with ros_context() as ctx:
         planner = _constellation_planner(ctx, fleet_join_timeout_s=60.0)
-        probe = _probe(ctx)
-        mission = probe.create_publisher(DiagnosticStatus, iface.MISSION_TOPIC,
-                                         iface.MISSION_QOS)
-        state = probe.create_publisher(Odometry, '/node1/state', iface.STATE_QOS)
+        probe, mission, state = _probe_with_publishers(ctx)
         probe.create_subscription(Vector3Stamped, '/node1/dv_command', sent.append,
                                   iface.COMMAND_QOS)
         with executor_with(ctx, planner, probe) as ex:
