@@ -25,7 +25,9 @@ Refusals (``execute_command``, one sentence each, counted in
 ``refused_burns``, the slot flown idle): not enough propellant (as for
 impulses), a commanded burn longer than its window (half a slot on each side
 of t_k, i.e. t_b > slot_s), and a burn that would start before the previous
-one ended (execution errors can lengthen a burn past its window).
+one ended. The engine burns for the commanded t_b: an execution error of the
+magnitude is one of the thrust level (thrust and mass flow scaled together), so
+a burn whose command fits its window always does, errors or not.
 With ``thrust_n`` inf the burn is today's impulse, bit for bit.
 Units: km, km/s, s, kg, N.
 """
@@ -154,11 +156,16 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
     rng = sim.rng[sc.spec.name] if isinstance(sim.rng, dict) else sim.rng  # its own stream
     dv = sim.execution_error.apply(cmd_kms, rng)
     dv_norm = float(np.linalg.norm(dv))
+    # The engine burns for the commanded time; a magnitude error is a thrust-level error
+    # (thrust and mass flow scale together at the same Isp), so a burn never outgrows the
+    # window its command fits in. A tank the error empties ends the burn early.
+    need_cmd = need
     need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
+    thrust_scale = 1.0 if prop.impulsive else need / need_cmd
     depleted = need > sc.propellant_left_kg
     if depleted:
         need = sc.propellant_left_kg
-    duration = 0.0 if prop.impulsive else need / prop.mass_flow_kgps
+    duration = 0.0 if prop.impulsive else need / (prop.mass_flow_kgps * thrust_scale)
     if not prop.impulsive and t_k - 0.5 * duration < sc.burn_end_s - 1e-9:
         return _refuse(sim, sc, f'burn at slot {k} refused: it would start at t = '
                        f'{t_k - 0.5 * duration:.1f} s, before the previous burn ends at t = '
@@ -176,7 +183,7 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
         sc.v_kms = sc.v_kms + dv
     else:
         r, v, _, _ = fly_centred(sc.r_km, sc.v_kms, sc.mass_kg + need, dv,
-                                 thrust_n=prop.thrust_n, isp_s=prop.isp_s,
+                                 thrust_n=prop.thrust_n * thrust_scale, isp_s=prop.isp_s,
                                  steering=prop.steering, model=sim.truth_model, mu=sim.mu,
                                  duration_s=duration)
         # The finite-burn loss: delivered |Δv| less the equivalent impulse at the slot time.

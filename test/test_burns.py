@@ -167,15 +167,26 @@ def test_burns_longer_than_their_window_are_refused_and_counted():
     assert sc.burn_s_max == sc.burn_s_total == sc.last_burn.duration_s
 
 
-def test_a_burn_that_would_overlap_the_previous_one_is_refused():
-    """An execution error (+11 %, seed 0) lengthens slot 0's 1175 s burn to 1303 s, past its
-    window: slot 1's burn would start before it ends and is refused (counted, one sentence)."""
+def test_an_execution_error_changes_the_thrust_not_the_burn_time():
+    """The engine burns for the commanded t_b: an execution error of the magnitude (+11 %,
+    seed 0) is a thrust-level error, so slot 0's 1175 s burn stays 1175 s (it delivers 11 %
+    more at 11 % more thrust and mass flow), never outgrows its window, and slot 1's burn
+    flies (nothing overlaps). Issue #18: no burn longer than its window."""
     sim = _one(100.0, execution_error=ExecutionError(0.2, 0.0), rng=np.random.default_rng(0))
-    sc, events = _fly(sim, [[0.28, 0, 0], [0.28, 0, 0]])
-    assert events == ['sat1: burn at slot 1 refused: it would start at t = 641.9 s, before the '
-                      'previous burn ends at t = 651.7 s; flying idle.']
-    assert sc.refused_burns == 1 and sc.last_burn.slot == 0
-    assert sc.last_burn.duration_s == pytest.approx(1303.47, abs=0.01)
+    m0 = sim.craft['sat1'].mass_kg
+    t_cmd = float(burn_duration_s(m0, 0.28, 310.0, 100.0))
+    sc, events = _fly(sim, [[0.28, 0, 0]])
+    assert events == [] and sc.refused_burns == 0
+    assert sc.last_burn.duration_s == pytest.approx(t_cmd, rel=1e-12) and t_cmd < 1200.0
+    factor = sc.last_burn.dv_kms / 0.28
+    assert factor == pytest.approx(1.11, abs=0.01)
+    # The rocket equation at the delivered Δv: the propellant the stronger thrust used.
+    assert m0 - sc.mass_kg == pytest.approx(float(propellant_for_dv_kg(m0, 0.28 * factor,
+                                                                       310.0)), rel=1e-9)
+    sim2 = _one(100.0, execution_error=ExecutionError(0.2, 0.0), rng=np.random.default_rng(0))
+    sc2, events2 = _fly(sim2, [[0.28, 0, 0], [0.28, 0, 0]])
+    assert events2 == [] and sc2.refused_burns == 0 and sc2.last_burn.slot == 1
+    assert sc2.burn_s_max <= 1200.0
 
 
 def test_a_burn_that_needs_more_propellant_than_is_left_is_refused():
