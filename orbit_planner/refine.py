@@ -1,0 +1,529 @@
+"""Continuous refinement of a plan: free Δv vectors at its burn slots, least Σ|Δv| (SLSQP).
+
+The GA's plans are discrete (a few sizes along a few directions). Its commands are
+free Δv vectors in ECI, so the last step of planning can be continuous: take the
+GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solve
+
+    minimise  Σ_b sqrt(|Δv_b|² + ε²)               (Σ|Δv| made smooth at zero)
+    subject to  fitness(final orbit) ≤ goal_tolerance,
+                perigee after every burn ≥ R_E + min_perigee_alt_km,
+                Σ|Δv| ≤ the propellant's Δv budget,
+                |Δv_b| ≤ max_dv_kms[slot_b]   (the engine's thrust window; inf = none)
+
+with scipy's SLSQP. The fitness is a weighted sum of |term|: each term gets a slack
+s_k ≥ ±t_k with Σ w_k s_k ≤ tolerance (the usual smooth form of an L1 bound). Orbits
+are predicted with the GA's model (two-body Kepler steps, ``orbit_sim.dynamics``).
+Gradients are central differences, every perturbation of one iterate flown as ONE
+batch ``(1 + 6·n_burns, ...)`` through the batched Kepler step.
+
+After a solve, burns below ``drop_kms`` are dropped (the rest re-solved if that
+broke the goal), and each burn is tried one slot earlier and later. Every candidate
+is verified with the same flight and the exact fitness: a refined plan is returned
+only if it is feasible, within the tolerance and cheaper than its start (or reaches
+the tolerance where its start did not); otherwise the start is kept. A solve that
+hits its iteration or time limit keeps the best feasible iterate seen and says so
+(``RefineResult.limited``). ROS-free: numpy and scipy.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+
+try:
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover - depends on the install
+    threadpool_limits = None
+
+from orbit_sim import _jit
+from orbit_sim.dynamics import elements_from_state, kepler_step_soa
+from orbit_sim.frames import vnb_basis
+from orbit_sim.goals import Goal, fitness
+
+__all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
+           'solve_slots', 'plan_states', 'plan_positions_km', 'one_blas_thread']
+
+#: Values of the planner's ``refine`` setting.
+REFINE_MODES = ('none', 'continuous')
+_TWO_PI = 2.0 * math.pi
+_BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
+
+
+def one_blas_thread():
+    """SLSQP's QPs are tiny: BLAS threads only cost (100x per iteration measured on a busy
+    two-core machine), so the solve runs with one."""
+    if threadpool_limits is None:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api='blas')
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """How hard the refinement tries (per SLSQP solve) and its numerical choices."""
+
+    max_iter: int = 100            # SLSQP iterations per solve
+    time_limit_s: float = 2.0      # wall seconds for the whole refinement
+    eps_kms: float = 1e-4          # smoothing of |Δv| at zero (km/s)
+    drop_kms: float = 1e-3         # burns smaller than this are dropped (km/s)
+    fd_step_kms: float = 1e-6      # central-difference step (km/s)
+    tol_margin: float = 1e-4       # solve to tolerance·(1 − margin): verified plans sit inside
+    neighbour_moves: bool = True   # try each burn one slot earlier and later
+    ftol: float = 1e-6             # SLSQP stopping tolerance on Σ|Δv| (km/s): 1 mm/s
+
+    def __post_init__(self) -> None:
+        if self.max_iter < 1:
+            raise ValueError(f'max_iter must be >= 1, not {self.max_iter}')
+        if not self.time_limit_s > 0:
+            raise ValueError(f'time_limit_s must be > 0, not {self.time_limit_s}')
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """A refinement's outcome: the plan to fly and how it was found.
+
+    ``dv_kms`` ``(n_slots, 3)`` ECI km/s is the refined plan, or the start when
+    nothing better was verified (``improved`` False). ``limited``: some solve hit
+    its iteration or time limit (the best feasible iterate was kept).
+    """
+
+    dv_kms: NDArray[np.float64]
+    fitness: float
+    feasible: bool
+    dv_total_kms: float
+    start_dv_kms: float
+    improved: bool
+    iterations: int
+    limited: bool
+    message: str
+    wall_s: float
+
+
+if _jit.AVAILABLE:
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def _fly_burns_jit(r0, v0, gaps_s, dv, mu, out_r, out_v, out_rp):
+        """Serial twin of ``RefineProblem.fly`` (the GA's Kepler step, ``_jit._kepler``):
+        small batches, where a parallel launch costs more than the work."""
+        for j in range(dv.shape[0]):
+            x, y, z, vx, vy, vz = r0[0], r0[1], r0[2], v0[0], v0[1], v0[2]
+            for b in range(dv.shape[1]):
+                if gaps_s[b] > 0.0:
+                    x, y, z, vx, vy, vz, _, _ = _jit._kepler(x, y, z, vx, vy, vz, gaps_s[b], mu)
+                vx += dv[j, b, 0]
+                vy += dv[j, b, 1]
+                vz += dv[j, b, 2]
+                hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+                h2 = hx * hx + hy * hy + hz * hz
+                energy = 0.5 * (vx * vx + vy * vy + vz * vz) - mu / math.sqrt(x * x + y * y
+                                                                              + z * z)
+                e = math.sqrt(max(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
+                out_rp[j, b] = h2 / mu / (1.0 + e) if energy < 0.0 else math.nan
+            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
+            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
+
+
+def _perigee_km(r: NDArray, v: NDArray, mu: float) -> NDArray[np.float64]:
+    """Perigee radius h²/(μ(1 + e)) of ``(M, 3)`` states, km; NaN unless elliptic."""
+    h = np.cross(r, v)
+    h2 = np.sum(h * h, axis=1)
+    rn = np.sqrt(np.sum(r * r, axis=1))
+    energy = 0.5 * np.sum(v * v, axis=1) - mu / rn
+    e = np.sqrt(np.maximum(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
+    return np.where(energy < 0, h2 / mu / (1.0 + e), np.nan)
+
+
+class RefineProblem:
+    """The continuous problem from one state: Kepler flights of Δv plans and their checks.
+
+    ``max_dv_kms``: optional per-slot bound on |Δv| ``(n_slots,)`` km/s (the engine's
+    thrust window; inf where there is none).
+    """
+
+    def __init__(self, r0_km, v0_kms, goal: Goal, *, n_slots: int, slot_s: float, mu: float,
+                 goal_tolerance: float, rp_min_km: float, dv_budget_kms: float = math.inf,
+                 max_dv_kms: NDArray[np.float64] | None = None) -> None:
+        self.r0 = np.asarray(r0_km, dtype=np.float64).reshape(3)
+        self.v0 = np.asarray(v0_kms, dtype=np.float64).reshape(3)
+        self.goal, self.n_slots, self.slot_s, self.mu = goal, int(n_slots), float(slot_s), mu
+        self.tol, self.rp_min_km, self.budget = float(goal_tolerance), rp_min_km, dv_budget_kms
+        bound = np.full(self.n_slots, np.inf) if max_dv_kms is None else \
+            np.asarray(max_dv_kms, dtype=np.float64).reshape(-1)
+        if bound.shape != (self.n_slots,) or np.any(np.isnan(bound)) or np.any(bound < 0):
+            raise ValueError(f'max_dv_kms must be {self.n_slots} values >= 0 (km/s, inf = '
+                             'no bound)')
+        self.max_dv_kms = bound
+        self.terms = tuple(goal.targets)
+        self.weights = np.array([goal.weight(k) for k in self.terms])
+
+    @classmethod
+    def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
+        """The problem a ``PlanEvaluator`` scores plans on (same start, goal and limits)."""
+        cfg = ev.config
+        return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
+                   goal_tolerance=cfg.goal_tolerance, rp_min_km=ev.rp_min_km,
+                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=max_dv_kms)
+
+    # ------------------------------------------------------------------ flights
+    def _coast(self, r: NDArray, v: NDArray, dt_s: float):
+        """``(M, 3)`` states after ``dt_s`` of two-body motion (NaN if not elliptic): the
+        GA's Kepler step in numpy."""
+        if dt_s <= 0:
+            return r, v
+        r3, v3, _, _ = kepler_step_soa(np.ascontiguousarray(r.T), np.ascontiguousarray(v.T),
+                                       dt_s, self.mu)
+        return r3.T, v3.T
+
+    def _elements(self, r: NDArray, v: NDArray):
+        if _jit.AVAILABLE:
+            return _jit.elements_from_state(r, v, self.mu)
+        return elements_from_state(r, v, self.mu)
+
+    def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+        """States right after the last burn ``(M, 3)`` and the perigee radius after each
+        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``."""
+        m = dv.shape[0]
+        if _jit.AVAILABLE:
+            gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
+            out = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, len(slots)))
+            _fly_burns_jit(self.r0, self.v0, gaps, np.ascontiguousarray(dv, np.float64),
+                           float(self.mu), *out)
+            return out
+        r = np.repeat(self.r0[None], m, axis=0)
+        v = np.repeat(self.v0[None], m, axis=0)
+        rp = np.empty((m, len(slots)))
+        prev = 0
+        with np.errstate(all='ignore'):
+            for b, slot in enumerate(slots):
+                r, v = self._coast(r, v, (slot - prev) * self.slot_s)
+                v = v + dv[:, b]
+                prev = slot
+                rp[:, b] = _perigee_km(r, v, self.mu)
+        return r, v, rp
+
+    def signed_terms(self, r: NDArray, v: NDArray) -> NDArray[np.float64]:
+        """The goal's terms before their absolute value, ``(M, n_terms)``."""
+        el = self._elements(r, v)
+        t = self.goal.targets
+        cols = []
+        with np.errstate(all='ignore'):
+            for k in self.terms:
+                if k == 'a_km':
+                    cols.append((el.a_km - t[k]) / t[k])
+                elif k == 'e':
+                    cols.append(el.e - t[k])
+                elif k == 'i_deg':
+                    cols.append(el.i_rad - math.radians(t[k]))
+                else:
+                    ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
+                    cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)
+        return np.stack(cols, axis=1)
+
+    def check(self, dv_kms: NDArray[np.float64]) -> tuple[float, bool, float]:
+        """(fitness, feasible, Σ|Δv| km/s) of one plan ``(n_slots, 3)``, as the GA scores it:
+        infeasible if some orbit's perigee is low or not elliptic, over the budget or a
+        slot bound, or not finite."""
+        dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(self.n_slots, 3)
+        mags = np.linalg.norm(dv_kms, axis=1)
+        slots = np.flatnonzero(mags > 0)
+        total = float(mags.sum())
+        rp0 = self.fly(np.array([0]), np.zeros((1, 1, 3)))[2][0, 0]
+        r, v, rp = self.fly(slots, dv_kms[slots][None])
+        with np.errstate(all='ignore'):
+            el = elements_from_state(r, v, self.mu)
+            fit = float(fitness(self.goal, el)[0])
+        ok = (rp0 >= self.rp_min_km and bool(np.all(rp[0] >= self.rp_min_km))
+              and bool(el.e[0] < 1.0) and math.isfinite(fit)
+              and total <= self.budget * (1 + 1e-12)
+              and bool(np.all(mags <= self.max_dv_kms * (1 + 1e-12))))
+        return fit, ok, total
+
+    def meets(self, dv_kms: NDArray[np.float64]) -> tuple[bool, float, float]:
+        """(feasible and within the tolerance, fitness, Σ|Δv|) of one plan."""
+        fit, ok, total = self.check(dv_kms)
+        return ok and fit <= self.tol, fit, total
+
+
+def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):
+    """Predicted states at every slot boundary, ``(n_slots + 1, 3)`` km and km/s (row k
+    before slot k's burn), of a Δv plan ``(n_slots, 3)`` ECI km/s."""
+    r, v = problem.r0[None].copy(), problem.v0[None].copy()
+    out_r, out_v = np.empty((problem.n_slots + 1, 3)), np.empty((problem.n_slots + 1, 3))
+    with np.errstate(all='ignore'):
+        for k in range(problem.n_slots):
+            out_r[k], out_v[k] = r[0], v[0]
+            r, v = problem._coast(r, v + dv_kms[k], problem.slot_s)
+    out_r[-1], out_v[-1] = r[0], v[0]
+    return out_r, out_v
+
+
+def plan_positions_km(problem: RefineProblem, dv_kms: NDArray[np.float64]) -> NDArray:
+    """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan."""
+    return plan_states(problem, dv_kms)[0]
+
+
+# ---------------------------------------------------------------------- one SLSQP solve
+class _Stop(Exception):
+    """Raised from the SLSQP callback when the deadline or the stop flag is reached."""
+
+
+class _Objective:
+    """Values and central-difference Jacobians of one slot set's constraints, cached by x.
+
+    x = [Δv of each burn (n_burns·3, km/s), slacks of the goal terms (n_terms)].
+    """
+
+    def __init__(self, problem: RefineProblem, slots: NDArray[np.int64],
+                 settings: RefineSettings) -> None:
+        self.p, self.slots, self.s = problem, np.asarray(slots, dtype=np.int64), settings
+        self.nb, self.nt = len(slots), len(problem.terms)
+        self.nx = 3 * self.nb
+        self._key: bytes | None = None
+        self._jac_key: bytes | None = None
+        self.best: tuple[float, NDArray] | None = None     # best verified-feasible iterate
+
+    def _flown(self, dv_rows: NDArray) -> NDArray[np.float64]:
+        """[signed goal terms, perigee / minimum − 1] of ``(M, n_burns·3)`` burns."""
+        r, v, rp = self.p.fly(self.slots, dv_rows.reshape(-1, self.nb, 3))
+        return np.concatenate([self.p.signed_terms(r, v), rp / self.p.rp_min_km - 1.0], axis=1)
+
+    def _eval(self, x: NDArray) -> None:
+        """Constraint values at x (one flight; line searches need no more)."""
+        key = x.tobytes()
+        if key != self._key:
+            self._vals, self._key = self._flown(x[None, :self.nx])[0], key
+
+    def _eval_jac(self, x: NDArray) -> None:
+        """Central differences: x and its 2·n_burns·3 perturbations flown as one batch."""
+        key = x.tobytes()
+        if key == self._jac_key:
+            return
+        h, nx = self.s.fd_step_kms, self.nx
+        rows = np.repeat(x[None, :nx], 1 + 2 * nx, axis=0)
+        idx = np.arange(nx)
+        rows[1 + idx, idx] += h
+        rows[1 + nx + idx, idx] -= h
+        vals = self._flown(rows)
+        self._vals, self._key = vals[0], key
+        self._jac = (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * h)      # (n_out, nx)
+        self._jac_key = key
+
+    def cost(self, x: NDArray) -> float:
+        b = x[:self.nx].reshape(-1, 3)
+        return float(np.sum(np.sqrt(np.sum(b * b, axis=1) + self.s.eps_kms ** 2)))
+
+    def cost_grad(self, x: NDArray) -> NDArray:
+        b = x[:self.nx].reshape(-1, 3)
+        g = b / np.sqrt(np.sum(b * b, axis=1, keepdims=True) + self.s.eps_kms ** 2)
+        return np.concatenate([g.reshape(-1), np.zeros(self.nt)])
+
+    def cons(self, x: NDArray) -> NDArray:
+        """Inequalities ≥ 0: tolerance − Σ w s, s ∓ t, perigee, budget, slot bounds."""
+        self._eval(x)
+        t, rp = self._vals[:self.nt], self._vals[self.nt:]
+        s = x[self.nx:]
+        tol = self.p.tol * (1.0 - self.s.tol_margin)
+        mags2 = np.sum(x[:self.nx].reshape(-1, 3) ** 2, axis=1)
+        out = np.concatenate([[(tol - self.weights_dot(s)) / self.p.tol], s - t, s + t, rp,
+                              self._budget(x), self._bounds(mags2)])
+        return np.where(np.isfinite(out), out, _BAD)
+
+    def weights_dot(self, s: NDArray) -> float:
+        return float(np.dot(self.p.weights, s))
+
+    def _budget(self, x: NDArray) -> NDArray:
+        if not math.isfinite(self.p.budget):
+            return np.empty(0)
+        return np.array([self.p.budget - self.cost(x) + self.nb * self.s.eps_kms])
+
+    def _bounds(self, mags2: NDArray) -> NDArray:
+        cap = self.p.max_dv_kms[self.slots]
+        fin = np.isfinite(cap)
+        return (cap[fin] ** 2 - mags2[fin]) / np.maximum(cap[fin] ** 2, 1e-12)
+
+    def cons_jac(self, x: NDArray) -> NDArray:
+        self._eval_jac(x)
+        nx, nt = self.nx, self.nt
+        jt = np.nan_to_num(self._jac[:nt], nan=0.0, posinf=0.0, neginf=0.0)
+        jrp = np.nan_to_num(self._jac[nt:], nan=0.0, posinf=0.0, neginf=0.0)
+        eye, zt = np.eye(nt), np.zeros((jrp.shape[0], nt))
+        rows = [np.concatenate([np.zeros(nx), -self.p.weights / self.p.tol])[None],
+                np.hstack([-jt, eye]), np.hstack([jt, eye]), np.hstack([jrp, zt])]
+        if math.isfinite(self.p.budget):
+            rows.append(-self.cost_grad(x)[None])
+        cap = self.p.max_dv_kms[self.slots]
+        for b in np.flatnonzero(np.isfinite(cap)):
+            row = np.zeros(nx + nt)
+            row[3 * b:3 * b + 3] = -2.0 * x[3 * b:3 * b + 3] / max(cap[b] ** 2, 1e-12)
+            rows.append(row[None])
+        return np.vstack(rows)
+
+    def full_plan(self, x: NDArray) -> NDArray:
+        dv = np.zeros((self.p.n_slots, 3))
+        dv[self.slots] = x[:self.nx].reshape(-1, 3)
+        return dv
+
+    def watch(self, x: NDArray) -> None:
+        """Keep the cheapest iterate that verifies (the limit path returns it)."""
+        self._eval(x)
+        b = x[:self.nx].reshape(-1, 3)
+        total = float(np.sum(np.linalg.norm(b, axis=1)))
+        t, rp = self._vals[:self.nt], self._vals[self.nt:]
+        likely = np.dot(self.p.weights, np.abs(t)) <= self.p.tol and np.all(rp >= 0)
+        if not likely or (self.best is not None and total >= self.best[0]):
+            return                     # a cheap pre-check; the exact one follows
+        plan = self.full_plan(x)
+        ok, _, total = self.p.meets(plan)
+        if ok and (self.best is None or total < self.best[0]):
+            self.best = (total, plan)
+
+
+def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
+                settings: RefineSettings, *, deadline: float = math.inf,
+                should_stop: Callable[[], bool] | None = None):
+    """One SLSQP solve with free burns at ``slots`` from ``x0_kms`` ``(n_burns, 3)``.
+
+    Returns (the best verified plan ``(n_slots, 3)`` or None, iterations, hit a limit).
+    """
+    obj = _Objective(problem, slots, settings)
+    x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
+    r, v, _ = problem.fly(obj.slots, x0b.reshape(1, -1, 3))
+    s0 = np.abs(np.nan_to_num(problem.signed_terms(r, v)[0], nan=1.0))
+    x0 = np.concatenate([x0b, s0])
+    obj.watch(x0)
+    iters = [0]
+
+    def callback(xk: NDArray) -> None:
+        iters[0] += 1
+        obj.watch(xk)
+        if time.monotonic() > deadline or (should_stop is not None and should_stop()):
+            raise _Stop
+
+    bounds = [(None, None)] * obj.nx + [(0.0, None)] * obj.nt
+    limited = False
+    try:
+        res = minimize(obj.cost, x0, jac=obj.cost_grad, method='SLSQP', bounds=bounds,
+                       constraints=[{'type': 'ineq', 'fun': obj.cons, 'jac': obj.cons_jac}],
+                       callback=callback,
+                       options={'maxiter': settings.max_iter, 'ftol': settings.ftol})
+        obj.watch(res.x)
+        limited = res.status == 9                      # iteration limit
+        iters[0] = max(iters[0], int(res.nit))
+    except _Stop:
+        limited = True
+    best = None if obj.best is None else obj.best[1]
+    return best, iters[0], limited
+
+
+# ---------------------------------------------------------------------- the refinement
+class _Search:
+    """The refinement's running state: the best verified plan, iterations, limits."""
+
+    def __init__(self, problem: RefineProblem, start: NDArray, settings: RefineSettings,
+                 should_stop: Callable[[], bool] | None) -> None:
+        self.p, self.s, self.should_stop = problem, settings, should_stop
+        self.deadline = time.monotonic() + settings.time_limit_s
+        ok, self.start_fit, self.start_dv = problem.meets(start)
+        self.start_ok = ok
+        self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
+        self.iterations, self.limited, self.solves = 0, False, 0
+
+    def out_of_time(self) -> bool:
+        return time.monotonic() > self.deadline or \
+            (self.should_stop is not None and self.should_stop())
+
+    def solve(self, slots, x0: NDArray, *, main: bool = False) -> NDArray | None:
+        """One solve; the main one's iteration limit and any time limit count as limits
+        (a burn-shift try that runs out of iterations is only a try that failed)."""
+        plan, it, lim = solve_slots(self.p, np.sort(np.asarray(slots)), x0, self.s,
+                                    deadline=self.deadline, should_stop=self.should_stop)
+        self.iterations += it
+        self.limited |= (lim and main) or self.out_of_time()
+        self.solves += 1
+        return plan
+
+    def offer(self, plan: NDArray | None) -> bool:
+        """Take ``plan`` if it verifies and is cheaper than the best so far."""
+        if plan is None:
+            return False
+        ok, _, total = self.p.meets(plan)
+        if ok and total < self.best_dv - 1e-9:
+            self.best, self.best_dv = plan, total
+            return True
+        return False
+
+    def drop_small(self, plan: NDArray | None) -> NDArray | None:
+        """``plan`` without its burns below ``drop_kms`` (re-solved on the rest if needed)."""
+        if plan is None:
+            return None
+        mags = np.linalg.norm(plan, axis=1)
+        small = (mags > 0) & (mags < self.s.drop_kms)
+        if not np.any(small):
+            return plan
+        dropped = np.where(small[:, None], 0.0, plan)
+        if self.p.meets(dropped)[0]:
+            return dropped
+        keep = np.flatnonzero(mags >= self.s.drop_kms)
+        if keep.size == 0 or self.out_of_time():
+            return plan
+        again = self.solve(keep, dropped[keep])
+        return again if again is not None else plan
+
+    def shift_burns(self) -> None:
+        """Try each burn of the best plan one slot earlier and later (one pass)."""
+        for slot in np.flatnonzero(np.linalg.norm(self.best, axis=1) > 0):
+            for new in (slot - 1, slot + 1):
+                occupied = np.linalg.norm(self.best, axis=1) > 0
+                if not 0 <= new < self.p.n_slots or occupied[new] or not occupied[slot]:
+                    continue
+                if self.out_of_time():
+                    self.limited = True
+                    return
+                self.offer(self.drop_small(self._moved(slot, new)))
+
+    def _moved(self, slot: int, new: int) -> NDArray | None:
+        """Solve with burn ``slot`` moved to ``new``, started from the same burn in VNB."""
+        without = self.best.copy()
+        without[slot] = 0.0
+        r, v = plan_states(self.p, without)
+        dv_vnb = vnb_basis(r[slot], v[slot]) @ self.best[slot]
+        start = without.copy()
+        start[new] = vnb_basis(r[new], v[new]).T @ dv_vnb
+        slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
+        return self.solve(slots, start[slots])
+
+
+def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
+                settings: RefineSettings = RefineSettings(), *,
+                should_stop: Callable[[], bool] | None = None) -> RefineResult:
+    """Refine a plan ``(n_slots, 3)`` ECI km/s: least Σ|Δv| within the goal tolerance.
+
+    Never worse than the start: the returned plan is the start unless a cheaper plan
+    (or, when the start misses the tolerance, any plan within it) verifies.
+    """
+    t0 = time.monotonic()
+    start = np.asarray(dv_start_kms, dtype=np.float64).reshape(problem.n_slots, 3).copy()
+    search = _Search(problem, start, settings, should_stop)
+    slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
+    if slots.size:
+        with one_blas_thread():
+            search.offer(search.drop_small(search.solve(slots, start[slots], main=True)))
+            if settings.neighbour_moves and search.best_dv < math.inf:
+                search.shift_burns()
+    improved = search.best is not start
+    fit, feasible, total = problem.check(search.best)
+    if improved:
+        msg = (f'refined: {search.start_dv * 1000:.1f} -> {total * 1000:.1f} m/s in '
+               f'{search.iterations} SLSQP iterations')
+    else:
+        msg = f'kept the start plan ({search.iterations} SLSQP iterations found none cheaper)'
+    if search.limited:
+        msg += ' (stopped at the iteration or time limit: best feasible plan so far)'
+    return RefineResult(search.best.copy(), fit, feasible, total, search.start_dv, improved,
+                        search.iterations, search.limited, msg, time.monotonic() - t0)
