@@ -29,6 +29,9 @@ def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
                    help='paper: goal fitness alone; fuel: reach --tolerance with least dv')
     p.add_argument('--tolerance', type=float, default=None,
                    help='fuel objective: the fitness to reach (default 0.01)')
+    p.add_argument('--refine', default=None, metavar='MODE',
+                   help="continuous: refine the GA's plan as free burns (the fuel profile's "
+                        "default); none: the GA's discrete plan")
     p.add_argument('--generations', type=int, default=None, help='GA generations per plan')
     p.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
 
@@ -68,6 +71,9 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument('--orbits', nargs='+', default=None, help='subset of sat1..sat4')
     r.add_argument('--goals', nargs='+', default=None, help='subset of the goal presets')
     add_plan_options(r, 'paper')
+    r.add_argument('--baseline', choices=('slsqp',), default=None,
+                   help='also run multi-start SLSQP on the same problem (no GA) per pair')
+    r.add_argument('--baseline-starts', type=int, default=4, help='random starts per pair (4)')
     r.add_argument('--json', action='store_true', help='print the runs as one JSON object')
 
     t = sub.add_parser('tradeoff', help='final fitness against dv as the goal tolerance is '
@@ -108,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     try:
         if args.verb == 'reproduce':
-            if args.seeds < 1:
-                raise UserError('--seeds must be at least 1')
+            if args.seeds < 1 or args.baseline_starts < 1:
+                raise UserError('--seeds and --baseline-starts must be at least 1')
             from orbit_autonomy.reproduce import main_reproduce
             return main_reproduce(args)
         if args.verb == 'tradeoff':

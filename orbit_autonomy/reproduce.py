@@ -34,7 +34,7 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                 ev = PlanEvaluator(r0, v0, goal, cfg)
                 backend = ev.backend
                 res = run_ga(ev, np.random.default_rng(seed))
-                rep = plan_report(ev, res.plan)
+                rep = {**plan_report(ev, res.plan), **flown_plan(res)}
                 run = {'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
                        'dv_used_kms': rep['dv_used_kms'], 'dv_bound_kms': rep['dv_bound_kms'],
@@ -47,6 +47,14 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                     progress(run)
     return {'runs': runs, 'settings': settings_of(cfg), 'profile': describe(cfg),
             'backend': backend}
+
+
+def flown_plan(res) -> dict:
+    """Δv and burns of the plan that flies: the refined one when there is one."""
+    if res.dv_eci_kms is None:
+        return {}
+    return {'dv_used_kms': res.dv_kms,
+            'n_impulses': int(np.count_nonzero(np.linalg.norm(res.dv_eci_kms, axis=1)))}
 
 
 def summary(result: dict) -> dict:
@@ -99,7 +107,8 @@ def config_from_args(args, default_profile: str) -> GAConfig:
     levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
     return ga_config(args.profile or default_profile, frame=args.frame, dv_levels_kms=levels,
                      directions=args.directions, objective=args.objective,
-                     goal_tolerance=args.tolerance, generations=args.generations,
+                     goal_tolerance=args.tolerance, refine=getattr(args, 'refine', None),
+                     generations=args.generations,
                      pop_size=args.pop_size,
                      elite=None if args.pop_size is None else max(1, args.pop_size // 5))
 
@@ -117,9 +126,15 @@ def main_reproduce(args) -> int:
     result = run_reproduce(seeds=args.seeds, orbits=args.orbits, goals=args.goals,
                            config=cfg, progress=progress)
     result['summary'] = summary(result)
+    if args.baseline:
+        from orbit_autonomy.baseline import format_comparison, run_baseline
+        result['baseline'] = run_baseline(starts=args.baseline_starts, orbits=args.orbits,
+                                          goals=args.goals, config=cfg)
     if args.json:
         json.dump(result, sys.stdout)
         print()
     else:
         print(format_table(result))
+        if args.baseline:
+            print(format_comparison(result, result['baseline']))
     return 0

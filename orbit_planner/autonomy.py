@@ -171,6 +171,7 @@ class OnboardCycle:
         self.on_progress = on_progress
         self.plan: NDArray[np.int8] | None = None    # genes for slots plan_start..n_slots-1
         self.plan_dv_kms: NDArray[np.float64] | None = None
+        self.plan_refined = False                    # plan_dv_kms is a refined plan's
         self.plan_feasible = False
         self.plan_start = 0
         self.commanded: dict[int, NDArray[np.float64]] = {}   # slot → ECI Δv sent (km/s)
@@ -327,6 +328,8 @@ class OnboardCycle:
             return None
         cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k,
                       dv_budget_kms=self.dv_budget_kms(k))
+        if self.plan_refined:
+            return self._keep_refined(k, r_km, v_kms, cfg)
         ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
         out = ev.evaluate(tail[0][None])
         fit = float(out.fitness[0])
@@ -342,6 +345,21 @@ class OnboardCycle:
                 Report(k, Level.OK, f'kept the plan for slot {k}: predicted fitness {fit:.4g}',
                        {'best_fitness': fit, 'feasible': True, 'kept': True,
                         'dv_kms': float(out.dv_kms[0]), 'kept_slots': self.kept_slots}))
+
+    def _keep_refined(self, k: int, r_km, v_kms, cfg: GAConfig):
+        """``keep_plan`` for a refined plan: its ECI burns from slot k flown from this state."""
+        from orbit_planner.refine import check_refined_tail
+        dv = self.plan_dv_kms[k - self.plan_start:]
+        ok, fit, total, positions = check_refined_tail(
+            PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend), dv)
+        if not ok:
+            return None
+        self.plan, self.plan_dv_kms = self.plan[k - self.plan_start:].copy(), dv.copy()
+        self.plan_start, self.kept_slots = k, self.kept_slots + 1
+        return (PlanOut(k, self.grid.time_s(k), self.grid.slot_s, dv.copy(), positions),
+                Report(k, Level.OK, f'kept the refined plan for slot {k}: predicted fitness '
+                       f'{fit:.4g}', {'best_fitness': fit, 'feasible': True, 'kept': True,
+                                      'dv_kms': total, 'kept_slots': self.kept_slots}))
 
     def tail(self, k: int) -> list[NDArray[np.int8]]:
         """The current plan's genes from slot k on (the warm start), if any."""
@@ -401,19 +419,25 @@ class OnboardCycle:
             if key is not None and not res.stopped_early:
                 self.plan_cache[key] = res
         self.plan, self.plan_start = res.plan.copy(), k
-        self.plan_dv_kms = ev.impulses_kms(res.plan[None])[0]
+        self.plan_refined = res.dv_eci_kms is not None
+        self.plan_dv_kms = res.dv_eci_kms.copy() if self.plan_refined else \
+            ev.impulses_kms(res.plan[None])[0]
         self.plan_feasible = bool(res.feasible)
         self.history.append({'slot': k, 'fitness': res.fitness, 'feasible': res.feasible,
                              'dv_kms': res.dv_kms, 'dv_budget_kms': cfg.dv_budget_kms,
                              'generations': res.generations, 'evaluations': res.evaluations,
                              'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
-                             'logbook': [(g.generation, g.best_fitness) for g in res.logbook]})
+                             'logbook': [(g.generation, g.best_fitness) for g in res.logbook],
+                             **_refine_values(res)})
         return res, ev
 
     def describe(self, planned: tuple) -> NDArray[np.float64]:
         """After the command is out: the plan's predicted positions and its Δv reference."""
         res, ev = planned
         self.history[-1]['dv_bound_kms'] = plan_report(ev, res.plan)['dv_bound_kms']
+        if res.dv_eci_kms is not None:
+            from orbit_planner.refine import check_refined_tail
+            return check_refined_tail(ev, res.dv_eci_kms)[3]
         return ev.trajectory(res.plan)[0][:-1]
 
     def choose_command(self, k: int) -> Command:
@@ -437,12 +461,16 @@ class OnboardCycle:
                    else 'a slot was missed before it'))
         else:
             level, msg = Level.OK, f'planned slot {k}'
+        if res.feasible and res.refined is not None and res.refined.limited:
+            level = max(level, Level.WARN)
+            msg += f'; {res.refined.message}'
         curve = ','.join(f'{g.best_fitness:.6g}' for g in res.logbook)
         return Report(k, level, msg, {
             'generation': res.generations, 'best_fitness': res.fitness,
             'feasible': bool(res.feasible), 'evaluations': res.evaluations,
             'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
-            'missed_slots': self.missed_slots, 'fitness_by_generation': curve})
+            'missed_slots': self.missed_slots, 'fitness_by_generation': curve,
+            **_refine_values(res)})
 
     def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
         res, ev = planned
@@ -457,3 +485,9 @@ class OnboardCycle:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)
         yield self.report(k, res, missed=missed)
+
+
+
+def _refine_values(res: GAResult) -> dict:
+    from orbit_planner.refine import refine_values
+    return refine_values(res.refined)

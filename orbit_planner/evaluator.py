@@ -47,6 +47,8 @@ _LEX_TIE = 1.0
 #: are noise-level and cost a whole neighbourhood evaluation each.
 _MIN_GAIN = 1e-4
 OBJECTIVES = ('paper', 'fuel')
+#: Values of ``GAConfig.refine`` (``orbit_planner.refine``).
+REFINE_MODES = ('none', 'continuous')
 
 Genes = NDArray[np.int8]
 
@@ -80,6 +82,7 @@ class GAConfig:
                                       # may bring nothing before it stops
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
+    refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
@@ -109,6 +112,7 @@ class GAConfig:
             (self.transfer_tries >= 1, 'transfer_tries must be >= 1'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
+        checks += _refine_checks(self)
         for ok, msg in checks:
             if not ok:
                 raise ValueError(msg)
@@ -121,6 +125,15 @@ class GAConfig:
     @property
     def n_values(self) -> int:
         return self.encoding.n_values
+
+
+def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
+    """The ``refine`` setting's checks: a known mode, and continuous only for the fuel
+    objective (the paper's objective has no Δv to lower)."""
+    return [(cfg.refine in REFINE_MODES,
+             f'refine must be one of {", ".join(REFINE_MODES)}, not {cfg.refine!r}'),
+            (cfg.refine == 'none' or cfg.objective == 'fuel',
+             f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}')]
 
 
 class Evaluation(NamedTuple):

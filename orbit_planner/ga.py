@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -101,6 +101,12 @@ class GAResult:
     polish_improvements: int = 0
     immigrant_generations: int = 0
     interbreed_generations: int = 0
+    #: With ``refine: continuous``: the plan to fly, ECI Δv per slot ``(n_slots, 3)`` km/s
+    #: (``plan`` stays the GA's genes, the warm start of the next replan), and how the
+    #: refinement went (``orbit_planner.refine.RefineResult``). ``fitness``, ``dv_kms``
+    #: and ``score`` are the refined plan's.
+    dv_eci_kms: np.ndarray | None = None
+    refined: object | None = None
 
 
 def _should_stop(should_stop, deadline) -> bool:
@@ -224,7 +230,8 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
            seeds: Sequence[Sequence[int]] = (),
            callback: Callable[[Generation], None] | None = None,
            should_stop: Callable[[], bool] | None = None,
-           deadline: float | None = None) -> GAResult:
+           deadline: float | None = None,
+           max_dv_kms: np.ndarray | None = None) -> GAResult:
     """Evolve plans for ``evaluator``'s start and goal, polish the best; returns it.
 
     The settings are ``evaluator.config`` (one source). ``seeds``: warm-start
@@ -234,7 +241,9 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
     each) and the best plan by the lexicographic score wins. The run ends after
     the generations or earlier when ``should_stop()`` is true or
     ``time.monotonic()`` passes ``deadline``: it is anytime, always returning
-    the best plan so far.
+    the best plan so far. With ``refine: continuous`` the best plan's burns are then
+    refined as free ECI vectors (``orbit_planner.refine``; ``max_dv_kms``: optional
+    per-slot bound on |Δv|, km/s, the engine's thrust window).
     """
     cfg = evaluator.config
     t_start = time.perf_counter()
@@ -263,10 +272,26 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
             break
     best_plan = best[1]
     out = evaluator.evaluate(best_plan[None])
-    return GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gens,
+    result = GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gens,
                     evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
                     float(out.dv_kms[0]), float(out.lex[0]), improvements, n_immigrant,
                     n_interbred)
+    if cfg.refine == 'continuous' and not stop():
+        result = _refine(evaluator, result, stop, max_dv_kms, t_start)
+    return result
+
+
+def _refine(evaluator: PlanEvaluator, result: GAResult, stop: Callable[[], bool],
+            max_dv_kms, t_start: float) -> GAResult:
+    """``result`` with its plan refined as continuous burns (kept when none verifies)."""
+    from orbit_planner.refine import refine_evaluated_plan
+    ref = refine_evaluated_plan(evaluator, result.plan, should_stop=stop, max_dv_kms=max_dv_kms)
+    fields = dict(refined=ref, wall_s=time.perf_counter() - t_start)
+    if ref.improved:
+        lex = evaluator.scores(np.array([ref.fitness]), np.array([ref.dv_total_kms]))[1]
+        fields.update(dv_eci_kms=ref.dv_kms, fitness=ref.fitness, feasible=ref.feasible,
+                      dv_kms=ref.dv_total_kms, score=float(lex[0]))
+    return replace(result, **fields)
 
 
 def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:

@@ -20,6 +20,7 @@ from typing import Any, Mapping
 from orbit_planner.autonomy import REPLAN_WHEN, CycleConfig
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
 from orbit_planner.fleet import FleetMember
+from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.ga import GAConfig
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
@@ -82,6 +83,9 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               choices=('axes', 'diagonal'), unset=''),
     ParamSpec('objective', '', "objective ('' = the profile's)", choices=('paper', 'fuel'),
               unset=''),
+    ParamSpec('refine', '', "continuous: refine the GA's best plan as free ECI burns (least "
+              "Δv within goal_tolerance); none: the GA's discrete plan ('' = the profile's)",
+              choices=REFINE_MODES, unset=''),
     ParamSpec('goal_tolerance', _NAN, "fuel objective: fitness to reach (NaN = the profile's)",
               '1', (1e-9, 10.0), unset=_NAN),
     ParamSpec('pop_size', 0, "GA plans per population (0 = the profile's)", '', (4, 100000),
@@ -189,6 +193,7 @@ def ga_config_from_values(v: Mapping[str, Any]) -> GAConfig:
         dv_levels_kms=parse_levels_mps(levels) if levels != [0.0] else None,
         directions=str(v.get('directions', '')) or None,
         objective=str(v.get('objective', '')) or None,
+        refine=str(v.get('refine', '')) or None,
         goal_tolerance=None if math.isnan(tol) else tol,
         mutation_rate=None if math.isnan(mutation) else mutation,
         min_perigee_alt_km=float(v.get('min_perigee_alt_km', 200.0)),

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any, Mapping, Sequence
 
+from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.ga import GAConfig
 
 __all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'describe',
@@ -24,9 +25,10 @@ __all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'd
 
 PROFILES: dict[str, dict[str, Any]] = {
     'paper': {'frame': 'eci', 'dv_levels_kms': (0.2,), 'directions': 'axes',
-              'objective': 'paper'},
+              'objective': 'paper', 'refine': 'none'},
+    # refine: the best plan's burns made continuous (orbit_planner.refine).
     'fuel': {'frame': 'vnb', 'dv_levels_kms': (0.05, 0.1, 0.2, 0.4), 'directions': 'diagonal',
-             'objective': 'fuel'},
+             'objective': 'fuel', 'refine': 'continuous'},
 }
 
 #: Search settings that come with an objective (README "The fuel objective" says why).
@@ -61,10 +63,12 @@ def parse_levels_mps(text: str | Sequence[float]) -> tuple[float, ...]:
 def ga_config(profile: str = 'paper', *, frame: str | None = None,
               dv_levels_kms: Sequence[float] | None = None, directions: str | None = None,
               objective: str | None = None, goal_tolerance: float | None = None,
-              base: GAConfig | None = None, **settings: Any) -> GAConfig:
+              refine: str | None = None, base: GAConfig | None = None,
+              **settings: Any) -> GAConfig:
     """A GAConfig from a profile, then single-setting overrides (None keeps the profile's).
 
-    ``settings`` are further GAConfig fields (generations, pop_size, ...).
+    ``settings`` are further GAConfig fields (generations, pop_size, ...). ``refine``
+    (none, continuous) defaults to the profile's, or none for the paper objective.
     """
     if profile not in PROFILES:
         raise ValueError(f'unknown profile {profile!r}; expected one of {", ".join(PROFILES)}')
@@ -77,6 +81,7 @@ def ga_config(profile: str = 'paper', *, frame: str | None = None,
         raise ValueError(f'unknown objective {chosen["objective"]!r}; expected one of '
                          f'{", ".join(OBJECTIVE_SETTINGS)}')
     chosen.update(OBJECTIVE_SETTINGS[chosen['objective']])
+    chosen['refine'] = _refine_mode(chosen, refine)
     if goal_tolerance is not None:
         chosen['goal_tolerance'] = goal_tolerance
     names = {f.name for f in fields(GAConfig)}
@@ -87,11 +92,22 @@ def ga_config(profile: str = 'paper', *, frame: str | None = None,
     return replace(base, **chosen) if base is not None else GAConfig(**chosen)
 
 
+def _refine_mode(chosen: Mapping[str, Any], refine: str | None) -> str:
+    """The refine setting: the user's, else the profile's (none for the paper objective)."""
+    if refine is not None:
+        if refine not in REFINE_MODES:
+            raise ValueError(f'unknown refine {refine!r}; expected one of '
+                             f'{", ".join(REFINE_MODES)}')
+        return refine
+    return chosen['refine'] if chosen['objective'] == 'fuel' else 'none'
+
+
 def describe(cfg: GAConfig) -> str:
     """One line naming the encoding and the objective, for logs and tables."""
     levels = '/'.join(f'{x * 1000:g}' for x in cfg.dv_levels_kms)
     obj = f'fuel (tolerance {cfg.goal_tolerance:g})' if cfg.objective == 'fuel' else 'paper'
-    return f'frame {cfg.frame}, {cfg.directions}, levels {levels} m/s, objective {obj}'
+    refine = ', refine continuous' if cfg.refine == 'continuous' else ''
+    return f'frame {cfg.frame}, {cfg.directions}, levels {levels} m/s, objective {obj}{refine}'
 
 
 def settings_of(cfg: GAConfig) -> Mapping[str, Any]:

@@ -263,6 +263,8 @@ def planner_parameters(args) -> dict:
         out['directions'] = args.directions
     if args.objective:
         out['objective'] = args.objective
+    if getattr(args, 'refine', None):
+        out['refine'] = args.refine
     if args.tolerance is not None:
         out['goal_tolerance'] = float(args.tolerance)
     return out

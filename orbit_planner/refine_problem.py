@@ -1,0 +1,186 @@
+"""The continuous problem of ``orbit_planner.refine``: Δv plans flown with the GA's model.
+
+``RefineProblem`` flies batches of burns ``(M, n_burns, 3)`` (ECI, km/s) at given
+slots from one state with two-body Kepler steps (``orbit_sim._jit._kepler`` in a
+serial compiled loop when numba is there, ``orbit_sim.dynamics.kepler_step_soa``
+otherwise) and checks one plan ``(n_slots, 3)`` as the GA scores plans: fitness of
+the final orbit, perigee after every burn, the Δv budget and per-slot |Δv| bounds.
+Pure numpy (and numba); no rclpy, no scipy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from orbit_sim import _jit
+from orbit_sim.dynamics import elements_from_state, kepler_step_soa
+from orbit_sim.goals import Goal, fitness
+
+__all__ = ['RefineProblem', 'plan_states', 'plan_positions_km']
+
+_TWO_PI = 2.0 * math.pi
+
+if _jit.AVAILABLE:
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def _fly_burns_jit(r0, v0, gaps_s, dv, mu, out_r, out_v, out_rp):
+        """Serial twin of ``RefineProblem.fly`` (the GA's Kepler step, ``_jit._kepler``):
+        small batches, where a parallel launch costs more than the work."""
+        for j in range(dv.shape[0]):
+            x, y, z, vx, vy, vz = r0[0], r0[1], r0[2], v0[0], v0[1], v0[2]
+            for b in range(dv.shape[1]):
+                if gaps_s[b] > 0.0:
+                    x, y, z, vx, vy, vz, _, _ = _jit._kepler(x, y, z, vx, vy, vz, gaps_s[b], mu)
+                vx += dv[j, b, 0]
+                vy += dv[j, b, 1]
+                vz += dv[j, b, 2]
+                hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+                h2 = hx * hx + hy * hy + hz * hz
+                energy = 0.5 * (vx * vx + vy * vy + vz * vz) - mu / math.sqrt(x * x + y * y
+                                                                              + z * z)
+                e = math.sqrt(max(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
+                out_rp[j, b] = h2 / mu / (1.0 + e) if energy < 0.0 else math.nan
+            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
+            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
+
+
+def _perigee_km(r: NDArray, v: NDArray, mu: float) -> NDArray[np.float64]:
+    """Perigee radius h²/(μ(1 + e)) of ``(M, 3)`` states, km; NaN unless elliptic."""
+    h = np.cross(r, v)
+    h2 = np.sum(h * h, axis=1)
+    rn = np.sqrt(np.sum(r * r, axis=1))
+    energy = 0.5 * np.sum(v * v, axis=1) - mu / rn
+    e = np.sqrt(np.maximum(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
+    return np.where(energy < 0, h2 / mu / (1.0 + e), np.nan)
+
+
+class RefineProblem:
+    """The continuous problem from one state: Kepler flights of Δv plans and their checks.
+
+    ``max_dv_kms``: optional per-slot bound on |Δv| ``(n_slots,)`` km/s (the engine's
+    thrust window; inf where there is none).
+    """
+
+    def __init__(self, r0_km, v0_kms, goal: Goal, *, n_slots: int, slot_s: float, mu: float,
+                 goal_tolerance: float, rp_min_km: float, dv_budget_kms: float = math.inf,
+                 max_dv_kms: NDArray[np.float64] | None = None) -> None:
+        self.r0 = np.asarray(r0_km, dtype=np.float64).reshape(3)
+        self.v0 = np.asarray(v0_kms, dtype=np.float64).reshape(3)
+        self.goal, self.n_slots, self.slot_s, self.mu = goal, int(n_slots), float(slot_s), mu
+        self.tol, self.rp_min_km, self.budget = float(goal_tolerance), rp_min_km, dv_budget_kms
+        bound = np.full(self.n_slots, np.inf) if max_dv_kms is None else \
+            np.asarray(max_dv_kms, dtype=np.float64).reshape(-1)
+        if bound.shape != (self.n_slots,) or np.any(np.isnan(bound)) or np.any(bound < 0):
+            raise ValueError(f'max_dv_kms must be {self.n_slots} values >= 0 (km/s, inf = '
+                             'no bound)')
+        self.max_dv_kms = bound
+        self.terms = tuple(goal.targets)
+        self.weights = np.array([goal.weight(k) for k in self.terms])
+
+    @classmethod
+    def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
+        """The problem a ``PlanEvaluator`` scores plans on (same start, goal and limits)."""
+        cfg = ev.config
+        return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
+                   goal_tolerance=cfg.goal_tolerance, rp_min_km=ev.rp_min_km,
+                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=max_dv_kms)
+
+    # ------------------------------------------------------------------ flights
+    def _coast(self, r: NDArray, v: NDArray, dt_s: float):
+        """``(M, 3)`` states after ``dt_s`` of two-body motion (NaN if not elliptic): the
+        GA's Kepler step in numpy."""
+        if dt_s <= 0:
+            return r, v
+        r3, v3, _, _ = kepler_step_soa(np.ascontiguousarray(r.T), np.ascontiguousarray(v.T),
+                                       dt_s, self.mu)
+        return r3.T, v3.T
+
+    def _elements(self, r: NDArray, v: NDArray):
+        if _jit.AVAILABLE:
+            return _jit.elements_from_state(r, v, self.mu)
+        return elements_from_state(r, v, self.mu)
+
+    def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+        """States right after the last burn ``(M, 3)`` and the perigee radius after each
+        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``."""
+        m = dv.shape[0]
+        if _jit.AVAILABLE:
+            gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
+            out = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, len(slots)))
+            _fly_burns_jit(self.r0, self.v0, gaps, np.ascontiguousarray(dv, np.float64),
+                           float(self.mu), *out)
+            return out
+        r = np.repeat(self.r0[None], m, axis=0)
+        v = np.repeat(self.v0[None], m, axis=0)
+        rp = np.empty((m, len(slots)))
+        prev = 0
+        with np.errstate(all='ignore'):
+            for b, slot in enumerate(slots):
+                r, v = self._coast(r, v, (slot - prev) * self.slot_s)
+                v = v + dv[:, b]
+                prev = slot
+                rp[:, b] = _perigee_km(r, v, self.mu)
+        return r, v, rp
+
+    def signed_terms(self, r: NDArray, v: NDArray) -> NDArray[np.float64]:
+        """The goal's terms before their absolute value, ``(M, n_terms)``."""
+        el = self._elements(r, v)
+        t = self.goal.targets
+        cols = []
+        with np.errstate(all='ignore'):
+            for k in self.terms:
+                if k == 'a_km':
+                    cols.append((el.a_km - t[k]) / t[k])
+                elif k == 'e':
+                    cols.append(el.e - t[k])
+                elif k == 'i_deg':
+                    cols.append(el.i_rad - math.radians(t[k]))
+                else:
+                    ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
+                    cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)
+        return np.stack(cols, axis=1)
+
+    def check(self, dv_kms: NDArray[np.float64]) -> tuple[float, bool, float]:
+        """(fitness, feasible, Σ|Δv| km/s) of one plan ``(n_slots, 3)``, as the GA scores it:
+        infeasible if some orbit's perigee is low or not elliptic, over the budget or a
+        slot bound, or not finite."""
+        dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(self.n_slots, 3)
+        mags = np.linalg.norm(dv_kms, axis=1)
+        slots = np.flatnonzero(mags > 0)
+        total = float(mags.sum())
+        rp0 = self.fly(np.array([0]), np.zeros((1, 1, 3)))[2][0, 0]
+        r, v, rp = self.fly(slots, dv_kms[slots][None])
+        with np.errstate(all='ignore'):
+            el = elements_from_state(r, v, self.mu)
+            fit = float(fitness(self.goal, el)[0])
+        ok = (rp0 >= self.rp_min_km and bool(np.all(rp[0] >= self.rp_min_km))
+              and bool(el.e[0] < 1.0) and math.isfinite(fit)
+              and total <= self.budget * (1 + 1e-12)
+              and bool(np.all(mags <= self.max_dv_kms * (1 + 1e-12))))
+        return fit, ok, total
+
+    def meets(self, dv_kms: NDArray[np.float64]) -> tuple[bool, float, float]:
+        """(feasible and within the tolerance, fitness, Σ|Δv|) of one plan."""
+        fit, ok, total = self.check(dv_kms)
+        return ok and fit <= self.tol, fit, total
+
+
+def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):
+    """Predicted states at every slot boundary, ``(n_slots + 1, 3)`` km and km/s (row k
+    before slot k's burn), of a Δv plan ``(n_slots, 3)`` ECI km/s."""
+    r, v = problem.r0[None].copy(), problem.v0[None].copy()
+    out_r, out_v = np.empty((problem.n_slots + 1, 3)), np.empty((problem.n_slots + 1, 3))
+    with np.errstate(all='ignore'):
+        for k in range(problem.n_slots):
+            out_r[k], out_v[k] = r[0], v[0]
+            r, v = problem._coast(r, v + dv_kms[k], problem.slot_s)
+    out_r[-1], out_v[-1] = r[0], v[0]
+    return out_r, out_v
+
+
+def plan_positions_km(problem: RefineProblem, dv_kms: NDArray[np.float64]) -> NDArray:
+    """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan."""
+    return plan_states(problem, dv_kms)[0]
