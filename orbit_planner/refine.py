@@ -260,8 +260,9 @@ class _Search:
     def __init__(self, problem: RefineProblem, start: NDArray, settings: RefineSettings,
                  should_stop: Callable[[], bool] | None) -> None:
         self.p, self.s, self.should_stop = problem, settings, should_stop
-        self.deadline = time.monotonic() + settings.time_limit_s
+        # The start's check first: it compiles the flight kernel, which is not search time.
         ok, self.start_fit, self.start_dv = problem.meets(start)
+        self.deadline = time.monotonic() + settings.time_limit_s
         self.start_ok = ok
         self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
         self.iterations, self.limited, self.solves = 0, False, 0

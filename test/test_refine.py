@@ -1,0 +1,185 @@
+"""Continuous refinement (orbit_planner.refine): never worse, never infeasible, textbook
+optimum on a pure plane change, vanishing burns dropped, the limit path, `refine: none`,
+bad values, and the refined plan through the onboard cycle."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from orbit_planner.autonomy import CycleConfig, Level, OnboardCycle, PlanOut, Report, SlotGrid
+from orbit_planner.ga import GAResult, PlanEvaluator, run_ga
+from orbit_planner.goals import Goal, fitness, goal_from_name
+from orbit_planner.params import PLANNER_PARAMS, settings_from
+from orbit_planner.profiles import ga_config
+from orbit_planner.refine import (RefineProblem, RefineResult, RefineSettings, plan_states,
+                                  refine_plan)
+from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
+from orbit_sim.dynamics import elements_from_state, propagate_kepler
+from orbit_sim.parameters import check
+
+R_KM = 7000.0
+V_KMS = math.sqrt(MU / R_KM)
+POLAR = goal_from_name('polar_circular')
+TOL = 0.01
+
+
+def _plane_change_problem(n_slots: int = 6) -> RefineProblem:
+    """Circular, i = 60°, at the ascending node at slot 0; goal: polar and circular."""
+    i = math.radians(60.0)
+    v0 = V_KMS * np.array([0.0, math.cos(i), math.sin(i)])
+    return RefineProblem(np.array([R_KM, 0.0, 0.0]), v0, POLAR, n_slots=n_slots, slot_s=1200.0,
+                         mu=MU, goal_tolerance=TOL, rp_min_km=6578.137)
+
+
+def _wasteful_start(p: RefineProblem) -> np.ndarray:
+    """The whole 30° turn at the node, and a useless 20 m/s prograde burn at slot 3."""
+    dv = np.zeros((p.n_slots, 3))
+    dv[0] = V_KMS * np.array([0.0, 0.0, 1.0]) - p.v0
+    r, v = plan_states(p, dv)
+    dv[3] = 0.02 * v[3] / np.linalg.norm(v[3])
+    return dv
+
+
+def _independent_check(p: RefineProblem, dv: np.ndarray) -> tuple[float, float]:
+    """(fitness, lowest perigee km) flown slot by slot with the universal-variable propagator."""
+    r, v = p.r0.copy(), p.v0.copy()
+    rp_low = math.inf
+    for k in range(p.n_slots):
+        v = v + dv[k]
+        el = elements_from_state(r, v, MU)
+        rp_low = min(rp_low, el.a_km * (1.0 - el.e))
+        r, v = propagate_kepler(r, v, p.slot_s, MU)
+    return float(fitness(p.goal, elements_from_state(r, v, MU))), rp_low
+
+
+@pytest.fixture(scope='module')
+def plane_change():
+    p = _plane_change_problem()
+    start = _wasteful_start(p)
+    return p, start, refine_plan(p, start)
+
+
+def test_plane_change_at_the_node_refines_to_the_textbook_dv(plane_change):
+    p, start, out = plane_change
+    # Textbook (Curtis §6.9): one turn at the node, 2 v sin(θ/2), with θ short of 30° by the
+    # tolerance (the fitness is |i − 90°| in rad + e).
+    textbook = 2.0 * V_KMS * math.sin((math.radians(30.0) - TOL) / 2.0)
+    assert out.improved and out.feasible
+    assert out.dv_total_kms == pytest.approx(textbook, rel=2e-3)    # measured: within 1e-4
+    assert out.dv_total_kms < out.start_dv_kms - 0.08               # 3.93 → 3.83 km/s
+    fit, rp_low = _independent_check(p, out.dv_kms)
+    assert fit <= TOL * (1 + 1e-6) and rp_low >= p.rp_min_km
+
+
+def test_a_vanishing_burn_is_dropped(plane_change):
+    p, start, out = plane_change
+    burns = np.flatnonzero(np.linalg.norm(out.dv_kms, axis=1))
+    assert burns.tolist() == [0]              # the 20 m/s burn at slot 3 is gone, not 1e-6
+
+
+def test_refinement_is_never_worse_nor_infeasible():
+    """Random starts, some within the tolerance, some not; short solves that can end anywhere."""
+    p = _plane_change_problem(n_slots=5)
+    rng = np.random.default_rng(7)
+    base = _wasteful_start(p)
+    for trial in range(6):
+        start = base + rng.normal(scale=0.05, size=base.shape) * (rng.random((5, 1)) < 0.6)
+        settings = RefineSettings(max_iter=int(rng.integers(2, 12)), neighbour_moves=False)
+        out = refine_plan(p, start, settings)
+        ok0, _, dv0 = p.meets(start)
+        ok1, fit1, dv1 = p.meets(out.dv_kms)
+        if out.improved:
+            assert ok1 and out.feasible and fit1 <= TOL, trial
+            assert not ok0 or dv1 < dv0, trial
+            fit, rp_low = _independent_check(p, out.dv_kms)
+            assert fit <= TOL * (1 + 1e-6) and rp_low >= p.rp_min_km, trial
+        else:
+            np.testing.assert_array_equal(out.dv_kms, start)
+
+
+def test_the_iteration_limit_keeps_the_best_feasible_plan_and_reports_it():
+    p = _plane_change_problem()
+    start = _wasteful_start(p)
+    out = refine_plan(p, start, RefineSettings(max_iter=4, neighbour_moves=False))
+    assert out.limited and 'limit' in out.message and out.iterations == 4
+    ok, fit, dv = p.meets(out.dv_kms)
+    assert ok and out.feasible and dv <= out.start_dv_kms
+    # The planner's report says so: WARN with the iterations.
+    cfg = ga_config('fuel', pop_size=8, elite=2)
+    cycle = OnboardCycle(POLAR, cfg, SlotGrid(n_slots=6), CycleConfig(backend='numpy'))
+    res = GAResult(np.zeros(6, np.int8), fit, True, 1, 1, 0.1, False, [], dv_kms=dv,
+                   dv_eci_kms=out.dv_kms, refined=out)
+    rep = cycle.report(0, res)
+    assert rep.level == Level.WARN and rep.values['refine_iterations'] == 4
+    assert rep.values['refine_limited'] is True
+    done = replace(out, limited=False)
+    assert cycle.report(0, replace(res, refined=done)).level == Level.OK
+
+
+def _small_fuel(**kw):
+    return ga_config('fuel', pop_size=12, elite=2, generations=4, polish_rounds=6, restarts=1,
+                     **kw)
+
+
+def test_refine_none_keeps_the_ga_plan_bit_for_bit():
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
+    runs = {}
+    for mode in ('none', 'continuous'):
+        ev = PlanEvaluator(r0, v0, POLAR, _small_fuel(refine=mode), backend='numpy')
+        runs[mode] = (ev, run_ga(ev, np.random.default_rng(3)))
+    ev, plain = runs['none']
+    assert plain.refined is None and plain.dv_eci_kms is None
+    out = ev.evaluate(plain.plan[None])
+    assert plain.fitness == out.fitness[0] and plain.dv_kms == out.dv_kms[0]
+    refined = runs['continuous'][1]
+    np.testing.assert_array_equal(refined.plan, plain.plan)        # refinement comes after
+    assert refined.refined is not None and refined.dv_kms <= plain.dv_kms
+
+
+@pytest.mark.parametrize('make', [
+    lambda: ga_config('fuel', refine='bogus'),
+    lambda: ga_config('fuel', objective='paper', refine='continuous'),
+    lambda: replace(ga_config('fuel'), refine='discrete'),
+])
+def test_a_bad_refine_value_is_one_sentence(make):
+    with pytest.raises(ValueError, match='refine') as info:
+        make()
+    assert '\n' not in str(info.value) and str(info.value).count('. ') == 0
+
+
+def test_a_bad_refine_value_is_rejected_by_the_node_and_the_cli(capsys):
+    spec = next(s for s in PLANNER_PARAMS if s.name == 'refine')
+    assert check(spec, 'bogus') == "refine must be one of none, continuous, not 'bogus'"
+    assert check(spec, 'none') is None and check(spec, '') is None
+    values = {s.name: s.default for s in PLANNER_PARAMS}
+    assert settings_from({**values, 'refine': 'none'}).ga_config.refine == 'none'
+    assert settings_from(values).ga_config.refine == 'continuous'      # the fuel profile's
+    from orbit_autonomy.cli import main
+    assert main(['reproduce', '--profile', 'fuel', '--refine', 'bogus']) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "orbit_autonomy reproduce: unknown refine 'bogus'; expected one of none, " \
+                  'continuous'
+
+
+def test_the_cycle_flies_and_keeps_the_refined_plan():
+    """Commands are the refined ECI burns, the plan message carries them, and a replan
+    from the predicted state keeps the refined plan (replan_when: needed)."""
+    p = _plane_change_problem(n_slots=6)
+    tilt = Goal('tilt', {'i_deg': 61.0, 'e': 0.0})          # ~60 m/s: a small GA reaches it
+    cycle = OnboardCycle(tilt, _small_fuel(), SlotGrid(n_slots=6), CycleConfig(backend='numpy'))
+    outs = list(cycle.handle_slot(0, p.r0, p.v0))
+    res = cycle.history[0]
+    assert res['refined'] is True
+    plan = next(o for o in outs if isinstance(o, PlanOut) and o.first_slot == 0)
+    assert np.count_nonzero(np.linalg.norm(plan.dv_kms, axis=1)) >= 1
+    np.testing.assert_array_equal(plan.dv_kms[1:], cycle.plan_dv_kms)   # kept from slot 1
+    sent = {o.slot: o.dv_kms for o in outs if hasattr(o, 'dv_kms') and not isinstance(o, PlanOut)}
+    np.testing.assert_array_equal(sent[0], plan.dv_kms[0])
+    kept = [o for o in outs if isinstance(o, Report) and o.values.get('kept')]
+    assert kept and 'refined' in kept[0].message
+    np.testing.assert_array_equal(sent[1], plan.dv_kms[1])
+    assert len(cycle.history) == 1                                     # no GA for slot 1
