@@ -175,7 +175,9 @@ def test_the_cycle_flies_and_keeps_the_refined_plan():
     res = cycle.history[0]
     assert res['refined'] is True
     plan = next(o for o in outs if isinstance(o, PlanOut) and o.first_slot == 0)
-    assert np.count_nonzero(np.linalg.norm(plan.dv_kms, axis=1)) >= 1
+    # The plan on the wire is the refined one: its Δv is the refined Δv, below the GA's.
+    assert np.linalg.norm(plan.dv_kms, axis=1).sum() == pytest.approx(res['dv_kms'], abs=1e-12)
+    assert res['dv_kms'] < res['refine_start_dv_kms'] - 1e-4
     np.testing.assert_array_equal(plan.dv_kms[1:], cycle.plan_dv_kms)   # kept from slot 1
     sent = {o.slot: o.dv_kms for o in outs if hasattr(o, 'dv_kms') and not isinstance(o, PlanOut)}
     np.testing.assert_array_equal(sent[0], plan.dv_kms[0])
