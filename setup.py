@@ -21,9 +21,12 @@ setup(
     # tqdm: their progress bar with run rate and ETA.
     # foxglove-sdk: the Foxglove WebSocket server of orbit_foxglove_bridge and the layout
     # builder (no foxglove_bridge package is installable here).
+    # scipy: SLSQP, the solver of the continuous plan refinement (orbit_planner/refine.py,
+    # the fuel profile's default) and of reproduce --baseline slsqp; threadpoolctl: runs
+    # those tiny QPs on one BLAS thread (threaded BLAS made them ~100x slower here).
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'mcap>=1.1', 'pyyaml',
                       'zstandard', 'lz4', 'dask[distributed]>=2024.1', 'tqdm',
-                      'foxglove-sdk>=0.30'],
+                      'foxglove-sdk>=0.30', 'scipy>=1.11', 'threadpoolctl>=3.1'],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; on a full ROS install these come from apt instead.
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],

@@ -78,7 +78,7 @@ def bench_ga(repeats: int = 5) -> list:
             walls.append(res.wall_s)
             steps.append(res.evaluations * cfg.n_slots)
             fits.append(res.fitness)
-            ratios.append(rep['dv_used_kms'] / rep['dv_bound_kms'])
+            ratios.append(res.dv_kms / rep['dv_bound_kms'])        # the flown (refined) plan
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
                      'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,

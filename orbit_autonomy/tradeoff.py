@@ -43,7 +43,7 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
                 res = run_ga(ev, np.random.default_rng(seed))
                 rep = plan_report(ev, res.plan)
                 point = {'orbit': sc.name, 'tolerance': float(tol), 'seed': seed,
-                         'fitness': res.fitness, 'dv_used_kms': rep['dv_used_kms'],
+                         'fitness': res.fitness, 'dv_used_kms': res.dv_kms,  # flown plan
                          'dv_bound_kms': rep['dv_bound_kms'], 'wall_s': res.wall_s}
                 points.append(point)
                 if progress:
