@@ -185,3 +185,18 @@ def test_the_cycle_flies_and_keeps_the_refined_plan():
     assert kept and 'refined' in kept[0].message
     np.testing.assert_array_equal(sent[1], plan.dv_kms[1])
     assert len(cycle.history) == 1                                     # no GA for slot 1
+
+
+def test_the_slsqp_baseline_finds_the_textbook_plane_change_from_random_starts():
+    from orbit_autonomy.baseline import format_comparison, slsqp_multistart
+    p = _plane_change_problem(n_slots=3)
+    textbook = 2.0 * V_KMS * math.sin((math.radians(30.0) - TOL) / 2.0)
+    row = slsqp_multistart(p, textbook, np.random.default_rng(1), starts=2)
+    assert row['feasible'] and row['fitness'] <= TOL
+    # From random starts at every slot: the node burn, within 1 % (measured 0.01 %).
+    assert row['dv_used_kms'] == pytest.approx(textbook, rel=1e-2)
+    runs = {'runs': [{'goal': 'g', 'orbit': 'o', 'dv_ratio': x, 'fitness': 0.01, 'wall_s': w}
+                     for x, w in ((1.1, 1.0), (1.0, 2.0), (1.2, 3.0))]}
+    table = format_comparison(runs, [{'goal': 'g', 'orbit': 'o', 'dv_ratio': 0.8,
+                                      'fitness': 0.01, 'wall_s': 20.0}])
+    assert 'plan / slsqp Δv: median 1.375' in table and 'median 0.100' in table
