@@ -263,7 +263,6 @@ class _Search:
         # The start's check first: it compiles the flight kernel, which is not search time.
         ok, self.start_fit, self.start_dv = problem.meets(start)
         self.deadline = time.monotonic() + settings.time_limit_s
-        self.start_ok = ok
         self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
         self.iterations, self.limited, self.solves = 0, False, 0
 
@@ -295,6 +294,7 @@ class _Search:
         """``plan`` without its burns below ``drop_kms`` (re-solved on the rest if needed)."""
         if plan is None:
             return None
+        self.offer(plan)                   # a re-solve below may come out dearer
         mags = np.linalg.norm(plan, axis=1)
         small = (mags > 0) & (mags < self.s.drop_kms)
         if not np.any(small):

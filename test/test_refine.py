@@ -14,7 +14,7 @@ from orbit_planner.ga import GAResult, PlanEvaluator, run_ga
 from orbit_planner.goals import Goal, fitness, goal_from_name
 from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.profiles import ga_config
-from orbit_planner.refine import (RefineProblem, RefineResult, RefineSettings, plan_states,
+from orbit_planner.refine import (RefineProblem, RefineSettings, plan_states,
                                   refine_plan)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.dynamics import elements_from_state, propagate_kepler
