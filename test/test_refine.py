@@ -200,3 +200,21 @@ def test_the_slsqp_baseline_finds_the_textbook_plane_change_from_random_starts()
     table = format_comparison(runs, [{'goal': 'g', 'orbit': 'o', 'dv_ratio': 0.8,
                                       'fitness': 0.01, 'wall_s': 20.0}])
     assert 'plan / slsqp Δv: median 1.375' in table and 'median 0.100' in table
+
+
+def test_a_per_slot_dv_bound_is_respected():
+    """The engine's hook: |Δv| at slot 0 at most 3 km/s (the turn there needs 3.83)."""
+    free = _plane_change_problem()
+    bound = np.full(free.n_slots, np.inf)
+    bound[0] = 3.0
+    p = RefineProblem(free.r0, free.v0, POLAR, n_slots=free.n_slots, slot_s=free.slot_s, mu=MU,
+                      goal_tolerance=TOL, rp_min_km=free.rp_min_km, max_dv_kms=bound)
+    start = _wasteful_start(p)
+    assert not p.meets(start)[0]                        # its 3.9 km/s turn breaks the bound
+    out = refine_plan(p, start)
+    mags = np.linalg.norm(out.dv_kms, axis=1)
+    assert out.improved and out.feasible and out.fitness <= TOL
+    assert mags[0] <= 3.0 * (1 + 1e-9) and np.count_nonzero(mags[1:]) >= 1
+    with pytest.raises(ValueError, match='max_dv_kms'):
+        RefineProblem(free.r0, free.v0, POLAR, n_slots=6, slot_s=1.0, mu=MU, goal_tolerance=TOL,
+                      rp_min_km=1.0, max_dv_kms=np.ones(5))
