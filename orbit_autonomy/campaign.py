@@ -623,6 +623,7 @@ def config_from_args(args, runs: int) -> CampaignConfig:
     # The demo's planner: the fuel profile unless told otherwise.
     ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
                    directions=args.directions, objective=args.objective,
+                   refine=getattr(args, 'refine', None),
                    goal_tolerance=args.goal_tolerance, **over)
     disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in _ELEMENTS})
     return CampaignConfig(

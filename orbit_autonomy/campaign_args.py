@@ -81,6 +81,8 @@ def add_arguments(c) -> None:
                    help='impulse magnitudes in m/s, comma-separated')
     c.add_argument('--directions', choices=('axes', 'diagonal'), default=None)
     c.add_argument('--objective', choices=('paper', 'fuel'), default=None)
+    c.add_argument('--refine', default=None, metavar='MODE',
+                   help="continuous (the fuel profile's) or none: the GA's discrete plans")
     c.add_argument('--goal-tolerance', type=float, default=None,
                    help="the fitness the planner's fuel objective aims for (0.01)")
     c.add_argument('--generations', type=int, default=None)
