@@ -20,8 +20,8 @@ from typing import Any, Mapping, Sequence
 from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.ga import GAConfig
 
-__all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'ga_config', 'parse_levels_mps', 'describe',
-           'settings_of']
+__all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'REFINE_SETTINGS', 'ga_config', 'parse_levels_mps',
+           'describe', 'settings_of']
 
 PROFILES: dict[str, dict[str, Any]] = {
     'paper': {'frame': 'eci', 'dv_levels_kms': (0.2,), 'directions': 'axes',
@@ -42,6 +42,14 @@ OBJECTIVE_SETTINGS: dict[str, dict[str, Any]] = {
     'fuel': {'idle_prob': 0.9, 'fuel_weight': 0.5, 'polish_rounds': 200, 'polish_width': 0,
              'restarts': 3, 'generations': 67},
 }
+
+
+#: Search settings that come with the continuous refinement: one evolution (of the fuel
+#: objective's 67 generations) is enough when its best plan is refined. The restarts were
+#: there to remove tails of poor structure, which the refinement removes: on the five worst
+#: reproduce pairs x 5 seeds the median Δv/dv_ref was 0.979-1.252 with one evolution and
+#: 0.982-1.249 with three, each refined (issue #19), for a third of the GA's work.
+REFINE_SETTINGS: dict[str, dict[str, Any]] = {'none': {}, 'continuous': {'restarts': 1}}
 
 
 def parse_levels_mps(text: str | Sequence[float]) -> tuple[float, ...]:
@@ -82,6 +90,7 @@ def ga_config(profile: str = 'paper', *, frame: str | None = None,
                          f'{", ".join(OBJECTIVE_SETTINGS)}')
     chosen.update(OBJECTIVE_SETTINGS[chosen['objective']])
     chosen['refine'] = _refine_mode(chosen, refine)
+    chosen.update(REFINE_SETTINGS[chosen['refine']])
     if goal_tolerance is not None:
         chosen['goal_tolerance'] = goal_tolerance
     names = {f.name for f in fields(GAConfig)}
