@@ -487,7 +487,7 @@ class OnboardCycle:
         yield self.report(k, res, missed=missed)
 
 
-
 def _refine_values(res: GAResult) -> dict:
+    """Diagnostics values of the plan's continuous refinement, if it had one."""
     from orbit_planner.refine import refine_values
     return refine_values(res.refined)

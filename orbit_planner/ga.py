@@ -273,9 +273,9 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
     best_plan = best[1]
     out = evaluator.evaluate(best_plan[None])
     result = GAResult(best_plan, float(out.fitness[0]), bool(out.feasible[0]), gens,
-                    evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
-                    float(out.dv_kms[0]), float(out.lex[0]), improvements, n_immigrant,
-                    n_interbred)
+                      evaluator.evaluations, time.perf_counter() - t_start, stopped, logbook,
+                      float(out.dv_kms[0]), float(out.lex[0]), improvements, n_immigrant,
+                      n_interbred)
     if cfg.refine == 'continuous' and not stop():
         result = _refine(evaluator, result, stop, max_dv_kms, t_start)
     return result
