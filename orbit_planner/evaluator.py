@@ -83,6 +83,8 @@ class GAConfig:
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
     refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
+    max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
+                                      # simulator's max_dv_mps default, 1000 m/s)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
@@ -133,7 +135,8 @@ def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
     return [(cfg.refine in REFINE_MODES,
              f'refine must be one of {", ".join(REFINE_MODES)}, not {cfg.refine!r}'),
             (cfg.refine == 'none' or cfg.objective == 'fuel',
-             f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}')]
+             f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}'),
+            (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}')]
 
 
 class Evaluation(NamedTuple):

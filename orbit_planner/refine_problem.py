@@ -82,11 +82,16 @@ class RefineProblem:
 
     @classmethod
     def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
-        """The problem a ``PlanEvaluator`` scores plans on (same start, goal and limits)."""
+        """The problem a ``PlanEvaluator`` scores plans on (same start, goal and limits);
+        every burn at most ``config.max_burn_kms`` (what one command may ask for) and
+        ``max_dv_kms`` at its slot when given."""
         cfg = ev.config
+        bound = np.full(cfg.n_slots, float(cfg.max_burn_kms))
+        if max_dv_kms is not None:
+            bound = np.minimum(bound, np.asarray(max_dv_kms, dtype=np.float64).reshape(-1))
         return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
                    goal_tolerance=cfg.goal_tolerance, rp_min_km=ev.rp_min_km,
-                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=max_dv_kms)
+                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=bound)
 
     # ------------------------------------------------------------------ flights
     def _coast(self, r: NDArray, v: NDArray, dt_s: float):
