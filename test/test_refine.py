@@ -218,3 +218,22 @@ def test_a_per_slot_dv_bound_is_respected():
     with pytest.raises(ValueError, match='max_dv_kms'):
         RefineProblem(free.r0, free.v0, POLAR, n_slots=6, slot_s=1.0, mu=MU, goal_tolerance=TOL,
                       rp_min_km=1.0, max_dv_kms=np.ones(5))
+
+
+def test_every_refined_burn_fits_one_command():
+    """The simulator rejects a command above its max_dv_mps (1000 m/s by default): the
+    refinement keeps every burn within ``max_burn_kms``, here 3 km/s on a 3.83 km/s turn."""
+    free = _plane_change_problem()
+    ev = PlanEvaluator(free.r0, free.v0, POLAR,
+                       ga_config('fuel', n_slots=free.n_slots, max_burn_kms=3.0),
+                       backend='numpy')
+    bound = np.full(free.n_slots, np.inf)
+    bound[2] = 0.5
+    p = RefineProblem.from_evaluator(ev, bound)
+    assert p.max_dv_kms.tolist() == [3.0, 3.0, 0.5, 3.0, 3.0, 3.0]
+    out = refine_plan(p, _wasteful_start(free))
+    mags = np.linalg.norm(out.dv_kms, axis=1)
+    assert out.improved and out.fitness <= TOL and mags.max() <= 3.0 * (1 + 1e-9)
+    assert mags[2] <= 0.5 * (1 + 1e-9)
+    with pytest.raises(ValueError, match='max_burn_kms must be > 0'):
+        ga_config('fuel', max_burn_kms=0.0)
