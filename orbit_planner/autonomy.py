@@ -96,6 +96,9 @@ class CycleConfig:
     command_margin_s: float = 300.0
     seed: int = 0
     backend: str = 'auto'
+    # refine continuous: the fraction of goal_tolerance a refined plan leaves free, so that
+    # execution errors and J2 do not push a kept plan over it at once (issue #19).
+    refine_margin: float = 0.5
 
     def __post_init__(self) -> None:
         if self.replan_when not in REPLAN_WHEN:
@@ -382,7 +385,8 @@ class OnboardCycle:
         # A warm-started replan evolves once and stops its search at the first empty sample
         # of transfer moves: the plan it starts from was searched already.
         cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations,
-                      dv_budget_kms=self.dv_budget_kms(k))
+                      dv_budget_kms=self.dv_budget_kms(k),
+                      refine_margin=self.config.refine_margin)
         if seeds:
             cfg = replace(cfg, restarts=1, transfer_tries=1)
         ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)

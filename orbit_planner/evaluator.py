@@ -85,6 +85,7 @@ class GAConfig:
     refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
     max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
                                       # simulator's max_dv_mps default, 1000 m/s)
+    refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'dv_levels_kms', tuple(float(x) for x in self.dv_levels_kms))
@@ -136,7 +137,9 @@ def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
              f'refine must be one of {", ".join(REFINE_MODES)}, not {cfg.refine!r}'),
             (cfg.refine == 'none' or cfg.objective == 'fuel',
              f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}'),
-            (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}')]
+            (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}'),
+            (0.0 <= cfg.refine_margin < 1.0,
+             f'refine_margin must be in [0, 1), not {cfg.refine_margin}')]
 
 
 class Evaluation(NamedTuple):

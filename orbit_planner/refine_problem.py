@@ -167,10 +167,11 @@ class RefineProblem:
               and bool(np.all(mags <= self.max_dv_kms * (1 + 1e-12))))
         return fit, ok, total
 
-    def meets(self, dv_kms: NDArray[np.float64]) -> tuple[bool, float, float]:
-        """(feasible and within the tolerance, fitness, Σ|Δv|) of one plan."""
+    def meets(self, dv_kms: NDArray[np.float64], tol: float | None = None
+              ) -> tuple[bool, float, float]:
+        """(feasible and fitness ≤ ``tol`` (default the tolerance), fitness, Σ|Δv|)."""
         fit, ok, total = self.check(dv_kms)
-        return ok and fit <= self.tol, fit, total
+        return ok and fit <= (self.tol if tol is None else tol), fit, total
 
 
 def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):

@@ -178,6 +178,8 @@ def test_the_cycle_flies_and_keeps_the_refined_plan():
     # The plan on the wire is the refined one: its Δv is the refined Δv, below the GA's.
     assert np.linalg.norm(plan.dv_kms, axis=1).sum() == pytest.approx(res['dv_kms'], abs=1e-12)
     assert res['dv_kms'] < res['refine_start_dv_kms'] - 1e-4
+    # It leaves half the tolerance free (CycleConfig.refine_margin) for errors and J2.
+    assert res['fitness'] <= 0.501 * 0.01
     np.testing.assert_array_equal(plan.dv_kms[1:], cycle.plan_dv_kms)   # kept from slot 1
     sent = {o.slot: o.dv_kms for o in outs if hasattr(o, 'dv_kms') and not isinstance(o, PlanOut)}
     np.testing.assert_array_equal(sent[0], plan.dv_kms[0])
@@ -237,3 +239,5 @@ def test_every_refined_burn_fits_one_command():
     assert mags[2] <= 0.5 * (1 + 1e-9)
     with pytest.raises(ValueError, match='max_burn_kms must be > 0'):
         ga_config('fuel', max_burn_kms=0.0)
+    with pytest.raises(ValueError, match=r'refine_margin must be in \[0, 1\)'):
+        ga_config('fuel', refine_margin=1.0)
