@@ -29,7 +29,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -100,6 +100,12 @@ class RefineResult:
     wall_s: float
 
 
+def accept_tolerance(problem: RefineProblem, settings: RefineSettings) -> float:
+    """The fitness a refined plan must verify at: the solve's target tolerance·(1 − margin),
+    plus 0.1 % of the tolerance for SLSQP's constraint accuracy, never above the tolerance."""
+    return min(problem.tol, problem.tol * (1.0 - settings.tol_margin + 1e-3))
+
+
 # ---------------------------------------------------------------------- one SLSQP solve
 class _Stop(Exception):
     """Raised from the SLSQP callback when the deadline or the stop flag is reached."""
@@ -118,6 +124,7 @@ class _Objective:
         self.nx = 3 * self.nb
         self._key: bytes | None = None
         self._jac_key: bytes | None = None
+        self.accept_tol = accept_tolerance(problem, settings)
         self.best: tuple[float, NDArray] | None = None     # best verified-feasible iterate
 
     def _flown(self, dv_rows: NDArray) -> NDArray[np.float64]:
@@ -207,11 +214,11 @@ class _Objective:
         b = x[:self.nx].reshape(-1, 3)
         total = float(np.sum(np.linalg.norm(b, axis=1)))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
-        likely = np.dot(self.p.weights, np.abs(t)) <= self.p.tol and np.all(rp >= 0)
+        likely = np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
         if not likely or (self.best is not None and total >= self.best[0]):
             return                     # a cheap pre-check; the exact one follows
         plan = self.full_plan(x)
-        ok, _, total = self.p.meets(plan)
+        ok, _, total = self.p.meets(plan, self.accept_tol)
         if ok and (self.best is None or total < self.best[0]):
             self.best = (total, plan)
 
@@ -284,7 +291,7 @@ class _Search:
         """Take ``plan`` if it verifies and is cheaper than the best so far."""
         if plan is None:
             return False
-        ok, _, total = self.p.meets(plan)
+        ok, _, total = self.p.meets(plan, accept_tolerance(self.p, self.s))
         if ok and total < self.best_dv - 1e-9:
             self.best, self.best_dv = plan, total
             return True
@@ -300,7 +307,7 @@ class _Search:
         if not np.any(small):
             return plan
         dropped = np.where(small[:, None], 0.0, plan)
-        if self.p.meets(dropped)[0]:
+        if self.p.meets(dropped, accept_tolerance(self.p, self.s))[0]:
             return dropped
         keep = np.flatnonzero(mags >= self.s.drop_kms)
         if keep.size == 0 or self.out_of_time():
@@ -369,7 +376,9 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     impulses (VNB resolved along the way)."""
     problem = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     start = evaluator.impulses_kms(np.asarray(genes, dtype=np.int8).reshape(1, -1))[0]
-    return refine_plan(problem, start, settings, should_stop=should_stop)
+    margin = max(settings.tol_margin, evaluator.config.refine_margin)
+    return refine_plan(problem, start, replace(settings, tol_margin=margin),
+                       should_stop=should_stop)
 
 
 def check_refined_tail(evaluator, dv_kms: NDArray[np.float64]):
