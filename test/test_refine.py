@@ -241,3 +241,12 @@ def test_every_refined_burn_fits_one_command():
         ga_config('fuel', max_burn_kms=0.0)
     with pytest.raises(ValueError, match=r'refine_margin must be in \[0, 1\)'):
         ga_config('fuel', refine_margin=1.0)
+
+
+def test_a_margin_holds_for_every_plan_returned_even_at_the_iteration_limit():
+    p = _plane_change_problem()
+    start = _wasteful_start(p)
+    for iters in (2, 3, 5, 8, 100):
+        out = refine_plan(p, start, RefineSettings(max_iter=iters, tol_margin=0.5))
+        assert not out.improved or out.fitness <= 0.501 * TOL, iters
+    assert out.improved                      # the full solve finds one within the margin
