@@ -49,6 +49,10 @@ __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'r
            'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots', 'plan_states', 'plan_positions_km', 'one_blas_thread']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
+#: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
+#: its constraints to ~1e-7, and the final check takes them exactly (a 1 km/s burn solved to
+#: 1.0000001 km/s failed it).
+_INSIDE = 1e-6
 
 
 def one_blas_thread():
@@ -169,8 +173,8 @@ class _Objective:
         s = x[self.nx:]
         tol = self.p.tol * (1.0 - self.s.tol_margin)
         mags2 = np.sum(x[:self.nx].reshape(-1, 3) ** 2, axis=1)
-        out = np.concatenate([[(tol - self.weights_dot(s)) / self.p.tol], s - t, s + t, rp,
-                              self._budget(x), self._bounds(mags2)])
+        out = np.concatenate([[(tol - self.weights_dot(s)) / self.p.tol], s - t, s + t,
+                              rp - _INSIDE, self._budget(x), self._bounds(mags2)])
         return np.where(np.isfinite(out), out, _BAD)
 
     def weights_dot(self, s: NDArray) -> float:
@@ -179,12 +183,14 @@ class _Objective:
     def _budget(self, x: NDArray) -> NDArray:
         if not math.isfinite(self.p.budget):
             return np.empty(0)
-        return np.array([self.p.budget - self.cost(x) + self.nb * self.s.eps_kms])
+        # The smooth cost is above Σ|Δv|: a solve within it is within the budget.
+        return np.array([self.p.budget * (1.0 - _INSIDE) - self.cost(x)])
 
     def _bounds(self, mags2: NDArray) -> NDArray:
         cap = self.p.max_dv_kms[self.slots]
         fin = np.isfinite(cap)
-        return (cap[fin] ** 2 - mags2[fin]) / np.maximum(cap[fin] ** 2, 1e-12)
+        return (cap[fin] ** 2 * (1.0 - 2 * _INSIDE) - mags2[fin]) / np.maximum(cap[fin] ** 2,
+                                                                              1e-12)
 
     def cons_jac(self, x: NDArray) -> NDArray:
         self._eval_jac(x)
