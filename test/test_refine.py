@@ -250,3 +250,18 @@ def test_a_margin_holds_for_every_plan_returned_even_at_the_iteration_limit():
         out = refine_plan(p, start, RefineSettings(max_iter=iters, tol_margin=0.5))
         assert not out.improved or out.fitness <= 0.501 * TOL, iters
     assert out.improved                      # the full solve finds one within the margin
+
+
+def test_a_burn_solved_onto_the_command_limit_still_verifies():
+    """sat4 → polar from the GA's plan (seed 3): the optimum puts one burn on the 1 km/s limit;
+    solved exactly onto it, SLSQP's 1.0000001 km/s failed the check and the start was kept."""
+    from orbit_planner.refine import refine_evaluated_plan
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    sc = next(s for s in DEFAULT_SPACECRAFT if s.name == 'sat4')
+    genes = np.zeros(30, np.int8)
+    genes[[6, 8, 9, 15, 20, 22]] = [59, 59, 59, 13, 61, 69]
+    ev = PlanEvaluator(*sc.state_km(), POLAR, ga_config('fuel'), backend='numpy')
+    out = refine_evaluated_plan(ev, genes, settings=RefineSettings(time_limit_s=30.0))
+    mags = np.linalg.norm(out.dv_kms, axis=1)
+    assert out.improved and out.fitness <= TOL and mags.max() <= 1.0
+    assert out.dv_total_kms == pytest.approx(1.52, abs=0.02)      # from 2.05; measured 1.522
