@@ -170,7 +170,8 @@ def test_the_cycle_flies_and_keeps_the_refined_plan():
     from the predicted state keeps the refined plan (replan_when: needed)."""
     p = _plane_change_problem(n_slots=6)
     tilt = Goal('tilt', {'i_deg': 61.0, 'e': 0.0})          # ~60 m/s: a small GA reaches it
-    cycle = OnboardCycle(tilt, _small_fuel(), SlotGrid(n_slots=6), CycleConfig(backend='numpy'))
+    cycle = OnboardCycle(tilt, _small_fuel(), SlotGrid(n_slots=6),
+                         CycleConfig(backend='numpy', refine_margin=0.5))
     outs = list(cycle.handle_slot(0, p.r0, p.v0))
     res = cycle.history[0]
     assert res['refined'] is True
@@ -178,7 +179,8 @@ def test_the_cycle_flies_and_keeps_the_refined_plan():
     # The plan on the wire is the refined one: its Δv is the refined Δv, below the GA's.
     assert np.linalg.norm(plan.dv_kms, axis=1).sum() == pytest.approx(res['dv_kms'], abs=1e-12)
     assert res['dv_kms'] < res['refine_start_dv_kms'] - 1e-4
-    # It leaves half the tolerance free (CycleConfig.refine_margin) for errors and J2.
+    # It leaves that part of the tolerance free (CycleConfig.refine_margin) for errors and J2
+    # (at the default 0.75 the GA's plan of this small case is cheaper and is kept).
     assert res['fitness'] <= 0.501 * 0.01
     np.testing.assert_array_equal(plan.dv_kms[1:], cycle.plan_dv_kms)   # kept from slot 1
     sent = {o.slot: o.dv_kms for o in outs if hasattr(o, 'dv_kms') and not isinstance(o, PlanOut)}
