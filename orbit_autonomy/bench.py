@@ -67,7 +67,7 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
     ``spacecraft`` (default sat2) plans for polar_circular; ``overrides`` go to
     ``ga_config`` (tests use a small budget).
     """
-    from orbit_planner.ga import PlanEvaluator, plan_report, run_ga
+    from orbit_planner.ga import PlanEvaluator, run_ga
     from orbit_planner.goals import PRESETS, dv_reference_kms
     from orbit_planner.profiles import ga_config
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
@@ -82,11 +82,11 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
         for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
             ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
             res = run_ga(ev, np.random.default_rng(seed))
-            rep = plan_report(ev, res.plan)
             walls.append(res.wall_s)
             steps.append(res.evaluations * cfg.n_slots)
             fits.append(res.fitness)
-            ratio = dv_ratio(rep['dv_used_kms'], dv_reference_kms(ev.goal, r0, v0, cfg.mu))
+            ratio = dv_ratio(res.dv_kms,      # the flown (refined) plan
+                              dv_reference_kms(ev.goal, r0, v0, cfg.mu))
             if ratio is not None:                    # None: already on the goal
                 ratios.append(ratio)
         w = float(np.median(walls))

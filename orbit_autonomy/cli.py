@@ -29,6 +29,9 @@ def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
                    help='paper: goal fitness alone; fuel: reach --tolerance with least dv')
     p.add_argument('--tolerance', type=float, default=None,
                    help='fuel objective: the fitness to reach (default 0.01)')
+    p.add_argument('--refine', default=None, metavar='MODE',
+                   help="continuous: refine the GA's plan as free burns (the fuel profile's "
+                        "default); none: the GA's discrete plan")
     p.add_argument('--generations', type=int, default=None, help='GA generations per plan')
     p.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
 
@@ -88,6 +91,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="every spacecraft's engine thrust in N, with --profile fuel: levels "
                         'capped to one slot\'s burn and each plan also flown with finite burns '
                         "(default: impulses, the paper's model)")
+    r.add_argument('--baseline', choices=('slsqp',), default=None,
+                   help='also run multi-start SLSQP on the same problem (no GA) per pair')
+    r.add_argument('--baseline-starts', type=int, default=4, help='random starts per pair (4)')
     r.add_argument('--json', action='store_true', help='print the runs as one JSON object')
 
     t = sub.add_parser('tradeoff', help='final fitness against dv as the goal tolerance is '
@@ -128,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     try:
         if args.verb == 'reproduce':
-            if args.seeds < 1:
-                raise UserError('--seeds must be at least 1')
+            if args.seeds < 1 or args.baseline_starts < 1:
+                raise UserError('--seeds and --baseline-starts must be at least 1')
             from orbit_autonomy.reproduce import main_reproduce
             return main_reproduce(args)
         if args.verb == 'tradeoff':

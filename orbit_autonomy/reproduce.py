@@ -50,8 +50,9 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
                 ev = PlanEvaluator(r0, v0, goal, sc_cfg)
                 backend = ev.backend
                 res = run_ga(ev, np.random.default_rng(seed))
-                rep = plan_report(ev, res.plan)
-                run = {'finite_fitness': _finite_fitness(ev, res.plan, goal),'orbit': sc.name, 'goal': goal.name, 'seed': seed,
+                rep = {**plan_report(ev, res.plan), **flown_plan(res)}
+                run = {'finite_fitness': _finite_fitness(ev, res, goal),
+                       'orbit': sc.name, 'goal': goal.name, 'seed': seed,
                        'fitness': res.fitness, 'feasible': res.feasible,
                        'dv_used_kms': rep['dv_used_kms'], 'dv_ref_kms': dv_ref,
                        'dv_ratio': dv_ratio(rep['dv_used_kms'], dv_ref),   # None: on goal
@@ -73,15 +74,25 @@ def _with_engine(cfg: GAConfig, sc: Spacecraft, thrust_n: float | None) -> GACon
                                 sc.propulsion.wet_mass_kg))
 
 
-def _finite_fitness(ev: PlanEvaluator, plan, goal) -> float | None:
-    """The fitness of ``plan`` flown with its evaluator's engine (None: no engine)."""
+def _finite_fitness(ev: PlanEvaluator, res, goal) -> float | None:
+    """The fitness of the plan ``res`` flies (refined, else the GA's) flown with its
+    evaluator's engine (None: no engine)."""
     if ev.config.engine is None:
         return None
     thrust_n, isp_s, mass_kg = ev.config.engine
-    r, v, _ = predict_plan(ev.r0, ev.v0, ev.impulses_kms(plan)[0], mass_kg=mass_kg,
+    dv = res.dv_eci_kms if res.dv_eci_kms is not None else ev.impulses_kms(res.plan)[0]
+    r, v, _ = predict_plan(ev.r0, ev.v0, dv, mass_kg=mass_kg,
                            thrust_n=thrust_n, isp_s=isp_s, slot_s=ev.config.slot_s,
                            mu=ev.config.mu)
     return float(fitness(goal, elements_from_state(r[-1], v[-1], ev.config.mu)))
+
+
+def flown_plan(res) -> dict:
+    """Δv and burns of the plan that flies: the refined one when there is one."""
+    if res.dv_eci_kms is None:
+        return {}
+    return {'dv_used_kms': res.dv_kms,
+            'n_impulses': int(np.count_nonzero(np.linalg.norm(res.dv_eci_kms, axis=1)))}
 
 
 def summary(result: dict) -> dict:
@@ -150,7 +161,8 @@ def config_from_args(args, default_profile: str) -> GAConfig:
     levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
     return ga_config(args.profile or default_profile, frame=args.frame, dv_levels_kms=levels,
                      directions=args.directions, objective=args.objective,
-                     goal_tolerance=args.tolerance, generations=args.generations,
+                     goal_tolerance=args.tolerance, refine=getattr(args, 'refine', None),
+                     generations=args.generations,
                      pop_size=args.pop_size,
                      elite=None if args.pop_size is None else max(1, args.pop_size // 5))
 
@@ -172,9 +184,15 @@ def main_reproduce(args) -> int:
     result = run_reproduce(seeds=args.seeds, orbits=args.orbits, goals=args.goals,
                            config=cfg, progress=progress, thrust_n=thrust_n)
     result['summary'] = summary(result)
+    if args.baseline:
+        from orbit_autonomy.baseline import format_comparison, run_baseline
+        result['baseline'] = run_baseline(starts=args.baseline_starts, orbits=args.orbits,
+                                          goals=args.goals, config=cfg)
     if args.json:
         json.dump(result, sys.stdout)
         print()
     else:
         print(format_table(result))
+        if args.baseline:
+            print(format_comparison(result, result['baseline']))
     return 0

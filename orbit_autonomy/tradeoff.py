@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
+from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
 from orbit_planner.goals import dv_reference_kms, goal_from_name
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
@@ -42,9 +42,8 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
             for seed in range(seeds):
                 ev = PlanEvaluator(r0, v0, g, cfg)
                 res = run_ga(ev, np.random.default_rng(seed))
-                rep = plan_report(ev, res.plan)
                 point = {'orbit': sc.name, 'tolerance': float(tol), 'seed': seed,
-                         'fitness': res.fitness, 'dv_used_kms': rep['dv_used_kms'],
+                         'fitness': res.fitness, 'dv_used_kms': res.dv_kms,  # flown plan
                          'dv_ref_kms': dv_ref, 'wall_s': res.wall_s}
                 points.append(point)
                 if progress:

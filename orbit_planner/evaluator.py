@@ -50,6 +50,8 @@ _LEX_SAME = 1e-9
 #: are noise-level and cost a whole neighbourhood evaluation each.
 _MIN_GAIN = 1e-4
 OBJECTIVES = ('paper', 'fuel')
+#: Values of ``GAConfig.refine`` (``orbit_planner.refine``).
+REFINE_MODES = ('none', 'continuous')
 
 Genes = NDArray[np.int8]
 
@@ -86,6 +88,10 @@ class GAConfig:
     #: Finite burns (orbit_planner.engine): (thrust N, Isp s, mass kg at the start); the
     #: levels are then capped to what one slot's burn delivers. None: impulses.
     engine: tuple[float, float, float] | None = None
+    refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
+    max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
+                                      # simulator's max_dv_mps default, 1000 m/s)
+    refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
 
     def __post_init__(self) -> None:
         # Sorted, as the encoding keeps them (smallest first), so both say the same.
@@ -117,6 +123,7 @@ class GAConfig:
             (self.transfer_tries >= 1, 'transfer_tries must be >= 1'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
+        checks += _refine_checks(self)
         for ok, msg in checks:
             if not ok:
                 raise ValueError(msg)
@@ -131,6 +138,18 @@ class GAConfig:
     @property
     def n_values(self) -> int:
         return self.encoding.n_values
+
+
+def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
+    """The ``refine`` setting's checks: a known mode, and continuous only for the fuel
+    objective (the paper's objective has no Δv to lower)."""
+    return [(cfg.refine in REFINE_MODES,
+             f'refine must be one of {", ".join(REFINE_MODES)}, not {cfg.refine!r}'),
+            (cfg.refine == 'none' or cfg.objective == 'fuel',
+             f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}'),
+            (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}'),
+            (0.0 <= cfg.refine_margin < 1.0,
+             f'refine_margin must be in [0, 1), not {cfg.refine_margin}')]
 
 
 class Evaluation(NamedTuple):

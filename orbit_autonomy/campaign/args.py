@@ -57,6 +57,8 @@ def add_arguments(c) -> None:
                    help='missions to fly (default 100; with --resume, the file\'s count)')
     c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
     from orbit_autonomy.cli import thrust_arg
+    c.add_argument('--refine', default=None, metavar='MODE',
+                   help="continuous (the fuel profile's) or none: the GA's discrete plans")
     c.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
                    help="every spacecraft's engine thrust in N, in the truth and its planner "
                         '(inf = impulses; default: the scenario\'s, bundled 400 N)')
@@ -230,7 +232,8 @@ def config_from_args(args, runs: int):
     # The demo's planner: the fuel profile unless told otherwise.
     ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
                    directions=args.directions, objective=args.objective,
-                   goal_tolerance=args.goal_tolerance, **over)
+                   goal_tolerance=args.goal_tolerance, refine=getattr(args, 'refine', None),
+                   **over)
     if getattr(args, 'thrust_n', None) is not None:
         from dataclasses import replace
         fleet = tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=args.thrust_n))
