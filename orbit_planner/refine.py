@@ -2,7 +2,7 @@
 
 The GA's plans are discrete (a few sizes along a few directions). Its commands are
 free Δv vectors in ECI, so the last step of planning can be continuous: take the
-GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solve
+GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solve::
 
     minimise  Σ_b sqrt(|Δv_b|² + ε²)               (Σ|Δv| made smooth at zero)
     subject to  fitness(final orbit) ≤ goal_tolerance,

@@ -153,7 +153,11 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
         planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=[
             Parameter('generations', value=40), Parameter('pop_size', value=30),
             Parameter('elite', value=6), Parameter('replan_generations', value=5),
-            Parameter('polish_rounds', value=2)])
+            Parameter('polish_rounds', value=2),
+            # The GA alone: this is about replanning from recorded states at 4000x, where
+            # each plan's wall time decides how many slots it keeps up with; the
+            # refinement's ~1 s per plan would leave it a handful.
+            Parameter('refine', value='none')])
         with executor_with(ctx, replay, planner) as ex:
             assert spin_until(ex, lambda: planner.ready and replay._pubs[next(iter(
                 replay._pubs))].get_subscription_count() > 0, 30)

@@ -1,5 +1,7 @@
 """The simulator's clock: real-time factor, free running with stalls, autostart, lockstep holds."""
 
+import math
+
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
@@ -142,12 +144,22 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat1', 'sat2']), P('lockstep_timeout_s', timeout_s),
-            P('autostart', False)])
+            P('autostart', False),
+            # Impulses: the first finite burn of a process loads the compiled burn loop
+            # (~0.6 s), which would read as a hold here; this test times the holds only.
+            P('sat1.thrust_n', math.inf), P('sat2.thrust_n', math.inf)])
         probe = __import__('rclpy').create_node('probe', context=ctx)
         diags = []
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
         pub = probe.create_publisher(Vector3Stamped, '/sat2/dv_command', COMMAND_QOS)
         applied = {}                      # slot -> wall time it was applied
+        apply_slot = sim.sim.apply_slot   # timed where it happens: slots 0 and 1 may both
+                                          # fly within one spin (slot 1 holds for nobody)
+
+        def timed_apply_slot():
+            applied[sim.sim.next_slot] = time.monotonic()
+            return apply_slot()
+        sim.sim.apply_slot = timed_apply_slot
         with executor_with(ctx, sim, probe) as ex:
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
             # sat2 commands slots 0 and 1; sat1 never does.
@@ -159,7 +171,6 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
             end = t0 + 20
             while sim.sim.next_slot < 2 and time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.005)
-                applied.setdefault(sim.sim.next_slot, time.monotonic())
             assert sim.sim.next_slot == 2
             assert spin_until(ex, lambda: any(
                 st.hardware_id == 'sat1' and st.values and
@@ -167,14 +178,13 @@ def test_lockstep_timeout_flies_the_slot_idle_and_reports_it():
                 for d in diags for st in d.status), 10)
     # Slot 0 waited the timeout for sat1 (measured ~0.61 s), not longer than 0.5 s more;
     # slot 1 (sat2's command already there) did not hold (measured 0.00x s).
-    waits = [applied[1] - t0, applied[2] - applied[1]]
+    waits = [applied[0] - t0, applied[1] - applied[0]]
     assert timeout_s <= waits[0] < timeout_s + 0.5 and waits[1] < timeout_s / 2, waits
     s1, s2 = sim.sim.craft['sat1'], sim.sim.craft['sat2']
     assert s1.missed_slots == 2 and s1.dv_total_kms == 0.0      # flown idle
     assert s2.missed_slots == 0 and s2.dv_total_kms == pytest.approx(0.4)
     warn = [st for d in diags for st in d.status if st.hardware_id == 'sat1'][-1]
     assert warn.level == DiagnosticStatus.WARN
-
 
 
 def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_one_is_back():

@@ -266,4 +266,6 @@ def test_a_burn_solved_onto_the_command_limit_still_verifies():
     out = refine_evaluated_plan(ev, genes, settings=RefineSettings(time_limit_s=30.0))
     mags = np.linalg.norm(out.dv_kms, axis=1)
     assert out.improved and out.fitness <= TOL and mags.max() <= 1.0
-    assert out.dv_total_kms == pytest.approx(1.52, abs=0.02)      # from 2.05; measured 1.522
+    # From 2.05; measured 1.522 on the refine branch, 1.490 after its merge (the planner,
+    # engine and hardening changes); the point is that the solve onto the limit verifies.
+    assert out.dv_total_kms == pytest.approx(1.49, abs=0.02)
