@@ -19,8 +19,10 @@ from rosutil import (clean_shm, executor_with, ros_context, shm_files, spin_unti
 PARAMS = str(Path(__file__).resolve().parents[1] / 'config' / 'constellation.yaml')
 NAMES = ('node1', 'node2', 'node3', 'node4')
 HOLD_S = 15.0         # lockstep_timeout_s: slot 0's hold for the planner that never comes
+# The GA alone (refine none): this test times the simulator's holds, not the plans.
 PLANNER_ARGS = ('-p', 'generations:=5', '-p', 'replan_generations:=2', '-p', 'restarts:=1',
-                '-p', 'polish_rounds:=2', '-p', 'fleet_join_timeout_s:=2.0')
+                '-p', 'polish_rounds:=2', '-p', 'fleet_join_timeout_s:=2.0',
+                '-p', 'refine:=none')
 
 
 def _mission(tmp_path: Path, live: tuple[str, ...], timeout_s: float) -> tuple[float, dict]:
