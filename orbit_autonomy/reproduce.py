@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from orbit_planner.engine import predict_plan
+from orbit_planner.engine import engine_of, predict_plan
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import dv_ratio, fitness
 from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
@@ -68,10 +68,9 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
 
 def _with_engine(cfg: GAConfig, sc: Spacecraft, thrust_n: float | None) -> GAConfig:
     """``cfg`` planning with ``sc``'s tank and a ``thrust_n`` engine (None: unchanged)."""
-    if thrust_n is None or math.isinf(thrust_n):
+    if thrust_n is None:
         return cfg
-    return replace(cfg, engine=(float(thrust_n), sc.propulsion.isp_s,
-                                sc.propulsion.wet_mass_kg))
+    return replace(cfg, engine=engine_of(replace(sc.propulsion, thrust_n=thrust_n)))
 
 
 def _finite_fitness(ev: PlanEvaluator, res, goal) -> float | None:

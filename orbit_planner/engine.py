@@ -34,13 +34,22 @@ from orbit_sim.burns import coast, fly_centred, slots_needed
 from orbit_sim.dynamics import MU_EARTH_KM3_S2
 from orbit_sim.spacecraft import G0_MPS2
 
-__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'one_slot_dv_kms', 'capped_levels_kms',
+__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'engine_of', 'one_slot_dv_kms', 'capped_levels_kms',
            'deliverable_dv_kms', 'engine_shortfall', 'predict_plan', 'engine_outputs',
            'engine_mismatch']
 
 BURN_MODELS = ('finite', 'impulsive')
 #: Levels stay this far below one full window's Δv (execution errors lengthen burns).
 CAP_MARGIN = 0.98
+
+
+def engine_of(propulsion, burn_model: str = 'finite') -> tuple[float, float, float] | None:
+    """``GAConfig.engine`` of a ``Propulsion``: (thrust N, Isp s, wet mass kg) for a finite
+    thrust and ``burn_model`` finite; None (impulses) otherwise."""
+    if burn_model != 'finite' or propulsion.impulsive:
+        return None
+    return (float(propulsion.thrust_n), float(propulsion.isp_s),
+            float(propulsion.wet_mass_kg))
 
 
 def one_slot_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float) -> float:

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 from orbit_planner.autonomy import REPLAN_WHEN, CycleConfig
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
-from orbit_planner.engine import BURN_MODELS
+from orbit_planner.engine import BURN_MODELS, engine_of
 from orbit_planner.fleet import FleetMember
 from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.ga import GAConfig
@@ -217,10 +217,7 @@ def propulsion_from_values(v: Mapping[str, Any]) -> Propulsion:
 def engine_from_values(v: Mapping[str, Any]) -> tuple[float, float, float] | None:
     """``GAConfig.engine`` (thrust N, Isp s, wet mass kg) for ``burn_model: finite`` and a
     finite thrust, else None (impulses)."""
-    p = propulsion_from_values(v)
-    if str(v.get('burn_model', 'finite')) != 'finite' or p.impulsive:
-        return None
-    return (p.thrust_n, p.isp_s, p.wet_mass_kg)
+    return engine_of(propulsion_from_values(v), str(v.get('burn_model', 'finite')))
 
 
 def cycle_config_from_values(v: Mapping[str, Any]) -> CycleConfig:

@@ -67,9 +67,9 @@ def _planner_ga(ga, propulsion):
     """A planner's GA settings for its spacecraft: its tank's Δv as the budget and, for a
     finite thrust, its engine (levels capped, plans predicted with finite burns), as the
     planner node builds them from its parameters."""
-    engine = None if propulsion.impulsive else (propulsion.thrust_n, propulsion.isp_s,
-                                                propulsion.wet_mass_kg)
-    return replace(ga, dv_budget_kms=float(propulsion.dv_capacity_kms()), engine=engine)
+    from orbit_planner.engine import engine_of
+    return replace(ga, dv_budget_kms=float(propulsion.dv_capacity_kms()),
+                   engine=engine_of(propulsion))
 
 
 def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
