@@ -42,7 +42,8 @@ except ImportError:  # pragma: no cover - depends on the install
     threadpool_limits = None
 
 from orbit_planner.evaluator import REFINE_MODES
-from orbit_planner.refine_problem import RefineProblem, plan_positions_km, plan_states
+from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan_states,
+                                          primer_kms)
 from orbit_sim.frames import vnb_basis
 
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
@@ -73,8 +74,15 @@ class RefineSettings:
     drop_kms: float = 1e-3         # burns smaller than this are dropped (km/s)
     fd_step_kms: float = 1e-6      # central-difference step (km/s)
     tol_margin: float = 1e-4       # solve to tolerance·(1 − margin): verified plans sit inside
-    neighbour_moves: bool = True   # try each burn one slot earlier and later
+    #: After the first solve: burns added where the primer exceeds 1, then one solve from
+    #: the burns spread over their neighbouring slots and the primer again.
+    neighbour_moves: bool = True
+    primer_rounds: int = 3         # rounds of burns added where the primer exceeds 1
+    primer_tol: float = 0.005      # |primer| above 1 + this is worth a burn
+    primer_burns: int = 3          # at most this many burns added per round
     ftol: float = 1e-6             # SLSQP stopping tolerance on Σ|Δv| (km/s): 1 mm/s
+    e_smooth: float = 0.01         # the e term's smoothing at e = 0, in units of the tolerance
+    dv_unit_kms: float = 0.01      # the solver's unit of Δv (km/s)
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:
@@ -118,7 +126,10 @@ class _Stop(Exception):
 class _Objective:
     """Values and central-difference Jacobians of one slot set's constraints, cached by x.
 
-    x = [Δv of each burn (n_burns·3, km/s), slacks of the goal terms (n_terms)].
+    x = [Δv of each burn (n_burns·3) in units of ``dv_unit_kms``, slacks of the goal terms
+    (n_terms) in units of the tolerance]; the cost is in units of ``dv_unit_kms`` too.
+    SLSQP's first quasi-Newton step takes its Hessian as the identity: in these units
+    that step is about one unit, and the constraints' gradients are of order one.
     """
 
     def __init__(self, problem: RefineProblem, slots: NDArray[np.int64],
@@ -130,94 +141,104 @@ class _Objective:
         self._jac_key: bytes | None = None
         self.accept_tol = accept_tolerance(problem, settings)
         self.best: tuple[float, NDArray] | None = None     # best verified-feasible iterate
+        cap = problem.max_dv_kms[self.slots]
+        self._capped = np.flatnonzero(np.isfinite(cap))
+        self._cap2 = np.maximum(cap[self._capped] ** 2, 1e-12)
+        self._jac_rows = self._jac_template()
+        self.e_smooth = settings.e_smooth * problem.tol
+        self.unit = settings.dv_unit_kms
 
-    def _flown(self, dv_rows: NDArray) -> NDArray[np.float64]:
-        """[signed goal terms, perigee / minimum − 1] of ``(M, n_burns·3)`` burns."""
-        r, v, rp = self.p.fly(self.slots, dv_rows.reshape(-1, self.nb, 3))
-        return np.concatenate([self.p.signed_terms(r, v), rp / self.p.rp_min_km - 1.0], axis=1)
+    def _jac_template(self) -> NDArray:
+        """The constraints' Jacobian with its constant parts filled in (slack columns)."""
+        nx, nt, nb = self.nx, self.nt, self.nb
+        n_rows = 1 + 2 * nt + nb + int(math.isfinite(self.p.budget)) + self._capped.size
+        jac = np.zeros((n_rows, nx + nt))
+        jac[0, nx:] = -self.p.weights
+        jac[1:1 + nt, nx:] = np.eye(nt)
+        jac[1 + nt:1 + 2 * nt, nx:] = np.eye(nt)
+        return jac
 
     def _eval(self, x: NDArray) -> None:
         """Constraint values at x (one flight; line searches need no more)."""
         key = x.tobytes()
         if key != self._key:
-            self._vals, self._key = self._flown(x[None, :self.nx])[0], key
+            self._vals, self._key = self.p.values(self.slots, self.dv(x),
+                                                  e_smooth=self.e_smooth)[0], key
 
     def _eval_jac(self, x: NDArray) -> None:
-        """Central differences: x and its 2·n_burns·3 perturbations flown as one batch."""
+        """Values and central differences at x (``RefineProblem.values``)."""
         key = x.tobytes()
         if key == self._jac_key:
             return
-        h, nx = self.s.fd_step_kms, self.nx
-        rows = np.repeat(x[None, :nx], 1 + 2 * nx, axis=0)
-        idx = np.arange(nx)
-        rows[1 + idx, idx] += h
-        rows[1 + nx + idx, idx] -= h
-        vals = self._flown(rows)
-        self._vals, self._key = vals[0], key
-        self._jac = (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * h)      # (n_out, nx)
-        self._jac_key = key
+        self._vals, self._jac = self.p.values(self.slots, self.dv(x), self.s.fd_step_kms,
+                                             self.e_smooth)
+        self._jac *= self.unit
+        self._key = self._jac_key = key
+
+    def dv(self, x: NDArray) -> NDArray:
+        """The burns ``(n_burns, 3)`` km/s of x."""
+        return x[:self.nx].reshape(-1, 3) * self.unit
+
+    def _mags2(self, x: NDArray) -> NDArray:
+        """|Δv|² of each burn, km²/s²."""
+        b = self.dv(x)
+        return np.einsum('ij,ij->i', b, b)
+
+    def smooth_dv_kms(self, x: NDArray) -> float:
+        """Σ sqrt(|Δv|² + ε²), km/s."""
+        return float(np.sum(np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)))
 
     def cost(self, x: NDArray) -> float:
-        b = x[:self.nx].reshape(-1, 3)
-        return float(np.sum(np.sqrt(np.sum(b * b, axis=1) + self.s.eps_kms ** 2)))
+        return self.smooth_dv_kms(x) / self.unit
 
     def cost_grad(self, x: NDArray) -> NDArray:
-        b = x[:self.nx].reshape(-1, 3)
-        g = b / np.sqrt(np.sum(b * b, axis=1, keepdims=True) + self.s.eps_kms ** 2)
-        return np.concatenate([g.reshape(-1), np.zeros(self.nt)])
+        g = np.zeros(self.nx + self.nt)
+        g[:self.nx] = (self.dv(x) / np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)[:, None]
+                       ).reshape(-1)
+        return g
 
     def cons(self, x: NDArray) -> NDArray:
-        """Inequalities ≥ 0: tolerance − Σ w s, s ∓ t, perigee, budget, slot bounds."""
+        """Inequalities ≥ 0: 1 − margin − Σ w s, s ∓ t/tol, perigee, budget, slot bounds."""
         self._eval(x)
-        t, rp = self._vals[:self.nt], self._vals[self.nt:]
+        nt = self.nt
+        t, rp = self._vals[:nt] / self.p.tol, self._vals[nt:]
         s = x[self.nx:]
-        tol = self.p.tol * (1.0 - self.s.tol_margin)
-        mags2 = np.sum(x[:self.nx].reshape(-1, 3) ** 2, axis=1)
-        out = np.concatenate([[(tol - self.weights_dot(s)) / self.p.tol], s - t, s + t,
-                              rp - _INSIDE, self._budget(x), self._bounds(mags2)])
+        parts = [[1.0 - self.s.tol_margin - float(np.dot(self.p.weights, s))], s - t, s + t,
+                 rp - _INSIDE]
+        if math.isfinite(self.p.budget):
+            # The smooth cost is above Σ|Δv|: a solve within it is within the budget.
+            parts.append([(self.p.budget * (1.0 - _INSIDE) - self.smooth_dv_kms(x)) / self.unit])
+        if self._capped.size:
+            parts.append(((1.0 - 2 * _INSIDE) * self._cap2 - self._mags2(x)[self._capped])
+                         / self._cap2)
+        out = np.concatenate(parts)
         return np.where(np.isfinite(out), out, _BAD)
-
-    def weights_dot(self, s: NDArray) -> float:
-        return float(np.dot(self.p.weights, s))
-
-    def _budget(self, x: NDArray) -> NDArray:
-        if not math.isfinite(self.p.budget):
-            return np.empty(0)
-        # The smooth cost is above Σ|Δv|: a solve within it is within the budget.
-        return np.array([self.p.budget * (1.0 - _INSIDE) - self.cost(x)])
-
-    def _bounds(self, mags2: NDArray) -> NDArray:
-        cap = self.p.max_dv_kms[self.slots]
-        fin = np.isfinite(cap)
-        return (cap[fin] ** 2 * (1.0 - 2 * _INSIDE) - mags2[fin]) / np.maximum(cap[fin] ** 2,
-                                                                              1e-12)
 
     def cons_jac(self, x: NDArray) -> NDArray:
         self._eval_jac(x)
-        nx, nt = self.nx, self.nt
-        jt = np.nan_to_num(self._jac[:nt], nan=0.0, posinf=0.0, neginf=0.0)
-        jrp = np.nan_to_num(self._jac[nt:], nan=0.0, posinf=0.0, neginf=0.0)
-        eye, zt = np.eye(nt), np.zeros((jrp.shape[0], nt))
-        rows = [np.concatenate([np.zeros(nx), -self.p.weights / self.p.tol])[None],
-                np.hstack([-jt, eye]), np.hstack([jt, eye]), np.hstack([jrp, zt])]
+        nx, nt, nb = self.nx, self.nt, self.nb
+        jac = np.nan_to_num(self._jac, nan=0.0, posinf=0.0, neginf=0.0)
+        out = self._jac_rows.copy()
+        out[1:1 + nt, :nx] = -jac[:nt] / self.p.tol
+        out[1 + nt:1 + 2 * nt, :nx] = jac[:nt] / self.p.tol
+        out[1 + 2 * nt:1 + 2 * nt + nb, :nx] = jac[nt:]
+        row = 1 + 2 * nt + nb
         if math.isfinite(self.p.budget):
-            rows.append(-self.cost_grad(x)[None])
-        cap = self.p.max_dv_kms[self.slots]
-        for b in np.flatnonzero(np.isfinite(cap)):
-            row = np.zeros(nx + nt)
-            row[3 * b:3 * b + 3] = -2.0 * x[3 * b:3 * b + 3] / max(cap[b] ** 2, 1e-12)
-            rows.append(row[None])
-        return np.vstack(rows)
+            out[row] = -self.cost_grad(x)
+            row += 1
+        for k, b in enumerate(self._capped):
+            out[row + k, 3 * b:3 * b + 3] = -2.0 * self.unit * self.dv(x)[b] / self._cap2[k]
+        return out
 
     def full_plan(self, x: NDArray) -> NDArray:
         dv = np.zeros((self.p.n_slots, 3))
-        dv[self.slots] = x[:self.nx].reshape(-1, 3)
+        dv[self.slots] = self.dv(x)
         return dv
 
     def watch(self, x: NDArray) -> None:
         """Keep the cheapest iterate that verifies (the limit path returns it)."""
         self._eval(x)
-        b = x[:self.nx].reshape(-1, 3)
+        b = self.dv(x)
         total = float(np.sum(np.linalg.norm(b, axis=1)))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
         likely = np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
@@ -239,8 +260,8 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
     obj = _Objective(problem, slots, settings)
     x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
     r, v, _ = problem.fly(obj.slots, x0b.reshape(1, -1, 3))
-    s0 = np.abs(np.nan_to_num(problem.signed_terms(r, v)[0], nan=1.0))
-    x0 = np.concatenate([x0b, s0])
+    s0 = np.abs(np.nan_to_num(problem.signed_terms(r, v)[0], nan=1.0)) / problem.tol
+    x0 = np.concatenate([x0b / obj.unit, s0])
     obj.watch(x0)
     iters = [0]
 
@@ -256,7 +277,8 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
         res = minimize(obj.cost, x0, jac=obj.cost_grad, method='SLSQP', bounds=bounds,
                        constraints=[{'type': 'ineq', 'fun': obj.cons, 'jac': obj.cons_jac}],
                        callback=callback,
-                       options={'maxiter': settings.max_iter, 'ftol': settings.ftol})
+                       options={'maxiter': settings.max_iter,
+                                'ftol': settings.ftol / obj.unit})
         obj.watch(res.x)
         limited = res.status == 9                      # iteration limit
         iters[0] = max(iters[0], int(res.nit))
@@ -321,28 +343,51 @@ class _Search:
         again = self.solve(keep, dropped[keep])
         return again if again is not None else plan
 
-    def shift_burns(self) -> None:
-        """Try each burn of the best plan one slot earlier and later (one pass)."""
-        for slot in np.flatnonzero(np.linalg.norm(self.best, axis=1) > 0):
-            for new in (slot - 1, slot + 1):
-                occupied = np.linalg.norm(self.best, axis=1) > 0
-                if not 0 <= new < self.p.n_slots or occupied[new] or not occupied[slot]:
-                    continue
-                if self.out_of_time():
-                    self.limited = True
-                    return
-                self.offer(self.drop_small(self._moved(slot, new)))
+    def add_primer_burns(self) -> None:
+        """Rounds of: burns added where the best plan's primer exceeds 1 (its peaks over the
+        slots, at most ``primer_burns`` of them), re-solved; until a round finds nothing
+        cheaper. Moving a burn by a slot is such a round: the primer peaks beside it and the
+        solve lets the old burn shrink to nothing."""
+        for _ in range(self.s.primer_rounds):
+            if self.out_of_time():
+                self.limited = True
+                return
+            primer = primer_kms(self.p, self.best, e_smooth=self.s.e_smooth * self.p.tol)
+            used = np.linalg.norm(self.best, axis=1) > 0
+            new = _peaks(np.linalg.norm(primer, axis=1), used,
+                         1.0 + self.s.primer_tol)[:self.s.primer_burns]
+            if new.size == 0:
+                return
+            start = self.best.copy()
+            start[new] = self.s.drop_kms * primer[new] / np.linalg.norm(primer[new], axis=1,
+                                                                          keepdims=True)
+            slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
+            if not self.offer(self.drop_small(self.solve(slots, start[slots]))):
+                return
 
-    def _moved(self, slot: int, new: int) -> NDArray | None:
-        """Solve with burn ``slot`` moved to ``new``, started from the same burn in VNB."""
-        without = self.best.copy()
-        without[slot] = 0.0
-        r, v = plan_states(self.p, without)
-        dv_vnb = vnb_basis(r[slot], v[slot]) @ self.best[slot]
-        start = without.copy()
-        start[new] = vnb_basis(r[new], v[new]).T @ dv_vnb
+    def spread_burns(self) -> None:
+        """One solve from the best plan with each burn spread over its slot and the two
+        beside it (a third each, the same VNB vector), another basin of the same plan."""
+        if self.out_of_time():
+            return
+        r, v = plan_states(self.p, self.best)
+        start = np.zeros_like(self.best)
+        for k in np.flatnonzero(np.linalg.norm(self.best, axis=1) > 0):
+            dv_vnb = vnb_basis(r[k], v[k]) @ self.best[k]
+            for j in (k - 1, k, k + 1):
+                if 0 <= j < self.p.n_slots:
+                    start[j] += vnb_basis(r[j], v[j]).T @ dv_vnb / 3.0
         slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
-        return self.solve(slots, start[slots])
+        self.offer(self.drop_small(self.solve(slots, start[slots])))
+
+
+def _peaks(values: NDArray, used: NDArray, floor: float) -> NDArray[np.int64]:
+    """Unused slots whose value is above ``floor`` and no lower than either neighbour's,
+    largest first."""
+    left = np.concatenate([[-np.inf], values[:-1]])
+    right = np.concatenate([values[1:], [-np.inf]])
+    k = np.flatnonzero(~used & (values > floor) & (values >= left) & (values >= right))
+    return k[np.argsort(-values[k])]
 
 
 def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
@@ -361,7 +406,9 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
         with one_blas_thread():
             search.offer(search.drop_small(search.solve(slots, start[slots], main=True)))
             if settings.neighbour_moves and search.best_dv < math.inf:
-                search.shift_burns()
+                search.add_primer_burns()
+                search.spread_burns()
+                search.add_primer_burns()
     improved = search.best is not start
     fit, feasible, total = problem.check(search.best)
     if improved:

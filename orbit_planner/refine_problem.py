@@ -14,11 +14,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_planner import refine_kernel
+from orbit_planner.refine_kernel import TERM_CODES
 from orbit_sim import _jit
 from orbit_sim.dynamics import elements_from_state, kepler_step_soa
 from orbit_sim.goals import Goal, fitness
 
-__all__ = ['RefineProblem', 'plan_states', 'plan_positions_km']
+__all__ = ['RefineProblem', 'plan_states', 'plan_positions_km', 'primer_kms']
 
 _TWO_PI = 2.0 * math.pi
 
@@ -79,6 +81,10 @@ class RefineProblem:
         self.max_dv_kms = bound
         self.terms = tuple(goal.targets)
         self.weights = np.array([goal.weight(k) for k in self.terms])
+        # The compiled flights' goal (orbit_planner.refine_kernel): codes, targets in km/rad.
+        self.term_codes = np.array([TERM_CODES[k] for k in self.terms], dtype=np.int64)
+        self.term_targets = np.array([goal.targets[k] if k in ('a_km', 'e') else
+                                      math.radians(goal.targets[k]) for k in self.terms])
 
     @classmethod
     def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
@@ -137,6 +143,34 @@ class RefineProblem:
                 prev = slot
                 rp[:, b] = _perigee_km(r, v, self.mu)
         return r, v, rp
+
+    def values(self, slots: NDArray[np.int64], dv_kms: NDArray[np.float64],
+               fd_step_kms: float | None = None, e_smooth: float = 0.0):
+        """[signed goal terms, perigee / minimum − 1 after each burn] of burns ``dv_kms``
+        ``(n_burns, 3)`` at ``slots``, and with ``fd_step_kms`` their central-difference
+        Jacobian ``(n_values, 3·n_burns)`` (else None): one compiled call
+        (``orbit_planner.refine_kernel``), or one numpy batch of every perturbation.
+        ``e_smooth`` > 0: a goal of e = 0 scores sqrt(e² + e_smooth²) (smooth at e = 0, where
+        least-Δv plans tend to end, and never below e)."""
+        if refine_kernel.AVAILABLE:
+            return refine_kernel.flight_values(self, slots, dv_kms, fd_step_kms, e_smooth)
+        x = np.asarray(dv_kms, dtype=np.float64).reshape(-1)
+        nx = x.size
+        rows = x[None]
+        if fd_step_kms is not None:
+            idx = np.arange(nx)
+            rows = np.repeat(rows, 1 + 2 * nx, axis=0)
+            rows[1 + idx, idx] += fd_step_kms
+            rows[1 + nx + idx, idx] -= fd_step_kms
+        r, v, rp = self.fly(np.asarray(slots, dtype=np.int64), rows.reshape(len(rows), -1, 3))
+        terms = self.signed_terms(r, v)
+        for k, name in enumerate(self.terms):
+            if name == 'e' and self.goal.targets['e'] == 0.0 and e_smooth > 0:
+                terms[:, k] = np.hypot(terms[:, k], e_smooth)
+        vals = np.concatenate([terms, rp / self.rp_min_km - 1.0], axis=1)
+        if fd_step_kms is None:
+            return vals[0], None
+        return vals[0], (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * fd_step_kms)
 
     def signed_terms(self, r: NDArray, v: NDArray) -> NDArray[np.float64]:
         """The goal's terms before their absolute value, ``(M, n_terms)``."""
@@ -198,3 +232,28 @@ def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):
 def plan_positions_km(problem: RefineProblem, dv_kms: NDArray[np.float64]) -> NDArray:
     """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan."""
     return plan_states(problem, dv_kms)[0]
+
+
+def primer_kms(problem: RefineProblem, dv_kms: NDArray[np.float64], *, e_smooth: float = 0.0,
+               fd_step_kms: float = 1e-6) -> NDArray[np.float64]:
+    """The primer vector at every slot ``(n_slots, 3)`` of a (locally) least-Δv plan
+    ``(n_slots, 3)`` ECI km/s: the goal terms' sensitivity to a burn at that slot, weighted
+    by the multipliers that make it the burn direction at the plan's own burns.
+
+    At a least-Σ|Δv| plan every burn points along the primer and |primer| = 1 there; a slot
+    where |primer| > 1 is one where a new burn would lower Σ|Δv| (Lawden's condition; Lion
+    and Handelsman's test for an added impulse). The multipliers are the least-squares fit
+    of the burns' unit vectors; burns at their slot bound and an active perigee (multiplier
+    not fitted) are left out, so an empty fit gives zeros (no advice).
+    """
+    dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    mags = np.linalg.norm(dv_kms, axis=1)
+    free = (mags > 0) & (mags < problem.max_dv_kms * (1 - 1e-3))
+    nt = len(problem.terms)
+    vals, jac = problem.values(np.arange(problem.n_slots), dv_kms, fd_step_kms, e_smooth)
+    if not np.any(free) or not np.all(np.isfinite(jac[:nt])):
+        return np.zeros((problem.n_slots, 3))
+    sens = jac[:nt].reshape(nt, problem.n_slots, 3)                  # (terms, slots, xyz)
+    a = sens[:, free].reshape(nt, -1).T                              # (3·n_free, terms)
+    lam = np.linalg.lstsq(a, (dv_kms[free] / mags[free, None]).reshape(-1), rcond=None)[0]
+    return np.einsum('k,kbc->bc', lam, sens)
