@@ -1,0 +1,100 @@
+"""The refinement's compiled constraint values and Jacobian (orbit_planner.refine_kernel)
+against the numpy batch, the e term's smoothing, and the primer vector that tells the
+refinement where a burn pays (orbit_planner.refine_problem.primer_kms)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orbit_planner import refine_kernel
+from orbit_planner.goals import PRESETS, goal_from_name
+from orbit_planner.refine import RefineProblem, RefineSettings, plan_states, refine_plan
+from orbit_planner.refine_problem import primer_kms
+from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
+from orbit_sim.frames import vnb_basis
+
+R_KM = 7000.0
+V_KMS = math.sqrt(MU / R_KM)
+TOL = 0.01
+
+
+def _problem(goal_name: str = 'polar_circular', n_slots: int = 6) -> RefineProblem:
+    """Circular, i = 60°, at the ascending node at slot 0 (RAAN 0), 20-minute slots."""
+    i = math.radians(60.0)
+    v0 = V_KMS * np.array([0.0, math.cos(i), math.sin(i)])
+    return RefineProblem(np.array([R_KM, 0.0, 0.0]), v0, goal_from_name(goal_name),
+                         n_slots=n_slots, slot_s=1200.0, mu=MU, goal_tolerance=TOL,
+                         rp_min_km=6578.137)
+
+
+@pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
+@pytest.mark.parametrize('goal_name', list(PRESETS))
+def test_the_compiled_flights_match_the_numpy_batch(goal_name, monkeypatch):
+    """Values and central differences, one kernel call against one numpy batch of every
+    perturbation (measured: values equal, Jacobians within 2e-9 of entries up to ~1.4)."""
+    p = _problem(goal_name, n_slots=30)
+    rng = np.random.default_rng(3)
+    slots = np.array([0, 2, 5, 9, 20, 21])
+    dv = rng.normal(0.0, 0.1, (slots.size, 3))
+    vals, jac = p.values(slots, dv, 1e-6, e_smooth=1e-4)
+    monkeypatch.setattr(refine_kernel, 'AVAILABLE', False)
+    ref_vals, ref_jac = p.values(slots, dv, 1e-6, e_smooth=1e-4)
+    assert jac.shape == (len(p.terms) + slots.size, 3 * slots.size)
+    np.testing.assert_allclose(vals, ref_vals, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(jac, ref_jac, rtol=0, atol=1e-7)
+    assert np.abs(jac).max() > 0.1                     # not an all-zero Jacobian
+    # A perigee after burn b does not depend on the later burns.
+    nt = len(p.terms)
+    assert np.all(jac[nt, 3:] == 0.0) and np.any(jac[nt, :3] != 0.0)
+
+
+def test_the_e_term_is_smoothed_upwards_only():
+    """A goal of e = 0 scores hypot(e, δ) in the solve: never below e (a solve within the
+    tolerance is within it unsmoothed), δ at a circular orbit."""
+    p = _problem()
+    slots = np.array([1])
+    k = p.terms.index('e')
+    circular = np.zeros((1, 3))
+    eccentric = np.array([[0.05, 0.02, 0.0]])
+    for dv in (circular, eccentric):
+        raw = p.values(slots, dv)[0][k]
+        smooth = p.values(slots, dv, e_smooth=1e-4)[0][k]
+        assert smooth == pytest.approx(math.hypot(raw, 1e-4), rel=1e-12)
+        assert smooth >= raw
+    assert p.values(slots, circular, e_smooth=1e-4)[0][k] == pytest.approx(1e-4, rel=1e-6)
+
+
+def test_the_primer_is_one_along_the_burn_of_a_least_dv_plan():
+    """The textbook plane change at the node: |primer| = 1 along the burn, below 1 at every
+    other slot (measured: 0.9996 and cos 0.9996 at the node, at most 0.985 elsewhere)."""
+    p = _problem()
+    start = np.zeros((p.n_slots, 3))
+    start[0] = V_KMS * np.array([0.0, 0.0, 1.0]) - p.v0
+    out = refine_plan(p, start, RefineSettings(neighbour_moves=False))
+    primer = primer_kms(p, out.dv_kms)
+    mags = np.linalg.norm(primer, axis=1)
+    burn = out.dv_kms[0]
+    assert mags[0] == pytest.approx(1.0, abs=0.01)
+    assert primer[0] @ burn / (mags[0] * np.linalg.norm(burn)) > 0.995
+    assert np.all(mags[1:] < 0.995)
+
+
+def test_the_primer_moves_an_off_node_turn_to_the_node():
+    """The turn flown at slot 2 (32° past the node): the primer exceeds 1 at the node
+    (measured 1.30), and the refinement's primer rounds bring the plan from 1.136 to 1.009
+    × the textbook 2 v sin(Δi/2); a solve on its own slots alone stays at 1.136."""
+    p = _problem()
+    turn = V_KMS * np.array([0.0, 0.0, 1.0]) - p.v0
+    r, v = plan_states(p, np.zeros((p.n_slots, 3)))
+    start = np.zeros((p.n_slots, 3))
+    start[2] = vnb_basis(r[2], v[2]).T @ (vnb_basis(r[0], v[0]) @ turn)
+    textbook = 2.0 * V_KMS * math.sin((math.radians(30.0) - TOL) / 2.0)
+    alone = refine_plan(p, start, RefineSettings(neighbour_moves=False))
+    assert alone.dv_total_kms / textbook == pytest.approx(1.136, abs=0.01)
+    assert np.linalg.norm(primer_kms(p, alone.dv_kms)[0]) > 1.2
+    moved = refine_plan(p, start)
+    assert moved.feasible and moved.fitness <= TOL
+    assert moved.dv_total_kms / textbook < 1.02
+    assert np.linalg.norm(moved.dv_kms[0]) > 0.5 * textbook       # the node carries the turn
