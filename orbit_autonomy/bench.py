@@ -56,8 +56,11 @@ def bench_propagation(batches=(1, 200, 400, 2000), steps: int = 100, repeats: in
     return rows
 
 
-#: (backend, profile, polish rounds) of ``bench_ga``; None: the profile's.
-GA_CASES = (('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', None),
+#: (backend, profile, polish rounds[, refine]) of ``bench_ga``; None: the profile's. The fuel
+#: profile without its refinement (three evolutions) is the scale of the refined plan's goal
+#: (issue #19: at most twice its wall time).
+GA_CASES = (('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', None, 'none'),
+            ('numba', 'fuel', None),
             ('numpy', 'paper', 0), ('numpy', 'paper', 20))
 
 
@@ -74,10 +77,11 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
 
     r0, v0 = (spacecraft or DEFAULT_SPACECRAFT[1]).state_km()
     rows = []
-    for backend, profile, polish in cases:
+    for backend, profile, polish, *refine in cases:
         if backend == 'numba' and not _jit.AVAILABLE:
             continue
-        cfg = ga_config(profile, polish_rounds=polish, **overrides)
+        cfg = ga_config(profile, polish_rounds=polish, refine=(refine or [None])[0],
+                        **overrides)
         walls, steps, fits, ratios = [], [], [], []
         for seed in range(repeats if backend == 'numba' else max(1, repeats // 2)):
             ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
@@ -91,6 +95,7 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
                 ratios.append(ratio)
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
+                     'refine': cfg.refine,
                      'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
                      'median_fitness': float(np.median(fits)),
                      'median_dv_ratio': float(np.median(ratios)) if ratios else None,
@@ -179,7 +184,8 @@ def main_bench(args) -> int:
     print('== GA: one plan for sat2 polar_circular, 2 x 100 plans, 200 generations, 30 slots '
           '(goal: paper <= 0.5 s, fuel <= 1 s median)')
     for row in bench_ga(repeats=args.repeats):
-        print(f'  {row["backend"]:6s} {row["profile"]:5s} polish_rounds={row["polish_rounds"]:3d}: '
+        print(f'  {row["backend"]:6s} {row["profile"]:5s} polish_rounds={row["polish_rounds"]:3d}'
+              + (' refine continuous' if row['refine'] == 'continuous' else '') + ': '
               f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
               f'{row["median_fitness"]:.4f}, dv/dv_ref '
