@@ -80,6 +80,7 @@ class RefineSettings:
     primer_rounds: int = 3         # rounds of burns added where the primer exceeds 1
     primer_tol: float = 0.005      # |primer| above 1 + this is worth a burn
     primer_burns: int = 3          # at most this many burns added per round
+    spread_slots: int = 1          # the spread solve: this many slots each side of a burn
     ftol: float = 1e-6             # SLSQP stopping tolerance on Σ|Δv| (km/s): 1 mm/s
     e_smooth: float = 0.01         # the e term's smoothing at e = 0, in units of the tolerance
     dv_unit_kms: float = 0.01      # the solver's unit of Δv (km/s)
@@ -374,9 +375,9 @@ class _Search:
         start = np.zeros_like(self.best)
         for k in np.flatnonzero(np.linalg.norm(self.best, axis=1) > 0):
             dv_vnb = vnb_basis(r[k], v[k]) @ self.best[k]
-            for j in (k - 1, k, k + 1):
-                if 0 <= j < self.p.n_slots:
-                    start[j] += vnb_basis(r[j], v[j]).T @ dv_vnb / 3.0
+            w = self.s.spread_slots
+            for j in range(max(k - w, 0), min(k + w + 1, self.p.n_slots)):
+                start[j] += vnb_basis(r[j], v[j]).T @ dv_vnb / (2 * w + 1)
         slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
         self.offer(self.drop_small(self.solve(slots, start[slots])))
 
