@@ -141,7 +141,7 @@ class _Objective:
         self._key: bytes | None = None
         self._jac_key: bytes | None = None
         self.accept_tol = accept_tolerance(problem, settings)
-        self.best: tuple[float, NDArray] | None = None     # best verified-feasible iterate
+        self.noted: list[tuple[float, NDArray]] = []     # (Σ|Δv|, plan) of likely iterates
         cap = problem.max_dv_kms[self.slots]
         self._capped = np.flatnonzero(np.isfinite(cap))
         self._cap2 = np.maximum(cap[self._capped] ** 2, 1e-12)
@@ -237,18 +237,23 @@ class _Objective:
         return dv
 
     def watch(self, x: NDArray) -> None:
-        """Keep the cheapest iterate that verifies (the limit path returns it)."""
+        """Note x if it likely verifies: within the tolerance, perigees, budget and slot
+        bounds by the solve's own values (the exact checks wait for ``best_verified``)."""
         self._eval(x)
-        b = self.dv(x)
-        total = float(np.sum(np.linalg.norm(b, axis=1)))
+        mags = np.linalg.norm(self.dv(x), axis=1)
+        total = float(np.sum(mags))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
-        likely = np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
-        if not likely or (self.best is not None and total >= self.best[0]):
-            return                     # a cheap pre-check; the exact one follows
-        plan = self.full_plan(x)
-        ok, _, total = self.p.meets(plan, self.accept_tol)
-        if ok and (self.best is None or total < self.best[0]):
-            self.best = (total, plan)
+        likely = (np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
+                  and total <= self.p.budget and np.all(mags <= self.p.max_dv_kms[self.slots]))
+        if likely:
+            self.noted.append((total, self.full_plan(x)))
+
+    def best_verified(self) -> NDArray | None:
+        """The cheapest noted iterate that verifies exactly (the limit path returns it)."""
+        for _, plan in sorted(self.noted, key=lambda item: item[0]):
+            if self.p.meets(plan, self.accept_tol)[0]:
+                return plan
+        return None
 
 
 def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
@@ -285,7 +290,7 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
         iters[0] = max(iters[0], int(res.nit))
     except _Stop:
         limited = True
-    best = None if obj.best is None else obj.best[1]
+    best = obj.best_verified()
     return best, iters[0], limited
 
 

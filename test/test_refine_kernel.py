@@ -98,3 +98,18 @@ def test_the_primer_moves_an_off_node_turn_to_the_node():
     assert moved.feasible and moved.fitness <= TOL
     assert moved.dv_total_kms / textbook < 1.02
     assert np.linalg.norm(moved.dv_kms[0]) > 0.5 * textbook       # the node carries the turn
+
+
+def test_no_plan_is_returned_as_feasible_when_the_start_orbit_is_below_the_minimum_perigee():
+    """At apogee (7000 km) of an orbit whose perigee (6500 km) is below the minimum: a burn
+    can raise every perigee the solve constrains, but the exact check also takes the
+    starting orbit's, so no plan verifies. The refinement keeps the start, infeasible."""
+    p = _problem()
+    a_km = (R_KM + 6500.0) / 2.0
+    p.v0 = p.v0 / V_KMS * math.sqrt(MU * (2.0 / R_KM - 1.0 / a_km))
+    start = np.zeros((p.n_slots, 3))
+    start[0] = np.linalg.norm(p.v0) * np.array([0.0, 0.0, 1.0]) - p.v0
+    start[0] += 0.1 * p.v0 / np.linalg.norm(p.v0)           # and a perigee raise
+    out = refine_plan(p, start)
+    assert not out.improved and not out.feasible
+    np.testing.assert_array_equal(out.dv_kms, start)
