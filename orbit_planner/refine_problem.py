@@ -240,11 +240,13 @@ def primer_kms(problem: RefineProblem, dv_kms: NDArray[np.float64], *, e_smooth:
     ``(n_slots, 3)`` ECI km/s: the goal terms' sensitivity to a burn at that slot, weighted
     by the multipliers that make it the burn direction at the plan's own burns.
 
-    At a least-Σ|Δv| plan every burn points along the primer and |primer| = 1 there; a slot
-    where |primer| > 1 is one where a new burn would lower Σ|Δv| (Lawden's condition; Lion
+    At a least-Σ|Δv| plan every burn points along the primer, of magnitude 1 there; a slot
+    where it exceeds 1 is one where a new burn would lower Σ|Δv| (Lawden's condition; Lion
     and Handelsman's test for an added impulse). The multipliers are the least-squares fit
-    of the burns' unit vectors; burns at their slot bound and an active perigee (multiplier
-    not fitted) are left out, so an empty fit gives zeros (no advice).
+    of the burns' unit vectors by the goal terms' sensitivities; burns at their slot bound
+    are left out (that bound's multiplier is not fitted) and the perigee and budget bounds
+    are taken as inactive, so this is advice, which the solves and checks confirm or not. No
+    free burn: zeros (no advice).
     """
     dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     mags = np.linalg.norm(dv_kms, axis=1)
