@@ -199,7 +199,7 @@ class _Objective:
         return g
 
     def cons(self, x: NDArray) -> NDArray:
-        """Inequalities ≥ 0: 1 − margin − Σ w s, s ∓ t/tol, perigee, budget, slot bounds."""
+        """Inequalities ≥ 0: 1 − margin − Σ w s, s ∓ t/tol, perigee, budget, bounds."""
         self._eval(x)
         nt = self.nt
         t, rp = self._vals[:nt] / self.p.tol, self._vals[nt:]

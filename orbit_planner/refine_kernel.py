@@ -109,9 +109,11 @@ if AVAILABLE:
             for c in range(3):
                 d[0], d[1], d[2] = dv[b, 0], dv[b, 1], dv[b, 2]
                 d[c] += h
-                _fly_from(b, pre[b], dv, d, gaps_s, mu, codes, targets, e_smooth, rp_min_km, bufs, plus)
+                _fly_from(b, pre[b], dv, d, gaps_s, mu, codes, targets, e_smooth, rp_min_km,
+                          bufs, plus)
                 d[c] -= 2.0 * h
-                _fly_from(b, pre[b], dv, d, gaps_s, mu, codes, targets, e_smooth, rp_min_km, bufs, minus)
+                _fly_from(b, pre[b], dv, d, gaps_s, mu, codes, targets, e_smooth, rp_min_km,
+                          bufs, minus)
                 col = 3 * b + c
                 for k in range(nt):
                     out_jac[k, col] = (plus[k] - minus[k]) / (2.0 * h)
