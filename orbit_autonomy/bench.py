@@ -86,7 +86,8 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
             steps.append(res.evaluations * cfg.n_slots)
             fits.append(res.fitness)
             ratio = dv_ratio(res.dv_kms,      # the flown (refined) plan
-                              dv_reference_kms(ev.goal, r0, v0, cfg.mu))
+                              dv_reference_kms(ev.goal, r0, v0, cfg.mu,
+                                               time_s=cfg.n_slots * cfg.slot_s))
             if ratio is not None:                    # None: already on the goal
                 ratios.append(ratio)
         w = float(np.median(walls))

@@ -84,7 +84,8 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
     plane = {n: ag.plane_of(n) for n in names}
     initial = {n: sim.elements(n) for n in names}
     goals = {n: constellation.goal_for(p) for n, p in plane.items() if p != UNASSIGNED}
-    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms,
+                                  time_s=grid.n_slots * grid.slot_s)
               if n in goals else 0.0 for n in names}
     ccfg = CycleConfig(replan=replan, replan_generations=replan_generations, seed=seed)
     cycles = {n: OnboardCycle(g, replace(ga, dv_budget_kms=cap[n]), grid, ccfg)

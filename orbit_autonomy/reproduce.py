@@ -44,7 +44,7 @@ def run_reproduce(*, seeds: int = 5, orbits: Sequence[str] | None = None,
         for sc in crafts:
             r0, v0 = sc.state_km()
             # The textbook reference (as plan_report's), from the initial state.
-            dv_ref = float(dv_reference_kms(goal, r0, v0, cfg.mu))
+            dv_ref = float(dv_reference_kms(goal, r0, v0, cfg.mu, time_s=cfg.n_slots * cfg.slot_s))
             sc_cfg = _with_engine(cfg, sc, thrust_n)
             for seed in range(seeds):
                 ev = PlanEvaluator(r0, v0, goal, sc_cfg)

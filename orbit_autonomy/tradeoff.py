@@ -36,7 +36,8 @@ def run_tradeoff(config: GAConfig, *, goal: str = 'polar_circular',
     points = []
     for sc in crafts:
         r0, v0 = sc.state_km()
-        dv_ref = float(dv_reference_kms(g, r0, v0, config.mu))     # textbook, as plan_report
+        dv_ref = float(dv_reference_kms(g, r0, v0, config.mu,   # textbook, as plan_report
+                                         time_s=config.n_slots * config.slot_s))
         for tol in tolerances:
             cfg = replace(config, objective='fuel', goal_tolerance=float(tol))
             for seed in range(seeds):

@@ -28,9 +28,9 @@ __all__ = ['AVAILABLE', 'evaluate_plans', 'fly_plan', 'elements_from_state', 'Go
 AVAILABLE = _jit.AVAILABLE
 #: Positions of the goal terms in ``orbit_sim.goals.TERM_NAMES``, the order in which
 #: ``goal_terms`` lists them and ``fitness`` adds them (a new term must be added here too).
-_A, _E, _I, _RAAN, _ARGP = (TERM_NAMES.index(k) for k in
-                            ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg'))
-assert len(TERM_NAMES) == 5, 'score_plans knows five goal terms'
+_A, _E, _I, _RAAN, _ARGP, _U = (TERM_NAMES.index(k) for k in
+                                ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'u_deg'))
+assert len(TERM_NAMES) == 6, 'score_plans knows six goal terms'
 #: The compiled twin of ``orbit_sim.dynamics.elements_from_state`` (the final orbits' elements).
 elements_from_state = _jit.elements_from_state
 
@@ -67,7 +67,7 @@ if AVAILABLE:
         return a if a <= b else b
 
     @numba.njit(cache=True, inline='always', error_model='numpy')
-    def _fitness(a, e, inc, raan, argp, has, target, weight):
+    def _fitness(a, e, inc, raan, argp, nu, has, target, weight):
         """orbit_sim.goals.fitness for one element set (the same terms, summed in order)."""
         fit = 0.0
         if has[_A]:
@@ -80,6 +80,8 @@ if AVAILABLE:
             fit += weight[_RAAN] * _wrapped(raan - target[_RAAN])
         if has[_ARGP]:
             fit += weight[_ARGP] * _wrapped(argp - target[_ARGP])
+        if has[_U]:
+            fit += weight[_U] * _wrapped((argp + nu) - target[_U])
         return fit
 
     @numba.njit(cache=True, inline='always')
@@ -88,9 +90,10 @@ if AVAILABLE:
         return math.sqrt(x) if x >= 0.0 else math.nan
 
     @numba.njit(cache=True, inline='always', error_model='numpy')
-    def _dv_to_go(a, e, inc, raan, has, target, mu):
+    def _dv_to_go(a, e, inc, raan, argp, nu, has, target, mu):
         """orbit_sim.goals.dv_reference_from_elements for one element set (NaN if not
-        elliptic): plane angle, then the cheaper of burning at periapsis or apoapsis."""
+        elliptic): plane angle, then the cheaper of burning at periapsis or apoapsis; with
+        a u target, plus the phasing Δv with no time left (the state is the deadline's)."""
         theta = 0.0
         if has[_I]:
             theta = abs(inc - target[_I])
@@ -125,6 +128,11 @@ if AVAILABLE:
                 cand = abs(v_dep - v_now) + _sqrt((v_arr - v_c) * (v_arr - v_c)
                                                   + 4.0 * v_arr * v_c * sin_half2)
             best = _nan_min(best, cand)
+        if has[_U]:
+            # orbit_sim.goals.phasing_dv_kms at time_s = 0: one revolution, no drift.
+            r_phase = target[_A] if has[_A] else a
+            du = _wrapped(target[_U] - (argp + nu))
+            best = best + _sqrt(mu / r_phase) * du / (3.0 * math.pi)
         return best if (a > 0.0 and e < 1.0) else math.nan
 
     @numba.njit(cache=True, nogil=True)
@@ -167,14 +175,14 @@ if AVAILABLE:
         _jit._elements(r, v, mu, out_el)
         for j in range(dv_used.shape[0]):
             dv = dv_used[j]
-            a, e, inc, raan, argp = (out_el[j, 0], out_el[j, 1], out_el[j, 2], out_el[j, 3],
-                                     out_el[j, 4])
+            a, e, inc, raan, argp, nu = (out_el[j, 0], out_el[j, 1], out_el[j, 2],
+                                         out_el[j, 3], out_el[j, 4], out_el[j, 5])
             ok = ok_in[j] and e < 1.0 and a * (1.0 - e) >= rp_min and dv <= budget_cap
-            fit = _nan_min(_fitness(a, e, inc, raan, argp, has, target, weight), cap)
+            fit = _nan_min(_fitness(a, e, inc, raan, argp, nu, has, target, weight), cap)
             ok = ok and math.isfinite(fit)
             if ok:
                 if fuel:
-                    to_go = _dv_to_go(a, e, inc, raan, has, target, mu)
+                    to_go = _dv_to_go(a, e, inc, raan, argp, nu, has, target, mu)
                     if not math.isfinite(to_go):          # np.nan_to_num(nan=0, posinf=0)
                         to_go = 0.0 if (to_go != to_go or to_go > 0) else -1.7976931348623157e308
                     score = max(fit, tol) + fuel_weight * (dv + to_go) / dv_scale
@@ -207,7 +215,7 @@ if AVAILABLE:
         out_v[n, 0], out_v[n, 1], out_v[n, 2] = vx, vy, vz
 
     @numba.njit(cache=True, parallel=True, nogil=True)
-    def _evaluate_plans(r0, v0, start, dv_table, vnb, genes, slot_s, mu, rp_min,
+    def _evaluate_plans(r0, v0, start, dv_table, vnb, genes, slot_s, mu, rp_min, end_coast_s,
                         out_r, out_v, out_ok):
         m, n_slots = genes.shape
         for j in numba.prange(m):
@@ -234,6 +242,7 @@ if AVAILABLE:
                     vz += dz
                 if k < n_slots - 1:
                     coast_s += slot_s
+            coast_s += end_coast_s
             if ok and coast_s > 0.0:
                 x, y, z, vx, vy, vz, a, ecc = _kepler(x, y, z, vx, vy, vz, coast_s, mu)
                 ok = a * (1.0 - ecc) >= rp_min
@@ -245,9 +254,12 @@ if AVAILABLE:
 
 
 def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km: float, *,
-                   vnb: bool = False, start=None):
+                   vnb: bool = False, start=None, end_coast_s: float = 0.0):
     """States right after each plan's last impulse, ``(M, 3)`` each, and a feasibility mask.
 
+    ``end_coast_s`` (s) flies each plan that much further after its last slot's
+    impulse: ``slot_s`` gives the state at the end of the horizon, where a
+    time-dependent goal (``Goal.time_dependent``) is scored.
     ``dv_table`` is the Δv per gene value in the plan's frame (inertial, or
     VNB at each slot's state when ``vnb``). ``r0``/``v0`` are one state
     ``(3,)`` for every plan, or ``(M, 3)``: row j's state at slot ``start[j]``
@@ -265,7 +277,8 @@ def evaluate_plans(r0, v0, dv_table, genes, slot_s: float, mu: float, rp_min_km:
     out_v = np.empty((m, 3))
     out_ok = np.empty(m, dtype=np.bool_)
     _evaluate_plans(r0, v0, start, np.ascontiguousarray(dv_table, dtype=np.float64), bool(vnb),
-                    genes, float(slot_s), float(mu), float(rp_min_km), out_r, out_v, out_ok)
+                    genes, float(slot_s), float(mu), float(rp_min_km), float(end_coast_s),
+                    out_r, out_v, out_ok)
     return out_r, out_v, out_ok
 
 
@@ -283,7 +296,7 @@ def fly_plan(r0, v0, dv_table, genes, slot_s: float, mu: float, *, vnb: bool = F
 
 
 class GoalArrays(NamedTuple):
-    """A goal as the scoring kernel takes it, ``(5,)`` each in ``TERM_NAMES`` order: which
+    """A goal as the scoring kernel takes it, ``(6,)`` each in ``TERM_NAMES`` order: which
     terms count, their targets (km, -, rad: the degrees times π/180, as ``orbit_sim.goals``
     converts them) and their weights."""
 

@@ -194,7 +194,11 @@ class PlanEvaluator:
         self.rp_min_km = R_EARTH_KM + config.min_perigee_alt_km
         self._dv_table = self.encoding.table               # (n_values, 3) km/s, plan frame
         self._mags = self.encoding.magnitudes_kms           # (n_values,) km/s
-        ref = dv_reference_kms(goal, r0, v0, config.mu)
+        #: Flown after the last slot's impulse before scoring: a time-dependent goal is
+        #: scored at the end of the horizon (its deadline), the others right after it (the
+        #: same orbit in two-body motion, so today's results stay to the bit).
+        self.end_coast_s = config.slot_s if goal.time_dependent else 0.0
+        ref = dv_reference_kms(goal, r0, v0, config.mu, time_s=config.n_slots * config.slot_s)
         #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
         self.dv_scale_kms = ref if np.isfinite(ref) and ref > 1e-3 else 1.0
         self._goal_arrays = _kernel.goal_arrays(goal)
@@ -262,10 +266,11 @@ class PlanEvaluator:
                     dk[genes[:, k] == 0] = 0.0
                 dv_eci[:, k] = dk
                 v = v + dk
-                if k == n_slots - 1:
+                if k == n_slots - 1 and not self.end_coast_s:
                     break
+                step_s = cfg.slot_s if k < n_slots - 1 else self.end_coast_s
                 r3, v3, a, e = kepler_step_soa(np.ascontiguousarray(r.T),
-                                               np.ascontiguousarray(v.T), cfg.slot_s, cfg.mu)
+                                               np.ascontiguousarray(v.T), step_s, cfg.mu)
                 r, v = r3.T, v3.T
                 ok &= a * (1.0 - e) >= self.rp_min_km      # NaN (escape) → False
         return r, v, dv_eci, ok
@@ -284,7 +289,8 @@ class PlanEvaluator:
         genes = self.check(genes)
         cfg = self.config
         r, v, ok = _kernel.evaluate_plans(r_km, v_kms, self._dv_table, genes, cfg.slot_s, cfg.mu,
-                                          self.rp_min_km, vnb=self.vnb, start=start)
+                                          self.rp_min_km, vnb=self.vnb, start=start,
+                                          end_coast_s=self.end_coast_s)
         return self._finish(genes, r, v, ok & prefix_ok)
 
     def evaluate(self, genes: Genes) -> Evaluation:
@@ -301,7 +307,8 @@ class PlanEvaluator:
         cfg = self.config
         if self.backend == 'numba':
             r, v, ok = _kernel.evaluate_plans(self.r0, self.v0, self._dv_table, genes,
-                                              cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb)
+                                              cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb,
+                                              end_coast_s=self.end_coast_s)
         else:
             r, v, _, ok = self._fly_numpy(genes)
         return self._finish(genes, r, v, ok)
@@ -336,7 +343,9 @@ class PlanEvaluator:
         to_go = None
         if cfg.objective == 'fuel':
             with np.errstate(all='ignore'):
-                to_go = np.nan_to_num(dv_reference_from_elements(self.goal, el, cfg.mu),
+                # The final state is the deadline's for a time-dependent goal: no time left.
+                to_go = np.nan_to_num(dv_reference_from_elements(self.goal, el, cfg.mu,
+                                                                 time_s=0.0),
                                       nan=0.0, posinf=0.0)
         score, lex = self.scores(fit, dv, to_go)
         # Over the budget: ranked among the infeasible by the excess, so that the search

@@ -310,6 +310,7 @@ def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:
         'terms': terms,
         'n_impulses': int(np.count_nonzero(plan)),
         'dv_used_kms': float(ev.dv_kms[0]),
-        'dv_ref_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu),
+        'dv_ref_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu,
+                                       time_s=cfg.n_slots * cfg.slot_s),
         'final_elements': {k: float(np.asarray(v)[0]) for k, v in ev.elements._asdict().items()},
     }

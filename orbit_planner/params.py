@@ -34,14 +34,16 @@ __all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_
            'constellation_from_values', 'fleet_options_from_values',
            'planner_specs', 'engine_from_values']
 
-TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'u_deg')
 _NAN = math.nan
 _RO = dict(read_only=True)
 _TARGET_RANGES = {'a_km': (6378.137, 1e7, 'km', 'semi-major axis'),
                   'e': (0.0, 0.999999, '1', 'eccentricity'),
                   'i_deg': (0.0, 180.0, 'deg', 'inclination'),
                   'raan_deg': (-360.0, 360.0, 'deg', 'right ascension of the ascending node'),
-                  'argp_deg': (-360.0, 360.0, 'deg', 'argument of perigee')}
+                  'argp_deg': (-360.0, 360.0, 'deg', 'argument of perigee'),
+                  'u_deg': (-360.0, 360.0, 'deg', 'argument of latitude at the end of the '
+                            'horizon (time-dependent: in-plane phasing)')}
 
 PLANNER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('spacecraft', '', "the spacecraft planned for ('' = the last namespace part)",

@@ -117,8 +117,19 @@ class RefineProblem:
         return elements_from_state(r, v, self.mu)
 
     def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
-        """States right after the last burn ``(M, 3)`` and the perigee radius after each
-        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``."""
+        """States where the goal is scored ``(M, 3)`` and the perigee radius after each
+        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``: right
+        after the last burn, or at the end of the horizon for a time-dependent goal (as
+        ``PlanEvaluator`` scores plans)."""
+        r, v, rp = self._fly_burns(slots, dv)
+        if self.goal.time_dependent:
+            last = int(slots[-1]) if len(slots) else 0
+            with np.errstate(all='ignore'):
+                r, v = self._coast(r, v, (self.n_slots - last) * self.slot_s)
+        return r, v, rp
+
+    def _fly_burns(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+        """States right after the last burn, and the perigee radius after each burn."""
         m = dv.shape[0]
         if _jit.AVAILABLE:
             gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
@@ -151,6 +162,9 @@ class RefineProblem:
                     cols.append(el.e - t[k])
                 elif k == 'i_deg':
                     cols.append(el.i_rad - math.radians(t[k]))
+                elif k == 'u_deg':
+                    cols.append(np.mod(el.argp_rad + el.nu_rad - math.radians(t[k]) + math.pi,
+                                       _TWO_PI) - math.pi)
                 else:
                     ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
                     cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)

@@ -9,11 +9,18 @@ are presets:
 * ``raan_circular``: angular distance of RAAN from 0, wrapped to [0, π] (rad) + e.
 
 A goal is defined by targets named as ``TERM_NAMES`` (``a_km`` in km, ``e``,
-``i_deg``, ``raan_deg``, ``argp_deg`` in degrees). The terms it scores, as
+``i_deg``, ``raan_deg``, ``argp_deg``, ``u_deg`` in degrees). The terms it scores, as
 ``goal_terms`` returns them, are named for their own units (``TERM_KEYS``):
 ``a_rel`` the relative error |a − a*| / a*; ``e`` |e − e*|; ``i_rad``,
-``raan_rad``, ``argp_rad`` angles in radians, wrapped to [0, π] for the node and
-periapsis.
+``raan_rad``, ``argp_rad``, ``u_rad`` angles in radians, wrapped to [0, π] for the
+node, the periapsis and the argument of latitude.
+
+**Time-dependent goals.** ``u_deg`` is the argument of latitude u = ω + ν (the
+angle from the ascending node to the spacecraft, along its motion) *at the goal's
+deadline*: where the spacecraft is along its orbit at that time, which in-plane
+phasing changes. A goal with it (``Goal.time_dependent``) is scored on the state
+at the deadline itself, not on the orbit right after the last burn, and its Δv
+reference needs the time left (``time_s``).
 The goal functions score an orbit, so they live beside the dynamics: the
 simulator scores its true orbit with them, the planner optimises them
 (``orbit_planner.goals`` re-exports this module). Pure numpy; no rclpy.
@@ -32,13 +39,16 @@ from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
 
 __all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
            'dv_reference_from_elements', 'dv_ratio', 'DV_REF_FLOOR_KMS', 'TERM_NAMES',
-           'TERM_KEYS', 'RAD_PER_DEG']
+           'TERM_KEYS', 'RAD_PER_DEG', 'TIME_DEPENDENT_TERMS', 'argument_of_latitude_rad',
+           'phasing_dv_kms']
 
 #: The goal's target names (user-facing, in km and degrees).
-TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
+TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'u_deg')
 #: The key of each target's term in ``goal_terms``, named for the term's unit.
 TERM_KEYS = {'a_km': 'a_rel', 'e': 'e', 'i_deg': 'i_rad', 'raan_deg': 'raan_rad',
-             'argp_deg': 'argp_rad'}
+             'argp_deg': 'argp_rad', 'u_deg': 'u_rad'}
+#: The targets that depend on where the spacecraft is along its orbit at the deadline.
+TIME_DEPENDENT_TERMS = frozenset({'u_deg'})
 RAD_PER_DEG = np.pi / 180.0
 
 
@@ -74,6 +84,13 @@ class Goal:
 
     def weight(self, key: str) -> float:
         return float(self.weights.get(key, 1.0))
+
+    @property
+    def time_dependent(self) -> bool:
+        """Whether a term depends on the position along the orbit at the deadline
+        (``u_deg``): then the goal is scored at the deadline's state and its Δv
+        reference needs the time left."""
+        return not TIME_DEPENDENT_TERMS.isdisjoint(self.targets)
 
 
 PRESETS: dict[str, Goal] = {
@@ -112,7 +129,16 @@ def goal_terms(goal: Goal, el: Elements) -> dict[str, NDArray[np.float64]]:
         out['raan_rad'] = _wrapped(np.asarray(el.raan_rad) - t['raan_deg'] * RAD_PER_DEG)
     if 'argp_deg' in t:
         out['argp_rad'] = _wrapped(np.asarray(el.argp_rad) - t['argp_deg'] * RAD_PER_DEG)
+    if 'u_deg' in t:
+        out['u_rad'] = _wrapped(argument_of_latitude_rad(el) - t['u_deg'] * RAD_PER_DEG)
     return out
+
+
+def argument_of_latitude_rad(el: Elements) -> NDArray[np.float64]:
+    """u = ω + ν (rad, not wrapped). ``elements_from_state`` gives a circular orbit
+    ω = 0 and ν = u, so the sum is u on every orbit (the true longitude when
+    equatorial, where no node exists)."""
+    return np.asarray(el.argp_rad) + np.asarray(el.nu_rad)
 
 
 def fitness(goal: Goal, el: Elements) -> NDArray[np.float64]:
@@ -122,7 +148,8 @@ def fitness(goal: Goal, el: Elements) -> NDArray[np.float64]:
                if name in goal.targets)
 
 
-def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> float:
+def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2, *,
+                     time_s: float | None = None) -> float:
     """Textbook lower-bound estimate of the Δv a goal needs from one elliptic state (km/s).
 
     * Plane: the angle θ between the current plane and the nearest plane the
@@ -135,16 +162,23 @@ def dv_reference_kms(goal: Goal, r_km, v_kms, mu: float = MU_EARTH_KM3_S2) -> fl
       the plane together, Δv = sqrt(v₁² + v_c² − 2 v₁ v_c cos θ) (Curtis §6.9,
       Vallado §6.4); the cheaper of starting at periapsis or apoapsis.
 
+    * Phasing (a ``u_deg`` target, ``time_s`` to the deadline): ``phasing_dv_kms``,
+      added to the rest.
+
     This is the classic single-revolution estimate a planner is judged against,
     not a proof: bi-elliptic transfers can beat it for plane changes above ~40°.
     """
     el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
-    return float(np.asarray(dv_reference_from_elements(goal, el, mu)).reshape(-1)[0])
+    return float(np.asarray(dv_reference_from_elements(goal, el, mu, time_s=time_s)
+                            ).reshape(-1)[0])
 
 
-def dv_reference_from_elements(goal: Goal, el: Elements,
-                               mu: float = MU_EARTH_KM3_S2) -> NDArray[np.float64]:
+def dv_reference_from_elements(goal: Goal, el: Elements, mu: float = MU_EARTH_KM3_S2, *,
+                               time_s: float | None = None) -> NDArray[np.float64]:
     """``dv_reference_kms`` for a batch of element sets, ``(N,)`` km/s (NaN if not elliptic).
+
+    ``time_s`` (seconds from these elements to the goal's deadline) is required
+    when the goal is time-dependent (``Goal.time_dependent``) and unused otherwise.
 
     The planner's fuel objective uses it as the Δv still to go from each
     plan's final orbit: Δv used plus Δv to go stays level along an efficient
@@ -188,7 +222,38 @@ def dv_reference_from_elements(goal: Goal, el: Elements,
             transfer = np.abs(v_dep - v_now) + np.sqrt((v_arr - v_c)**2
                                                        + 4 * v_arr * v_c * sin_half2)
             best = np.minimum(best, np.where(same, direct, transfer))
+        if goal.time_dependent:
+            if time_s is None or not time_s >= 0:
+                raise ValueError(f'goal {goal.name!r} has a u_deg target: its Δv reference '
+                                 f'needs the time to its deadline (time_s >= 0), not {time_s}')
+            best = best + phasing_dv_kms(el, t['u_deg'] * RAD_PER_DEG,
+                                         np.full_like(a, t['a_km']) if 'a_km' in t else a,
+                                         time_s, mu)
         return np.where((a > 0) & (e < 1), best, np.nan)
+
+
+def phasing_dv_kms(el: Elements, target_u_rad: float, r_target_km, time_s: float,
+                   mu: float = MU_EARTH_KM3_S2) -> NDArray[np.float64]:
+    """Textbook Δv (km/s) to be at argument of latitude ``target_u_rad`` after ``time_s``,
+    on a circular orbit of radius ``r_target_km``, by a phasing orbit (Vallado §6.6.1,
+    Curtis §6.7): two tangential burns, one into an orbit of period P(1 − Δu / (2π n))
+    and one back out after its n whole revolutions.
+
+    * The spacecraft is taken on the target circle from now (the plane and shape
+      change is counted by the rest of the reference), so with no burn it would be
+      at u + n*·``time_s`` (n* the circle's mean motion) at the deadline; Δu is the
+      signed distance from there to the target, wrapped to [−π, π].
+    * n = the whole revolutions of the target circle in ``time_s``, at least one.
+    * Linearised vis-viva (δv/v = δa/(2a), δa/a = (2/3) δP/P): each burn is
+      (v*/3)·|Δu|/(2π n), so Δv = v*·|Δu| / (3π n).
+    """
+    r_t = np.asarray(r_target_km, dtype=float)
+    with np.errstate(all='ignore'):
+        n_star = np.sqrt(mu / r_t**3)
+        u_free = argument_of_latitude_rad(el) + n_star * float(time_s)
+        du = np.abs(np.mod(target_u_rad - u_free + np.pi, 2.0 * np.pi) - np.pi)
+        revs = np.maximum(1.0, np.floor(float(time_s) * n_star / (2.0 * np.pi)))
+        return np.sqrt(mu / r_t) * du / (3.0 * np.pi * revs)
 
 
 #: Below this reference (km/s, 1 mm/s) a spacecraft is already on its goal: no ratio.

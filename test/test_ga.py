@@ -253,7 +253,7 @@ def test_numba_backend_matches_numpy_backend():
     starts.append(dyn.state_from_elements(7200.0, 0.05, 0.5, 0.1, 0.2, 0.3))  # low: some crash
     mixed = False
     for r0, v0 in starts:
-        for goal in PRESETS.values():
+        for goal in (*PRESETS.values(), Goal('phase', {'u_deg': 200.0, 'e': 0.0})):
             cfg = ga.GAConfig(dv_levels_kms=(0.35,))
             out_np = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numpy').evaluate(plans)
             out_jit = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba').evaluate(plans)
@@ -278,8 +278,9 @@ def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
     from orbit_planner.profiles import ga_config
     rng = np.random.default_rng(21)
     goals = [*PRESETS.values(), Goal('plane', {'i_deg': 80.0}), Goal('node', {'raan_deg': 45.0}),
+             Goal('phase', {'u_deg': 250.0}), Goal('phase_a', {'a_km': 12000.0, 'u_deg': -30.0}),
              Goal('all', {'a_km': 9000.0, 'e': 0.01, 'i_deg': 60.0, 'raan_deg': 30.0,
-                          'argp_deg': 200.0}, {'a_km': 2.0, 'argp_deg': 0.3})]
+                          'argp_deg': 200.0, 'u_deg': 100.0}, {'a_km': 2.0, 'argp_deg': 0.3})]
     seen = {'infeasible': 0, 'over_budget': 0, 'to_go': 0}
     for budget in (np.inf, 0.02 + 0.03 * n_slots):            # 1.0 km/s for 30 slots
         cfg = ga_config('fuel', objective=objective, dv_budget_kms=budget, n_slots=n_slots)

@@ -115,7 +115,8 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                                                     cfg.exec_error_pointing_deg),
                      rng={n: np.random.default_rng(s) for n, s in streams.items()})
     initial = {n: sim.elements(n) for n in sim.names}
-    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms,
+                                  time_s=grid.n_slots * grid.slot_s)
               if goals[n] is not None else 0.0 for n in sim.names}
     # Each planner has its own seed and knows its tank (plans needing more Δv than it
     # holds are infeasible).

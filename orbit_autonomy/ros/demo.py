@@ -260,7 +260,8 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
         ag = p.fleet.agreement
         plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
         g = p.goal
-    dv_ref_kms = dv_reference_kms(g, *m.initial_state[n])
+    dv_ref_kms = dv_reference_kms(g, *m.initial_state[n],
+                                  time_s=m.sim.sim.n_slots * m.sim.sim.slot_s)
     row = {
         'name': n,
         'fitness': float(fitness(g, final)),
