@@ -81,8 +81,11 @@ class RefineProblem:
         self.max_dv_kms = bound
         self.terms = tuple(goal.targets)
         self.weights = np.array([goal.weight(k) for k in self.terms])
-        # The compiled flights' goal (orbit_planner.refine_kernel): codes, targets in km/rad.
-        self.term_codes = np.array([TERM_CODES[k] for k in self.terms], dtype=np.int64)
+        # The compiled flights' goal (orbit_planner.refine_kernel): codes, targets in km/rad;
+        # a goal scored at the end of the horizon (u_deg) flies the numpy batch.
+        self.compiled = refine_kernel.AVAILABLE and not goal.time_dependent and \
+            all(k in TERM_CODES for k in self.terms)
+        self.term_codes = np.array([TERM_CODES.get(k, -1) for k in self.terms], dtype=np.int64)
         self.term_targets = np.array([goal.targets[k] if k in ('a_km', 'e') else
                                       math.radians(goal.targets[k]) for k in self.terms])
 
@@ -123,8 +126,19 @@ class RefineProblem:
         return elements_from_state(r, v, self.mu)
 
     def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
-        """States right after the last burn ``(M, 3)`` and the perigee radius after each
-        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``."""
+        """States where the goal is scored ``(M, 3)`` and the perigee radius after each
+        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``: right
+        after the last burn, or at the end of the horizon for a time-dependent goal (as
+        ``PlanEvaluator`` scores plans)."""
+        r, v, rp = self._fly_burns(slots, dv)
+        if self.goal.time_dependent:
+            last = int(slots[-1]) if len(slots) else 0
+            with np.errstate(all='ignore'):
+                r, v = self._coast(r, v, (self.n_slots - last) * self.slot_s)
+        return r, v, rp
+
+    def _fly_burns(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+        """States right after the last burn, and the perigee radius after each burn."""
         m = dv.shape[0]
         if _jit.AVAILABLE:
             gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
@@ -152,7 +166,7 @@ class RefineProblem:
         (``orbit_planner.refine_kernel``), or one numpy batch of every perturbation.
         ``e_smooth`` > 0: a goal of e = 0 scores sqrt(e² + e_smooth²) (smooth at e = 0, where
         least-Δv plans tend to end, and never below e)."""
-        if refine_kernel.AVAILABLE:
+        if self.compiled and refine_kernel.AVAILABLE:
             return refine_kernel.flight_values(self, slots, dv_kms, fd_step_kms, e_smooth)
         x = np.asarray(dv_kms, dtype=np.float64).reshape(-1)
         nx = x.size
@@ -185,6 +199,9 @@ class RefineProblem:
                     cols.append(el.e - t[k])
                 elif k == 'i_deg':
                     cols.append(el.i_rad - math.radians(t[k]))
+                elif k == 'u_deg':
+                    cols.append(np.mod(el.argp_rad + el.nu_rad - math.radians(t[k]) + math.pi,
+                                       _TWO_PI) - math.pi)
                 else:
                     ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
                     cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)
