@@ -301,8 +301,11 @@ class _Search:
     def __init__(self, problem: RefineProblem, start: NDArray, settings: RefineSettings,
                  should_stop: Callable[[], bool] | None) -> None:
         self.p, self.s, self.should_stop = problem, settings, should_stop
-        # The start's check first: it compiles the flight kernel, which is not search time.
+        # The start's check and one Jacobian first: they compile (or load) the flight
+        # kernels, which is not search time (measured: a first refinement in a fresh
+        # process spent its 2 s compiling and kept its start).
         ok, self.start_fit, self.start_dv = problem.meets(start)
+        problem.values(np.array([0]), np.zeros((1, 3)), settings.fd_step_kms)
         self.deadline = time.monotonic() + settings.time_limit_s
         self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
         self.iterations, self.limited, self.solves = 0, False, 0
