@@ -13,11 +13,14 @@ GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solv
 with scipy's SLSQP. The fitness is a weighted sum of |term|: each term gets a slack
 s_k ≥ ±t_k with Σ w_k s_k ≤ tolerance (the usual smooth form of an L1 bound). Orbits
 are predicted with the GA's model (two-body Kepler steps: ``orbit_planner.refine_problem``).
-Gradients are central differences, every perturbation of one iterate flown as ONE
-batch ``(1 + 6·n_burns, ...)`` through the batched Kepler step.
+Gradients are central differences, all of one iterate's in ONE compiled call
+(``orbit_planner.refine_kernel``; a numpy batch without numba); the solver's variables
+are scaled (Δv in ``dv_unit_kms``, slacks in tolerances).
 
 After a solve, burns below ``drop_kms`` are dropped (the rest re-solved if that
-broke the goal), and each burn is tried one slot earlier and later. Every candidate
+broke the goal); then burns are added where the plan's primer vector exceeds 1
+(``primer_kms``), and the plan is solved again from its burns spread over their
+neighbouring slots (``neighbour_moves``). Every candidate
 is verified with the same flight and the exact fitness: a refined plan is returned
 only if it is feasible, within the tolerance and cheaper than its start (or reaches
 the tolerance where its start did not); otherwise the start is kept. A solve that
