@@ -45,6 +45,7 @@ from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan
 from orbit_planner.cycle_types import (REPLAN_WHEN, Command, CycleConfig, Level,  # noqa: F401
                                        Output, PlanOut, Report, SlotGrid)
 from orbit_planner.goals import Goal
+from orbit_planner.timeline import Timeline, phase_result
 from orbit_sim.dynamics import propagate_kepler
 
 __all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle']
@@ -68,8 +69,17 @@ class OnboardCycle:
                  clock_holds: Callable[[], bool] | None = None,
                  should_stop: Callable[[], bool] | None = None,
                  on_progress: Callable[[Report], None] | None = None,
-                 plan_cache: dict | None = None) -> None:
+                 plan_cache: dict | None = None, timeline: Timeline | None = None) -> None:
         self.goal, self.config = goal, config
+        #: The mission's phases (``orbit_planner.timeline``): ``goal`` alone is the one phase
+        #: due at the last slot. With a timeline each phase's result is reported at its
+        #: deadline (``phase_results``); ``goal`` is then the phase in force.
+        self.report_phases = timeline is not None
+        if timeline is not None:
+            timeline.check_slots(grid.n_slots)
+            self.goal = goal = timeline.current(0).goal
+        self.timeline = timeline or Timeline.single(goal, grid.n_slots)
+        self.phase_results: list[dict] = []
         #: Finished GA runs by their inputs, shared by cycles that fly the same spacecraft
         #: (a campaign's replanning and open-loop runs share their first plan).
         self.plan_cache = plan_cache
@@ -99,15 +109,21 @@ class OnboardCycle:
 
     # ------------------------------------------------------------------ run-time changes
     def retarget(self, goal: Goal | None = None, ga_config: GAConfig | None = None,
-                 config: CycleConfig | None = None) -> None:
+                 config: CycleConfig | None = None, *, timeline: Timeline | None = None) -> None:
         """Take a new goal and/or settings from the next plan on (safe from another thread).
 
         A new goal makes the next slot plan afresh for it (full generations, no
         warm start from the old goal's plan): commands already sent are flown,
         the slots after them are replanned. The Δv budget and the slot grid stay.
+        A goal replaces the rest of the timeline (it is then the one phase, due at
+        the last slot); a ``timeline`` replaces the timeline (its phases already
+        past are done).
         """
+        if timeline is not None:
+            timeline.check_slots(self.grid.n_slots)
         with self._pending_lock:
-            for key, value in (('goal', goal), ('ga_config', ga_config), ('config', config)):
+            for key, value in (('goal', goal), ('ga_config', ga_config), ('config', config),
+                               ('timeline', timeline)):
                 if value is not None:
                     self._pending[key] = value
 
@@ -121,12 +137,39 @@ class OnboardCycle:
                                      dv_budget_kms=self.ga_config.dv_budget_kms)
         if 'config' in pending:
             self.config = replace(pending['config'], backend=self.config.backend)
-        goal = pending.get('goal')
-        if goal is None or goal == self.goal:
+        goal, timeline = pending.get('goal'), pending.get('timeline')
+        if goal is not None:                  # a goal replaces the rest of the timeline
+            timeline = Timeline.single(goal, self.grid.n_slots)
+        if timeline is None or timeline == self.timeline:
             return False
-        self.goal = goal
+        self.timeline, self.goal = timeline, timeline.phases[-1].goal
+        self.report_phases = self.report_phases or len(timeline.phases) > 1
         self._warned_budget = False
         return True
+
+    def _evaluator(self, k: int, r_km, v_kms, cfg: GAConfig) -> PlanEvaluator:
+        """The evaluator of a plan of slots k.. (``cfg``): the timeline's phases from k."""
+        end, inner = self.timeline.plan_phases(k, self.grid.n_slots)
+        return PlanEvaluator(r_km, v_kms, end, cfg, backend=self.config.backend, phases=inner)
+
+    def phase_reports(self, k: int, r_km, v_kms) -> Iterator[Report]:
+        """The results of the phases due at slot k (``k = n_slots``: the mission's end) from
+        the measured state there: OK when met, ERROR with the numbers when missed (the
+        mission goes on to the next phase)."""
+        if not self.report_phases:
+            return
+        tol = self.ga_config.goal_tolerance
+        for phase in self.timeline.due_at(k):
+            res = phase_result(phase, r_km, v_kms, tol, self.ga_config.mu)
+            self.phase_results.append(res)
+            i = self.timeline.phases.index(phase) + 1
+            text = (f'phase {i} ({phase.goal.name}@{k}) ' + (
+                f'met: fitness {res["fitness"]:.4g} <= {tol:g}' if res['met'] else
+                f'missed: fitness {res["fitness"]:.4g} > tolerance {tol:g} at slot {k}; going '
+                'on to the next phase'))
+            yield Report(k, Level.OK if res['met'] else Level.ERROR, text, {
+                'phase_index': i, 'phase_goal': phase.goal.name, 'phase_deadline_slot': k,
+                'phase_fitness': res['fitness'], 'phase_met': res['met']})
 
     def measure_used(self, next_slot: int, dv_used_kms: float) -> None:
         """The Δv the tank has given before slot ``next_slot``, measured (thread-safe).
@@ -156,6 +199,8 @@ class OnboardCycle:
             return
         r_km, v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
         retargeted = self._take_pending()
+        yield from self.phase_reports(k, r_km, v_kms)
+        self.goal = self.timeline.current(k).goal
         # No plan to warm-start from (or one for another goal): plan afresh.
         fresh = self.plan is None or not self.plan_feasible or retargeted
         if retargeted:
@@ -258,7 +303,7 @@ class OnboardCycle:
                       dv_budget_kms=self.dv_budget_kms(k))
         if self.plan_refined:
             return self._keep_refined(k, r_km, v_kms, cfg)
-        ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
+        ev = self._evaluator(k, r_km, v_kms, cfg)
         out = ev.evaluate(tail[0][None])
         fit = float(out.fitness[0])
         if not (out.feasible[0] and fit <= cfg.goal_tolerance):
@@ -279,7 +324,7 @@ class OnboardCycle:
         from orbit_planner.refine import check_refined_tail
         dv = self.plan_dv_kms[k - self.plan_start:]
         ok, fit, total, positions = check_refined_tail(
-            PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend), dv)
+            self._evaluator(k, r_km, v_kms, cfg), dv)
         if not ok:
             return None
         self.plan, self.plan_dv_kms = self.plan[k - self.plan_start:].copy(), dv.copy()
@@ -319,7 +364,7 @@ class OnboardCycle:
                       refine_margin=self.config.refine_margin)
         if seeds:
             cfg = replace(cfg, restarts=1, transfer_tries=1)
-        ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
+        ev = self._evaluator(k, r_km, v_kms, cfg)
         t_slot = self.grid.time_s(k)
         wall_start = time.monotonic()
         wall_deadline = wall_start + self.config.plan_deadline_s
@@ -342,7 +387,7 @@ class OnboardCycle:
         key = None
         if self.plan_cache is not None:
             # The GA is deterministic for these inputs unless a stop cuts it short.
-            key = (repr(self.goal), repr(cfg), self.config.seed, self.config.backend, k,
+            key = (repr(self.timeline.plan_phases(k, self.grid.n_slots)), repr(cfg), self.config.seed, self.config.backend, k,
                    np.asarray(r_km, float).tobytes(), np.asarray(v_kms, float).tobytes(),
                    tuple(np.asarray(x, np.int8).tobytes() for x in seeds))
         if key is not None and key in self.plan_cache:

@@ -65,6 +65,7 @@ def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
             if sim.next_slot < sim.n_slots and abs(sim.t_s - sim.next_slot_time) < 1e-9:
                 break
             if sim.t_s >= sim.end_time_s - 1e-9:
+                _end_of_mission(sim, cycles, reports)
                 return ClosedLoopResult(commands, reports, rejected)
         k = sim.next_slot
         for name, cyc in cycles.items():
@@ -85,8 +86,18 @@ def fly_closed_loop(sim, cycles: Mapping[str, OnboardCycle], *,
             cyc.measure_used(sim.next_slot, reported_dv_used_kms(sim.craft[name]))
 
 
+def _end_of_mission(sim, cycles: Mapping[str, OnboardCycle], reports: dict) -> None:
+    """The phases due at the mission's end, scored on each spacecraft's final true state."""
+    for name, cyc in cycles.items():
+        sc = sim.craft[name]
+        if not getattr(sc, 'lost', False):
+            reports[name] += list(cyc.phase_reports(sim.n_slots, sc.r_km.copy(),
+                                                    sc.v_kms.copy()))
+
+
 def cycles_for(names: Sequence[str], goal: Goal, ga_config: GAConfig, grid: SlotGrid,
-               config: CycleConfig) -> dict[str, OnboardCycle]:
-    """One cycle per spacecraft with the same settings (lockstep, no sim-time stops)."""
-    return {n: OnboardCycle(goal, ga_config, grid, config) for n in names}
+               config: CycleConfig, *, timeline=None) -> dict[str, OnboardCycle]:
+    """One cycle per spacecraft with the same settings (lockstep, no sim-time stops);
+    ``timeline``: the same ``orbit_planner.timeline.Timeline`` for each, if given."""
+    return {n: OnboardCycle(goal, ga_config, grid, config, timeline=timeline) for n in names}
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +20,8 @@ from orbit_planner import _kernel
 from orbit_planner.encoding import PlanEncoding, validate_genes
 from orbit_planner.engine import capped_levels_kms
 from orbit_planner.goals import Goal, dv_reference_from_elements, dv_reference_kms, fitness
+from orbit_planner.phase_scoring import timeline_scores
+from orbit_planner.timeline import dv_reference_timeline_kms
 from orbit_sim.dynamics import (
     MU_EARTH_KM3_S2,
     R_EARTH_KM,
@@ -176,7 +178,7 @@ class PlanEvaluator:
     """
 
     def __init__(self, r0_km, v0_kms, goal: Goal, config: GAConfig, *,
-                 backend: str = 'auto') -> None:
+                 backend: str = 'auto', phases: Sequence[tuple[Goal, int]] = ()) -> None:
         if backend not in ('auto', 'numpy', 'numba'):
             raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', not {backend!r}")
         if backend == 'numba' and not _kernel.AVAILABLE:
@@ -194,7 +196,13 @@ class PlanEvaluator:
         self.rp_min_km = R_EARTH_KM + config.min_perigee_alt_km
         self._dv_table = self.encoding.table               # (n_values, 3) km/s, plan frame
         self._mags = self.encoding.magnitudes_kms           # (n_values,) km/s
-        ref = dv_reference_kms(goal, r0, v0, config.mu)
+        #: A timeline's phases before the end goal: (goal, deadline slot relative to slot 0,
+        #: in 1..n_slots-1), scored at their deadline states (``orbit_planner.phase_scoring``).
+        self.phases = _checked_phases(phases, config.n_slots)
+        ref = dv_reference_kms(goal, r0, v0, config.mu) if not self.phases else \
+            dv_reference_timeline_kms([g for g, _ in self.phases] + [goal], r0, v0, config.mu)
+        #: The textbook Δv of the goal (of a timeline: its changes in sequence), km/s.
+        self.dv_ref_kms = ref
         #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
         self.dv_scale_kms = ref if np.isfinite(ref) and ref > 1e-3 else 1.0
         self._goal_arrays = _kernel.goal_arrays(goal)
@@ -279,7 +287,7 @@ class PlanEvaluator:
         feasible. Used by the local search, where whole neighbourhoods share a
         prefix with the base plan. Falls back to ``evaluate`` on numpy.
         """
-        if self.backend != 'numba':
+        if self.backend != 'numba' or self.phases:   # a timeline's phases fly from the start
             return self.evaluate(genes)
         genes = self.check(genes)
         cfg = self.config
@@ -298,13 +306,22 @@ class PlanEvaluator:
         slot.
         """
         genes = self.check(genes)
+        r, v, ok = self.fly_states(genes)
+        out = self._finish(genes, r, v, ok)
+        if self.phases:
+            out = timeline_scores(self, genes, out, INFEASIBLE, _FEASIBLE_CAP, _LEX_OFFSET)
+        return out
+
+    def fly_states(self, genes: Genes):
+        """States right after each plan's last impulse ``(M, 3)`` and the feasibility of
+        the flight (perigees), for validated genes of any length (a timeline's phases fly
+        the genes before their deadline)."""
         cfg = self.config
         if self.backend == 'numba':
-            r, v, ok = _kernel.evaluate_plans(self.r0, self.v0, self._dv_table, genes,
-                                              cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb)
-        else:
-            r, v, _, ok = self._fly_numpy(genes)
-        return self._finish(genes, r, v, ok)
+            return _kernel.evaluate_plans(self.r0, self.v0, self._dv_table, genes,
+                                          cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb)
+        r, v, _, ok = self._fly_numpy(genes)
+        return r, v, ok
 
     def _finish(self, genes: Genes, r: NDArray[np.float64], v: NDArray[np.float64],
                 ok: NDArray[np.bool_]) -> Evaluation:
@@ -395,6 +412,17 @@ class PlanEvaluator:
         return r, v, ok
 
 
+
+
+def _checked_phases(phases, n_slots: int) -> tuple[tuple[Goal, int], ...]:
+    """``phases`` as a tuple of (goal, deadline slot), each deadline in 1..n_slots-1 and
+    increasing (ValueError, one sentence)."""
+    out = tuple((g, int(d)) for g, d in phases)
+    deadlines = [d for _, d in out]
+    if any(not 1 <= d < n_slots for d in deadlines) or deadlines != sorted(set(deadlines)):
+        raise ValueError(f'phase deadlines must increase within 1..{n_slots - 1}, not '
+                         f'{deadlines}')
+    return out
 
 
 def lex_best(lex: NDArray[np.float64], fit: NDArray[np.float64]) -> int:

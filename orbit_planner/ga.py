@@ -46,7 +46,7 @@ from orbit_planner.evaluator import (  # noqa: F401
     lex_best,
     lex_better,
 )
-from orbit_planner.goals import dv_reference_kms, goal_terms
+from orbit_planner.goals import goal_terms
 from orbit_planner.local_search import (  # noqa: F401
     polish,
     transfer_count,
@@ -310,6 +310,6 @@ def plan_report(evaluator: PlanEvaluator, plan: Genes) -> dict:
         'terms': terms,
         'n_impulses': int(np.count_nonzero(plan)),
         'dv_used_kms': float(ev.dv_kms[0]),
-        'dv_ref_kms': dv_reference_kms(evaluator.goal, evaluator.r0, evaluator.v0, cfg.mu),
+        'dv_ref_kms': evaluator.dv_ref_kms,     # a timeline's: its changes in sequence
         'final_elements': {k: float(np.asarray(v)[0]) for k, v in ev.elements._asdict().items()},
     }

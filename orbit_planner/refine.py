@@ -124,7 +124,7 @@ class _Objective:
     def __init__(self, problem: RefineProblem, slots: NDArray[np.int64],
                  settings: RefineSettings) -> None:
         self.p, self.slots, self.s = problem, np.asarray(slots, dtype=np.int64), settings
-        self.nb, self.nt = len(slots), len(problem.terms)
+        self.nb, self.nt = len(slots), problem.n_terms
         self.nx = 3 * self.nb
         self._key: bytes | None = None
         self._jac_key: bytes | None = None
@@ -133,8 +133,10 @@ class _Objective:
 
     def _flown(self, dv_rows: NDArray) -> NDArray[np.float64]:
         """[signed goal terms, perigee / minimum − 1] of ``(M, n_burns·3)`` burns."""
-        r, v, rp = self.p.fly(self.slots, dv_rows.reshape(-1, self.nb, 3))
-        return np.concatenate([self.p.signed_terms(r, v), rp / self.p.rp_min_km - 1.0], axis=1)
+        dv = dv_rows.reshape(-1, self.nb, 3)
+        r, v, rp = self.p.fly(self.slots, dv)
+        return np.concatenate([self.p.timeline_terms(self.slots, dv, r, v),
+                               rp / self.p.rp_min_km - 1.0], axis=1)
 
     def _eval(self, x: NDArray) -> None:
         """Constraint values at x (one flight; line searches need no more)."""
@@ -173,12 +175,10 @@ class _Objective:
         s = x[self.nx:]
         tol = self.p.tol * (1.0 - self.s.tol_margin)
         mags2 = np.sum(x[:self.nx].reshape(-1, 3) ** 2, axis=1)
-        out = np.concatenate([[(tol - self.weights_dot(s)) / self.p.tol], s - t, s + t,
+        out = np.concatenate([[(tol - float(np.dot(w, s[g]))) / self.p.tol
+                               for g, w in self.p.groups], s - t, s + t,
                               rp - _INSIDE, self._budget(x), self._bounds(mags2)])
         return np.where(np.isfinite(out), out, _BAD)
-
-    def weights_dot(self, s: NDArray) -> float:
-        return float(np.dot(self.p.weights, s))
 
     def _budget(self, x: NDArray) -> NDArray:
         if not math.isfinite(self.p.budget):
@@ -198,8 +198,8 @@ class _Objective:
         jt = np.nan_to_num(self._jac[:nt], nan=0.0, posinf=0.0, neginf=0.0)
         jrp = np.nan_to_num(self._jac[nt:], nan=0.0, posinf=0.0, neginf=0.0)
         eye, zt = np.eye(nt), np.zeros((jrp.shape[0], nt))
-        rows = [np.concatenate([np.zeros(nx), -self.p.weights / self.p.tol])[None],
-                np.hstack([-jt, eye]), np.hstack([jt, eye]), np.hstack([jrp, zt])]
+        rows = [self._fitness_jac(), np.hstack([-jt, eye]), np.hstack([jt, eye]),
+                np.hstack([jrp, zt])]
         if math.isfinite(self.p.budget):
             rows.append(-self.cost_grad(x)[None])
         cap = self.p.max_dv_kms[self.slots]
@@ -208,6 +208,13 @@ class _Objective:
             row[3 * b:3 * b + 3] = -2.0 * x[3 * b:3 * b + 3] / max(cap[b] ** 2, 1e-12)
             rows.append(row[None])
         return np.vstack(rows)
+
+    def _fitness_jac(self) -> NDArray:
+        """The rows of the fitness bounds (one per phase): −w/tol on their slacks."""
+        rows = np.zeros((len(self.p.groups), self.nx + self.nt))
+        for j, (g, w) in enumerate(self.p.groups):
+            rows[j, self.nx + g.start:self.nx + g.stop] = -w / self.p.tol
+        return rows
 
     def full_plan(self, x: NDArray) -> NDArray:
         dv = np.zeros((self.p.n_slots, 3))
@@ -220,7 +227,8 @@ class _Objective:
         b = x[:self.nx].reshape(-1, 3)
         total = float(np.sum(np.linalg.norm(b, axis=1)))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
-        likely = np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
+        likely = all(np.dot(w, np.abs(t[g])) <= self.accept_tol for g, w in self.p.groups) \
+            and np.all(rp >= 0)
         if not likely or (self.best is not None and total >= self.best[0]):
             return                     # a cheap pre-check; the exact one follows
         plan = self.full_plan(x)
@@ -239,7 +247,8 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
     obj = _Objective(problem, slots, settings)
     x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
     r, v, _ = problem.fly(obj.slots, x0b.reshape(1, -1, 3))
-    s0 = np.abs(np.nan_to_num(problem.signed_terms(r, v)[0], nan=1.0))
+    s0 = np.abs(np.nan_to_num(problem.timeline_terms(obj.slots, x0b.reshape(1, -1, 3), r, v)[0],
+                              nan=1.0))
     x0 = np.concatenate([x0b, s0])
     obj.watch(x0)
     iters = [0]

@@ -66,7 +66,8 @@ class RefineProblem:
 
     def __init__(self, r0_km, v0_kms, goal: Goal, *, n_slots: int, slot_s: float, mu: float,
                  goal_tolerance: float, rp_min_km: float, dv_budget_kms: float = math.inf,
-                 max_dv_kms: NDArray[np.float64] | None = None) -> None:
+                 max_dv_kms: NDArray[np.float64] | None = None,
+                 phases: tuple = ()) -> None:
         self.r0 = np.asarray(r0_km, dtype=np.float64).reshape(3)
         self.v0 = np.asarray(v0_kms, dtype=np.float64).reshape(3)
         self.goal, self.n_slots, self.slot_s, self.mu = goal, int(n_slots), float(slot_s), mu
@@ -79,6 +80,17 @@ class RefineProblem:
         self.max_dv_kms = bound
         self.terms = tuple(goal.targets)
         self.weights = np.array([goal.weight(k) for k in self.terms])
+        #: A timeline's phases before the end goal: (goal, deadline slot), each met at the
+        #: state after the burns of slots < deadline (``orbit_planner.phase_scoring``).
+        self.phases = tuple((g, int(d)) for g, d in phases)
+        #: One fitness bound per phase, the end goal's last: (its terms' slice of
+        #: ``timeline_terms``, their weights).
+        groups, start = [], 0
+        for g in [p[0] for p in self.phases] + [goal]:
+            w = np.array([g.weight(k) for k in g.targets])
+            groups.append((slice(start, start + w.size), w))
+            start += w.size
+        self.groups, self.n_terms = tuple(groups), start
 
     @classmethod
     def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
@@ -99,7 +111,8 @@ class RefineProblem:
             bound = np.minimum(bound, np.asarray(max_dv_kms, dtype=np.float64).reshape(-1))
         return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
                    goal_tolerance=cfg.goal_tolerance, rp_min_km=ev.rp_min_km,
-                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=bound)
+                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=bound,
+                   phases=getattr(ev, 'phases', ()))
 
     # ------------------------------------------------------------------ flights
     def _coast(self, r: NDArray, v: NDArray, dt_s: float):
@@ -138,13 +151,30 @@ class RefineProblem:
                 rp[:, b] = _perigee_km(r, v, self.mu)
         return r, v, rp
 
+    def timeline_terms(self, slots: NDArray[np.int64], dv: NDArray[np.float64], r: NDArray,
+                       v: NDArray) -> NDArray[np.float64]:
+        """Every phase's signed terms, the end goal's last, ``(M, n_terms)``, for burns
+        ``dv`` ``(M, n_burns, 3)`` at ``slots`` whose end states are ``r``, ``v``."""
+        if not self.phases:
+            return self.signed_terms(r, v)
+        cols = []
+        for goal, deadline in self.phases:
+            before = slots < deadline
+            rp, vp, _ = self.fly(slots[before], np.ascontiguousarray(dv[:, before]))
+            cols.append(self._signed(goal, rp, vp))
+        return np.concatenate(cols + [self.signed_terms(r, v)], axis=1)
+
     def signed_terms(self, r: NDArray, v: NDArray) -> NDArray[np.float64]:
         """The goal's terms before their absolute value, ``(M, n_terms)``."""
+        return self._signed(self.goal, r, v)
+
+    def _signed(self, goal: Goal, r: NDArray, v: NDArray) -> NDArray[np.float64]:
+        """``goal``'s terms before their absolute value at states ``r``, ``v``."""
         el = self._elements(r, v)
-        t = self.goal.targets
+        t = goal.targets
         cols = []
         with np.errstate(all='ignore'):
-            for k in self.terms:
+            for k in t:
                 if k == 'a_km':
                     cols.append((el.a_km - t[k]) / t[k])
                 elif k == 'e':
@@ -169,6 +199,10 @@ class RefineProblem:
         with np.errstate(all='ignore'):
             el = elements_from_state(r, v, self.mu)
             fit = float(fitness(self.goal, el)[0])
+            for goal, deadline in self.phases:          # a timeline: its worst phase
+                before = slots[slots < deadline]
+                rb, vb, _ = self.fly(before, dv_kms[before][None])
+                fit = max(fit, float(fitness(goal, elements_from_state(rb, vb, self.mu))[0]))
         ok = (rp0 >= self.rp_min_km and bool(np.all(rp[0] >= self.rp_min_km))
               and bool(el.e[0] < 1.0) and math.isfinite(fit)
               and total <= self.budget * (1 + 1e-12)
