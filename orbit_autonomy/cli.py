@@ -60,6 +60,10 @@ def _build_parser() -> argparse.ArgumentParser:
                         'constellation (the bundled fleet of four negotiates the planes of a '
                         'Walker constellation, the bundled polar star unless designed with the '
                         '--constellation-* options, then flies them)')
+    d.add_argument('--timeline', default=None, metavar='SPEC',
+                   help="the mission as phases 'goal@slot, goal@slot' (for example "
+                        "'sma_circular@15, polar_circular@30'): each goal met at its deadline "
+                        'slot; replaces --goal')
     d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
     d.add_argument('--exec-error', action='store_true',
                    help='Δv execution errors (2%% magnitude, 1° pointing, 1σ, seeded)')

@@ -25,6 +25,7 @@ from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.ga import GAConfig
 from orbit_planner.goals import PRESETS, Goal, goal_from_name
 from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
+from orbit_planner.timeline import Timeline, parse_timeline
 from orbit_sim.parameters import ParamSpec, with_default
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
@@ -32,7 +33,7 @@ from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
 __all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_from',
            'goal_from_values', 'ga_config_from_values', 'propulsion_from_values',
            'constellation_from_values', 'fleet_options_from_values',
-           'planner_specs', 'engine_from_values']
+           'planner_specs', 'engine_from_values', 'timeline_from_values']
 
 TARGETS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')
 _NAN = math.nan
@@ -50,6 +51,9 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               'parameters), or constellation (the fleet negotiates the plane, from the '
               'constellation_* parameters; start-up only); a change retargets from the next slot',
               choices=('custom', 'constellation', *sorted(PRESETS))),
+    ParamSpec('timeline', '', "the mission as phases 'goal@slot, goal@slot' (a preset or "
+              "custom per phase; deadlines increasing, at most n_slots); '' = goal alone, due "
+              'at the last slot; a run-time goal set replaces the rest of the timeline'),
     ParamSpec('constellation_planes', BUNDLED_CONSTELLATION.n_planes, 'constellation goal: '
               'number of Walker planes', '', (1, 64), integer_range=True, **_RO),
     ParamSpec('constellation_pattern', BUNDLED_CONSTELLATION.pattern, 'constellation goal: '
@@ -238,10 +242,32 @@ class PlannerSettings:
     propulsion: Propulsion
     constellation: Constellation | None = None
     fleet_options: Mapping[str, float] | None = None
+    #: The ``timeline`` parameter's phases (None: the goal alone, today's single goal).
+    timeline: Timeline | None = None
+
+
+def timeline_from_values(v: Mapping[str, Any]) -> Timeline | None:
+    """The ``timeline`` parameter's phases, None when it is empty; each phase a preset or
+    ``custom`` (the target_* values); a deadline beyond a set ``n_slots`` is refused."""
+    spec = str(v.get('timeline', '') or '').strip()
+    if not spec:
+        return None
+    if str(v.get('goal', '')) == 'constellation':
+        raise ValueError('a timeline cannot be flown with goal constellation (the fleet '
+                         'negotiates one plane for the whole mission)')
+
+    def goal_of(name: str) -> Goal:
+        if name == 'custom':
+            return goal_from_values({**v, 'goal': 'custom'})
+        return goal_from_name(name)
+
+    n_slots = int(v.get('n_slots', 0) or 0)
+    return parse_timeline(spec, goal_of=goal_of, n_slots=n_slots or None)
 
 
 def settings_from(v: Mapping[str, Any]) -> PlannerSettings:
     """The planner's settings from its parameter values; ValueError (one sentence) if bad."""
     return PlannerSettings(goal_from_values(v), ga_config_from_values(v),
                            cycle_config_from_values(v), propulsion_from_values(v),
-                           constellation_from_values(v), fleet_options_from_values(v))
+                           constellation_from_values(v), fleet_options_from_values(v),
+                           timeline_from_values(v))

@@ -52,6 +52,10 @@ class SlotJobs:
         """A measured state (executor side): kept for ~/replan; its slot queued once, if active."""
         self._latest_state = (r, v, t)
         k = slot_index_at(t, self.grid.start_time_s, self.grid.slot_s)
+        if k == self.grid.n_slots and self.cycle.report_phases and k not in self._handled:
+            self._handled.add(k)             # the mission's end: the phases due there
+            self._jobs.put(('final', k, r, v))
+            return
         if k is None or not 0 <= k < self.grid.n_slots or k in self._handled:
             return
         if not self.active:
@@ -127,6 +131,9 @@ class SlotJobs:
                 self.busy = True
                 if job[0] == 'replan':
                     self._replan(*job[1:])
+                elif job[0] == 'final':
+                    for out in self.cycle.phase_reports(*job[1:]):
+                        self._publish(out)
                 else:
                     self._fly_slot(*job[1:])
             except Exception as exc:  # keep the node alive; say what happened

@@ -108,7 +108,11 @@ def parse_timeline(spec: str, *, goal_of: Callable[[str], Goal] = goal_from_name
         if m is None:
             raise ValueError(f'timeline phase {part.strip()!r} is not goal@slot (for example '
                              "'sma_circular@15, polar_circular@30')")
-        phases.append(Phase(goal_of(m.group(1)), int(m.group(2))))
+        try:
+            goal = goal_of(m.group(1))
+        except ValueError as exc:
+            raise ValueError(f'timeline phase {part.strip()!r}: {exc}') from None
+        phases.append(Phase(goal, int(m.group(2))))
     timeline = Timeline(tuple(phases))
     if n_slots is not None:
         timeline.check_slots(n_slots)

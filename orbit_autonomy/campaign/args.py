@@ -80,6 +80,11 @@ def add_arguments(c) -> None:
                         'a Walker constellation (the bundled polar star unless designed with '
                         'the --constellation-* options), then each flies its own')
     add_constellation_arguments(c)
+    c.add_argument('--timeline', default=None, metavar='SPEC',
+                   help="every spacecraft's mission as phases 'goal@slot, goal@slot' (for "
+                        "example 'sma_circular@15, polar_circular@30'); a --scenario file's "
+                        'planner sections may give one per spacecraft (timeline); success is '
+                        'then every phase met')
     c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
     c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
     c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')
@@ -248,7 +253,43 @@ def config_from_args(args, runs: int):
         replan_generations=(args.replan_generations if args.replan_generations is not None
                             else CycleConfig.replan_generations),
         replan=not args.no_replan, replan_when=args.replan_when,
-        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance)
+        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance,
+        timelines=timelines_of(args, [sc.name for sc in fleet]))
+
+
+def timelines_of(args, names: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """(spacecraft, timeline spec) pairs: a ``--scenario`` file's planner sections
+    (``timeline``: ``/**/orbit_planner`` for all, ``/<name>/orbit_planner`` for one), then
+    ``--timeline`` for every spacecraft."""
+    scenario = getattr(args, 'scenario', None)
+    found = {} if scenario in (None, 'paper', CONSTELLATION) else \
+        planner_timelines(scenario, names)
+    if getattr(args, 'timeline', None):
+        found = {n: args.timeline for n in names}
+    return tuple((n, found[n]) for n in names if found.get(n))
+
+
+def planner_timelines(path: str, names: Sequence[str]) -> dict[str, str]:
+    """Each spacecraft's ``timeline`` from a ROS parameters file's planner sections: a key
+    ``/<name>/orbit_planner`` for that spacecraft, any other key ending in
+    ``orbit_planner`` (``/**/orbit_planner``) for every one; an empty spec is none (a
+    spacecraft's own empty one: it flies the goal)."""
+    import yaml
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    common, own = '', {}
+    for key, section in (doc.items() if isinstance(doc, dict) else ()):
+        parts = str(key).strip('/').split('/')
+        if parts[-1] != 'orbit_planner' or not isinstance(section, dict):
+            continue
+        params = section.get('ros__parameters') or {}
+        if 'timeline' not in params:
+            continue
+        spec = str(params['timeline'] or '')
+        if len(parts) == 2 and parts[0] in names:
+            own[parts[0]] = spec
+        else:
+            common = spec
+    return {n: own.get(n, common) for n in names if own.get(n, common)}
 
 
 def constellation_from_args(args):

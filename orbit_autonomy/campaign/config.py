@@ -94,6 +94,9 @@ class CampaignConfig:
     tolerance: float = 0.01
     # goal constellation: the design the fleet negotiates (None: the bundled polar star).
     constellation: Constellation | None = None
+    # Timelines (orbit_planner.timeline): (spacecraft, 'goal@slot, ...') pairs; a spacecraft
+    # named here flies its phases instead of ``goal``; success: every phase met.
+    timelines: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -118,6 +121,31 @@ class CampaignConfig:
             object.__setattr__(self, 'constellation', BUNDLED_CONSTELLATION)
         if self.goal != CONSTELLATION and self.constellation is not None:
             raise ValueError('a constellation design is for --goal constellation only')
+        self._check_timelines()
+
+    def _check_timelines(self) -> None:
+        """Timelines as (name, spec) string pairs, each of a spacecraft of the fleet and
+        within the slot grid (one sentence otherwise)."""
+        pairs = tuple((str(n), str(spec)) for n, spec in self.timelines)
+        object.__setattr__(self, 'timelines', pairs)
+        unknown = sorted({n for n, _ in pairs} - {sc.name for sc in self.fleet})
+        if unknown:
+            raise ValueError(f'a timeline is given for {", ".join(unknown)}, which the fleet '
+                             'does not have')
+        if pairs and self.goal == CONSTELLATION:
+            raise ValueError('--timeline cannot be flown with --goal constellation')
+        for _, spec in pairs:
+            self.timeline_of(spec)
+
+    def timeline_of(self, spec: str):
+        """The ``orbit_planner.timeline.Timeline`` of a spec, within ``ga.n_slots``."""
+        from orbit_planner.timeline import parse_timeline
+        return parse_timeline(spec, n_slots=self.ga.n_slots)
+
+    def timeline_for(self, name: str):
+        """Spacecraft ``name``'s timeline, or None (it flies ``goal``)."""
+        spec = dict(self.timelines).get(name)
+        return None if spec is None else self.timeline_of(spec)
 
     @property
     def modes(self) -> tuple[str, ...]:
@@ -129,6 +157,8 @@ class CampaignConfig:
         d = asdict(self)
         d['fleet'] = [asdict(s) for s in self.fleet]
         d.pop('runs')
+        if not self.timelines:
+            d.pop('timelines')                          # headers without timelines as before
         if self.constellation is None:
             d.pop('constellation')                      # headers of other goals as before
         elif math.isnan(self.constellation.a_km):

@@ -90,6 +90,10 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     # dispersed states (None: no plane, the spacecraft flies idle).
     goals, planes = (_negotiated_goals(fleet, cfg.constellation) if cfg.goal == CONSTELLATION
                      else ({sc.name: goal_from_name(cfg.goal) for sc in fleet}, {}))
+    for sc in fleet:                  # a timeline: its last phase's goal is the final one
+        tl = cfg.timeline_for(sc.name)
+        if tl is not None:
+            goals[sc.name] = tl.phases[-1].goal
     rows = []
     # The modes fly the same first plans (same state, seed and settings): computed once.
     caches: dict[str, dict] = {sc.name: {} for sc in fleet}
@@ -115,14 +119,15 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                                                     cfg.exec_error_pointing_deg),
                      rng={n: np.random.default_rng(s) for n, s in streams.items()})
     initial = {n: sim.elements(n) for n in sim.names}
-    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
-              if goals[n] is not None else 0.0 for n in sim.names}
+    timelines = {n: cfg.timeline_for(n) for n in sim.names}
+    dv_ref = {n: _dv_ref_kms(goals[n], timelines[n], sim.craft[n].r_km, sim.craft[n].v_kms)
+              for n in sim.names}
     # Each planner has its own seed and knows its tank (plans needing more Δv than it
     # holds are infeasible).
     cycles = {n: OnboardCycle(goals[n], _planner_ga(cfg.ga, sim.craft[n].spec.propulsion), grid,
                   CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
                               replan_when=cfg.replan_when, seed=seeds[n]),
-                  plan_cache=caches[n])
+                  plan_cache=caches[n], timeline=timelines[n])
               for n in sim.names if goals[n] is not None}
     # One truth step per slot (the node steps 60 s to publish states; same physics,
     # J2 then differs at the integrator's tolerance, see README "Campaigns").
@@ -130,6 +135,17 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
     run_wall = time.perf_counter() - t0
     return [_row(cfg, i, mode, n, sim, cycles.get(n), goals[n], initial[n], dv_ref[n],
                  extra[n], run_wall) for n in sim.names]
+
+
+def _dv_ref_kms(goal, timeline, r_km, v_kms) -> float:
+    """The textbook Δv of the goal, or of a timeline's changes in sequence; 0 without a
+    goal (no plane)."""
+    if goal is None:
+        return 0.0
+    if timeline is None:
+        return dv_reference_kms(goal, r_km, v_kms)
+    from orbit_planner.timeline import dv_reference_timeline_kms
+    return dv_reference_timeline_kms([p.goal for p in timeline.phases], r_km, v_kms)
 
 
 def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
@@ -155,6 +171,11 @@ def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
            'missed_slots': int(sc.missed_slots), 'rejected_commands': int(sc.rejected),
            'plan_wall_s': float(sum(h['wall_s'] for h in hist)) if cyc else 0.0,
            'run_wall_s': run_wall_s}
+    if cyc is not None and cyc.report_phases:
+        # A timeline: each phase at its deadline; success is every phase met (and not lost).
+        row['phases'] = [dict(p) for p in cyc.phase_results]
+        row['success'] = row['success'] and len(row['phases']) == len(cyc.timeline.phases) \
+            and all(p['fitness'] <= cfg.tolerance for p in row['phases'])
     # Propellant and loss (MissionSim gains them with the spacecraft model).
     for key in ('propellant_used_kg', 'propellant_left_kg', 'lost', 'escaping'):
         val = getattr(sc, key, None)

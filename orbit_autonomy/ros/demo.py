@@ -21,6 +21,7 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
+from orbit_autonomy.ros.demo_timeline import add_phases, check_timeline, demo_timeline_figure
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
@@ -66,7 +67,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              planner: dict | None = None, plots: bool = True, progress=None,
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
-             constellation=None, thrust_n: float | None = None) -> dict:
+             constellation=None, thrust_n: float | None = None,
+             timeline: str | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -76,12 +78,18 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
     ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
+    ``timeline``: every planner's mission as phases ``'goal@slot, ...'``
+    (``orbit_planner.timeline``; ``goal`` is then ignored): each row gets ``phases``, the
+    result of each at its deadline, and the timeline figure is drawn.
     """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
     fleet = _check_arguments(goal, constellation, generations, pop_size)
+    tl = check_timeline(timeline, fleet)
+    if tl is not None:
+        goal = tl.phases[-1].goal.name        # the simulator scores the last phase's goal
     g = None if fleet else goal_from_name(goal)
     run_dir = _fresh_run_dir(Path(out))
     mcap_path = run_dir / 'mission.mcap'
@@ -93,7 +101,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, j2=j2, exec_error=exec_error,
                         seed=seed, planner=planner, constellation=constellation,
                         replan=replan, generations=generations, pop_size=pop_size,
-                        mcap_path=mcap_path, thrust_n=thrust_n)
+                        mcap_path=mcap_path, thrust_n=thrust_n, timeline=timeline)
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
@@ -102,6 +110,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         _fly(ex, m, timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
         wall_s = time.monotonic() - t_wall0
         rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
+        if tl is not None:
+            add_phases(rows, m, tl)         # orbit_autonomy.ros.demo_timeline
         negotiation = fm.negotiation_of(m.planners) if fleet else None
         m.recorder.destroy_node()
         nodes.remove(m.recorder)
@@ -112,11 +122,13 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rclpy.try_shutdown(context=ctx)
     planners_constellation = m.planners[0].constellation
     figures = _figures(mcap_path, run_dir, rows, planners_constellation, fleet) if plots else []
+    if plots and tl is not None:
+        figures.append(demo_timeline_figure(mcap_path, run_dir, m, tl))
     extra = {'negotiation': negotiation,
              'constellation': planners_constellation.describe()} if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
-            'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
+            'settings': {'goal': goal, **({'timeline': tl.describe()} if tl else {}), 'j2': j2, 'exec_error': exec_error, 'replan': replan,
                          'seed': seed, 'planner': describe(m.planners[0].base_config),
                          'planner_parameters': dict(planner or {})}}
 
@@ -153,7 +165,7 @@ def _sim_parameters(goal: str, fleet: bool, seed: int, j2: bool,
 
 def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
                         seed: int, replan: bool, generations: int | None,
-                        pop_size: int | None) -> list[Parameter]:
+                        pop_size: int | None, timeline: str | None = None) -> list[Parameter]:
     """Every planner's parameters: the encoding options, the goal (or the constellation
     design), the seed and the GA budget."""
     ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
@@ -161,6 +173,8 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
            (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
             else {'goal': goal}).items()]
     ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
+    if timeline:
+        ga.append(Parameter('timeline', value=timeline))
     if generations is not None:
         ga.append(Parameter('generations', value=generations))
     if pop_size is not None:
@@ -172,7 +186,7 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
 def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
-                thrust_n: float | None = None) -> _Mission:
+                thrust_n: float | None = None, timeline: str | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
@@ -189,7 +203,7 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
                      for n in names}
     ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
                              seed=seed, replan=replan, generations=generations,
-                             pop_size=pop_size) + planner_engine
+                             pop_size=pop_size, timeline=timeline) + planner_engine
     planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
                 for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
@@ -336,10 +350,17 @@ def format_result(res: dict) -> str:
                      + (f' | burns {r["burn_s_max"]:.0f} s max, {r["burn_s_total"]:.0f} s in all,'
                         f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
                         else ''))
+    for r in res['spacecraft']:
+        if r.get('phases'):
+            lines.append(f'{r["name"]:5s} phases: ' + '; '.join(
+                f'{ph["goal"]}@{ph["deadline_slot"]} {ph["fitness"]:.4f} '
+                f'{"met" if ph["met"] else "MISSED"}' for ph in r['phases']))
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
                 default=None)
-    lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
+    what = (f'timeline {res["settings"]["timeline"]} (last goal {res["settings"]["goal"]})'
+            if 'timeline' in res['settings'] else f'goal {res["settings"]["goal"]}')
+    lines.append(f'{what}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
                  f'worst dv/dv_ref {_ratio(ratio).strip()}; dv in km/s; whole run {res["wall_s"]:.1f} s')
     lines.append(f'planner: {res["settings"]["planner"]}')
@@ -390,6 +411,7 @@ def main_demo(args) -> int:
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
+                   timeline=getattr(args, 'timeline', None),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,

@@ -61,6 +61,9 @@ from orbit_sim.ros import interface as iface
 from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, run_node
 from orbit_sim.ros.node_params import declare, default_sim_time, guard, merged_values
 
+#: Parameters whose set is a goal set (it replaces the rest of the timeline).
+_GOAL_KEYS = frozenset({'goal'} | {f'{p}_{k}' for p in ('target', 'weight')
+                                   for k in ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg')})
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
 
@@ -94,6 +97,7 @@ class PlannerNode(SlotJobs, LifecycleNode):
         values = {**first, **declare(self, self.specs[1:])}
         settings = settings_from(values)
         self.goal = settings.goal
+        self.timeline = settings.timeline          # None: the goal alone (orbit_planner.timeline)
         self.base_config = settings.ga_config
         self.propulsion = settings.propulsion
         self.cycle_config = settings.cycle_config
@@ -236,8 +240,11 @@ class PlannerNode(SlotJobs, LifecycleNode):
 
     # ------------------------------------------------------------------ parameters
     def _consistent(self, values: dict) -> None:
-        """``settings_from``, and the constellation goal only from start-up (it negotiates once)."""
-        settings_from(values)
+        """``settings_from``, and the constellation goal only from start-up (it negotiates once);
+        a timeline within the slot grid once it is known."""
+        s = settings_from(values)
+        if s.timeline is not None and self.grid is not None:
+            s.timeline.check_slots(self.grid.n_slots)
         if values.get('goal') == 'constellation' and self.constellation is None:
             raise ValueError('goal constellation can only be set at start-up (the fleet '
                              'negotiates the planes once)')
@@ -251,6 +258,12 @@ class PlannerNode(SlotJobs, LifecycleNode):
                                'takes effect at the next plan')
         with self._goal_lock:        # after or before an agreement, never in its middle
             goal = s.goal
+            if _GOAL_KEYS & set(changed):
+                self.timeline = None   # a goal set replaces the rest of the timeline
+            else:
+                goal = None            # no goal set: the timeline (or goal) in force stays
+                if 'timeline' in changed:
+                    self._retarget_timeline(s)
             if values['goal'] == 'constellation':
                 # The agreement is the one source of a constellation goal: before it (or
                 # without a plane) the goal stays; settings.goal is only plane 0's stand-in.
@@ -275,6 +288,14 @@ class PlannerNode(SlotJobs, LifecycleNode):
         if self.cycle is not None:
             self.cycle.retarget(goal, self._cycle_ga_config(), self.cycle_config)
 
+    def _retarget_timeline(self, s) -> None:
+        """A ``timeline`` set: the new phases from the next slot (empty: the goal alone)."""
+        self.timeline = s.timeline
+        if self.cycle is not None:
+            from orbit_planner.timeline import Timeline
+            self.cycle.retarget(timeline=s.timeline or Timeline.single(s.goal,
+                                                                        self.grid.n_slots))
+
     def _cycle_ga_config(self) -> GAConfig:
         return replace(self.base_config,
                        dv_budget_kms=float(self.propulsion.dv_capacity_kms()))
@@ -282,11 +303,16 @@ class PlannerNode(SlotJobs, LifecycleNode):
     # ------------------------------------------------------------------ the slot grid
     def _set_grid(self, grid: SlotGrid) -> None:
         self.grid = grid
+        if self.timeline is not None and self.timeline.last_deadline > grid.n_slots:
+            self._grid_error(f'the timeline {self.timeline.describe()} ends after the '
+                             f'mission\'s last slot {grid.n_slots}; flying goal '
+                             f'{self.goal.name} alone')
+            self.timeline = None
         self.cycle = OnboardCycle(
             self.goal, self._cycle_ga_config(), grid, self.cycle_config, sim_now=self._sim_now,
             clock_holds=lambda: self.mission is not None and self.mission.lockstep,
             should_stop=lambda: self._stop.is_set() or not self.active,
-            on_progress=self._on_progress)
+            on_progress=self._on_progress, timeline=self.timeline)
         if self._tank is not None:
             self.cycle.measure_used(*self._tank)
         pending, self._pending = self._pending, []
@@ -433,12 +459,17 @@ class PlannerNode(SlotJobs, LifecycleNode):
         st = DiagnosticStatus(name=f'orbit_planner: {self.craft}', hardware_id=self.craft,
                               level=_LEVELS[rep.level], message=rep.message)
         st.values = [KeyValue(key='slot_index', value=str(rep.slot)),
-                     KeyValue(key='goal', value=self.goal.name),
+                     KeyValue(key='goal', value=self._goal_in_force().name),
                      KeyValue(key='active', value='true' if self.active else 'false')]
         st.values += [KeyValue(key=key, value=f'{val:.6g}' if isinstance(val, float) else str(val))
                       for key, val in rep.values.items()]
         arr.status.append(st)
         self.diag_pub.publish(arr)
+
+    def _goal_in_force(self) -> Goal:
+        """The goal diagnostics name: a timeline's phase in force, else the goal."""
+        cyc = self.cycle
+        return cyc.goal if cyc is not None and cyc.report_phases else self.goal
 
     def destroy_node(self) -> None:
         self._stop.set()
