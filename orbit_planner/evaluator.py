@@ -196,11 +196,21 @@ class PlanEvaluator:
         self.rp_min_km = R_EARTH_KM + config.min_perigee_alt_km
         self._dv_table = self.encoding.table               # (n_values, 3) km/s, plan frame
         self._mags = self.encoding.magnitudes_kms           # (n_values,) km/s
+        #: Flown after the last slot's impulse before scoring: a time-dependent goal is
+        #: scored at the end of the horizon (its deadline), the others right after it (the
+        #: same orbit in two-body motion, so today's results stay to the bit).
+        self.end_coast_s = config.slot_s if goal.time_dependent else 0.0
         #: A timeline's phases before the end goal: (goal, deadline slot relative to slot 0,
         #: in 1..n_slots-1), scored at their deadline states (``orbit_planner.phase_scoring``).
         self.phases = _checked_phases(phases, config.n_slots)
-        ref = dv_reference_kms(goal, r0, v0, config.mu) if not self.phases else \
-            dv_reference_timeline_kms([g for g, _ in self.phases] + [goal], r0, v0, config.mu)
+        if not self.phases:
+            ref = dv_reference_kms(goal, r0, v0, config.mu,
+                                   time_s=config.n_slots * config.slot_s)
+        else:
+            ref = dv_reference_timeline_kms(
+                [g for g, _ in self.phases] + [goal], r0, v0, config.mu,
+                deadlines_s=[d * config.slot_s for _, d in self.phases]
+                + [config.n_slots * config.slot_s])
         #: The textbook Δv of the goal (of a timeline: its changes in sequence), km/s.
         self.dv_ref_kms = ref
         #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
@@ -253,10 +263,11 @@ class PlanEvaluator:
         return r, v, dv
 
     # ------------------------------------------------------------------ evaluation
-    def _fly_numpy(self, genes: Genes):
+    def _fly_numpy(self, genes: Genes, end_coast_s: float | None = None):
         """Fly plans with numpy: final state after the last impulse, feasibility, Δv per slot."""
         m, n_slots = genes.shape
         cfg = self.config
+        coast_s = self.end_coast_s if end_coast_s is None else end_coast_s
         dv = self._dv_table[genes.T]                       # (n_slots, M, 3), plan frame
         r = np.repeat(self.r0[None], m, axis=0)
         v = np.repeat(self.v0[None], m, axis=0)
@@ -270,10 +281,11 @@ class PlanEvaluator:
                     dk[genes[:, k] == 0] = 0.0
                 dv_eci[:, k] = dk
                 v = v + dk
-                if k == n_slots - 1:
+                if k == n_slots - 1 and not coast_s:
                     break
+                step_s = cfg.slot_s if k < n_slots - 1 else coast_s
                 r3, v3, a, e = kepler_step_soa(np.ascontiguousarray(r.T),
-                                               np.ascontiguousarray(v.T), cfg.slot_s, cfg.mu)
+                                               np.ascontiguousarray(v.T), step_s, cfg.mu)
                 r, v = r3.T, v3.T
                 ok &= a * (1.0 - e) >= self.rp_min_km      # NaN (escape) → False
         return r, v, dv_eci, ok
@@ -292,7 +304,8 @@ class PlanEvaluator:
         genes = self.check(genes)
         cfg = self.config
         r, v, ok = _kernel.evaluate_plans(r_km, v_kms, self._dv_table, genes, cfg.slot_s, cfg.mu,
-                                          self.rp_min_km, vnb=self.vnb, start=start)
+                                          self.rp_min_km, vnb=self.vnb, start=start,
+                                          end_coast_s=self.end_coast_s)
         return self._finish(genes, r, v, ok & prefix_ok)
 
     def evaluate(self, genes: Genes) -> Evaluation:
@@ -312,15 +325,18 @@ class PlanEvaluator:
             out = timeline_scores(self, genes, out, INFEASIBLE, _FEASIBLE_CAP, _LEX_OFFSET)
         return out
 
-    def fly_states(self, genes: Genes):
-        """States right after each plan's last impulse ``(M, 3)`` and the feasibility of
-        the flight (perigees), for validated genes of any length (a timeline's phases fly
-        the genes before their deadline)."""
+    def fly_states(self, genes: Genes, end_coast_s: float | None = None):
+        """States where the plans are scored ``(M, 3)`` (``end_coast_s`` after the last slot's
+        impulse; default the goal's, ``self.end_coast_s``) and the feasibility of the flight
+        (perigees), for validated genes of any length (a timeline's phases fly the genes
+        before their deadline)."""
         cfg = self.config
+        coast_s = self.end_coast_s if end_coast_s is None else float(end_coast_s)
         if self.backend == 'numba':
             return _kernel.evaluate_plans(self.r0, self.v0, self._dv_table, genes,
-                                          cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb)
-        r, v, _, ok = self._fly_numpy(genes)
+                                          cfg.slot_s, cfg.mu, self.rp_min_km, vnb=self.vnb,
+                                          end_coast_s=coast_s)
+        r, v, _, ok = self._fly_numpy(genes, coast_s)
         return r, v, ok
 
     def _finish(self, genes: Genes, r: NDArray[np.float64], v: NDArray[np.float64],
@@ -353,7 +369,9 @@ class PlanEvaluator:
         to_go = None
         if cfg.objective == 'fuel':
             with np.errstate(all='ignore'):
-                to_go = np.nan_to_num(dv_reference_from_elements(self.goal, el, cfg.mu),
+                # The final state is the deadline's for a time-dependent goal: no time left.
+                to_go = np.nan_to_num(dv_reference_from_elements(self.goal, el, cfg.mu,
+                                                                 time_s=0.0),
                                       nan=0.0, posinf=0.0)
         score, lex = self.scores(fit, dv, to_go)
         # Over the budget: ranked among the infeasible by the excess, so that the search

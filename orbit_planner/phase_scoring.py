@@ -41,15 +41,18 @@ def timeline_scores(ev, genes: NDArray[np.int8], final, infeasible: float, cap: 
     with np.errstate(all='ignore'):
         if cfg.objective == 'fuel':
             to_go.append(np.nan_to_num(dv_reference_from_elements(ev.goal, final.elements,
-                                                                  cfg.mu), nan=0.0, posinf=0.0))
+                                                                  cfg.mu, time_s=0.0),
+                                       nan=0.0, posinf=0.0))
         for goal, deadline in ev.phases:
-            r, v, ok_p = ev.fly_states(genes[:, :deadline])
+            # At the deadline (a time-dependent goal) or right after the last burn before it.
+            r, v, ok_p = ev.fly_states(genes[:, :deadline], _coast_s(goal, cfg))
             el = ev.elements(r, v)
             fit = np.minimum(fitness(goal, el), cap)
             ok &= ok_p & (el.e < 1.0) & (el.a_km * (1.0 - el.e) >= ev.rp_min_km) & np.isfinite(fit)
             fits.append(fit)
             if cfg.objective == 'fuel':
-                to_go.append(np.nan_to_num(dv_reference_from_elements(goal, el, cfg.mu),
+                to_go.append(np.nan_to_num(dv_reference_from_elements(goal, el, cfg.mu,
+                                                                      time_s=0.0),
                                            nan=0.0, posinf=0.0))
     f = np.stack(fits)                                    # (P, M)
     worst = np.where(ok, f.max(axis=0), infeasible)
@@ -72,8 +75,14 @@ def phase_fitness(ev, genes: NDArray[np.int8]) -> list[NDArray[np.float64]]:
     out = []
     with np.errstate(all='ignore'):
         for goal, deadline in ev.phases:
-            r, v, _ = ev.fly_states(genes[:, :deadline])
+            r, v, _ = ev.fly_states(genes[:, :deadline], _coast_s(goal, ev.config))
             out.append(fitness(goal, ev.elements(r, v)))
         r, v, _ = ev.fly_states(genes)
         out.append(fitness(ev.goal, ev.elements(r, v)))
     return out
+
+
+def _coast_s(goal, cfg) -> float:
+    """What a phase's flight coasts after its last slot: to the deadline when its goal is
+    time-dependent (``u_deg``), else nothing (the same orbit in two-body motion)."""
+    return cfg.slot_s if goal.time_dependent else 0.0

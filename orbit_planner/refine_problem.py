@@ -130,8 +130,19 @@ class RefineProblem:
         return elements_from_state(r, v, self.mu)
 
     def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
-        """States right after the last burn ``(M, 3)`` and the perigee radius after each
-        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``."""
+        """States where the goal is scored ``(M, 3)`` and the perigee radius after each
+        burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``: right
+        after the last burn, or at the end of the horizon for a time-dependent goal (as
+        ``PlanEvaluator`` scores plans)."""
+        r, v, rp = self._fly_burns(slots, dv)
+        if self.goal.time_dependent:
+            last = int(slots[-1]) if len(slots) else 0
+            with np.errstate(all='ignore'):
+                r, v = self._coast(r, v, (self.n_slots - last) * self.slot_s)
+        return r, v, rp
+
+    def _fly_burns(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+        """States right after the last burn, and the perigee radius after each burn."""
         m = dv.shape[0]
         if _jit.AVAILABLE:
             gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
@@ -159,10 +170,21 @@ class RefineProblem:
             return self.signed_terms(r, v)
         cols = []
         for goal, deadline in self.phases:
-            before = slots < deadline
-            rp, vp, _ = self.fly(slots[before], np.ascontiguousarray(dv[:, before]))
+            rp, vp = self.phase_states(slots, dv, goal, deadline)
             cols.append(self._signed(goal, rp, vp))
         return np.concatenate(cols + [self.signed_terms(r, v)], axis=1)
+
+    def phase_states(self, slots: NDArray[np.int64], dv: NDArray[np.float64], goal: Goal,
+                     deadline: int):
+        """Where a phase is scored ``(M, 3)``: after the burns of slots < ``deadline``, at
+        the deadline for a time-dependent goal (as ``PlanEvaluator`` scores its phases)."""
+        before = slots < deadline
+        r, v, _ = self._fly_burns(slots[before], np.ascontiguousarray(dv[:, before]))
+        if goal.time_dependent:
+            last = int(slots[before][-1]) if np.any(before) else 0
+            with np.errstate(all='ignore'):
+                r, v = self._coast(r, v, (deadline - last) * self.slot_s)
+        return r, v
 
     def signed_terms(self, r: NDArray, v: NDArray) -> NDArray[np.float64]:
         """The goal's terms before their absolute value, ``(M, n_terms)``."""
@@ -181,6 +203,9 @@ class RefineProblem:
                     cols.append(el.e - t[k])
                 elif k == 'i_deg':
                     cols.append(el.i_rad - math.radians(t[k]))
+                elif k == 'u_deg':
+                    cols.append(np.mod(el.argp_rad + el.nu_rad - math.radians(t[k]) + math.pi,
+                                       _TWO_PI) - math.pi)
                 else:
                     ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
                     cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)
@@ -200,8 +225,7 @@ class RefineProblem:
             el = elements_from_state(r, v, self.mu)
             fit = float(fitness(self.goal, el)[0])
             for goal, deadline in self.phases:          # a timeline: its worst phase
-                before = slots[slots < deadline]
-                rb, vb, _ = self.fly(before, dv_kms[before][None])
+                rb, vb = self.phase_states(slots, dv_kms[slots][None], goal, deadline)
                 fit = max(fit, float(fitness(goal, elements_from_state(rb, vb, self.mu))[0]))
         ok = (rp0 >= self.rp_min_km and bool(np.all(rp[0] >= self.rp_min_km))
               and bool(el.e[0] < 1.0) and math.isfinite(fit)

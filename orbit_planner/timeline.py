@@ -136,20 +136,32 @@ def ideal_end_elements(goal: Goal, el: Elements) -> Elements:
         now = np.atleast_1d(np.asarray(now, float))
         return np.full_like(now, t[key] * RAD_PER_DEG) if key in t else now
 
+    argp = angle('argp_deg', el.argp_rad)
+    nu = np.atleast_1d(np.asarray(el.nu_rad, float))
+    if 'u_deg' in t:                        # at the target argument of latitude u = ω + ν
+        nu = np.mod(t['u_deg'] * RAD_PER_DEG - argp, 2.0 * np.pi)
     return Elements(a_end, e_end, angle('i_deg', el.i_rad), angle('raan_deg', el.raan_rad),
-                    angle('argp_deg', el.argp_rad), np.atleast_1d(np.asarray(el.nu_rad, float)))
+                    argp, nu)
 
 
 def dv_reference_timeline_kms(goals: Sequence[Goal], r_km, v_kms,
-                              mu: float = MU_EARTH_KM3_S2) -> float:
+                              mu: float = MU_EARTH_KM3_S2, *,
+                              deadlines_s: Sequence[float] | None = None) -> float:
     """The textbook Δv of a timeline's changes in sequence (km/s): goal 1's reference
     (``orbit_sim.goals.dv_reference_kms``) from the initial state, plus goal 2's from goal
-    1's ideal end orbit (``ideal_end_elements``), and so on. One goal: its reference."""
+    1's ideal end orbit (``ideal_end_elements``), and so on. One goal: its reference.
+
+    ``deadlines_s``: each goal's deadline in seconds from the start; a time-dependent
+    goal's phasing is counted over the time from the previous deadline to its own.
+    """
     el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
     el = Elements(*(np.atleast_1d(np.asarray(x, float)) for x in el))
-    total = 0.0
-    for goal in goals:
-        total += float(np.asarray(dv_reference_from_elements(goal, el, mu)).reshape(-1)[0])
+    total, before_s = 0.0, 0.0
+    for j, goal in enumerate(goals):
+        time_s = None if deadlines_s is None else float(deadlines_s[j]) - before_s
+        total += float(np.asarray(dv_reference_from_elements(goal, el, mu, time_s=time_s)
+                                  ).reshape(-1)[0])
+        before_s += 0.0 if time_s is None else time_s
         el = ideal_end_elements(goal, el)
     return total if math.isfinite(total) else math.nan
 

@@ -120,8 +120,8 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                      rng={n: np.random.default_rng(s) for n, s in streams.items()})
     initial = {n: sim.elements(n) for n in sim.names}
     timelines = {n: cfg.timeline_for(n) for n in sim.names}
-    dv_ref = {n: _dv_ref_kms(goals[n], timelines[n], sim.craft[n].r_km, sim.craft[n].v_kms)
-              for n in sim.names}
+    dv_ref = {n: _dv_ref_kms(goals[n], timelines[n], sim.craft[n].r_km, sim.craft[n].v_kms,
+                             grid) for n in sim.names}
     # Each planner has its own seed and knows its tank (plans needing more Δv than it
     # holds are infeasible).
     cycles = {n: OnboardCycle(goals[n], _planner_ga(cfg.ga, sim.craft[n].spec.propulsion), grid,
@@ -137,15 +137,17 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                  extra[n], run_wall) for n in sim.names]
 
 
-def _dv_ref_kms(goal, timeline, r_km, v_kms) -> float:
+def _dv_ref_kms(goal, timeline, r_km, v_kms, grid: SlotGrid) -> float:
     """The textbook Δv of the goal, or of a timeline's changes in sequence; 0 without a
     goal (no plane)."""
     if goal is None:
         return 0.0
     if timeline is None:
-        return dv_reference_kms(goal, r_km, v_kms)
+        return dv_reference_kms(goal, r_km, v_kms, time_s=grid.n_slots * grid.slot_s)
     from orbit_planner.timeline import dv_reference_timeline_kms
-    return dv_reference_timeline_kms([p.goal for p in timeline.phases], r_km, v_kms)
+    return dv_reference_timeline_kms([p.goal for p in timeline.phases], r_km, v_kms,
+                                     deadlines_s=[p.deadline_slot * grid.slot_s
+                                                  for p in timeline.phases])
 
 
 def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
