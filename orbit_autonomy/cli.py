@@ -49,6 +49,20 @@ def thrust_arg(text: str) -> float:
     return value
 
 
+def n_slots_arg(text: str) -> int:
+    """``--n-slots``: a whole number of slots in the simulator's range (one sentence otherwise)."""
+    from orbit_sim.parameters import SIM_PARAMS, check
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--n-slots must be a whole number of slots, not '
+                                         f'{text!r}') from None
+    reason = check(next(s for s in SIM_PARAMS if s.name == 'n_slots'), value)
+    if reason:
+        raise argparse.ArgumentTypeError(reason.replace('n_slots', '--n-slots', 1))
+    return value
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest='verb', required=True)
@@ -68,6 +82,13 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
                    help="every spacecraft's engine thrust in N (inf = impulses; default: the "
                         'bundled 400 N)')
+    d.add_argument('--scenario', default=None, metavar='FILE',
+                   help="a parameters file like config/mission.yaml (as campaign's "
+                        "--scenario): its orbit_sim section's spacecraft (elements, tank, "
+                        'engine), slot_s, n_slots and truth_model (default: the bundled '
+                        'mission)')
+    d.add_argument('--n-slots', type=n_slots_arg, default=None, metavar='N',
+                   help="number of slots (default: the scenario's, bundled 30)")
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')
     add_plan_options(d, 'fuel')
     from orbit_autonomy.campaign.args import add_constellation_arguments

@@ -200,13 +200,14 @@ def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float
 
 
 def sim_parameters(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET) -> dict:
-    """``orbit_sim`` parameters that fly ``fleet`` (names, elements, propulsion)."""
+    """``orbit_sim`` parameters that fly ``fleet`` (names, elements, propulsion and engine)."""
     out: dict = {'spacecraft': [s.name for s in fleet]}
     for s in fleet:
         for key in ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg'):
             out[f'{s.name}.{key}'] = float(getattr(s, key))
-        for key in ('dry_mass_kg', 'propellant_kg', 'isp_s'):
+        for key in ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n'):
             out[f'{s.name}.{key}'] = float(getattr(s.propulsion, key))
+        out[f'{s.name}.steering'] = s.propulsion.steering
     return out
 
 

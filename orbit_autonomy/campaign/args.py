@@ -136,8 +136,38 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
     return fleet
 
 
-def _fleet_from_file(spec: str) -> tuple:
-    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+#: The mission settings of a parameters file's orbit_sim section that the demo flies as well
+#: as its spacecraft (``load_mission_file``); campaigns keep their own slot grid.
+MISSION_KEYS = ('slot_s', 'n_slots', 'truth_model')
+
+
+def load_mission_file(spec: str, names: Sequence[str] | None = None) -> tuple[tuple, dict]:
+    """``load_scenario``'s fleet and the file's ``MISSION_KEYS`` that are set, checked as the
+    simulator checks them (``{}`` for ``paper`` and ``constellation``); ValueError, one
+    sentence, for a bad file or value."""
+    fleet = load_scenario(spec, names)
+    if spec in ('paper', CONSTELLATION):
+        return fleet, {}
+    from orbit_sim.parameters import SIM_PARAMS, check
+    params = _sim_section(spec)
+    specs = {s.name: s for s in SIM_PARAMS}
+    mission = {}
+    for key in MISSION_KEYS:
+        if key not in params:
+            continue
+        value = params[key]
+        why = check(specs[key], value)
+        if why is None and key == 'n_slots' and (isinstance(value, bool)
+                                                 or not isinstance(value, int)):
+            why = f'n_slots must be a whole number of slots, not {value!r}'
+        if why:
+            raise ValueError(f'scenario file {spec}: {why}')
+        mission[key] = float(value) if key == 'slot_s' else value
+    return fleet, mission
+
+
+def _sim_section(spec: str) -> dict:
+    """A parameters file's ``orbit_sim.ros__parameters`` (one sentence if there is none)."""
     import yaml
     path = Path(spec)
     if not path.is_file():
@@ -146,11 +176,20 @@ def _fleet_from_file(spec: str) -> tuple:
     try:
         doc = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ValueError(f'scenario file {spec} is not YAML ({exc})') from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
+        why = getattr(exc, 'problem', None) or type(exc).__name__
+        raise ValueError(f'scenario file {spec} is not YAML ({where}{why})') from None
     params = (doc.get('orbit_sim') or {}).get('ros__parameters') if isinstance(doc, dict) \
         else None
     if not isinstance(params, dict):
         raise ValueError(f'scenario file {spec} lacks an orbit_sim.ros__parameters section')
+    return params
+
+
+def _fleet_from_file(spec: str) -> tuple:
+    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+    params = _sim_section(spec)
     # As the simulator: without a list, the bundled four.
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = params.get('spacecraft', [s.name for s in DEFAULT_SPACECRAFT])
@@ -209,7 +248,8 @@ def spacecraft_from_section(name: str, section) -> Spacecraft:
                          f'{", ".join(missing)} {"is" if len(missing) == 1 else "are"} not set')
     try:
         propulsion = replace(base.propulsion if base is not None else DEFAULT_PROPULSION,
-                             **{k: float(v) for k, v in section.items() if k in prop_keys})
+                             **{k: v if k == 'steering' else float(v)
+                                for k, v in section.items() if k in prop_keys})
     except ValueError as exc:
         raise ValueError(f'{name}.{exc}') from None
     return Spacecraft(name, **values, propulsion=propulsion)

@@ -66,7 +66,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              planner: dict | None = None, plots: bool = True, progress=None,
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
-             constellation=None, thrust_n: float | None = None) -> dict:
+             constellation=None, thrust_n: float | None = None,
+             spacecraft: tuple | None = None, mission: dict | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -76,6 +77,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
     ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
+    ``spacecraft``: the ``Spacecraft`` to fly (elements, tank and engine; None = the bundled
+    four, or the constellation fleet), each planner given its own tank and engine.
+    ``mission``: simulator settings over the bundled ones (``slot_s``, ``n_slots``,
+    ``truth_model``; ``j2`` True still flies J2), as ``--scenario`` and ``--n-slots`` give.
     """
     import rclpy
     from rclpy.context import Context
@@ -83,6 +88,9 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
 
     fleet = _check_arguments(goal, constellation, generations, pop_size)
     g = None if fleet else goal_from_name(goal)
+    mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
+    if spacecraft is not None and thrust_n is not None:
+        spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))
     mcap_path = run_dir / 'mission.mcap'
     t_wall0 = time.monotonic()
@@ -90,10 +98,12 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     rclpy.init(context=ctx, args=[])
     nodes = []
     try:
-        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, j2=j2, exec_error=exec_error,
-                        seed=seed, planner=planner, constellation=constellation,
-                        replan=replan, generations=generations, pop_size=pop_size,
-                        mcap_path=mcap_path, thrust_n=thrust_n)
+        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, mission=mission,
+                        exec_error=exec_error, seed=seed, planner=planner,
+                        constellation=constellation, replan=replan, generations=generations,
+                        pop_size=pop_size, mcap_path=mcap_path,
+                        thrust_n=None if spacecraft is not None else thrust_n,
+                        spacecraft=spacecraft)
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
@@ -116,8 +126,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              'constellation': planners_constellation.describe()} if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
-            'settings': {'goal': goal, 'j2': j2, 'exec_error': exec_error, 'replan': replan,
-                         'seed': seed, 'planner': describe(m.planners[0].base_config),
+            'settings': {'goal': goal, 'j2': m.sim.sim.truth_model == 'j2',
+                         'truth_model': m.sim.sim.truth_model, 'slot_s': m.sim.sim.slot_s,
+                         'n_slots': m.sim.sim.n_slots, 'exec_error': exec_error,
+                         'replan': replan, 'seed': seed, 'planner': describe(m.planners[0].base_config),
                          'planner_parameters': dict(planner or {})}}
 
 
@@ -137,14 +149,19 @@ def _check_arguments(goal: str, constellation, generations: int | None,
     return fleet
 
 
-def _sim_parameters(goal: str, fleet: bool, seed: int, j2: bool,
-                    exec_error: bool) -> list[Parameter]:
-    """The simulator's parameters: started by the demo (autostart false), seeded."""
+def _sim_parameters(goal: str, fleet: bool, seed: int, mission: dict, exec_error: bool,
+                    spacecraft: tuple | None = None) -> list[Parameter]:
+    """The simulator's parameters: started by the demo (autostart false), seeded, flying
+    ``spacecraft`` (None: the bundled four, or the constellation fleet) and ``mission``'s
+    settings (``slot_s``, ``n_slots``, ``truth_model``; the bundled ones otherwise)."""
     params = [] if fleet else [Parameter('goal', value=goal)]
-    if fleet:
-        params += [Parameter(k, value=v) for k, v in fm.sim_parameters().items()]
+    if fleet or spacecraft is not None:
+        params += [Parameter(k, value=v) for k, v in
+                   (fm.sim_parameters(spacecraft) if spacecraft is not None
+                    else fm.sim_parameters()).items()]
     params += [Parameter('seed', value=seed), Parameter('autostart', value=False),
-               Parameter('truth_model', value='j2' if j2 else 'two_body')]
+               Parameter('truth_model', value=mission.get('truth_model', 'two_body'))]
+    params += [Parameter(k, value=mission[k]) for k in ('slot_s', 'n_slots') if k in mission]
     if exec_error:
         params += [Parameter('exec_error_magnitude', value=0.02),
                    Parameter('exec_error_pointing_deg', value=1.0)]
@@ -169,10 +186,10 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
     return ga
 
 
-def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_error: bool,
+def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
-                thrust_n: float | None = None) -> _Mission:
+                thrust_n: float | None = None, spacecraft: tuple | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
@@ -180,7 +197,7 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
-    sim_params = _sim_parameters(goal, fleet, seed, j2, exec_error)
+    sim_params = _sim_parameters(goal, fleet, seed, mission, exec_error, spacecraft)
     sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
     sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
     names = sim.sim.names
@@ -190,8 +207,9 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
     ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
                              seed=seed, replan=replan, generations=generations,
                              pop_size=pop_size) + planner_engine
-    planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
-                for n in names]
+    own = craft_planner_parameters(spacecraft)
+    planners = [PlannerNode(context=ctx, namespace=f'/{n}',
+                            parameter_overrides=ga + own.get(n, [])) for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
     recorder = RecorderNode(context=ctx, parameter_overrides=[
         Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
@@ -248,7 +266,7 @@ def _progress_line(m: _Mission, elapsed_s: float) -> str:
         h = p.history[-1] if p.history else None
         parts.append(f'{p.craft} ' + (f'f={h["fitness"]:.4f} g{h["generations"]}'
                                       if h else 'planning…'))
-    return (f'slot {min(m.sim.sim.next_slot, 30):2d}/{m.sim.sim.n_slots} | '
+    return (f'slot {min(m.sim.sim.next_slot, m.sim.sim.n_slots):2d}/{m.sim.sim.n_slots} | '
             + ' | '.join(parts) + f' | {elapsed_s:5.1f} s')
 
 
@@ -295,6 +313,21 @@ def engine_parameters(thrust_n: float | None, sim_params: list) -> tuple[list, l
                  SIM_PARAMS[0].default)
     return ([Parameter(f'{n}.thrust_n', value=float(thrust_n)) for n in names],
             [Parameter('thrust_n', value=float(thrust_n))])
+
+
+def with_thrust(spacecraft: tuple, thrust_n: float) -> tuple:
+    """``spacecraft`` with every engine's thrust set to ``thrust_n`` (N)."""
+    from dataclasses import replace
+    return tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=float(thrust_n)))
+                 for sc in spacecraft)
+
+
+def craft_planner_parameters(spacecraft: tuple | None) -> dict[str, list[Parameter]]:
+    """Each spacecraft's planner parameters for its own tank and engine (none for None:
+    the planners default to the bundled spacecraft's)."""
+    keys = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
+    return {sc.name: [Parameter(k, value=float(getattr(sc.propulsion, k))) for k in keys]
+            for sc in spacecraft or ()}
 
 
 def engine_columns(sc) -> dict:
@@ -379,6 +412,18 @@ def planner_parameters(args) -> dict:
     return out
 
 
+def scenario_of(args) -> tuple[tuple | None, dict]:
+    """The spacecraft and simulator settings ``--scenario FILE`` and ``--n-slots N`` give
+    (``orbit_autonomy.campaign.args.load_mission_file``; one sentence on a bad file)."""
+    spacecraft, mission = None, {}
+    if getattr(args, 'scenario', None) is not None:
+        from orbit_autonomy.campaign.args import load_mission_file
+        spacecraft, mission = load_mission_file(args.scenario)
+    if getattr(args, 'n_slots', None) is not None:
+        mission['n_slots'] = int(args.n_slots)
+    return spacecraft, mission
+
+
 def main_demo(args) -> int:
     from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
@@ -387,9 +432,12 @@ def main_demo(args) -> int:
         print(line, file=sys.stderr, flush=True)
 
     from orbit_autonomy.campaign import constellation_from_args
+    spacecraft, mission = scenario_of(args)
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
+                   spacecraft=spacecraft, mission=mission,
+                   timeout_s=600.0 * max(1.0, mission.get('n_slots', 30) / 30),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,
