@@ -16,9 +16,17 @@ Pure numpy, no rclpy. What the planner does with a finite thrust F
   closed loop replans from the true state at every slot, so what the impulsive
   search misses of the finite arcs is corrected as the mission flies.
 * **A weak engine is said up front** (``engine_shortfall``): when the goal's
-  textbook Δv exceeds what the engine can deliver over the remaining slots, one
-  WARN with both numbers and the slots that would be needed; the planner then
-  flies its best partial plan.
+  textbook Δv exceeds the *useful* Δv the engine can deliver over the remaining
+  slots, one WARN with both numbers and the slots that would be needed; the
+  planner then flies its best partial plan. Useful: ``ARC_EFFICIENCY`` (2/π) of
+  F·slot_s/m per slot, summed. A weak engine must spread its burns over the
+  orbit, and a plane change (or a circularisation) spread over the orbit only
+  works at |cos| of the angle from the node (the apse): held through whole
+  revolutions, thrust turns the plane at 2/π of its Δv, the classic low-thrust
+  result that a plane change Δi costs (π/2)·v·Δi instead of the impulse's v·Δi
+  (Edelbaum, "Propulsion requirements for controllable satellites", ARS
+  Journal 31, 1961; Wertz, *Orbit & Constellation Design*, §10.2). The rule is
+  an optimistic bound: a mission it passes may still fall short.
 
 Units: km, km/s, s, kg, N.
 """
@@ -30,17 +38,22 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_sim.burns import coast, fly_centred, slots_needed
+from orbit_sim.burns import coast, fly_centred
 from orbit_sim.dynamics import MU_EARTH_KM3_S2
 from orbit_sim.spacecraft import G0_MPS2
 
-__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'engine_of', 'one_slot_dv_kms', 'capped_levels_kms',
-           'deliverable_dv_kms', 'engine_shortfall', 'predict_plan', 'engine_outputs',
-           'engine_mismatch']
+__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'ARC_EFFICIENCY', 'engine_of', 'one_slot_dv_kms',
+           'capped_levels_kms', 'deliverable_dv_kms', 'useful_slots_needed', 'engine_shortfall',
+           'predict_plan', 'engine_outputs', 'engine_mismatch']
 
 BURN_MODELS = ('finite', 'impulsive')
 #: Levels stay this far below one full window's Δv (execution errors lengthen burns).
 CAP_MARGIN = 0.98
+#: The fraction of a burn spread over whole revolutions that turns the plane or
+#: circularises: the mean of |cos| over a revolution (Edelbaum 1961; the module's docstring).
+ARC_EFFICIENCY = 2.0 / math.pi
+#: The most slots ``useful_slots_needed`` counts (orbit_sim's n_slots range).
+_MAX_SLOTS = 100000
 
 
 def engine_of(propulsion, burn_model: str = 'finite') -> tuple[float, float, float] | None:
@@ -72,35 +85,60 @@ def capped_levels_kms(levels_kms: Sequence[float], engine: tuple[float, float, f
     return tuple(dict.fromkeys(min(float(x), cap) for x in levels_kms))
 
 
+def _full_slot_dvs_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
+                       n_slots: int) -> NDArray[np.float64]:
+    """F·slot_s/m of each of ``n_slots`` full-window burns, the mass falling by
+    F·slot_s/(Isp g0) each slot, while any mass is left (km/s)."""
+    flow = thrust_n / (isp_s * G0_MPS2)
+    m = mass_kg - flow * slot_s * np.arange(n_slots)
+    return thrust_n * slot_s / m[m > 0] / 1000.0
+
+
 def deliverable_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
                        n_slots: int) -> float:
     """What the engine delivers over ``n_slots`` slots: F·slot_s/m per slot, summed, the
-    mass falling by F·slot_s/(Isp g0) each slot (km/s; inf for impulses)."""
+    mass falling by F·slot_s/(Isp g0) each slot (km/s; inf for impulses). Of it,
+    ``ARC_EFFICIENCY`` is useful to a plane change or a circularisation."""
     if math.isinf(thrust_n):
         return math.inf
-    flow = thrust_n / (isp_s * G0_MPS2)
-    m = mass_kg - flow * slot_s * np.arange(n_slots)
-    m = m[m > 0]
-    return float(np.sum(thrust_n * slot_s / m)) / 1000.0
+    return float(np.sum(_full_slot_dvs_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)))
+
+
+def useful_slots_needed(dv_needed_kms: float, mass_kg: float, thrust_n: float, isp_s: float,
+                        slot_s: float) -> int | None:
+    """The fewest full-window slots whose ``ARC_EFFICIENCY`` × F·slot_s/m, summed, reach
+    ``dv_needed_kms``; 0 for impulses or nothing needed, None when the mass runs out first."""
+    if math.isinf(thrust_n) or dv_needed_kms <= 0:
+        return 0
+    useful = ARC_EFFICIENCY * np.cumsum(_full_slot_dvs_kms(mass_kg, thrust_n, isp_s, slot_s,
+                                                           _MAX_SLOTS))
+    n = int(np.searchsorted(useful, dv_needed_kms)) + 1
+    return n if n <= useful.size else None
 
 
 def engine_shortfall(dv_needed_kms: float, mass_kg: float, thrust_n: float, isp_s: float,
                      slot_s: float, n_slots: int) -> tuple[str, dict] | None:
-    """One sentence and its numbers when the goal's Δv exceeds what the engine delivers over
-    the remaining ``n_slots`` slots; None when it fits (or the Δv is unknown)."""
+    """One sentence and its numbers when the goal's textbook Δv exceeds the useful Δv the
+    engine delivers over the remaining ``n_slots`` slots (``ARC_EFFICIENCY`` × F·slot_s/m,
+    summed); None when it fits (or the Δv is unknown)."""
     if not math.isfinite(dv_needed_kms) or dv_needed_kms <= 0:
         return None
-    can = deliverable_dv_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)
+    thrust_kms = deliverable_dv_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)
+    can = ARC_EFFICIENCY * thrust_kms
     if dv_needed_kms <= can:
         return None
-    need_slots = slots_needed(mass_kg, dv_needed_kms, thrust_n=thrust_n, isp_s=isp_s,
-                              slot_s=slot_s)
+    need_slots = useful_slots_needed(dv_needed_kms, mass_kg, thrust_n, isp_s, slot_s)
+    burns = f'full {slot_s:g} s burns at {thrust_n:g} N from {mass_kg:.0f} kg'
+    need_text = (f'need {need_slots} slots of {burns}' if need_slots is not None
+                 else f'are more than {burns} give in any number of slots')
     text = (f'the engine is too weak for the goal: its textbook {dv_needed_kms * 1000:.0f} m/s '
-            f'need {need_slots} slots of full {slot_s:g} s burns at {thrust_n:g} N from '
-            f'{mass_kg:.0f} kg, but the {n_slots} remaining slots deliver at most '
-            f'{can * 1000:.0f} m/s; flying the best partial plan')
+            f'{need_text} (burns spread over the orbit turn the plane and circularise at 2/π of their '
+            f'Δv), but the {n_slots} remaining slots deliver at most {can * 1000:.0f} m/s of '
+            f'it ({thrust_kms * 1000:.0f} m/s of thrust); flying the best partial plan')
     return text, {'dv_needed_mps': dv_needed_kms * 1000, 'dv_deliverable_mps': can * 1000,
-                  'slots_needed': need_slots, 'slots_left': n_slots}
+                  'dv_thrust_mps': thrust_kms * 1000, 'arc_efficiency': ARC_EFFICIENCY,
+                  'slots_needed': need_slots if need_slots is not None else -1,
+                  'slots_left': n_slots}
 
 
 def predict_plan(r0_km, v0_kms, dv_kms: NDArray[np.float64], *, mass_kg: float,

@@ -68,20 +68,48 @@ def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model):
 
 
 def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
-    """22 N from 440 kg: F·slot_s/m per slot, summed over 10 slots, is 661 m/s; 2040 m/s
-    need 25 full-window slots (29 700 s of burning)."""
+    """22 N from 440 kg: F·slot_s/m per slot, summed over 10 slots, is 661 m/s of thrust, of
+    which 2/π (421 m/s) turns the plane or circularises; 2040 m/s need 34 such slots."""
     can = engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 10)
     flow = 22.0 / (310 * G0_MPS2)
     assert can == pytest.approx(sum(22 * 1200 / (440 - flow * 1200 * j) for j in range(10))
                                 / 1000, rel=1e-12)
     text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10)
-    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 25 slots '
-                    'of full 1200 s burns at 22 N from 440 kg, but the 10 remaining slots '
-                    'deliver at most 661 m/s; flying the best partial plan')
-    assert values['slots_needed'] == 25 and values['dv_deliverable_mps'] == pytest.approx(
-        can * 1000)
+    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 34 slots '
+                    'of full 1200 s burns at 22 N from 440 kg (burns spread over the orbit '
+                    'turn the plane and circularise at 2/π of their Δv), but the 10 remaining '
+                    'slots deliver at most 421 m/s of it (661 m/s of thrust); flying the best '
+                    'partial plan')
+    assert values['slots_needed'] == 34 and values['dv_deliverable_mps'] == pytest.approx(
+        2 / math.pi * can * 1000) and values['dv_thrust_mps'] == pytest.approx(can * 1000)
+    # 34 is the first count whose useful Δv reaches 2040 m/s: 33 slots fall short.
+    assert 2 / math.pi * engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 33) < 2.04 <= \
+        2 / math.pi * engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 34)
+    assert engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 34) is None
     assert engine.engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
     assert engine.engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
+    assert engine.useful_slots_needed(20.4, 440.0, 22.0, 310.0, 1200.0) is None
+    text, values = engine.engine_shortfall(20.4, 440.0, 22.0, 310.0, 1200.0, 10)
+    assert 'are more than full 1200 s burns at 22 N from 440 kg give in any number of ' \
+        'slots' in text and values['slots_needed'] == -1
+
+
+@pytest.mark.parametrize('thrust_n, warned', [(22.0, {'sat1': 34}), (100.0, {}), (400.0, {})])
+def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, warned):
+    """The bundled four's polar_circular goal over the demo's 30 slots of 1200 s: at 22 N sat1
+    (2040 m/s needed, 1708 useful deliverable) is warned and needs 34 slots; sat2, sat3 and
+    sat4 (1413, 1774 and 1391 m/s against 2192, 2140 and 3272) are not, and nothing is at
+    100 N or 400 N, whose demos reach the goal."""
+    from orbit_sim.goals import dv_reference_kms, goal_from_name
+    goal = goal_from_name('polar_circular')
+    got = {}
+    for sc in DEFAULT_SPACECRAFT:
+        need = dv_reference_kms(goal, *sc.state_km())
+        p = sc.propulsion
+        short = engine.engine_shortfall(need, p.wet_mass_kg, thrust_n, p.isp_s, 1200.0, 30)
+        if short is not None:
+            got[sc.name] = short[1]['slots_needed']
+    assert got == warned
 
 
 def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan():
@@ -96,7 +124,7 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     out = fly_closed_loop(sim, cycles)
     warns = [r for r in out.reports['sat1'] if r.level == Level.WARN and 'too weak' in r.message]
     assert len(warns) == 1 and warns[0].slot == 0
-    assert warns[0].values['slots_needed'] == 25 and warns[0].values['slots_left'] == 8
+    assert warns[0].values['slots_needed'] == 34 and warns[0].values['slots_left'] == 8
     assert sim.complete and sim.craft['sat1'].refused_burns == 0
     assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
 
