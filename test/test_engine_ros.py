@@ -126,3 +126,53 @@ def test_demo_thrust_option_parameters_and_burn_columns(capsys):
     # Σ delivered |Δv| − |equivalent impulse|: second order in the burn length, either sign.
     assert cols['finite_burn_loss_mps'] == pytest.approx(-0.00728, abs=1e-4)
     assert cols['thrust_n'] == 100.0
+
+
+def test_a_planner_that_assumes_another_engine_than_the_simulator_warns_on_diagnostics():
+    """The simulator flies sat1 at 100 N, its planner assumes the bundled 400 N: one WARN on
+    /diagnostics naming both engines; a planner told 100 N stays quiet."""
+    from orbit_planner.ros.planner_node import PlannerNode
+    with ros_context() as ctx:
+        sim = SimNode(context=ctx, parameter_overrides=[
+            P('spacecraft', ['sat1', 'sat2']), P('sat1.thrust_n', 100.0), P('sat2.thrust_n', 100.0),
+            P('n_slots', 2), P('autostart', False)])
+        small = [P('generations', 2), P('pop_size', 8), P('elite', 2)]
+        wrong = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=small)
+        right = PlannerNode(context=ctx, namespace='/sat2',
+                            parameter_overrides=small + [P('thrust_n', 100.0)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        warns = []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: warns.extend(
+            (st.hardware_id, st.message) for st in arr.status
+            if st.level == DiagnosticStatus.WARN and 'planner assumes' in st.message), STATE_QOS)
+        with executor_with(ctx, sim, wrong, right, probe) as ex:
+            assert spin_until(ex, lambda: warns and wrong.mission and right.mission, 20), warns
+            spin_until(ex, lambda: False, 0.3)                 # a second WARN would come now
+    assert warns == [('sat1', 'sat1: the simulator flies thrust 100 N, Isp 310 s, 440 kg, but '
+                      'the planner assumes 400 N, 310 s, 440 kg: set thrust_n, isp_s, '
+                      'dry_mass_kg and propellant_kg to match')]
+    assert wrong.config_warnings == [warns[0][1]] and right.config_warnings == []
+
+
+@pytest.mark.parametrize('exe, args, expected', [
+    ('orbit_planner', ['-r', '__ns:=/sat1', '-p', 'burn_model:=rocket'],
+     "burn_model must be one of finite, impulsive, not 'rocket'"),
+    ('orbit_planner', ['-r', '__ns:=/sat1', '-p', 'thrust_n:=0.0'],
+     'thrust_n=0.0 must be a positive thrust in N'),
+    ('orbit_sim', ['-p', 'sat1.steering:=body'],
+     "sat1.steering must be one of inertial, vnb, not 'body'"),
+    ('orbit_sim', ['-p', 'sat2.thrust_n:=.nan'], 'sat2.thrust_n=nan must be a positive thrust'),
+])
+def test_a_bad_engine_parameter_stops_the_node_with_one_sentence_and_exit_2(tmp_path, exe, args,
+                                                                           expected):
+    from rosutil import start_process
+    log = tmp_path / 'node.log'
+    proc = start_process(exe, '--ros-args', *args, log=log)
+    try:
+        code = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = log.read_text()
+    assert code == 2, text
+    assert expected in text and text.count('\n') == 1 and 'Traceback' not in text, text

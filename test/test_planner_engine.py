@@ -147,3 +147,26 @@ def test_a_planner_and_a_simulator_that_disagree_on_the_engine_get_one_sentence(
     assert text == ('sat1: the simulator flies thrust 400 N, Isp 310 s, 440 kg, but the '
                     'planner assumes 100 N, 310 s, 440 kg: set thrust_n, isp_s, dry_mass_kg '
                     'and propellant_kg to match')
+
+
+def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
+    """config/mission_22n.yaml: 400 kg tanks at 22 N; the rule asks 42, 34, 39 and 33 slots
+    (its n_slots is the largest, 42), and each tank holds over 1.2 × π/2 × the textbook Δv
+    that burns spread over the orbit cost."""
+    from pathlib import Path
+
+    from orbit_autonomy.campaign.args import load_mission_file
+    from orbit_sim.goals import dv_reference_kms, goal_from_name
+    path = Path(__file__).resolve().parent.parent / 'config' / 'mission_22n.yaml'
+    fleet, mission = load_mission_file(str(path))
+    goal = goal_from_name('polar_circular')
+    slots = {}
+    for sc in fleet:
+        p, need = sc.propulsion, dv_reference_kms(goal, *sc.state_km())
+        slots[sc.name] = engine.useful_slots_needed(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+                                                    mission['slot_s'])
+        assert p.dv_capacity_kms() > 1.2 * math.pi / 2 * need, sc.name
+        assert engine.engine_shortfall(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+                                       mission['slot_s'], mission['n_slots']) is None
+    assert slots == {'sat1': 42, 'sat2': 34, 'sat3': 39, 'sat4': 33}
+    assert mission['n_slots'] == max(slots.values())

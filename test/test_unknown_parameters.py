@@ -46,7 +46,7 @@ def _node_with_args(make, args):
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.mark.parametrize('config', ['mission.yaml', 'constellation.yaml'])
+@pytest.mark.parametrize('config', ['mission.yaml', 'constellation.yaml', 'mission_22n.yaml'])
 def test_the_bundled_parameter_files_name_only_parameters_the_nodes_have(config):
     params = ['--params-file', str(CONFIG / config)]
     unknown, given = _node_with_args(lambda c: SimNode(context=c), params)

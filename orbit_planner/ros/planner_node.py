@@ -304,8 +304,10 @@ class PlannerNode(SlotJobs, LifecycleNode):
             self.get_logger().warning(f'the simulator does not fly {self.craft} '
                                       f'(it flies {", ".join(info.spacecraft)})')
         engine_warn = engine_mismatch(info.engines, self.craft, self.propulsion)
-        if engine_warn:                                 # orbit_planner.engine
+        if engine_warn and engine_warn not in self.config_warnings:   # orbit_planner.engine
+            self.config_warnings.append(engine_warn)
             self.get_logger().warning(engine_warn)
+            self._publish_diag(Report(-1, Level.WARN, engine_warn))
         diff = grid_mismatch(self.grid_override, info)
         if self.grid is not None and not diff:
             sim_grid = SlotGrid(info.start_time_s, info.slot_s, info.n_slots)
