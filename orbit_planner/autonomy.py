@@ -40,7 +40,7 @@ from typing import Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.engine import engine_outputs
+from orbit_planner.engine import engine_outputs, primer_plan
 from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan_report, run_ga
 from orbit_planner.cycle_types import (REPLAN_WHEN, Command, CycleConfig, Level,  # noqa: F401
                                        Output, PlanOut, Report, SlotGrid)
@@ -320,6 +320,9 @@ class OnboardCycle:
         if seeds:
             cfg = replace(cfg, restarts=1, transfer_tries=1)
         ev = PlanEvaluator(r_km, v_kms, self.goal, cfg, backend=self.config.backend)
+        primer = primer_plan(ev)                   # a weak engine's seed (orbit_planner.engine)
+        if primer is not None:
+            seeds = [*seeds, primer]
         t_slot = self.grid.time_s(k)
         wall_start = time.monotonic()
         wall_deadline = wall_start + self.config.plan_deadline_s

@@ -16,17 +16,22 @@ Pure numpy, no rclpy. What the planner does with a finite thrust F
   closed loop replans from the true state at every slot, so what the impulsive
   search misses of the finite arcs is corrected as the mission flies.
 * **A weak engine is said up front** (``engine_shortfall``): when the goal's
-  textbook Δv exceeds the *useful* Δv the engine can deliver over the remaining
-  slots, one WARN with both numbers and the slots that would be needed; the
-  planner then flies its best partial plan. Useful: ``ARC_EFFICIENCY`` (2/π) of
-  F·slot_s/m per slot, summed. A weak engine must spread its burns over the
-  orbit, and a plane change (or a circularisation) spread over the orbit only
-  works at |cos| of the angle from the node (the apse): held through whole
-  revolutions, thrust turns the plane at 2/π of its Δv, the classic low-thrust
-  result that a plane change Δi costs (π/2)·v·Δi instead of the impulse's v·Δi
-  (Edelbaum, "Propulsion requirements for controllable satellites", ARS
-  Journal 31, 1961; Wertz, *Orbit & Constellation Design*, §10.2). The rule is
-  an optimistic bound: a mission it passes may still fall short.
+  textbook Δv exceeds the *useful* Δv the planner can command over the
+  remaining slots, one WARN with both numbers and the slots that would be
+  needed (and the propellant, when the tank holds less); the planner then flies
+  its best partial plan. Useful: ``ARC_EFFICIENCY`` (1/2) of the largest level,
+  per slot. A weak engine must spread each maneuver over the orbit, and a plane
+  change (or a circularisation) spread over the orbit only works at |cos| of
+  the angle from the node (the apse): thrust held through whole revolutions
+  with ideal steering turns the plane at 2/π of its Δv (Edelbaum, "Propulsion
+  requirements for controllable satellites", ARS Journal 31, 1961: a low-thrust
+  plane change Δi costs (π/2)·v·Δi against the impulse's v·Δi). Burns of one
+  direction per slot, on eccentric orbits, turning the plane and circularising
+  together, do a little worse: a greedy slot-by-slot plan (``primer_plan``)
+  reaches the goal from the four bundled orbits at 22 N with 0.48 to 0.55 of
+  its Δv useful, so the rule takes 1/2.
+* **A weak engine's plan is primed** (``primer_plan``): a greedy plan joins the
+  GA's seeds when the engine must burn in most slots.
 
 Units: km, km/s, s, kg, N.
 """
@@ -42,18 +47,20 @@ from orbit_sim.burns import coast, fly_centred
 from orbit_sim.dynamics import MU_EARTH_KM3_S2
 from orbit_sim.spacecraft import G0_MPS2
 
-__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'ARC_EFFICIENCY', 'engine_of', 'one_slot_dv_kms',
-           'capped_levels_kms', 'deliverable_dv_kms', 'useful_slots_needed', 'engine_shortfall',
-           'predict_plan', 'engine_outputs', 'engine_mismatch']
+__all__ = ['BURN_MODELS', 'CAP_MARGIN', 'ARC_EFFICIENCY', 'PRIMER_MARGIN', 'engine_of',
+           'one_slot_dv_kms', 'capped_levels_kms', 'useful_dv_kms', 'useful_slots_needed',
+           'engine_shortfall', 'primer_plan', 'predict_plan', 'engine_outputs',
+           'engine_mismatch']
 
 BURN_MODELS = ('finite', 'impulsive')
 #: Levels stay this far below one full window's Δv (execution errors lengthen burns).
 CAP_MARGIN = 0.98
-#: The fraction of a burn spread over whole revolutions that turns the plane or
-#: circularises: the mean of |cos| over a revolution (Edelbaum 1961; the module's docstring).
-ARC_EFFICIENCY = 2.0 / math.pi
-#: The most slots ``useful_slots_needed`` counts (orbit_sim's n_slots range).
-_MAX_SLOTS = 100000
+#: The fraction of a weak engine's Δv that turns the plane or circularises (2/π with ideal
+#: continuous steering, Edelbaum 1961; 0.48-0.55 measured slot by slot: the module's docstring).
+ARC_EFFICIENCY = 0.5
+#: A plan is primed (``primer_plan``) when the useful Δv of the slots left is below this
+#: many times the goal's textbook Δv: the engine must then burn in most slots.
+PRIMER_MARGIN = 1.5
 
 
 def engine_of(propulsion, burn_model: str = 'finite') -> tuple[float, float, float] | None:
@@ -85,60 +92,54 @@ def capped_levels_kms(levels_kms: Sequence[float], engine: tuple[float, float, f
     return tuple(dict.fromkeys(min(float(x), cap) for x in levels_kms))
 
 
-def _full_slot_dvs_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
-                       n_slots: int) -> NDArray[np.float64]:
-    """F·slot_s/m of each of ``n_slots`` full-window burns, the mass falling by
-    F·slot_s/(Isp g0) each slot, while any mass is left (km/s)."""
-    flow = thrust_n / (isp_s * G0_MPS2)
-    m = mass_kg - flow * slot_s * np.arange(n_slots)
-    return thrust_n * slot_s / m[m > 0] / 1000.0
+def _level_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float) -> float:
+    """The largest level the planner commands: ``CAP_MARGIN`` × one slot's Δv (km/s)."""
+    return CAP_MARGIN * one_slot_dv_kms(mass_kg, thrust_n, isp_s, slot_s)
 
 
-def deliverable_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
-                       n_slots: int) -> float:
-    """What the engine delivers over ``n_slots`` slots: F·slot_s/m per slot, summed, the
-    mass falling by F·slot_s/(Isp g0) each slot (km/s; inf for impulses). Of it,
-    ``ARC_EFFICIENCY`` is useful to a plane change or a circularisation."""
-    if math.isinf(thrust_n):
-        return math.inf
-    return float(np.sum(_full_slot_dvs_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)))
+def useful_dv_kms(mass_kg: float, thrust_n: float, isp_s: float, slot_s: float,
+                  n_slots: int) -> float:
+    """The Δv useful to the goal the planner can command over ``n_slots`` slots (km/s; inf
+    for impulses): ``ARC_EFFICIENCY`` × the largest level (capped at ``mass_kg``) per slot."""
+    return ARC_EFFICIENCY * _level_kms(mass_kg, thrust_n, isp_s, slot_s) * n_slots
 
 
 def useful_slots_needed(dv_needed_kms: float, mass_kg: float, thrust_n: float, isp_s: float,
-                        slot_s: float) -> int | None:
-    """The fewest full-window slots whose ``ARC_EFFICIENCY`` × F·slot_s/m, summed, reach
-    ``dv_needed_kms``; 0 for impulses or nothing needed, None when the mass runs out first."""
+                        slot_s: float) -> int:
+    """The fewest slots whose ``useful_dv_kms`` reaches ``dv_needed_kms`` (0 for impulses or
+    nothing needed)."""
     if math.isinf(thrust_n) or dv_needed_kms <= 0:
         return 0
-    useful = ARC_EFFICIENCY * np.cumsum(_full_slot_dvs_kms(mass_kg, thrust_n, isp_s, slot_s,
-                                                           _MAX_SLOTS))
-    n = int(np.searchsorted(useful, dv_needed_kms)) + 1
-    return n if n <= useful.size else None
+    per_slot = useful_dv_kms(mass_kg, thrust_n, isp_s, slot_s, 1)
+    return math.ceil(dv_needed_kms / per_slot - 1e-9)
 
 
 def engine_shortfall(dv_needed_kms: float, mass_kg: float, thrust_n: float, isp_s: float,
-                     slot_s: float, n_slots: int) -> tuple[str, dict] | None:
+                     slot_s: float, n_slots: int, dv_budget_kms: float = math.inf
+                     ) -> tuple[str, dict] | None:
     """One sentence and its numbers when the goal's textbook Δv exceeds the useful Δv the
-    engine delivers over the remaining ``n_slots`` slots (``ARC_EFFICIENCY`` × F·slot_s/m,
-    summed); None when it fits (or the Δv is unknown)."""
+    planner commands over the remaining ``n_slots`` slots (``useful_dv_kms``), with the Δv
+    those burns take when it is beyond ``dv_budget_kms`` (the tank); None when it fits (or
+    the Δv is unknown)."""
     if not math.isfinite(dv_needed_kms) or dv_needed_kms <= 0:
         return None
-    thrust_kms = deliverable_dv_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)
-    can = ARC_EFFICIENCY * thrust_kms
+    can = useful_dv_kms(mass_kg, thrust_n, isp_s, slot_s, n_slots)
     if dv_needed_kms <= can:
         return None
+    level = _level_kms(mass_kg, thrust_n, isp_s, slot_s)
     need_slots = useful_slots_needed(dv_needed_kms, mass_kg, thrust_n, isp_s, slot_s)
-    burns = f'full {slot_s:g} s burns at {thrust_n:g} N from {mass_kg:.0f} kg'
-    need_text = (f'need {need_slots} slots of {burns}' if need_slots is not None
-                 else f'are more than {burns} give in any number of slots')
+    burnt = need_slots * level
+    tank = (f', and those burns take {burnt * 1000:.0f} m/s, more than the '
+            f'{dv_budget_kms * 1000:.0f} m/s the tank holds' if burnt > dv_budget_kms else '')
     text = (f'the engine is too weak for the goal: its textbook {dv_needed_kms * 1000:.0f} m/s '
-            f'{need_text} (burns spread over the orbit turn the plane and circularise at 2/π of their '
-            f'Δv), but the {n_slots} remaining slots deliver at most {can * 1000:.0f} m/s of '
-            f'it ({thrust_kms * 1000:.0f} m/s of thrust); flying the best partial plan')
+            f'need {need_slots} slots of {level * 1000:.0f} m/s burns ({thrust_n:g} N from '
+            f'{mass_kg:.0f} kg, of which 1/2 turns the plane and circularises when spread over '
+            f'the orbit){tank}, but the {n_slots} remaining slots deliver at most '
+            f'{can * 1000:.0f} m/s of it; flying the best partial plan')
     return text, {'dv_needed_mps': dv_needed_kms * 1000, 'dv_deliverable_mps': can * 1000,
-                  'dv_thrust_mps': thrust_kms * 1000, 'arc_efficiency': ARC_EFFICIENCY,
-                  'slots_needed': need_slots if need_slots is not None else -1,
-                  'slots_left': n_slots}
+                  'level_mps': level * 1000, 'arc_efficiency': ARC_EFFICIENCY,
+                  'slots_needed': need_slots, 'slots_left': n_slots,
+                  'dv_burnt_mps': burnt * 1000}
 
 
 def predict_plan(r0_km, v0_kms, dv_kms: NDArray[np.float64], *, mass_kg: float,
@@ -176,12 +177,12 @@ def engine_outputs(cycle, k: int, ev, plan_dv_kms: NDArray[np.float64], need_kms
     cfg = ev.config
     if cfg.engine is None:
         return r_pred, []
-    thrust_n, isp_s, m0 = cfg.engine
+    thrust_n, isp_s, m0 = cfg.engine                   # the levels are capped at m0
     spent = sum(float(np.linalg.norm(dv)) for j, dv in cycle.commanded.items() if j < k)
     mass = m0 * math.exp(-spent * 1000.0 / (isp_s * G0_MPS2))
     reports = []
     short = None if getattr(cycle, '_warned_engine', False) else engine_shortfall(
-        need_kms, mass, thrust_n, isp_s, cfg.slot_s, cfg.n_slots)
+        need_kms, m0, thrust_n, isp_s, cfg.slot_s, cfg.n_slots, cfg.dv_budget_kms)
     if short is not None:
         cycle._warned_engine = True
         reports.append(Report(k, Level.WARN, short[0], short[1]))
@@ -208,3 +209,42 @@ def engine_mismatch(engines, craft: str, propulsion) -> str | None:
     return (f'{craft}: the simulator flies thrust {theirs[1]:g} N, Isp {theirs[2]:g} s, '
             f'{theirs[3]:g} kg, but the planner assumes {ours[0]:g} N, {ours[1]:g} s, '
             f'{ours[2]:g} kg: set thrust_n, isp_s, dry_mass_kg and propellant_kg to match')
+
+
+def primer_plan(ev) -> NDArray[np.int8] | None:
+    """A greedy plan for a weak engine, as one more seed of the GA; None for another engine.
+
+    With little thrust the goal needs burns in most slots, and a random population
+    of such plans is far from any that reaches the goal (the 22 N demo's GA found
+    0.17 with 42 slots). This plan takes, slot by slot, the gene whose impulse
+    leaves the lowest goal fitness one slot later (two-body; the perigee bound and
+    the Δv budget kept), and idles once the fitness is below half the tolerance.
+    Primed only when the useful Δv of the slots left is below ``PRIMER_MARGIN`` ×
+    the textbook Δv (``ev.dv_scale_kms``): strong engines plan as before.
+    """
+    from orbit_sim.dynamics import elements_from_state, propagate_kepler
+    from orbit_sim.frames import vnb_basis
+    from orbit_sim.goals import fitness
+    cfg = ev.config
+    if cfg.engine is None:
+        return None
+    thrust_n, isp_s, mass_kg = cfg.engine
+    useful = useful_dv_kms(mass_kg, thrust_n, isp_s, cfg.slot_s, cfg.n_slots)
+    if useful >= PRIMER_MARGIN * ev.dv_scale_kms:
+        return None
+    table = np.asarray(ev.encoding.table)                   # (n_values, 3), plan frame
+    mags = np.linalg.norm(table, axis=1)
+    genes = np.zeros(cfg.n_slots, dtype=np.int8)
+    r, v, used, stop_at = ev.r0, ev.v0, 0.0, 0.5 * cfg.goal_tolerance
+    for k in range(cfg.n_slots):
+        dv = table @ vnb_basis(r, v) if ev.vnb else table
+        r1, v1 = propagate_kepler(np.broadcast_to(r, dv.shape), v + dv, cfg.slot_s, cfg.mu)
+        el = elements_from_state(r1, v1, cfg.mu)
+        f = np.asarray(fitness(ev.goal, el), dtype=np.float64)
+        ok = (el.a_km * (1 - el.e) >= ev.rp_min_km) & (used + mags <= cfg.dv_budget_kms) & \
+            np.isfinite(f)
+        ok[0] = True                                          # idling is always allowed
+        f = np.where(ok, f, np.inf)
+        g = 0 if f[0] <= stop_at else int(np.argmin(f))
+        genes[k], used, r, v = g, used + mags[g], r1[g], v1[g]
+    return genes

@@ -68,38 +68,36 @@ def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model):
 
 
 def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
-    """22 N from 440 kg: F·slot_s/m per slot, summed over 10 slots, is 661 m/s of thrust, of
-    which 2/π (421 m/s) turns the plane or circularises; 2040 m/s need 34 such slots."""
-    can = engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 10)
-    flow = 22.0 / (310 * G0_MPS2)
-    assert can == pytest.approx(sum(22 * 1200 / (440 - flow * 1200 * j) for j in range(10))
-                                / 1000, rel=1e-12)
-    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10)
-    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 34 slots '
-                    'of full 1200 s burns at 22 N from 440 kg (burns spread over the orbit '
-                    'turn the plane and circularise at 2/π of their Δv), but the 10 remaining '
-                    'slots deliver at most 421 m/s of it (661 m/s of thrust); flying the best '
-                    'partial plan')
-    assert values['slots_needed'] == 34 and values['dv_deliverable_mps'] == pytest.approx(
-        2 / math.pi * can * 1000) and values['dv_thrust_mps'] == pytest.approx(can * 1000)
-    # 34 is the first count whose useful Δv reaches 2040 m/s: 33 slots fall short.
-    assert 2 / math.pi * engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 33) < 2.04 <= \
-        2 / math.pi * engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 34)
-    assert engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 34) is None
+    """22 N from 440 kg: the largest level is 0.98 of one 1200 s burn, 59.4 m/s, of which 1/2
+    is useful; over 10 slots 297 m/s; 2040 m/s need 69 such slots, 4098 m/s of burns."""
+    level = 0.98 * engine.one_slot_dv_kms(440.0, 22.0, 310.0, 1200.0)
+    assert level * 1000 == pytest.approx(59.39, abs=0.005)
+    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 10) == pytest.approx(
+        0.5 * level * 10, rel=1e-12)
+    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 3.272)
+    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 69 slots '
+                    'of 59 m/s burns (22 N from 440 kg, of which 1/2 turns the plane and '
+                    'circularises when spread over the orbit), and those burns take 4098 m/s, '
+                    'more than the 3272 m/s the tank holds, but the 10 remaining slots deliver '
+                    'at most 297 m/s of it; flying the best partial plan')
+    assert values['slots_needed'] == 69 and values['dv_deliverable_mps'] == pytest.approx(
+        0.5 * level * 10 * 1000) and values['dv_burnt_mps'] == pytest.approx(69 * level * 1000)
+    # 69 is the first count whose useful Δv reaches 2040 m/s.
+    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 68) < 2.04 <= \
+        engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 69)
+    assert engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 69) is None
+    text, _ = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 5.0)
+    assert 'the tank holds' not in text                      # a tank large enough: not said
     assert engine.engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
     assert engine.engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
-    assert engine.useful_slots_needed(20.4, 440.0, 22.0, 310.0, 1200.0) is None
-    text, values = engine.engine_shortfall(20.4, 440.0, 22.0, 310.0, 1200.0, 10)
-    assert 'are more than full 1200 s burns at 22 N from 440 kg give in any number of ' \
-        'slots' in text and values['slots_needed'] == -1
 
 
-@pytest.mark.parametrize('thrust_n, warned', [(22.0, {'sat1': 34}), (100.0, {}), (400.0, {})])
+@pytest.mark.parametrize('thrust_n, warned', [
+    (22.0, {'sat1': 69, 'sat2': 42, 'sat3': 53, 'sat4': 34}), (100.0, {}), (400.0, {})])
 def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, warned):
-    """The bundled four's polar_circular goal over the demo's 30 slots of 1200 s: at 22 N sat1
-    (2040 m/s needed, 1708 useful deliverable) is warned and needs 34 slots; sat2, sat3 and
-    sat4 (1413, 1774 and 1391 m/s against 2192, 2140 and 3272) are not, and nothing is at
-    100 N or 400 N, whose demos reach the goal."""
+    """The bundled four's polar_circular goal over the demo's 30 slots of 1200 s: at 22 N
+    every spacecraft is warned (the four missions end at 0.19, 0.07, 0.21 and 0.0101), at
+    100 N and 400 N, whose demos reach the goal, none is."""
     from orbit_sim.goals import dv_reference_kms, goal_from_name
     goal = goal_from_name('polar_circular')
     got = {}
@@ -124,7 +122,7 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     out = fly_closed_loop(sim, cycles)
     warns = [r for r in out.reports['sat1'] if r.level == Level.WARN and 'too weak' in r.message]
     assert len(warns) == 1 and warns[0].slot == 0
-    assert warns[0].values['slots_needed'] == 34 and warns[0].values['slots_left'] == 8
+    assert warns[0].values['slots_needed'] == 69 and warns[0].values['slots_left'] == 8
     assert sim.complete and sim.craft['sat1'].refused_burns == 0
     assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
 
@@ -150,9 +148,9 @@ def test_a_planner_and_a_simulator_that_disagree_on_the_engine_get_one_sentence(
 
 
 def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
-    """config/mission_22n.yaml: 400 kg tanks at 22 N; the rule asks 42, 34, 39 and 33 slots
-    (its n_slots is the largest, 42), and each tank holds over 1.2 × π/2 × the textbook Δv
-    that burns spread over the orbit cost."""
+    """config/mission_22n.yaml: 450 kg tanks at 22 N; the rule asks 94, 66, 82 and 65 slots
+    (its n_slots is the largest, 94), and each tank holds the Δv of those burns, twice the
+    textbook Δv."""
     from pathlib import Path
 
     from orbit_autonomy.campaign.args import load_mission_file
@@ -165,8 +163,9 @@ def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
         p, need = sc.propulsion, dv_reference_kms(goal, *sc.state_km())
         slots[sc.name] = engine.useful_slots_needed(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
                                                     mission['slot_s'])
-        assert p.dv_capacity_kms() > 1.2 * math.pi / 2 * need, sc.name
+        assert p.dv_capacity_kms() > need / engine.ARC_EFFICIENCY, sc.name
         assert engine.engine_shortfall(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
-                                       mission['slot_s'], mission['n_slots']) is None
-    assert slots == {'sat1': 42, 'sat2': 34, 'sat3': 39, 'sat4': 33}
+                                       mission['slot_s'], mission['n_slots'],
+                                       p.dv_capacity_kms()) is None
+    assert slots == {'sat1': 94, 'sat2': 66, 'sat3': 82, 'sat4': 65}
     assert mission['n_slots'] == max(slots.values())
