@@ -169,3 +169,30 @@ def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
                                        p.dv_capacity_kms()) is None
     assert slots == {'sat1': 94, 'sat2': 66, 'sat3': 82, 'sat4': 65}
     assert mission['n_slots'] == max(slots.values())
+
+
+def test_a_weak_engine_gets_a_greedy_primer_and_a_strong_one_none():
+    """sat1 at 22 N over 94 slots with a 450 kg tank: the primer burns its one level in most
+    slots and its two-body plan ends far closer to the goal than idling (from 0.469); at
+    100 N (the bundled tank) and for impulses the GA plans as before (no primer)."""
+    from orbit_planner.evaluator import PlanEvaluator
+    from orbit_planner.profiles import ga_config
+    from orbit_sim.goals import goal_from_name
+    goal = goal_from_name('polar_circular')
+    r0, v0 = SAT1.state_km()
+    p = replace(SAT1.propulsion, thrust_n=22.0, propellant_kg=450.0)
+
+    def evaluator(prop, n_slots):
+        cfg = replace(ga_config('fuel'), n_slots=n_slots, engine=engine.engine_of(prop),
+                      dv_budget_kms=prop.dv_capacity_kms())
+        return PlanEvaluator(r0, v0, goal, cfg, backend='numpy')
+    ev = evaluator(p, 94)
+    genes = engine.primer_plan(ev)
+    out = ev.evaluate(np.stack([genes, np.zeros_like(genes)]))
+    assert out.feasible[0] and 60 <= np.count_nonzero(genes) <= 94
+    assert out.fitness[1] == pytest.approx(0.469, abs=0.001)
+    assert out.fitness[0] == pytest.approx(0.0048, abs=0.001)        # measured, 3.74 km/s
+    assert out.dv_kms[0] <= p.dv_capacity_kms()
+    # The bundled tank at 100 N: 0.5 x 280 m/s x 30 slots, 4200 m/s, above 1.5 x 2040.
+    assert engine.primer_plan(evaluator(replace(SAT1.propulsion, thrust_n=100.0), 30)) is None
+    assert engine.primer_plan(evaluator(replace(p, thrust_n=math.inf), 30)) is None
