@@ -66,7 +66,7 @@ def test_a_demo_flies_the_file_with_its_engine_and_the_slot_count(probe_file, ca
     (row,) = res['spacecraft']
     assert row['name'] == 'probe' and row['initial']['a_km'] == pytest.approx(9000.0)
     assert row['thrust_n'] == 50.0 and row['burn_s_max'] > 0
-    assert 'at 50 N from 150 kg' in err and 'slot  3/3' in err
+    assert '(50 N from 150 kg' in err and 'slot  3/3' in err
 
 
 @pytest.mark.parametrize('text, message', [
