@@ -21,7 +21,8 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
-from orbit_autonomy.ros.demo_timeline import add_phases, check_timeline, demo_timeline_figure
+from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
+                                              timeline_parameters, timeline_settings)
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
@@ -68,7 +69,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
              constellation=None, thrust_n: float | None = None,
-             timeline: str | None = None) -> dict:
+             spacecraft: tuple | None = None, mission: dict | None = None
+             timeline: str | dict | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -78,7 +80,12 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``foxglove_port``: also serve the mission live to Foxglove on that port (0 = any
     free one); ``on_foxglove(bridge)`` is called once the server listens.
     ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
-    ``timeline``: every planner's mission as phases ``'goal@slot, ...'``
+    ``spacecraft``: the ``Spacecraft`` to fly (elements, tank and engine; None = the bundled
+    four, or the constellation fleet), each planner given its own tank and engine.
+    ``mission``: simulator settings over the bundled ones (``slot_s``, ``n_slots``,
+    ``truth_model``; ``j2`` True still flies J2), as ``--scenario`` and ``--n-slots`` give.
+    ``timeline``: every planner's mission as phases ``'goal@slot, ...'``, or one per
+    spacecraft ``{name: spec}``
     (``orbit_planner.timeline``; ``goal`` is then ignored): each row gets ``phases``, the
     result of each at its deadline, and the timeline figure is drawn.
     """
@@ -87,10 +94,15 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     from rclpy.executors import SingleThreadedExecutor
 
     fleet = _check_arguments(goal, constellation, generations, pop_size)
-    tl = check_timeline(timeline, fleet)
-    if tl is not None:
-        goal = tl.phases[-1].goal.name        # the simulator scores the last phase's goal
+    mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
+    # Timelines by spacecraft (orbit_autonomy.ros.demo_timeline); the simulator scores
+    # the first one's last goal on /diagnostics.
+    tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
+    if tls:
+        goal = next(iter(tls.values())).phases[-1].goal.name
     g = None if fleet else goal_from_name(goal)
+    if spacecraft is not None and thrust_n is not None:
+        spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))
     mcap_path = run_dir / 'mission.mcap'
     t_wall0 = time.monotonic()
@@ -98,10 +110,13 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     rclpy.init(context=ctx, args=[])
     nodes = []
     try:
-        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, j2=j2, exec_error=exec_error,
-                        seed=seed, planner=planner, constellation=constellation,
-                        replan=replan, generations=generations, pop_size=pop_size,
-                        mcap_path=mcap_path, thrust_n=thrust_n, timeline=timeline)
+        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, mission=mission,
+                        exec_error=exec_error, seed=seed, planner=planner,
+                        constellation=constellation, replan=replan, generations=generations,
+                        pop_size=pop_size, mcap_path=mcap_path,
+                        thrust_n=None if spacecraft is not None else thrust_n,
+                        spacecraft=spacecraft,
+                        timelines={n: t.describe() for n, t in tls.items()})
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
@@ -110,8 +125,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         _fly(ex, m, timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
         wall_s = time.monotonic() - t_wall0
         rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
-        if tl is not None:
-            add_phases(rows, m, tl)         # orbit_autonomy.ros.demo_timeline
+        add_phases(rows, m, tls)            # orbit_autonomy.ros.demo_timeline
         negotiation = fm.negotiation_of(m.planners) if fleet else None
         m.recorder.destroy_node()
         nodes.remove(m.recorder)
@@ -122,14 +136,17 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rclpy.try_shutdown(context=ctx)
     planners_constellation = m.planners[0].constellation
     figures = _figures(mcap_path, run_dir, rows, planners_constellation, fleet) if plots else []
-    if plots and tl is not None:
-        figures.append(demo_timeline_figure(mcap_path, run_dir, m, tl))
+    if plots and tls:
+        figures.append(demo_timeline_figure(mcap_path, run_dir, m, tls))
     extra = {'negotiation': negotiation,
              'constellation': planners_constellation.describe()} if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
-            'settings': {'goal': goal, **({'timeline': tl.describe()} if tl else {}), 'j2': j2, 'exec_error': exec_error, 'replan': replan,
-                         'seed': seed, 'planner': describe(m.planners[0].base_config),
+            'settings': {'goal': goal, **timeline_settings(tls),
+                         'j2': m.sim.sim.truth_model == 'j2',
+                         'truth_model': m.sim.sim.truth_model, 'slot_s': m.sim.sim.slot_s,
+                         'n_slots': m.sim.sim.n_slots, 'exec_error': exec_error,
+                         'replan': replan, 'seed': seed, 'planner': describe(m.planners[0].base_config),
                          'planner_parameters': dict(planner or {})}}
 
 
@@ -149,14 +166,19 @@ def _check_arguments(goal: str, constellation, generations: int | None,
     return fleet
 
 
-def _sim_parameters(goal: str, fleet: bool, seed: int, j2: bool,
-                    exec_error: bool) -> list[Parameter]:
-    """The simulator's parameters: started by the demo (autostart false), seeded."""
+def _sim_parameters(goal: str, fleet: bool, seed: int, mission: dict, exec_error: bool,
+                    spacecraft: tuple | None = None) -> list[Parameter]:
+    """The simulator's parameters: started by the demo (autostart false), seeded, flying
+    ``spacecraft`` (None: the bundled four, or the constellation fleet) and ``mission``'s
+    settings (``slot_s``, ``n_slots``, ``truth_model``; the bundled ones otherwise)."""
     params = [] if fleet else [Parameter('goal', value=goal)]
-    if fleet:
-        params += [Parameter(k, value=v) for k, v in fm.sim_parameters().items()]
+    if fleet or spacecraft is not None:
+        params += [Parameter(k, value=v) for k, v in
+                   (fm.sim_parameters(spacecraft) if spacecraft is not None
+                    else fm.sim_parameters()).items()]
     params += [Parameter('seed', value=seed), Parameter('autostart', value=False),
-               Parameter('truth_model', value='j2' if j2 else 'two_body')]
+               Parameter('truth_model', value=mission.get('truth_model', 'two_body'))]
+    params += [Parameter(k, value=mission[k]) for k in ('slot_s', 'n_slots') if k in mission]
     if exec_error:
         params += [Parameter('exec_error_magnitude', value=0.02),
                    Parameter('exec_error_pointing_deg', value=1.0)]
@@ -165,7 +187,7 @@ def _sim_parameters(goal: str, fleet: bool, seed: int, j2: bool,
 
 def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
                         seed: int, replan: bool, generations: int | None,
-                        pop_size: int | None, timeline: str | None = None) -> list[Parameter]:
+                        pop_size: int | None) -> list[Parameter]:
     """Every planner's parameters: the encoding options, the goal (or the constellation
     design), the seed and the GA budget."""
     ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
@@ -173,8 +195,6 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
            (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
             else {'goal': goal}).items()]
     ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
-    if timeline:
-        ga.append(Parameter('timeline', value=timeline))
     if generations is not None:
         ga.append(Parameter('generations', value=generations))
     if pop_size is not None:
@@ -183,10 +203,11 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
     return ga
 
 
-def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_error: bool,
+def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
-                thrust_n: float | None = None, timeline: str | None = None) -> _Mission:
+                thrust_n: float | None = None, spacecraft: tuple | None = None,
+                timelines: dict | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
@@ -194,7 +215,7 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
-    sim_params = _sim_parameters(goal, fleet, seed, j2, exec_error)
+    sim_params = _sim_parameters(goal, fleet, seed, mission, exec_error, spacecraft)
     sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
     sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
     names = sim.sim.names
@@ -203,9 +224,11 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, j2: bool, exec_erro
                      for n in names}
     ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
                              seed=seed, replan=replan, generations=generations,
-                             pop_size=pop_size, timeline=timeline) + planner_engine
-    planners = [PlannerNode(context=ctx, namespace=f'/{n}', parameter_overrides=ga)
-                for n in names]
+                             pop_size=pop_size) + planner_engine
+    own = craft_planner_parameters(spacecraft)
+    planners = [PlannerNode(context=ctx, namespace=f'/{n}',
+                            parameter_overrides=ga + own.get(n, [])
+                            + timeline_parameters(timelines, n)) for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
     recorder = RecorderNode(context=ctx, parameter_overrides=[
         Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
@@ -262,7 +285,7 @@ def _progress_line(m: _Mission, elapsed_s: float) -> str:
         h = p.history[-1] if p.history else None
         parts.append(f'{p.craft} ' + (f'f={h["fitness"]:.4f} g{h["generations"]}'
                                       if h else 'planning…'))
-    return (f'slot {min(m.sim.sim.next_slot, 30):2d}/{m.sim.sim.n_slots} | '
+    return (f'slot {min(m.sim.sim.next_slot, m.sim.sim.n_slots):2d}/{m.sim.sim.n_slots} | '
             + ' | '.join(parts) + f' | {elapsed_s:5.1f} s')
 
 
@@ -312,6 +335,21 @@ def engine_parameters(thrust_n: float | None, sim_params: list) -> tuple[list, l
             [Parameter('thrust_n', value=float(thrust_n))])
 
 
+def with_thrust(spacecraft: tuple, thrust_n: float) -> tuple:
+    """``spacecraft`` with every engine's thrust set to ``thrust_n`` (N)."""
+    from dataclasses import replace
+    return tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=float(thrust_n)))
+                 for sc in spacecraft)
+
+
+def craft_planner_parameters(spacecraft: tuple | None) -> dict[str, list[Parameter]]:
+    """Each spacecraft's planner parameters for its own tank and engine (none for None:
+    the planners default to the bundled spacecraft's)."""
+    keys = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
+    return {sc.name: [Parameter(k, value=float(getattr(sc.propulsion, k))) for k in keys]
+            for sc in spacecraft or ()}
+
+
 def engine_columns(sc) -> dict:
     """A spacecraft's burn columns: longest and total burn (s) and the finite-burn loss
     (m/s: Σ delivered |Δv| − |equivalent impulse at the slot time|, orbit_sim.burns)."""
@@ -359,8 +397,9 @@ def format_result(res: dict) -> str:
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
                 default=None)
-    what = (f'timeline {res["settings"]["timeline"]} (last goal {res["settings"]["goal"]})'
-            if 'timeline' in res['settings'] else f'goal {res["settings"]["goal"]}')
+    tl = res['settings'].get('timeline')
+    what = (f'timeline {tl}' if isinstance(tl, str) else 'timelines per spacecraft' if tl
+            else f'goal {res["settings"]["goal"]}')
     lines.append(f'{what}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
                  f'worst dv/dv_ref {_ratio(ratio).strip()}; dv in km/s; whole run {res["wall_s"]:.1f} s')
@@ -401,6 +440,29 @@ def planner_parameters(args) -> dict:
     return out
 
 
+def scenario_of(args) -> tuple[tuple | None, dict]:
+    """The spacecraft and simulator settings ``--scenario FILE`` and ``--n-slots N`` give
+    (``orbit_autonomy.campaign.args.load_mission_file``; one sentence on a bad file)."""
+    spacecraft, mission = None, {}
+    if getattr(args, 'scenario', None) is not None:
+        from orbit_autonomy.campaign.args import load_mission_file
+        spacecraft, mission = load_mission_file(args.scenario)
+    if getattr(args, 'n_slots', None) is not None:
+        mission['n_slots'] = int(args.n_slots)
+    return spacecraft, mission
+
+
+def timelines_of_demo(args, spacecraft) -> dict | str | None:
+    """``--timeline SPEC`` for every spacecraft, else a ``--scenario`` file's planner
+    sections (``timeline``, per spacecraft or for all), else None."""
+    if getattr(args, 'timeline', None):
+        return args.timeline
+    if getattr(args, 'scenario', None) is None or spacecraft is None:
+        return None
+    from orbit_autonomy.campaign.args import planner_timelines
+    return planner_timelines(args.scenario, [s.name for s in spacecraft]) or None
+
+
 def main_demo(args) -> int:
     from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
@@ -409,10 +471,13 @@ def main_demo(args) -> int:
         print(line, file=sys.stderr, flush=True)
 
     from orbit_autonomy.campaign import constellation_from_args
+    spacecraft, mission = scenario_of(args)
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
-                   timeline=getattr(args, 'timeline', None),
+                   timeline=timelines_of_demo(args, spacecraft),
+                   spacecraft=spacecraft, mission=mission,
+                   timeout_s=600.0 * max(1.0, mission.get('n_slots', 30) / 30),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,

@@ -21,7 +21,7 @@ from orbit_planner.timeline import (Timeline, dv_reference_timeline_kms, parse_t
                                     phase_result)
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import dv_ratio, fitness
-from orbit_sim.parameters import SIM_PARAMS
+from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 __all__ = ['FIGURE', 'timeline_figure', 'phase_curves', 'check_timeline', 'add_phases',
            'demo_timeline_figure']
@@ -81,35 +81,66 @@ def timeline_figure(path, out_dir, timelines: Mapping[str, Timeline], *, start_t
     return out
 
 
-def check_timeline(timeline: str | None, fleet: bool):
-    """The ``--timeline`` phases (None without one); one sentence for a bad one."""
+def check_timeline(timeline, fleet: bool, n_slots: int, spacecraft=None) -> dict:
+    """The demo's timelines by spacecraft name (empty without any): ``timeline`` a spec for
+    every spacecraft (``spacecraft``, or the bundled four) or ``{name: spec}``; one
+    sentence (ValueError) for a bad one or one given with the constellation goal."""
     if not timeline:
-        return None
+        return {}
     if fleet:
         raise ValueError('--timeline cannot be flown with --goal constellation')
-    n_slots = next(s.default for s in SIM_PARAMS if s.name == 'n_slots')
-    return parse_timeline(timeline, n_slots=n_slots)
+    names = [s.name for s in (spacecraft or DEFAULT_SPACECRAFT)]
+    specs = timeline if isinstance(timeline, dict) else {n: timeline for n in names}
+    unknown = sorted(set(specs) - set(names))
+    if unknown:
+        raise ValueError(f'a timeline is given for {", ".join(unknown)}, which the mission '
+                         'does not fly')
+    return {n: parse_timeline(spec, n_slots=n_slots) for n, spec in specs.items()}
 
 
-def add_phases(rows: list[dict], m, tl) -> None:
-    """Each row's ``phases``: the planner's result of each phase at its deadline (the true
-    state it measured there); a phase due at the mission's end is scored on the final
-    true state when the planner's report has not come yet. The Δv reference becomes the
+def timeline_parameters(timelines: dict | None, name: str) -> list:
+    """Spacecraft ``name``'s planner parameter ``timeline`` (none without one)."""
+    from rclpy.parameter import Parameter
+    spec = (timelines or {}).get(name)
+    return [Parameter('timeline', value=spec)] if spec else []
+
+
+def timeline_settings(timelines: dict) -> dict:
+    """The result's ``settings`` entry: the timeline, or each spacecraft's when they differ."""
+    specs = {n: t.describe() for n, t in timelines.items()}
+    if not specs:
+        return {}
+    one = set(specs.values())
+    return {'timeline': one.pop() if len(one) == 1 else specs}
+
+
+def add_phases(rows: list[dict], m, timelines: dict) -> None:
+    """The rows of spacecraft with a timeline get ``phases``: the planner's result of each
+    phase at its deadline (the true state it measured there; a phase due at the mission's
+    end is scored on the final true state when the planner's report has not come yet).
+    Their fitness is the last phase's goal on the final state, their Δv reference the
     timeline's (its changes in sequence, ``dv_reference_timeline_kms``)."""
-    tol = m.planners[0].base_config.goal_tolerance
+    sim = m.sim.sim
     for row, p in zip(rows, m.planners):
-        sc = m.sim.sim.craft[row['name']]
+        tl = timelines.get(row['name'])
+        if tl is None:
+            continue
+        tol = p.base_config.goal_tolerance
+        sc = sim.craft[row['name']]
         got = {r['deadline_slot']: r for r in (p.cycle.phase_results if p.cycle else [])}
         row['phases'] = [got.get(ph.deadline_slot) or
                          phase_result(ph, sc.r_km, sc.v_kms, tol) for ph in tl.phases]
+        row['fitness'] = float(fitness(tl.phases[-1].goal, sim.elements(row['name'])))
         ref = dv_reference_timeline_kms([ph.goal for ph in tl.phases],
-                                        *m.initial_state[row['name']])
+                                        *m.initial_state[row['name']],
+                                        deadlines_s=[ph.deadline_slot * sim.slot_s
+                                                     for ph in tl.phases])
         row['dv_ref_kms'], row['dv_ratio'] = ref, dv_ratio(row['dv_used_kms'], ref)
 
 
-def demo_timeline_figure(mcap_path: Path, run_dir: Path, m, tl) -> str:
+def demo_timeline_figure(mcap_path: Path, run_dir: Path, m, timelines: dict) -> str:
     """The demo's timeline figure (``m``: the demo's ``_Mission``)."""
     sim = m.sim.sim
-    return str(timeline_figure(mcap_path, run_dir, {n: tl for n in m.names},
-                               start_time_s=sim.start_time_s, slot_s=sim.slot_s,
+    return str(timeline_figure(mcap_path, run_dir, timelines, start_time_s=sim.start_time_s,
+                               slot_s=sim.slot_s,
                                tolerance=m.planners[0].base_config.goal_tolerance))
