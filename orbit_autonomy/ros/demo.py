@@ -69,7 +69,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
              constellation=None, thrust_n: float | None = None,
-             spacecraft: tuple | None = None, mission: dict | None = None
+             spacecraft: tuple | None = None, mission: dict | None = None,
              timeline: str | dict | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
