@@ -165,8 +165,8 @@ class OnboardCycle:
             i = self.timeline.phases.index(phase) + 1
             text = (f'phase {i} ({phase.goal.name}@{k}) ' + (
                 f'met: fitness {res["fitness"]:.4g} <= {tol:g}' if res['met'] else
-                f'missed: fitness {res["fitness"]:.4g} > tolerance {tol:g} at slot {k}; going '
-                'on to the next phase'))
+                f'missed: fitness {res["fitness"]:.4g} > tolerance {tol:g} at slot {k}'
+                + ('; going on to the next phase' if i < len(self.timeline.phases) else '')))
             yield Report(k, Level.OK if res['met'] else Level.ERROR, text, {
                 'phase_index': i, 'phase_goal': phase.goal.name, 'phase_deadline_slot': k,
                 'phase_fitness': res['fitness'], 'phase_met': res['met']})
