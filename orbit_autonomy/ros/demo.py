@@ -84,10 +84,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     four, or the constellation fleet), each planner given its own tank and engine.
     ``mission``: simulator settings over the bundled ones (``slot_s``, ``n_slots``,
     ``truth_model``; ``j2`` True still flies J2), as ``--scenario`` and ``--n-slots`` give.
-    ``timeline``: every planner's mission as phases ``'goal@slot, ...'``, or one per
-    spacecraft ``{name: spec}``
-    (``orbit_planner.timeline``; ``goal`` is then ignored): each row gets ``phases``, the
-    result of each at its deadline, and the timeline figure is drawn.
+    ``timeline``: every planner's phases ``'goal@slot, ...'`` or ``{name: spec}``
+    (``orbit_autonomy.ros.demo_timeline``): rows get ``phases``, a figure is drawn.
     """
     import rclpy
     from rclpy.context import Context
@@ -95,11 +93,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
 
     fleet = _check_arguments(goal, constellation, generations, pop_size)
     mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
-    # Timelines by spacecraft (orbit_autonomy.ros.demo_timeline); the simulator scores
-    # the first one's last goal on /diagnostics.
     tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
-    if tls:
-        goal = next(iter(tls.values())).phases[-1].goal.name
+    goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
     g = None if fleet else goal_from_name(goal)
     if spacecraft is not None and thrust_n is not None:
         spacecraft = with_thrust(spacecraft, thrust_n)
@@ -115,8 +110,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                         constellation=constellation, replan=replan, generations=generations,
                         pop_size=pop_size, mcap_path=mcap_path,
                         thrust_n=None if spacecraft is not None else thrust_n,
-                        spacecraft=spacecraft,
-                        timelines={n: t.describe() for n, t in tls.items()})
+                        spacecraft=spacecraft, timelines=tls)
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)

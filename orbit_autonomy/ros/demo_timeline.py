@@ -99,10 +99,11 @@ def check_timeline(timeline, fleet: bool, n_slots: int, spacecraft=None) -> dict
 
 
 def timeline_parameters(timelines: dict | None, name: str) -> list:
-    """Spacecraft ``name``'s planner parameter ``timeline`` (none without one)."""
+    """Spacecraft ``name``'s planner parameter ``timeline`` from its ``Timeline`` (none
+    without one)."""
     from rclpy.parameter import Parameter
-    spec = (timelines or {}).get(name)
-    return [Parameter('timeline', value=spec)] if spec else []
+    tl = (timelines or {}).get(name)
+    return [Parameter('timeline', value=tl.describe())] if tl is not None else []
 
 
 def timeline_settings(timelines: dict) -> dict:
