@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orbit_autonomy.campaign.args import planner_timelines
-from orbit_planner.autonomy import CycleConfig, Level, OnboardCycle, Report, SlotGrid
+from orbit_planner.autonomy import CycleConfig, Level, OnboardCycle, SlotGrid
 from orbit_planner.closed_loop import fly_closed_loop
 from orbit_planner.engine import engine_of
 from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
@@ -17,7 +17,7 @@ from orbit_planner.refine_problem import RefineProblem, plan_states
 from orbit_planner.timeline import (Timeline, dv_reference_timeline_kms, ideal_end_elements,
                                     parse_timeline)
 from orbit_sim.dynamics import elements_from_state
-from orbit_sim.goals import PRESETS, dv_reference_kms, fitness
+from orbit_sim.goals import PRESETS, Goal, dv_reference_kms, fitness
 from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 from orbit_sim.spacecraft import Propulsion
@@ -122,7 +122,6 @@ def test_each_phase_is_scored_at_its_deadline_state_and_dv_is_counted_once():
     out, ref = timed.evaluate(plans), end_only.evaluate(plans)
     per = phase_fitness(timed, plans)
     for j in range(plans.shape[0]):
-        r, _ = timed.trajectory(plans[j])
         rr, vv = timed.trajectory(plans[j])
         at5 = float(fitness(SMA, elements_from_state(rr[5], vv[5])))
         assert per[0][j] == pytest.approx(at5, rel=1e-9, abs=1e-12)
@@ -169,6 +168,13 @@ def test_the_refinement_checks_every_phase():
     end = single.check(dv)[0]
     assert fit == pytest.approx(max(at5, end), rel=1e-9) and total == single.check(dv)[2]
     assert problem.n_terms == 4 and len(problem.groups) == 2 and single.n_terms == 2
+    # An end goal the start already meets (i = 75°): the idle plan's fitness is phase 1's.
+    here = RefineProblem(timed.r0, timed.v0, Goal('here', {'i_deg': 75.0}), n_slots=12,
+                         slot_s=1200.0, mu=398600.4418, goal_tolerance=0.01, rp_min_km=6578.0,
+                         phases=((SMA, 5),))
+    idle = here.check(np.zeros((12, 3)))[0]
+    start = float(fitness(SMA, elements_from_state(timed.r0, timed.v0)))
+    assert idle == pytest.approx(start, rel=1e-9) and start > 0.3
     slots = np.array([1, 7])
     terms = problem.timeline_terms(slots, dv[slots][None], *problem.fly(slots, dv[slots][None])[:2])
     assert np.abs(terms[0, :2]).sum() == pytest.approx(at5, rel=1e-9)
@@ -243,4 +249,3 @@ def test_a_goal_set_replaces_the_rest_of_the_timeline():
     plain = OnboardCycle(SMA, CFG, grid)
     assert not plain.report_phases and list(plain.phase_reports(30, *DEFAULT_SPACECRAFT[0]
                                                                 .state_km())) == []
-    assert isinstance(Report(0, Level.OK, ''), Report)
