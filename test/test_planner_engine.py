@@ -96,7 +96,7 @@ def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
     (22.0, {'sat1': 69, 'sat2': 42, 'sat3': 53, 'sat4': 34}), (100.0, {}), (400.0, {})])
 def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, warned):
     """The bundled four's polar_circular goal over the demo's 30 slots of 1200 s: at 22 N
-    every spacecraft is warned (the four missions end at 0.19, 0.07, 0.21 and 0.0101), at
+    every spacecraft is warned (measured: the four end at 0.195, 0.077, 0.197, 0.0095), at
     100 N and 400 N, whose demos reach the goal, none is."""
     from orbit_sim.goals import dv_reference_kms, goal_from_name
     goal = goal_from_name('polar_circular')
