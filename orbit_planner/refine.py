@@ -156,7 +156,8 @@ class _Objective:
         rows[1 + nx + idx, idx] -= h
         vals = self._flown(rows)
         self._vals, self._key = vals[0], key
-        self._jac = (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * h)      # (n_out, nx)
+        with np.errstate(invalid='ignore'):      # NaN rows (an escape): zeroed in cons_jac
+            self._jac = (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * h)      # (n_out, nx)
         self._jac_key = key
 
     def cost(self, x: NDArray) -> float:

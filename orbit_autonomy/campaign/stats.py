@@ -81,7 +81,11 @@ def format_summary(summary: dict, cfg) -> str:
                       f'missed slots, {s["rejected_commands"]} rejected commands, '
                       f'{s["lost"]} lost, {s.get("escaping", 0)} escaping'
                       for m, s in summary.items())
-    lines.append(f'success = true final fitness <= {cfg.tolerance:g} (goal {cfg.goal}); dv in '
+    what = f'true final fitness <= {cfg.tolerance:g} (goal {cfg.goal})'
+    if cfg.timelines:
+        what = (f'every phase\'s true fitness at its deadline <= {cfg.tolerance:g} '
+                f'(timelines{"" if len(cfg.timelines) == len(cfg.fleet) else "; " + what})')
+    lines.append(f'success = {what}; dv in '
                  f'km/s; truth {cfg.truth_model}, exec error {cfg.exec_error_magnitude:g} / '
                  f'{cfg.exec_error_pointing_deg:g} deg; {flags}')
     return '\n'.join(lines)
