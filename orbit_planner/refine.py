@@ -139,7 +139,7 @@ class _Objective:
     def __init__(self, problem: RefineProblem, slots: NDArray[np.int64],
                  settings: RefineSettings) -> None:
         self.p, self.slots, self.s = problem, np.asarray(slots, dtype=np.int64), settings
-        self.nb, self.nt = len(slots), len(problem.terms)
+        self.nb, self.nt = len(slots), problem.n_terms
         self.nx = 3 * self.nb
         self._key: bytes | None = None
         self._jac_key: bytes | None = None
@@ -148,6 +148,7 @@ class _Objective:
         cap = problem.max_dv_kms[self.slots]
         self._capped = np.flatnonzero(np.isfinite(cap))
         self._cap2 = np.maximum(cap[self._capped] ** 2, 1e-12)
+        self.ng = len(problem.groups)
         self._jac_rows = self._jac_template()
         self.e_smooth = settings.e_smooth * problem.tol
         self.unit = settings.dv_unit_kms
@@ -155,11 +156,13 @@ class _Objective:
     def _jac_template(self) -> NDArray:
         """The constraints' Jacobian with its constant parts filled in (slack columns)."""
         nx, nt, nb = self.nx, self.nt, self.nb
-        n_rows = 1 + 2 * nt + nb + int(math.isfinite(self.p.budget)) + self._capped.size
+        ng = self.ng
+        n_rows = ng + 2 * nt + nb + int(math.isfinite(self.p.budget)) + self._capped.size
         jac = np.zeros((n_rows, nx + nt))
-        jac[0, nx:] = -self.p.weights
-        jac[1:1 + nt, nx:] = np.eye(nt)
-        jac[1 + nt:1 + 2 * nt, nx:] = np.eye(nt)
+        for j, (g, w) in enumerate(self.p.groups):     # one fitness bound per phase
+            jac[j, nx + g.start:nx + g.stop] = -w
+        jac[ng:ng + nt, nx:] = np.eye(nt)
+        jac[ng + nt:ng + 2 * nt, nx:] = np.eye(nt)
         return jac
 
     def _eval(self, x: NDArray) -> None:
@@ -207,8 +210,8 @@ class _Objective:
         nt = self.nt
         t, rp = self._vals[:nt] / self.p.tol, self._vals[nt:]
         s = x[self.nx:]
-        parts = [[1.0 - self.s.tol_margin - float(np.dot(self.p.weights, s))], s - t, s + t,
-                 rp - _INSIDE]
+        parts = [[1.0 - self.s.tol_margin - float(np.dot(w, s[g])) for g, w in self.p.groups],
+                 s - t, s + t, rp - _INSIDE]
         if math.isfinite(self.p.budget):
             # The smooth cost is above Σ|Δv|: a solve within it is within the budget.
             parts.append([(self.p.budget * (1.0 - _INSIDE) - self.smooth_dv_kms(x)) / self.unit])
@@ -220,19 +223,26 @@ class _Objective:
 
     def cons_jac(self, x: NDArray) -> NDArray:
         self._eval_jac(x)
-        nx, nt, nb = self.nx, self.nt, self.nb
+        nx, nt, nb, ng = self.nx, self.nt, self.nb, self.ng
         jac = np.nan_to_num(self._jac, nan=0.0, posinf=0.0, neginf=0.0)
         out = self._jac_rows.copy()
-        out[1:1 + nt, :nx] = -jac[:nt] / self.p.tol
-        out[1 + nt:1 + 2 * nt, :nx] = jac[:nt] / self.p.tol
-        out[1 + 2 * nt:1 + 2 * nt + nb, :nx] = jac[nt:]
-        row = 1 + 2 * nt + nb
+        out[ng:ng + nt, :nx] = -jac[:nt] / self.p.tol
+        out[ng + nt:ng + 2 * nt, :nx] = jac[:nt] / self.p.tol
+        out[ng + 2 * nt:ng + 2 * nt + nb, :nx] = jac[nt:]
+        row = ng + 2 * nt + nb
         if math.isfinite(self.p.budget):
             out[row] = -self.cost_grad(x)
             row += 1
         for k, b in enumerate(self._capped):
             out[row + k, 3 * b:3 * b + 3] = -2.0 * self.unit * self.dv(x)[b] / self._cap2[k]
         return out
+
+    def _fitness_jac(self) -> NDArray:
+        """The rows of the fitness bounds (one per phase): −w/tol on their slacks."""
+        rows = np.zeros((len(self.p.groups), self.nx + self.nt))
+        for j, (g, w) in enumerate(self.p.groups):
+            rows[j, self.nx + g.start:self.nx + g.stop] = -w / self.p.tol
+        return rows
 
     def full_plan(self, x: NDArray) -> NDArray:
         dv = np.zeros((self.p.n_slots, 3))
@@ -246,8 +256,8 @@ class _Objective:
         mags = np.linalg.norm(self.dv(x), axis=1)
         total = float(np.sum(mags))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
-        likely = (np.dot(self.p.weights, np.abs(t)) <= self.accept_tol and np.all(rp >= 0)
-                  and total <= self.p.budget and np.all(mags <= self.p.max_dv_kms[self.slots]))
+        likely = (all(np.dot(w, np.abs(t[g])) <= self.accept_tol for g, w in self.p.groups)
+                  and np.all(rp >= 0) and total <= self.p.budget and np.all(mags <= self.p.max_dv_kms[self.slots]))
         if likely:
             self.noted.append((total, self.full_plan(x)))
 
@@ -268,8 +278,8 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
     """
     obj = _Objective(problem, slots, settings)
     x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
-    r, v, _ = problem.fly(obj.slots, x0b.reshape(1, -1, 3))
-    s0 = np.abs(np.nan_to_num(problem.signed_terms(r, v)[0], nan=1.0)) / problem.tol
+    vals = problem.values(obj.slots, x0b.reshape(-1, 3), e_smooth=obj.e_smooth)[0]
+    s0 = np.abs(np.nan_to_num(vals[:obj.nt], nan=1.0)) / problem.tol
     x0 = np.concatenate([x0b / obj.unit, s0])
     obj.watch(x0)
     iters = [0]

@@ -68,20 +68,46 @@ def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model):
 
 
 def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
-    """22 N from 440 kg: F·slot_s/m per slot, summed over 10 slots, is 661 m/s; 2040 m/s
-    need 25 full-window slots (29 700 s of burning)."""
-    can = engine.deliverable_dv_kms(440.0, 22.0, 310.0, 1200.0, 10)
-    flow = 22.0 / (310 * G0_MPS2)
-    assert can == pytest.approx(sum(22 * 1200 / (440 - flow * 1200 * j) for j in range(10))
-                                / 1000, rel=1e-12)
-    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10)
-    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 25 slots '
-                    'of full 1200 s burns at 22 N from 440 kg, but the 10 remaining slots '
-                    'deliver at most 661 m/s; flying the best partial plan')
-    assert values['slots_needed'] == 25 and values['dv_deliverable_mps'] == pytest.approx(
-        can * 1000)
+    """22 N from 440 kg: the largest level is 0.98 of one 1200 s burn, 59.4 m/s, of which 1/2
+    is useful; over 10 slots 297 m/s; 2040 m/s need 69 such slots, 4098 m/s of burns."""
+    level = 0.98 * engine.one_slot_dv_kms(440.0, 22.0, 310.0, 1200.0)
+    assert level * 1000 == pytest.approx(59.39, abs=0.005)
+    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 10) == pytest.approx(
+        0.5 * level * 10, rel=1e-12)
+    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 3.272)
+    assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 69 slots '
+                    'of 59 m/s burns (22 N from 440 kg, of which 1/2 turns the plane and '
+                    'circularises when spread over the orbit), and those burns take 4098 m/s, '
+                    'more than the 3272 m/s the tank holds, but the 10 remaining slots deliver '
+                    'at most 297 m/s of it; flying the best partial plan')
+    assert values['slots_needed'] == 69 and values['dv_deliverable_mps'] == pytest.approx(
+        0.5 * level * 10 * 1000) and values['dv_burnt_mps'] == pytest.approx(69 * level * 1000)
+    # 69 is the first count whose useful Δv reaches 2040 m/s.
+    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 68) < 2.04 <= \
+        engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 69)
+    assert engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 69) is None
+    text, _ = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 5.0)
+    assert 'the tank holds' not in text                      # a tank large enough: not said
     assert engine.engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
     assert engine.engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
+
+
+@pytest.mark.parametrize('thrust_n, warned', [
+    (22.0, {'sat1': 69, 'sat2': 42, 'sat3': 53, 'sat4': 34}), (100.0, {}), (400.0, {})])
+def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, warned):
+    """The bundled four's polar_circular goal over the demo's 30 slots of 1200 s: at 22 N
+    every spacecraft is warned (measured: the four end at 0.195, 0.077, 0.197, 0.0095), at
+    100 N and 400 N, whose demos reach the goal, none is."""
+    from orbit_sim.goals import dv_reference_kms, goal_from_name
+    goal = goal_from_name('polar_circular')
+    got = {}
+    for sc in DEFAULT_SPACECRAFT:
+        need = dv_reference_kms(goal, *sc.state_km())
+        p = sc.propulsion
+        short = engine.engine_shortfall(need, p.wet_mass_kg, thrust_n, p.isp_s, 1200.0, 30)
+        if short is not None:
+            got[sc.name] = short[1]['slots_needed']
+    assert got == warned
 
 
 def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan():
@@ -96,7 +122,7 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     out = fly_closed_loop(sim, cycles)
     warns = [r for r in out.reports['sat1'] if r.level == Level.WARN and 'too weak' in r.message]
     assert len(warns) == 1 and warns[0].slot == 0
-    assert warns[0].values['slots_needed'] == 25 and warns[0].values['slots_left'] == 8
+    assert warns[0].values['slots_needed'] == 69 and warns[0].values['slots_left'] == 8
     assert sim.complete and sim.craft['sat1'].refused_burns == 0
     assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
 
@@ -119,3 +145,54 @@ def test_a_planner_and_a_simulator_that_disagree_on_the_engine_get_one_sentence(
     assert text == ('sat1: the simulator flies thrust 400 N, Isp 310 s, 440 kg, but the '
                     'planner assumes 100 N, 310 s, 440 kg: set thrust_n, isp_s, dry_mass_kg '
                     'and propellant_kg to match')
+
+
+def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
+    """config/mission_22n.yaml: 450 kg tanks at 22 N; the rule asks 94, 66, 82 and 65 slots
+    (its n_slots is the largest, 94), and each tank holds the Δv of those burns, twice the
+    textbook Δv."""
+    from pathlib import Path
+
+    from orbit_autonomy.campaign.args import load_mission_file
+    from orbit_sim.goals import dv_reference_kms, goal_from_name
+    path = Path(__file__).resolve().parent.parent / 'config' / 'mission_22n.yaml'
+    fleet, mission = load_mission_file(str(path))
+    goal = goal_from_name('polar_circular')
+    slots = {}
+    for sc in fleet:
+        p, need = sc.propulsion, dv_reference_kms(goal, *sc.state_km())
+        slots[sc.name] = engine.useful_slots_needed(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+                                                    mission['slot_s'])
+        assert p.dv_capacity_kms() > need / engine.ARC_EFFICIENCY, sc.name
+        assert engine.engine_shortfall(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+                                       mission['slot_s'], mission['n_slots'],
+                                       p.dv_capacity_kms()) is None
+    assert slots == {'sat1': 94, 'sat2': 66, 'sat3': 82, 'sat4': 65}
+    assert mission['n_slots'] == max(slots.values())
+
+
+def test_a_weak_engine_gets_a_greedy_primer_and_a_strong_one_none():
+    """sat1 at 22 N over 94 slots with a 450 kg tank: the primer burns its one level in most
+    slots and its two-body plan ends far closer to the goal than idling (from 0.469); at
+    100 N (the bundled tank) and for impulses the GA plans as before (no primer)."""
+    from orbit_planner.evaluator import PlanEvaluator
+    from orbit_planner.profiles import ga_config
+    from orbit_sim.goals import goal_from_name
+    goal = goal_from_name('polar_circular')
+    r0, v0 = SAT1.state_km()
+    p = replace(SAT1.propulsion, thrust_n=22.0, propellant_kg=450.0)
+
+    def evaluator(prop, n_slots):
+        cfg = replace(ga_config('fuel'), n_slots=n_slots, engine=engine.engine_of(prop),
+                      dv_budget_kms=prop.dv_capacity_kms())
+        return PlanEvaluator(r0, v0, goal, cfg, backend='numpy')
+    ev = evaluator(p, 94)
+    genes = engine.primer_plan(ev)
+    out = ev.evaluate(np.stack([genes, np.zeros_like(genes)]))
+    assert out.feasible[0] and 60 <= np.count_nonzero(genes) <= 94
+    assert out.fitness[1] == pytest.approx(0.469, abs=0.001)
+    assert out.fitness[0] == pytest.approx(0.0048, abs=0.001)        # measured, 3.74 km/s
+    assert out.dv_kms[0] <= p.dv_capacity_kms()
+    # The bundled tank at 100 N: 0.5 x 280 m/s x 30 slots, 4200 m/s, above 1.5 x 2040.
+    assert engine.primer_plan(evaluator(replace(SAT1.propulsion, thrust_n=100.0), 30)) is None
+    assert engine.primer_plan(evaluator(replace(p, thrust_n=math.inf), 30)) is None

@@ -80,6 +80,11 @@ def add_arguments(c) -> None:
                         'a Walker constellation (the bundled polar star unless designed with '
                         'the --constellation-* options), then each flies its own')
     add_constellation_arguments(c)
+    c.add_argument('--timeline', default=None, metavar='SPEC',
+                   help="every spacecraft's mission as phases 'goal@slot, goal@slot' (for "
+                        "example 'sma_circular@15, polar_circular@30'); a --scenario file's "
+                        'planner sections may give one per spacecraft (timeline); success is '
+                        'then every phase met')
     c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
     c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
     c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')
@@ -136,8 +141,38 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
     return fleet
 
 
-def _fleet_from_file(spec: str) -> tuple:
-    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+#: The mission settings of a parameters file's orbit_sim section that the demo flies as well
+#: as its spacecraft (``load_mission_file``); campaigns keep their own slot grid.
+MISSION_KEYS = ('slot_s', 'n_slots', 'truth_model')
+
+
+def load_mission_file(spec: str, names: Sequence[str] | None = None) -> tuple[tuple, dict]:
+    """``load_scenario``'s fleet and the file's ``MISSION_KEYS`` that are set, checked as the
+    simulator checks them (``{}`` for ``paper`` and ``constellation``); ValueError, one
+    sentence, for a bad file or value."""
+    fleet = load_scenario(spec, names)
+    if spec in ('paper', CONSTELLATION):
+        return fleet, {}
+    from orbit_sim.parameters import SIM_PARAMS, check
+    params = _sim_section(spec)
+    specs = {s.name: s for s in SIM_PARAMS}
+    mission = {}
+    for key in MISSION_KEYS:
+        if key not in params:
+            continue
+        value = params[key]
+        why = check(specs[key], value)
+        if why is None and key == 'n_slots' and (isinstance(value, bool)
+                                                 or not isinstance(value, int)):
+            why = f'n_slots must be a whole number of slots, not {value!r}'
+        if why:
+            raise ValueError(f'scenario file {spec}: {why}')
+        mission[key] = float(value) if key == 'slot_s' else value
+    return fleet, mission
+
+
+def _sim_section(spec: str) -> dict:
+    """A parameters file's ``orbit_sim.ros__parameters`` (one sentence if there is none)."""
     import yaml
     path = Path(spec)
     if not path.is_file():
@@ -146,11 +181,20 @@ def _fleet_from_file(spec: str) -> tuple:
     try:
         doc = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ValueError(f'scenario file {spec} is not YAML ({exc})') from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
+        why = getattr(exc, 'problem', None) or type(exc).__name__
+        raise ValueError(f'scenario file {spec} is not YAML ({where}{why})') from None
     params = (doc.get('orbit_sim') or {}).get('ros__parameters') if isinstance(doc, dict) \
         else None
     if not isinstance(params, dict):
         raise ValueError(f'scenario file {spec} lacks an orbit_sim.ros__parameters section')
+    return params
+
+
+def _fleet_from_file(spec: str) -> tuple:
+    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+    params = _sim_section(spec)
     # As the simulator: without a list, the bundled four.
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = params.get('spacecraft', [s.name for s in DEFAULT_SPACECRAFT])
@@ -209,7 +253,8 @@ def spacecraft_from_section(name: str, section) -> Spacecraft:
                          f'{", ".join(missing)} {"is" if len(missing) == 1 else "are"} not set')
     try:
         propulsion = replace(base.propulsion if base is not None else DEFAULT_PROPULSION,
-                             **{k: float(v) for k, v in section.items() if k in prop_keys})
+                             **{k: v if k == 'steering' else float(v)
+                                for k, v in section.items() if k in prop_keys})
     except ValueError as exc:
         raise ValueError(f'{name}.{exc}') from None
     return Spacecraft(name, **values, propulsion=propulsion)
@@ -248,7 +293,43 @@ def config_from_args(args, runs: int):
         replan_generations=(args.replan_generations if args.replan_generations is not None
                             else CycleConfig.replan_generations),
         replan=not args.no_replan, replan_when=args.replan_when,
-        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance)
+        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance,
+        timelines=timelines_of(args, [sc.name for sc in fleet]))
+
+
+def timelines_of(args, names: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """(spacecraft, timeline spec) pairs: a ``--scenario`` file's planner sections
+    (``timeline``: ``/**/orbit_planner`` for all, ``/<name>/orbit_planner`` for one), then
+    ``--timeline`` for every spacecraft."""
+    scenario = getattr(args, 'scenario', None)
+    found = {} if scenario in (None, 'paper', CONSTELLATION) else \
+        planner_timelines(scenario, names)
+    if getattr(args, 'timeline', None):
+        found = {n: args.timeline for n in names}
+    return tuple((n, found[n]) for n in names if found.get(n))
+
+
+def planner_timelines(path: str, names: Sequence[str]) -> dict[str, str]:
+    """Each spacecraft's ``timeline`` from a ROS parameters file's planner sections: a key
+    ``/<name>/orbit_planner`` for that spacecraft, any other key ending in
+    ``orbit_planner`` (``/**/orbit_planner``) for every one; an empty spec is none (a
+    spacecraft's own empty one: it flies the goal)."""
+    import yaml
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    common, own = '', {}
+    for key, section in (doc.items() if isinstance(doc, dict) else ()):
+        parts = str(key).strip('/').split('/')
+        if parts[-1] != 'orbit_planner' or not isinstance(section, dict):
+            continue
+        params = section.get('ros__parameters') or {}
+        if 'timeline' not in params:
+            continue
+        spec = str(params['timeline'] or '')
+        if len(parts) == 2 and parts[0] in names:
+            own[parts[0]] = spec
+        else:
+            common = spec
+    return {n: own.get(n, common) for n in names if own.get(n, common)}
 
 
 def constellation_from_args(args):
