@@ -63,10 +63,8 @@ def n_slots_arg(text: str) -> int:
     return value
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest='verb', required=True)
-
+def _add_demo(sub) -> None:
+    """The ``demo`` verb's options."""
     d = sub.add_parser('demo', help='fly the four-spacecraft mission in one process, '
                                     'record it to MCAP and draw the figures')
     d.add_argument('--goal', default='polar_circular',
@@ -102,6 +100,13 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--foxglove-host', default='127.0.0.1',
                    help='address to bind (default 127.0.0.1; another address exposes the '
                         'mission to that network)')
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest='verb', required=True)
+
+    _add_demo(sub)
 
     r = sub.add_parser('reproduce', help="the paper's results table: 4 orbits x 3 goals x N seeds")
     r.add_argument('--seeds', type=int, default=5)
