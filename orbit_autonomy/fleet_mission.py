@@ -1,10 +1,11 @@
-"""The constellation mission without ROS: negotiate the planes, then fly each one's part.
+"""The constellation mission without ROS: negotiate the targets, then fly each one's part.
 
 The fleet's cost rows are computed from the true states at the first slot
-(what each planner measures there), the protocol of ``orbit_planner.fleet``
-runs on a lossless simulated bus (the same state machine the planner nodes
-run over the fleet topic), and each assigned spacecraft then flies its plane
-as a custom goal through the same closed loop as campaigns
+(what each planner measures there, with the time left to the mission's end
+for a phased pattern), the protocol of ``orbit_planner.fleet`` runs on a
+lossless simulated bus (the same state machine the planner nodes run over the
+fleet topic), and each assigned spacecraft then flies its target (a plane, or
+a plane and slot) as a custom goal through the same closed loop as campaigns
 (``orbit_planner.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
 replanning, J2 and execution errors all apply). An unassigned spacecraft has
 no cycle and flies idle.
@@ -34,23 +35,38 @@ __all__ = ['fly_constellation', 'spacecraft_row', 'negotiation_table']
 DEG_PER_RAD = 180.0 / math.pi
 
 
-def spacecraft_row(constellation: Constellation, name: str, plane: int, final, *,
+def _angle_error_deg(a_deg: float, b_deg: float) -> float:
+    """|a − b| wrapped to [0, 180] degrees."""
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+def spacecraft_row(constellation: Constellation, name: str, target: int, final, *,
                    dv_used_kms: float, dv_ref_kms: float) -> dict:
-    """The per-spacecraft result fields the issue names (``--json``), from the true orbit."""
-    row = {'name': name, 'assigned_plane': int(plane),
-           'assigned_raan_deg': (float(constellation.raans_deg()[plane])
-                                 if plane != UNASSIGNED else None),
-           'target_i_deg': float(constellation.i_deg),
+    """The per-spacecraft result fields the issue names (``--json``), from the true orbit.
+
+    ``assigned_plane`` and ``assigned_slot`` (-1: none); a phased pattern adds
+    ``target_u_deg``, and the final ``u_deg`` (ω + ν) and ``u_error_deg``.
+    """
+    c = constellation
+    plane, slot = c.plane_slot(target) if target != UNASSIGNED else (UNASSIGNED, UNASSIGNED)
+    u_deg = float(np.mod(float(final.argp_rad) + float(final.nu_rad), 2 * math.pi)) * DEG_PER_RAD
+    row = {'name': name, 'assigned_plane': plane, 'assigned_slot': slot,
+           'assigned_raan_deg': float(c.raans_deg()[plane]) if plane != UNASSIGNED else None,
+           'target_i_deg': float(c.i_deg),
            'raan_deg': float(final.raan_rad) * DEG_PER_RAD,
            'i_deg': float(final.i_rad) * DEG_PER_RAD,
-           'e': float(final.e), 'a_km': float(final.a_km),
-           'fitness': (float(fitness(constellation.goal_for(plane), final))
-                       if plane != UNASSIGNED else None),
+           'e': float(final.e), 'a_km': float(final.a_km), 'u_deg': u_deg,
+           'fitness': (float(fitness(c.goal_of_target(target), final))
+                       if target != UNASSIGNED else None),
            'dv_used_kms': float(dv_used_kms), 'dv_ref_kms': float(dv_ref_kms)}
-    if plane != UNASSIGNED:
-        d = (row['raan_deg'] - row['assigned_raan_deg'] + 180.0) % 360.0 - 180.0
-        row['raan_error_deg'] = abs(d)
+    if target != UNASSIGNED:
+        row['raan_error_deg'] = _angle_error_deg(row['raan_deg'], row['assigned_raan_deg'])
         row['i_error_deg'] = abs(row['i_deg'] - row['target_i_deg'])
+        if not math.isnan(c.a_km):
+            row['a_error_km'] = abs(row['a_km'] - float(c.a_km))
+        if c.phased:
+            row['target_u_deg'] = c.u_deg(plane, slot)
+            row['u_error_deg'] = _angle_error_deg(u_deg, row['target_u_deg'])
     return row
 
 
@@ -62,7 +78,8 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
                       state_period_s: float | None = None) -> dict:
     """Negotiate and fly the constellation; returns ``{'spacecraft': [...], 'negotiation': {...}}``.
 
-    ``ga`` defaults to the fuel profile; each planner's Δv budget is its tank.
+    ``ga`` defaults to the fuel profile (its ``n_slots`` is the horizon; a phased
+    pattern's targets are at its end); each planner's Δv budget is its tank.
     ``state_period_s`` (default: one truth step per slot, as campaigns) is passed
     to ``fly_closed_loop``.
     """
@@ -73,26 +90,26 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
                      rng=execution_streams([seed, 1], [s.name for s in fleet]))
     names = sim.names
     cap = {n: float(sim.craft[n].spec.propulsion.dv_capacity_kms()) for n in names}
-    rows = {n: cost_row_kms(constellation, sim.craft[n].r_km, sim.craft[n].v_kms, cap[n])
-            for n in names}
+    horizon_s = grid.time_s(grid.n_slots) - grid.time_s(0)
+    rows = {n: cost_row_kms(constellation, sim.craft[n].r_km, sim.craft[n].v_kms, cap[n],
+                            time_s=horizon_s) for n in names}
     t0 = time.perf_counter()
     agreements, stats = negotiate_offline(rows, constellation.key(), start_s=0.0)
     wall_s = time.perf_counter() - t0
     if len({(a.members, a.assignment) for a in agreements.values()}) != 1:
         raise RuntimeError('the fleet did not agree on one assignment')
     ag = agreements[names[0]]
-    plane = {n: ag.plane_of(n) for n in names}
+    target = {n: ag.target_of(n) for n in names}
     initial = {n: sim.elements(n) for n in names}
-    goals = {n: constellation.goal_for(p) for n, p in plane.items() if p != UNASSIGNED}
-    dv_ref = {n: dv_reference_kms(goals[n], sim.craft[n].r_km, sim.craft[n].v_kms)
-              if n in goals else 0.0 for n in names}
+    goals = {n: constellation.goal_of_target(k) for n, k in target.items() if k != UNASSIGNED}
+    dv_ref = {n: float(rows[n][target[n]]) if n in goals else 0.0 for n in names}
     ccfg = CycleConfig(replan=replan, replan_generations=replan_generations, seed=seed)
     cycles = {n: OnboardCycle(g, replace(ga, dv_budget_kms=cap[n]), grid, ccfg)
               for n, g in goals.items()}
     fly_closed_loop(sim, cycles, state_period_s=state_period_s or grid.slot_s)
     out = []
     for n in names:
-        r = spacecraft_row(constellation, n, plane[n], sim.elements(n),
+        r = spacecraft_row(constellation, n, target[n], sim.elements(n),
                            dv_used_kms=sim.craft[n].dv_total_kms, dv_ref_kms=dv_ref[n])
         r['initial'] = {'a_km': float(initial[n].a_km), 'e': float(initial[n].e),
                         'i_deg': float(initial[n].i_rad) * DEG_PER_RAD,
@@ -105,7 +122,8 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
     _, optimum = solve_assignment(matrix)
     return {'spacecraft': out, 'constellation': constellation.describe(),
             'negotiation': {'costs_kms': _json_costs(matrix),
-                            'assignment': [plane[n] for n in names],
+                            'targets': target_labels(constellation),
+                            'assignment': [target[n] for n in names],
                             'total_cost_kms': ag.total_cost_kms, 'optimum_kms': optimum,
                             'hash': ag.proposal, 'rounds': stats['rounds'],
                             'sim_s': stats['sim_s'], 'wall_s': wall_s,
@@ -122,11 +140,12 @@ def negotiation_of(planners) -> dict:
     names = [p.craft for p in planners]
     ags = [p.fleet.agreement for p in planners]
     matrix = np.array([p.fleet.costs_kms if p.fleet.costs_kms is not None
-                       else np.full(p.constellation.n_planes, np.inf) for p in planners])
+                       else np.full(p.constellation.n_targets, np.inf) for p in planners])
     _, optimum = solve_assignment(matrix)
     first = next((a for a in ags if a is not None), None)
     return {'costs_kms': _json_costs(matrix),
-            'assignment': [a.plane_of(n) if a is not None else UNASSIGNED
+            'targets': target_labels(planners[0].constellation),
+            'assignment': [a.target_of(n) if a is not None else UNASSIGNED
                            for n, a in zip(names, ags)],
             'total_cost_kms': first.total_cost_kms if first else None,
             'optimum_kms': optimum,
@@ -140,31 +159,31 @@ def negotiation_of(planners) -> dict:
 
 
 def format_constellation(res: dict) -> str:
-    """The demo's text output for the constellation goal: negotiation, then the planes."""
+    """The demo's text output for the constellation goal: negotiation, then the targets."""
     neg = res['negotiation']
     names = [r['name'] for r in res['spacecraft']]
+    phased = any('target_u_deg' in r for r in res['spacecraft'])
+    u_head = f' {"slot":>4s} {"u*":>6s} {"u":>7s} {"du":>6s}' if phased else ''
     lines = [f'constellation: {res["constellation"]}',
-             negotiation_table(neg, names, None), '',
-             f'{"":6s} {"plane":>5s} {"RAAN*":>6s} {"i*":>5s} | {"RAAN":>7s} {"dRAAN":>6s} '
-             f'{"i [deg]":>7s} {"di":>5s} {"e":>7s} | {"fitness":>8s} {"dv used":>7s} '
-             f'{"dv ref":>6s} {"ratio":>5s} {"plan s":>6s}']
+             negotiation_table(neg, names), '',
+             f'{"":6s} {"plane":>5s} {"RAAN*":>6s} {"i*":>5s}{u_head} | {"RAAN":>7s} '
+             f'{"dRAAN":>6s} {"i [deg]":>7s} {"di":>5s} {"e":>7s} {"a [km]":>8s} | '
+             f'{"fitness":>8s} {"dv used":>7s} {"dv ref":>6s} {"ratio":>5s} {"plan s":>6s}']
     for r in res['spacecraft']:
         if r['assigned_plane'] == UNASSIGNED:
             lines.append(f'{r["name"]:6s} {"none":>5s}  holds its orbit: RAAN '
                          f'{r["raan_deg"]:.2f}, i {r["i_deg"]:.2f}, e {r["e"]:.4f}')
             continue
+        u_cells = (f' {r["assigned_slot"]:4d} {r["target_u_deg"]:6.1f} {r["u_deg"]:7.2f} '
+                   f'{r["u_error_deg"]:6.2f}' if phased else '')
         lines.append(f'{r["name"]:6s} {r["assigned_plane"]:5d} {r["assigned_raan_deg"]:6.1f} '
-                     f'{r["target_i_deg"]:5.1f} | {r["raan_deg"]:7.2f} '
+                     f'{r["target_i_deg"]:5.1f}{u_cells} | {r["raan_deg"]:7.2f} '
                      f'{r["raan_error_deg"]:6.3f} {r["i_deg"]:7.2f} {r["i_error_deg"]:5.3f} '
-                     f'{r["e"]:7.4f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_ref_kms"]:6.2f} {_ratio_cell(r["dv_used_kms"], r["dv_ref_kms"])} '
+                     f'{r["e"]:7.4f} {r["a_km"]:8.1f} | {r["fitness"]:8.4f} '
+                     f'{r["dv_used_kms"]:7.3f} {r["dv_ref_kms"]:6.3f} '
+                     f'{_ratio_cell(r["dv_used_kms"], r["dv_ref_kms"])} '
                      f'{r.get("plan_wall_s", 0.0):6.2f}')
-    assigned = [r for r in res['spacecraft'] if r['assigned_plane'] != UNASSIGNED]
-    if assigned:
-        lines.append(f'worst: RAAN {max(r["raan_error_deg"] for r in assigned):.3f}°, '
-                     f'i {max(r["i_error_deg"] for r in assigned):.3f}°, '
-                     f'e {max(r["e"] for r in assigned):.4f}; dv in km/s; whole run '
-                     f'{res.get("wall_s", math.nan):.1f} s')
+    lines += _worst_lines(res, phased)
     if 'settings' in res:
         lines.append(f'planner: {res["settings"]["planner"]}')
     if 'mcap' in res:
@@ -174,6 +193,25 @@ def format_constellation(res: dict) -> str:
     return '\n'.join(lines)
 
 
+def _worst_lines(res: dict, phased: bool) -> list[str]:
+    """The worst errors over the assigned spacecraft, and the summed Δv against the references."""
+    assigned = [r for r in res['spacecraft'] if r['assigned_plane'] != UNASSIGNED]
+    if not assigned:
+        return []
+    text = (f'worst: RAAN {max(r["raan_error_deg"] for r in assigned):.3f}°, '
+            f'i {max(r["i_error_deg"] for r in assigned):.3f}°, '
+            f'e {max(r["e"] for r in assigned):.4f}')
+    if 'a_error_km' in assigned[0]:
+        text += f', a {max(r["a_error_km"] for r in assigned):.1f} km'
+    if phased:
+        text += f', u {max(r["u_error_deg"] for r in assigned):.2f}°'
+    used = sum(r['dv_used_kms'] for r in res['spacecraft'])
+    ref = sum(r['dv_ref_kms'] for r in assigned)
+    return [text + f'; dv in km/s; whole run {res.get("wall_s", math.nan):.1f} s',
+            f'total dv {used:.3f} km/s, summed references {ref:.3f} km/s'
+            + (f' (ratio {used / ref:.2f})' if ref > 0 else '')]
+
+
 def _ratio_cell(dv_used_kms: float, dv_ref_kms: float) -> str:
     """Δv used / reference for the table; '—' for a spacecraft already in its plane."""
     from orbit_sim.goals import dv_ratio
@@ -181,15 +219,26 @@ def _ratio_cell(dv_used_kms: float, dv_ref_kms: float) -> str:
     return f'{ratio:5.2f}' if ratio is not None else f'{"—":>5s}'
 
 
-def negotiation_table(neg: dict, names: Sequence[str], raans_deg: Sequence[float] | None) -> str:
-    """The negotiation as a text table: cost per spacecraft and plane, the assignment marked."""
+def target_labels(constellation: Constellation) -> list[str]:
+    """Column labels of the cost matrix: ``plane k (RAAN°)``, or ``k.j`` (plane.slot) phased."""
+    c = constellation
+    if c.phased:
+        return [f'{k}.{j}' for k, j in map(c.plane_slot, range(c.n_targets))]
+    return [f'plane {k} ({raan:g}°)' for k, raan in enumerate(c.raans_deg())]
+
+
+def negotiation_table(neg: dict, names: Sequence[str]) -> str:
+    """The negotiation as a text table: cost per spacecraft and target, the assignment marked.
+
+    Columns are labelled by ``neg['targets']`` (``target_labels``), else ``plane k``.
+    """
     n = len(neg['costs_kms'][0])
-    head = f'{"dv ref [km/s]":14s}' + ''.join(
-        f'{f"plane {k}" + (f" ({raans_deg[k]:g}°)" if raans_deg is not None else ""):>17s}'
-        for k in range(n))
-    lines = [head]
+    labels = neg.get('targets') or [f'plane {k}' for k in range(n)]
+    width = max(7, *(len(x) + 1 for x in labels))
+    cell = max(width, 12) if any(c is None for row in neg['costs_kms'] for c in row) else width
+    lines = [f'{"dv ref [km/s]":14s}' + ''.join(f'{x:>{cell}s} ' for x in labels)]
     for name, row, k in zip(names, neg['costs_kms'], neg['assignment']):
-        cells = ''.join(f'{"unreachable" if c is None or not math.isfinite(c) else f"{c:.3f}":>16s}'
+        cells = ''.join(f'{"unreachable" if c is None or not math.isfinite(c) else f"{c:.3f}":>{cell}s}'
                         f'{"*" if j == k else " ":1s}' for j, c in enumerate(row))
         lines.append(f'{name:14s}{cells}')
     lines.append(f'* assigned; total {neg["total_cost_kms"]:.3f} km/s '
@@ -215,10 +264,13 @@ def planner_parameters(constellation: Constellation = BUNDLED_CONSTELLATION) -> 
     out = {'goal': 'constellation', 'constellation_planes': constellation.n_planes,
            'constellation_pattern': constellation.pattern,
            'constellation_raan0_deg': float(constellation.raan0_deg),
-           'constellation_i_deg': float(constellation.i_deg)}
+           'constellation_i_deg': float(constellation.i_deg),
+           'constellation_slots': constellation.slots_per_plane,
+           'constellation_phasing': constellation.phasing,
+           'constellation_u0_deg': float(constellation.u0_deg)}
     if not math.isnan(constellation.a_km):
         out['constellation_a_km'] = float(constellation.a_km)
     return out
 
 
-__all__ += ['sim_parameters', 'planner_parameters', 'negotiation_of', 'format_constellation']
+__all__ += ['target_labels', 'sim_parameters', 'planner_parameters', 'negotiation_of', 'format_constellation']

@@ -8,7 +8,8 @@ The ROS adapter (``orbit_planner.ros.fleet_link``) only moves them over a topic.
 **Protocol** (every spacecraft runs the same code):
 
 1. Every member broadcasts, every ``period_s``, a heartbeat carrying its own
-   cost row (Δv to each plane, ``orbit_planner.constellation``), the member set
+   cost row (Δv to each target: each plane, or each (plane, slot) of a phased
+   pattern, ``orbit_planner.constellation``), the member set
    it currently sees, and ``proposal``: a hash of (design, members, their rows).
 2. A member's view is itself plus every sender heard within
    ``heartbeat_timeout_s``; a member expected (``expected``, from ``/mission``)
@@ -26,12 +27,17 @@ The ROS adapter (``orbit_planner.ros.fleet_link``) only moves them over a topic.
    longer than the heartbeat timeout (then both sides see the other as dead);
    the hash on every message and on ``/diagnostics`` shows the disagreement.
 
-**Rules**: an unreachable plane has an infinite cost and is never assigned
+A column is a **target**, whatever it stands for: a plane (one slot per
+plane) or a (plane, slot) of a phased Walker pattern, numbered plane-major
+(``Constellation.plane_slot``). The protocol only sees rows of equal length.
+
+**Rules**: an unreachable target has an infinite cost and is never assigned
 while an assignment with more reachable pairs exists; a dropped (silent or
-dead) member's plane stays vacant: the other N−1 take the optimum over the
-same N planes (the operator's design is not re-spread); a late joiner, heard
-after closing, does not reopen the negotiation: it adopts the closed
-assignment, in which it has no plane.
+dead) member's target stays vacant: the others take the optimum over the
+same targets (the operator's design is not re-spread); with more members than
+targets the extra ones are unassigned; a late joiner, heard after closing,
+does not reopen the negotiation: it adopts the closed assignment, in which it
+has no target.
 
 **Guarantees**, with all messages eventually delivered: agreement (all members
 close with the same assignment) and optimality (the least total estimated Δv,
@@ -55,16 +61,16 @@ __all__ = ['FleetMessage', 'Agreement', 'FleetMember', 'solve_assignment', 'prop
 
 COLLECT = 'collect'
 CLOSED = 'closed'
-#: The plane of a member that has none (unreachable, a spare, or a late joiner).
+#: The target of a member that has none (unreachable, a spare, or a late joiner).
 UNASSIGNED = -1
 
 
 # --------------------------------------------------------------------------- assignment
 
 def solve_assignment(costs_kms) -> tuple[tuple[int, ...], float]:
-    """Optimal assignment of rows (spacecraft) to columns (planes); deterministic.
+    """Optimal assignment of rows (spacecraft) to columns (targets); deterministic.
 
-    ``costs_kms`` is ``(M, N)``, inf for an unreachable pair. Returns the plane
+    ``costs_kms`` is ``(M, N)``, inf for an unreachable pair. Returns the target
     of each row (``UNASSIGNED`` for none) and the total cost of the assigned
     pairs. First the number of reachable pairs is maximised, then the total
     cost minimised: an infinite entry is replaced by a cost larger than the sum
@@ -75,7 +81,7 @@ def solve_assignment(costs_kms) -> tuple[tuple[int, ...], float]:
     """
     c = np.asarray(costs_kms, dtype=np.float64)
     if c.ndim != 2 or c.shape[0] == 0 or c.shape[1] == 0:
-        raise ValueError(f'the cost matrix must be (spacecraft, planes), not {c.shape}')
+        raise ValueError(f'the cost matrix must be (spacecraft, targets), not {c.shape}')
     if np.any(np.isnan(c)) or np.any(c < 0):
         raise ValueError('costs must be >= 0 (inf for unreachable), not NaN or negative')
     m, n = c.shape
@@ -144,8 +150,9 @@ class FleetMessage:
 
     ``costs_kms`` is the sender's own row (inf: unreachable); ``members`` the
     member set it sees (sorted); ``proposal`` the hash of the matrix it would
-    solve (or, closed, the one it solved); ``assignment`` the plane of each of
-    ``members`` once closed (empty before); ``total_cost_kms`` its total.
+    solve (or, closed, the one it solved); ``assignment`` the target of each of
+    ``members`` once closed (empty before); ``total_cost_kms`` its total
+    (targets: the plane when there is one slot per plane).
     """
 
     sender: str
@@ -166,24 +173,24 @@ class FleetMessage:
             raise ValueError('fleet message without a sender')
         if self.phase == CLOSED and len(self.assignment) != len(self.members):
             raise ValueError(f'closed fleet message from {self.sender} has '
-                             f'{len(self.assignment)} planes for {len(self.members)} members')
+                             f'{len(self.assignment)} targets for {len(self.members)} members')
         if any(not (x >= 0) for x in self.costs_kms):   # NaN or negative
             raise ValueError(f'fleet message from {self.sender} has a bad cost row')
 
 
 @dataclass(frozen=True)
 class Agreement:
-    """A closed negotiation: who flies which plane, and how it was reached."""
+    """A closed negotiation: who flies to which target, and how it was reached."""
 
     members: tuple[str, ...]
-    assignment: tuple[int, ...]        # plane per member, UNASSIGNED for none
+    assignment: tuple[int, ...]        # target per member, UNASSIGNED for none
     total_cost_kms: float
     proposal: str
     closed_at_s: float
     rounds: int                        # this member's broadcasts until it closed
     adopted: bool                      # taken from another member's closed message
 
-    def plane_of(self, name: str) -> int:
+    def target_of(self, name: str) -> int:
         return self.assignment[self.members.index(name)] if name in self.members else UNASSIGNED
 
 
@@ -292,7 +299,7 @@ class FleetMember:
             return []
         if len(msg.costs_kms) != len(self.costs_kms):
             self._reject(f'{msg.sender} sent {len(msg.costs_kms)} costs for '
-                         f'{len(self.costs_kms)} planes')
+                         f'{len(self.costs_kms)} targets')
             return []
         if self.closed:
             if msg.sender not in self.agreement.members:

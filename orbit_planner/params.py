@@ -59,7 +59,17 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('constellation_i_deg', BUNDLED_CONSTELLATION.i_deg, 'constellation goal: '
               'inclination of every plane', 'deg', (0.0, 180.0), **_RO),
     ParamSpec('constellation_a_km', _NAN, 'constellation goal: common semi-major axis (NaN = '
-              'circularise at apoapsis)', 'km', (6378.137, 1e7), unset=_NAN, **_RO),
+              'circularise at apoapsis; required with constellation_slots > 1)', 'km',
+              (6378.137, 1e7), unset=_NAN, **_RO),
+    ParamSpec('constellation_slots', BUNDLED_CONSTELLATION.slots_per_plane, 'constellation '
+              'goal: slots per plane S, 360°/S apart in argument of latitude (1 = planes only)',
+              '', (1, 64), integer_range=True, **_RO),
+    ParamSpec('constellation_phasing', BUNDLED_CONSTELLATION.phasing, 'constellation goal: '
+              'Walker phasing F (0..planes-1): plane k+1 is F 360°/(P S) ahead (S > 1)', '',
+              (0, 63), integer_range=True, **_RO),
+    ParamSpec('constellation_u0_deg', BUNDLED_CONSTELLATION.u0_deg, 'constellation goal: '
+              'argument of latitude of slot (0, 0) at the mission end (S > 1)', 'deg',
+              (-360.0, 360.0), **_RO),
     ParamSpec('fleet_period_s', 0.2, 'fleet negotiation: wall seconds between heartbeats', 's',
               (0.001, 60.0), **_RO),
     ParamSpec('fleet_heartbeat_timeout_s', 2.0, 'fleet negotiation: a member not heard this '
@@ -161,7 +171,10 @@ def constellation_from_values(v: Mapping[str, Any]) -> Constellation | None:
                          pattern=str(v.get('constellation_pattern', b.pattern)),
                          raan0_deg=float(v.get('constellation_raan0_deg', b.raan0_deg)),
                          i_deg=float(v.get('constellation_i_deg', b.i_deg)),
-                         a_km=float(v.get('constellation_a_km', _NAN)))
+                         a_km=float(v.get('constellation_a_km', _NAN)),
+                         slots_per_plane=int(v.get('constellation_slots', b.slots_per_plane)),
+                         phasing=int(v.get('constellation_phasing', b.phasing)),
+                         u0_deg=float(v.get('constellation_u0_deg', b.u0_deg)))
 
 
 def fleet_options_from_values(v: Mapping[str, Any]) -> dict[str, float]:
@@ -175,10 +188,10 @@ def fleet_options_from_values(v: Mapping[str, Any]) -> dict[str, float]:
 
 def goal_from_values(v: Mapping[str, Any]) -> Goal:
     """A preset by name, ``custom`` from the target_* values (NaN = unused), or for
-    ``constellation`` plane 0, which stands in until the fleet has agreed."""
+    ``constellation`` target 0, which stands in until the fleet has agreed."""
     name = str(v.get('goal', 'polar_circular'))
     if name == 'constellation':
-        return constellation_from_values(v).goal_for(0)
+        return constellation_from_values(v).goal_of_target(0)
     if name != 'custom':
         return goal_from_name(name)
     used = {k: float(v[f'target_{k}']) for k in TARGETS

@@ -58,7 +58,8 @@ class SlotJobs:
             return           # autonomy off: the slot is not handled (it may be, once active)
         self._handled.add(k)
         if self.fleet is not None:        # negotiate now, while the GA kernels warm up
-            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected())
+            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected(),
+                             time_s=self._time_left_s(t))
         self._jobs.put(('slot', k, r, v))
 
     def slot_time(self, k: int) -> float:
@@ -134,37 +135,42 @@ class SlotJobs:
             finally:
                 self.busy = False
 
+    def _time_left_s(self, t_s: float) -> float:
+        """Sim seconds from ``t_s`` to the mission's end (the phased targets' epoch)."""
+        return self.grid.time_s(self.grid.n_slots) - float(t_s)
+
     def _fleet_expected(self) -> tuple[str, ...]:
         return self.mission.spacecraft if self.mission is not None else ()
 
     def _fleet_goal(self, k: int, r, v) -> bool:
-        """Constellation: wait for the agreement, then plan for the agreed plane.
+        """Constellation: wait for the agreement, then plan for the agreed target.
 
         False (the slot flies idle: zero commands, so a lockstep simulator does not wait)
-        while the spacecraft has no plane.
+        while the spacecraft has no target (plane, or plane and slot).
         """
         # Waits only until the agreement (the executor joined at the first slot state).
         ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
                                   self._fleet_expected(),
+                                  time_s=self._time_left_s(self.grid.time_s(k)),
                                   should_stop=lambda: self._stop.is_set() or not self.active)
         if ag is None and not self._stop.is_set() and self.active:
             self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
                                  'flying idle and waiting for it again at the next slot'))
         elif ag is not None:
             self._adopt(ag)
-        if ag is None or ag.plane_of(self.craft) == UNASSIGNED:
+        if ag is None or ag.target_of(self.craft) == UNASSIGNED:
             self._fly_idle(k)
             return False
         return True
 
     def _adopt(self, ag) -> None:
-        """Once: plan for the agreed plane (ordered with parameter sets by the goal lock)."""
+        """Once: plan for the agreed target (ordered with parameter sets by the goal lock)."""
         with self._goal_lock:
-            if self._fleet_plane is not None:
+            if self._fleet_target is not None:
                 return
-            self._fleet_plane = ag.plane_of(self.craft)
-            if self._fleet_plane != UNASSIGNED:
-                self.retarget(self.constellation.goal_for(self._fleet_plane))
+            self._fleet_target = ag.target_of(self.craft)
+            if self._fleet_target != UNASSIGNED:
+                self.retarget(self.constellation.goal_of_target(self._fleet_target))
 
     def _fly_idle(self, k: int) -> None:
         """Zero commands for slots k and k+1 (a lockstep simulator does not wait for them);

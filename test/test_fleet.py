@@ -138,7 +138,7 @@ def test_a_spacecraft_that_reaches_nothing_is_unassigned():
 def test_bad_cost_matrix_is_one_sentence():
     with pytest.raises(ValueError, match='NaN or negative'):
         solve_assignment([[1.0, math.nan]])
-    with pytest.raises(ValueError, match='spacecraft, planes'):
+    with pytest.raises(ValueError, match='spacecraft, targets'):
         solve_assignment([])
 
 
@@ -245,7 +245,7 @@ def test_a_late_joiner_does_not_reopen_a_closed_negotiation():
     bus.run(t + 0.05, t + 3.0,
             until=lambda: late.closed and all('node5' in m.late_joiners for m in others))
     assert late.closed and late.agreement.adopted
-    assert late.agreement.plane_of('node5') == UNASSIGNED
+    assert late.agreement.target_of('node5') == UNASSIGNED
     assert agreed(bus) == before                  # the others did not change
     assert all('node5' in m.late_joiners for m in others)
 
@@ -264,7 +264,7 @@ def test_bad_messages_are_values_errors_with_one_sentence():
         FleetMessage('a', 0.0, 1, CFG, 'collect', (math.nan,), ('a',), '')
     with pytest.raises(ValueError, match='phase'):
         FleetMessage('a', 0.0, 1, CFG, 'maybe', (1.0,), ('a',), '')
-    with pytest.raises(ValueError, match='planes for'):
+    with pytest.raises(ValueError, match='targets for'):
         FleetMessage('a', 0.0, 1, CFG, CLOSED, (1.0,), ('a', 'b'), 'h', (0,))
 
 
@@ -286,7 +286,7 @@ def test_a_member_restarted_after_agreement_recovers_its_plane():
     bus.members['node2'] = again
     bus.dead.discard('node2')
     bus.run(t + 1.0, t + 4.0, until=lambda: again.closed)
-    assert again.agreement.adopted and again.agreement.plane_of('node2') == 1
+    assert again.agreement.adopted and again.agreement.target_of('node2') == 1
     assert agreed(bus) == before
     assert not any('node2' in m.late_joiners for m in bus.live())
 
@@ -310,7 +310,7 @@ def test_a_cost_row_of_another_length_is_rejected_not_merged():
     m = FleetMember('a', CFG, [1.0, 2.0, 3.0, 4.0], ['a', 'b'], 0.0)
     msg = FleetMessage('b', 0.1, 1, CFG, 'collect', (1.0, 2.0, 3.0), ('b',), 'h')
     assert m.receive(msg, 0.1) == []
-    assert m.rejected == ['b sent 3 costs for 4 planes'] and 'b' not in m.peers
+    assert m.rejected == ['b sent 3 costs for 4 targets'] and 'b' not in m.peers
     assert m.members(0.1) == ('a',)
 
 

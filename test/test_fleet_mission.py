@@ -32,8 +32,7 @@ def test_constellation_closed_loop_with_j2_errors_and_replanning():
         assert row['e'] < 0.02, row
         assert row['fitness'] < 0.015, row           # measured 0.0076-0.011
         assert row['dv_used_kms'] < 1.6 * row['dv_ref_kms'], row   # measured 1.21-1.37
-    text = negotiation_table(neg, [s['name'] for s in res['spacecraft']],
-                             BUNDLED_CONSTELLATION.raans_deg())
+    text = negotiation_table(neg, [s['name'] for s in res['spacecraft']])
     assert 'unreachable' in text and '5.730' in text
     print(f'constellation closed loop: {wall:.1f} s')
 

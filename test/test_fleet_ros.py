@@ -181,7 +181,7 @@ def test_a_spacecraft_without_a_plane_flies_idle_and_the_mission_goes_on():
                 (sim.sim.next_slot, diags)
             idle = dict(planners[1].commanded)
             dv2 = sim.sim.craft['node2'].dv_total_kms
-    assert [planners[0].fleet.agreement.plane_of(n) for n in ('node1', 'node2')] == [0, -1]
+    assert [planners[0].fleet.agreement.target_of(n) for n in ('node1', 'node2')] == [0, -1]
     assert set(idle) >= {0, 1} and all(not v.any() for v in idle.values())
     assert dv2 == 0.0 and sim.sim.craft['node2'].missed_slots == 0
     assert diags['node2'][0] == DiagnosticStatus.WARN and 'no plane' in diags['node2'][1]

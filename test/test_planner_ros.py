@@ -97,7 +97,7 @@ def test_a_replan_during_the_negotiation_does_not_stop_the_fleet_timer():
           f'longest gap {max(gaps):.2f} s')
     assert answer.result().success, answer.result().message
     assert answer.result().message.startswith('replanned slots 2..2'), answer.result().message
-    assert ag is not None and ag.members == ('node1',) and ag.plane_of('node1') >= 0
+    assert ag is not None and ag.members == ('node1',) and ag.target_of('node1') >= 0
     # Measured: answered 3.0-3.5 s after the call, ~15 heartbeats, longest gap ~0.2-0.4 s.
     assert len(during) >= 5 and max(gaps) < 1.5, gaps
 

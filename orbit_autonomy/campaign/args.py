@@ -25,7 +25,8 @@ SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp
 
 
 #: The constellation design's options: the orbit_planner parameters of the same names.
-CONSTELLATION_OPTIONS = ('planes', 'pattern', 'raan0_deg', 'i_deg', 'a_km')
+CONSTELLATION_OPTIONS = ('planes', 'pattern', 'raan0_deg', 'i_deg', 'a_km', 'slots', 'phasing',
+                         'u0_deg')
 
 
 def add_constellation_arguments(c) -> None:
@@ -42,7 +43,15 @@ def add_constellation_arguments(c) -> None:
     g.add_argument('--constellation-i-deg', type=float, default=None,
                    help='inclination of every plane in degrees (bundled: 90)')
     g.add_argument('--constellation-a-km', type=float, default=None,
-                   help='common semi-major axis in km (bundled: none, circularise at apoapsis)')
+                   help='common semi-major axis in km (bundled: none, circularise at apoapsis; '
+                        'required with more than one slot per plane)')
+    g.add_argument('--constellation-slots', type=int, default=None,
+                   help='slots per plane S, 360°/S apart in argument of latitude (bundled: 1, '
+                        'planes only)')
+    g.add_argument('--constellation-phasing', type=int, default=None,
+                   help='Walker phasing F (0..planes-1): plane k+1 is F·360°/(P·S) ahead')
+    g.add_argument('--constellation-u0-deg', type=float, default=None,
+                   help='argument of latitude of slot (0, 0) at the mission end (bundled: 0)')
 
 
 def constellation_overrides(args) -> dict:

@@ -88,7 +88,9 @@ def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dic
     seeds = {n: int(s.generate_state(1)[0]) for n, s in zip(names, plan_ss.spawn(len(names)))}
     # One goal per spacecraft: the preset, or the plane the fleet agrees on from the
     # dispersed states (None: no plane, the spacecraft flies idle).
-    goals, planes = (_negotiated_goals(fleet, cfg.constellation) if cfg.goal == CONSTELLATION
+    goals, planes = (_negotiated_goals(fleet, cfg.constellation,
+                                       cfg.ga.n_slots * cfg.ga.slot_s)
+                     if cfg.goal == CONSTELLATION
                      else ({sc.name: goal_from_name(cfg.goal) for sc in fleet}, {}))
     rows = []
     # The modes fly the same first plans (same state, seed and settings): computed once.
@@ -167,26 +169,28 @@ def _row(cfg: CampaignConfig, i: int, mode: str, n: str, sim: MissionSim,
     return row
 
 
-def _negotiated_goals(fleet: Sequence[Spacecraft],
-                      design: Constellation) -> tuple[dict, dict]:
+def _negotiated_goals(fleet: Sequence[Spacecraft], design: Constellation,
+                      horizon_s: float) -> tuple[dict, dict]:
     """Goals from the fleet's negotiation over ``design`` (a lossless bus).
 
-    Returns each spacecraft's plane goal (None without a plane) and its row fields:
-    the plane, the plane's RAAN, and whether the agreed total is the centralised optimum.
+    Returns each spacecraft's target goal (None without one) and its row fields: the
+    plane, the plane's RAAN, the slot, and whether the agreed total is the centralised
+    optimum. ``horizon_s``: the time to the mission's end (a phased pattern's epoch).
     """
     from orbit_planner.constellation import cost_row_kms
     from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
-    rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms())
-            for sc in fleet}
+    rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms(),
+                                  time_s=horizon_s) for sc in fleet}
     agreements, _ = negotiate_offline(rows, design.key())
     ag = agreements[fleet[0].name]
     _, optimum = solve_assignment(np.array(list(rows.values())))
     goals, info = {}, {}
     for sc in fleet:
-        k = ag.plane_of(sc.name)
-        goals[sc.name] = design.goal_for(k) if k != UNASSIGNED else None
-        info[sc.name] = {'assigned_plane': k,
-                         'assigned_raan_deg': (float(design.raans_deg()[k])
+        k = ag.target_of(sc.name)
+        goals[sc.name] = design.goal_of_target(k) if k != UNASSIGNED else None
+        plane, slot = design.plane_slot(k) if k != UNASSIGNED else (UNASSIGNED, UNASSIGNED)
+        info[sc.name] = {'assigned_plane': plane, 'assigned_slot': slot,
+                         'assigned_raan_deg': (float(design.raans_deg()[plane])
                                                if k != UNASSIGNED else None),
                          'negotiated_total_kms': ag.total_cost_kms,
                          'negotiation_optimal': bool(abs(ag.total_cost_kms - optimum)

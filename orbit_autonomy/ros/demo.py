@@ -258,7 +258,7 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
     final = m.sim.sim.elements(n)
     if fleet:
         ag = p.fleet.agreement
-        plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
+        plane = ag.target_of(n) if ag is not None else fm.UNASSIGNED
         g = p.goal
     dv_ref_kms = dv_reference_kms(g, *m.initial_state[n])
     row = {

@@ -11,16 +11,18 @@ only) until it has closed.
 ``orbit_fleet: <sender>``, ``hardware_id`` = sender and named ``values``:
 ``sender``, ``stamp_s`` (the sender's steady clock), ``round``, ``config``
 (hash of the constellation design), ``phase`` (collect | closed), ``costs_kms``
-(the sender's row, comma-separated, ``inf`` unreachable), ``members``
-(comma-separated), ``proposal`` (hash of the matrix), ``assignment`` (plane per
-member, -1 none) and ``total_cost_kms``. A standard type because custom
+(the sender's row over the targets, comma-separated, ``inf`` unreachable),
+``members`` (comma-separated), ``proposal`` (hash of the matrix),
+``assignment`` (target per member, -1 none; a target is a plane, or a (plane,
+slot) of a phased pattern, plane-major) and ``total_cost_kms``. A standard type because custom
 ``.msg`` cannot be built here (no rosidl/colcon); DiagnosticStatus is what
 ``/mission`` already uses, every field is named, and Foxglove and
 ``ros2 topic echo`` show it as a table. Floats are written with ``repr``,
 which round-trips exactly: the hash of a row is the same on every receiver.
 
 The outcome goes to ``/diagnostics`` as ``orbit_fleet: <sc>``: the plane,
-its RAAN, the whole assignment and its hash, the rounds and the wall time.
+its RAAN, the slot and its u at the mission's end (a phased pattern), the whole
+assignment (targets) and its hash, the rounds and the wall time.
 """
 from __future__ import annotations
 
@@ -122,12 +124,14 @@ class FleetLink:
         return self.member.agreement if self.member is not None else None
 
     # ------------------------------------------------------------------ worker side
-    def start(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str]) -> None:
+    def start(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str], *,
+              time_s: float = math.nan) -> None:
         """Join the negotiation with this state's cost row; no-op once started. Quick
-        (microseconds), so the executor may call it when the first slot state arrives."""
+        (microseconds), so the executor may call it when the first slot state arrives.
+        ``time_s``: sim seconds left to the mission's end (a phased pattern's epoch)."""
         if self.member is not None:
             return
-        row = cost_row_kms(self.constellation, r_km, v_kms, dv_capacity_kms)
+        row = cost_row_kms(self.constellation, r_km, v_kms, dv_capacity_kms, time_s=time_s)
         now = time.monotonic()
         with self._lock:
             if self.member is not None:
@@ -143,12 +147,13 @@ class FleetLink:
         self._publish(out)
 
     def negotiate(self, r_km, v_kms, dv_capacity_kms: float, expected: Sequence[str], *,
-                  should_stop: Callable[[], bool], timeout_s: float = 60.0) -> Agreement | None:
+                  should_stop: Callable[[], bool], timeout_s: float = 60.0,
+                  time_s: float = math.nan) -> Agreement | None:
         """``start`` (if not yet), then wait (worker thread) until agreement.
 
         Returns None if ``should_stop`` turns true or ``timeout_s`` passes.
         """
-        self.start(r_km, v_kms, dv_capacity_kms, expected)
+        self.start(r_km, v_kms, dv_capacity_kms, expected, time_s=time_s)
         end = time.monotonic() + timeout_s
         while not self._closed.wait(0.05):
             if should_stop() or time.monotonic() > end:
@@ -201,10 +206,18 @@ class FleetLink:
         for m in out:
             self.pub.publish(fleet_to_msg(m))
 
+    def _where(self, target: int) -> str:
+        """'plane k (RAAN …°)' and, phased, ', slot j (u …° at the end)'."""
+        if target == UNASSIGNED:
+            return 'no plane (unassigned)'
+        c = self.constellation
+        plane, slot = c.plane_slot(target)
+        text = f'plane {plane} (RAAN {c.raans_deg()[plane]:g}°)'
+        return text + (f', slot {slot} (u {c.u_deg(plane, slot):g}° at the end)'
+                       if c.phased else '')
+
     def _log_agreement(self, ag: Agreement) -> None:
-        k = ag.plane_of(self.craft)
-        where = (f'plane {k} (RAAN {self.constellation.raans_deg()[k]:g}°)' if k != UNASSIGNED
-                 else 'no plane (unassigned)')
+        where = self._where(ag.target_of(self.craft))
         self.node.get_logger().info(
             f'fleet agreed in {self.wall_s:.2f} s, {ag.rounds} rounds'
             f'{" (adopted)" if ag.adopted else ""}: {self.craft} flies to {where}; '
@@ -212,11 +225,14 @@ class FleetLink:
             f' km/s, hash {ag.proposal}')
 
     def _publish_diag(self, ag: Agreement) -> None:
-        k = ag.plane_of(self.craft)
-        m = self.member
-        values = {'assigned_plane': str(k),
-                  'assigned_raan_deg': (f'{self.constellation.raans_deg()[k]:g}'
-                                        if k != UNASSIGNED else ''),
+        k = ag.target_of(self.craft)
+        c, m = self.constellation, self.member
+        plane, slot = c.plane_slot(k) if k != UNASSIGNED else (UNASSIGNED, UNASSIGNED)
+        values = {'assigned_plane': str(plane),
+                  'assigned_raan_deg': f'{c.raans_deg()[plane]:g}' if k != UNASSIGNED else '',
+                  'assigned_slot': str(slot),
+                  'assigned_u_deg': (f'{c.u_deg(plane, slot):g}' if k != UNASSIGNED
+                                     and c.phased else ''),
                   'assignment': ','.join(f'{n}:{p}' for n, p in zip(ag.members, ag.assignment)),
                   'hash': ag.proposal, 'total_cost_kms': f'{ag.total_cost_kms:.6g}',
                   'rounds': str(ag.rounds), 'wall_s': f'{self.wall_s:.3f}',
@@ -232,7 +248,8 @@ class FleetLink:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status.append(DiagnosticStatus(
             level=level, name=_PREFIX + self.craft, hardware_id=self.craft,
-            message=(f'flies to plane {k}' if k != UNASSIGNED else 'no plane: holds its orbit')
+            message=(f'flies to {self._where(k)}' if k != UNASSIGNED
+                     else 'no plane: holds its orbit')
             + f' (assignment {ag.proposal})',
             values=[KeyValue(key=a, value=b) for a, b in values.items()]))
         self.diag_pub.publish(arr)

@@ -98,11 +98,11 @@ class PlannerNode(SlotJobs, LifecycleNode):
         self.propulsion = settings.propulsion
         self.cycle_config = settings.cycle_config
         # goal constellation: the fleet negotiates the plane first (orbit_planner.ros.fleet_link,
-        # made at configure); settings.goal is plane 0, standing in until then.
+        # made at configure); settings.goal is target 0, standing in until then.
         self.constellation = settings.constellation
         self.fleet_options = dict(settings.fleet_options)
         self.fleet: FleetLink | None = None
-        self._fleet_plane: int | None = None       # the agreed plane, once planned for
+        self._fleet_target: int | None = None       # the agreed target, once planned for
         # Orders the two goal sources: a parameter set and the fleet's agreement.
         self._goal_lock = threading.Lock()
         # The slot grid comes from the simulator's /mission; these parameters, when set,
@@ -254,8 +254,8 @@ class PlannerNode(SlotJobs, LifecycleNode):
             if values['goal'] == 'constellation':
                 # The agreement is the one source of a constellation goal: before it (or
                 # without a plane) the goal stays; settings.goal is only plane 0's stand-in.
-                plane = self._fleet_plane
-                goal = (self.constellation.goal_for(plane)
+                plane = self._fleet_target
+                goal = (self.constellation.goal_of_target(plane)
                         if plane not in (None, UNASSIGNED) else None)
             self.retarget(goal)
         self._check_max_dv()
