@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -172,6 +173,30 @@ def format_campaign_bench(b: dict, cores: int = 64) -> list[str]:
     return lines
 
 
+def bench_walker(repeats: int = 3) -> dict:
+    """The ROS-free twelve-spacecraft Walker 12/3/1 mission (``config/walker12.yaml``: two-body
+    truth, no execution errors, the fuel profile over the file's 72 slots), after a short
+    one that loads the compiled kernels: the median wall time, that mission's planning
+    time, worst u error and Δv over the summed references."""
+    from orbit_autonomy.fleet_mission import fly_constellation, load_constellation_scenario
+    from orbit_planner.profiles import ga_config
+    fleet, design, mission = load_constellation_scenario()
+    ga = ga_config('fuel', n_slots=mission['n_slots'], slot_s=mission['slot_s'])
+    fly_constellation(fleet[:1], design, ga=replace(ga, n_slots=2))       # load the kernels
+    walls, results = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        results.append(fly_constellation(fleet, design, ga=ga))
+        walls.append(time.perf_counter() - t0)
+    median = int(np.argsort(walls)[len(walls) // 2])
+    rows = results[median]['spacecraft']
+    return {'mission_s': walls[median], 'walls_s': walls,
+            'plan_wall_s': sum(r['plan_wall_s'] for r in rows),
+            'worst_u_error_deg': max(r['u_error_deg'] for r in rows),
+            'dv_ratio': (sum(r['dv_used_kms'] for r in rows)
+                         / sum(r['dv_ref_kms'] for r in rows))}
+
+
 def main_bench(args) -> int:
     print('== propagation: impulse + 1200 s Kepler step (goal: <= 300 ns/step at batch >= 400)')
     prop = bench_propagation(repeats=args.repeats)
@@ -190,6 +215,14 @@ def main_bench(args) -> int:
               'Dask LocalCluster, 1 numba thread per worker')
         for line in format_campaign_bench(bench_campaign(runs=getattr(args, 'campaign_runs', 4))):
             print(line)
+    if not getattr(args, 'skip_walker', False):
+        w = bench_walker()
+        print('== Walker 12/3/1: ROS-free twelve-spacecraft mission (config/walker12.yaml, '
+              '72 slots, two-body, fuel profile; goal <= 10 s)')
+        print(f'  median {w["mission_s"]:.2f} s wall over {len(w["walls_s"])} missions '
+              f'({min(w["walls_s"]):.2f}-{max(w["walls_s"]):.2f} s), of which planning '
+              f'{w["plan_wall_s"]:.2f} s; worst u error {w["worst_u_error_deg"]:.2f}°, '
+              f'dv / summed references {w["dv_ratio"]:.2f}')
     if not args.skip_ros:
         from orbit_autonomy.ros.bench_ros import main_bench_ros
         main_bench_ros(args)

@@ -134,6 +134,8 @@ def _build_parser() -> argparse.ArgumentParser:
     b.add_argument('--repeats', type=int, default=5)
     b.add_argument('--skip-ros', action='store_true', help='skip recorder/replay figures')
     b.add_argument('--skip-campaign', action='store_true', help='skip the campaign figures')
+    b.add_argument('--skip-walker', action='store_true', help='skip the twelve-spacecraft '
+                   'Walker mission')
     b.add_argument('--campaign-runs', type=int, default=4, help='runs per worker count (4)')
 
     i = sub.add_parser('info', help='summarise an MCAP recording, like ros2 bag info')

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from dataclasses import replace
 from typing import Sequence
 
@@ -248,6 +249,20 @@ def negotiation_table(neg: dict, names: Sequence[str]) -> str:
     return '\n'.join(lines)
 
 
+#: The bundled phased Walker 12/3/1 scenario (twelve spacecraft of three launches).
+WALKER12 = str(Path(__file__).resolve().parents[1] / 'config' / 'walker12.yaml')
+
+
+def load_constellation_scenario(path: str = WALKER12) -> tuple[tuple, Constellation, dict]:
+    """A parameters file's fleet, constellation design (its planner section) and mission
+    settings (``slot_s``, ``n_slots``, ``truth_model`` when set); one sentence if bad."""
+    from orbit_autonomy.campaign.args import load_mission_file, planner_section
+    from orbit_planner.params import constellation_from_values
+    fleet, mission = load_mission_file(path)
+    design = constellation_from_values({'goal': 'constellation', **planner_section(path)})
+    return fleet, design, mission
+
+
 def sim_parameters(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET) -> dict:
     """``orbit_sim`` parameters that fly ``fleet`` (names, elements, propulsion and engine)."""
     out: dict = {'spacecraft': [s.name for s in fleet]}
@@ -274,4 +289,4 @@ def planner_parameters(constellation: Constellation = BUNDLED_CONSTELLATION) -> 
     return out
 
 
-__all__ += ['target_labels', 'sim_parameters', 'planner_parameters', 'negotiation_of', 'format_constellation']
+__all__ += ['WALKER12', 'load_constellation_scenario', 'target_labels', 'sim_parameters', 'planner_parameters', 'negotiation_of', 'format_constellation']

@@ -19,7 +19,7 @@ def walker12() -> Constellation:
 
 
 def test_walker_delta_12_3_1_targets_follow_walkers_notation():
-    """i: T/P/F = 55°: 12/3/1: planes 120° apart, slots 90° apart, plane k+1 30° ahead."""
+    """i: T/P/F = 85°: 12/3/1: planes 120° apart, slots 90° apart, plane k+1 30° ahead."""
     c = walker12()
     assert (c.n_planes, c.slots_per_plane, c.phasing, c.n_targets) == (3, 4, 1, 12)
     assert c.raans_deg() == pytest.approx([0.0, 120.0, 240.0])

@@ -348,6 +348,11 @@ def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
         figures.append(str(constellation_figure(
             mcap_path, run_dir, constellation,
             {r['name']: r['assigned_plane'] for r in rows})))
+        if constellation.phased:       # slots too: u against RAAN at the final epoch
+            from orbit_autonomy.ros.fleet_plots import slots_figure
+            figures.append(str(slots_figure(
+                mcap_path, run_dir, constellation,
+                {r['name']: (r['assigned_plane'], r['assigned_slot']) for r in rows})))
     return figures
 
 
