@@ -117,3 +117,28 @@ def test_the_bundled_walker12_scenario_is_three_launches_of_four():
         u = np.array([(s.argp_deg + s.nu_deg) % 360.0 for s in group])
         assert np.ptp(u) < 6.0                                  # close together along it
         assert all(abs(s.a_km - 7000.0) < 15.0 and s.e < 0.002 for s in group)
+
+
+def test_two_spacecraft_phase_into_the_two_slots_of_one_plane_without_ros():
+    """fly_constellation on a 2/1/0 pattern (two slots 180° apart) for w01 and w02 of the
+    bundled scenario, over 36 slots (12 h), two-body: each ends in its slot, the agreed
+    assignment is the centralised optimum of the same matrix."""
+    from orbit_autonomy.fleet_mission import fly_constellation
+    from orbit_planner.profiles import ga_config
+    fleet = load_scenario(WALKER12)[:2]
+    design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
+    res = fly_constellation(fleet, design, ga=ga_config('fuel', n_slots=36))
+    neg = res['negotiation']
+    costs = np.array([[np.inf if c is None else c for c in row] for row in neg['costs_kms']])
+    assert neg['assignment'] == list(solve_assignment(costs)[0])
+    assert neg['targets'] == ['0.0', '0.1']
+    rows = res['spacecraft']
+    assert sorted((r['assigned_plane'], r['assigned_slot']) for r in rows) == [(0, 0), (0, 1)]
+    for r in rows:
+        # The issue's two-body bounds: 1°, 0.5°, 0.01, 10 km, 2° of u. Measured: RAAN
+        # 0.06-0.14°, i <= 0.063°, e 0.0000, a <= 0.013 km, u <= 0.004°; Δv 0.91 x the refs.
+        assert r['raan_error_deg'] < 1.0 and r['i_error_deg'] < 0.5 and r['e'] < 0.01, r
+        assert r['a_error_km'] < 10.0 and r['u_error_deg'] < 2.0, r
+        assert r['target_u_deg'] == pytest.approx(180.0 * r['assigned_slot'])
+    used, ref = (sum(r[k] for r in rows) for k in ('dv_used_kms', 'dv_ref_kms'))
+    assert used <= 1.5 * ref, (used, ref)
