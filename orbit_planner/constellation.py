@@ -180,6 +180,13 @@ class Constellation:
     def goal_of_target(self, target: int) -> Goal:
         return self.goal_for(*self.plane_slot(target))
 
+    def target_text(self, target: int) -> str:
+        """'plane k (RAAN …°)' and, phased, ', slot j (u …° at the end)': for logs."""
+        plane, slot = self.plane_slot(target)
+        text = f'plane {plane} (RAAN {self.raans_deg()[plane]:g}°)'
+        return text + (f', slot {slot} (u {self.u_deg(plane, slot):g}° at the end)'
+                       if self.phased else '')
+
     def key(self) -> str:
         """A short hash of the design: two members with different designs never agree."""
         text = (f'{self.n_planes}|{self.pattern}|{float(self.raan0_deg).hex()}|'

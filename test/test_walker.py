@@ -27,6 +27,10 @@ def test_walker_delta_12_3_1_targets_follow_walkers_notation():
     assert u == pytest.approx([0, 90, 180, 270, 30, 120, 210, 300, 60, 150, 240, 330])
     # Plane-major numbering, and back.
     assert [c.plane_slot(t) for t in (0, 3, 4, 11)] == [(0, 0), (0, 3), (1, 0), (2, 3)]
+    assert c.target_text(6) == 'plane 1 (RAAN 120°), slot 2 (u 210° at the end)'
+    assert BUNDLED_CONSTELLATION.target_text(1) == 'plane 1 (RAAN 45°)'
+    with pytest.raises(ValueError, match='target 12 is not one of the 12 targets'):
+        c.plane_slot(12)
 
 
 @pytest.mark.parametrize('t, p, f', [(24, 3, 1), (12, 3, 2), (12, 4, 3)])

@@ -207,14 +207,8 @@ class FleetLink:
             self.pub.publish(fleet_to_msg(m))
 
     def _where(self, target: int) -> str:
-        """'plane k (RAAN …°)' and, phased, ', slot j (u …° at the end)'."""
-        if target == UNASSIGNED:
-            return 'no plane (unassigned)'
-        c = self.constellation
-        plane, slot = c.plane_slot(target)
-        text = f'plane {plane} (RAAN {c.raans_deg()[plane]:g}°)'
-        return text + (f', slot {slot} (u {c.u_deg(plane, slot):g}° at the end)'
-                       if c.phased else '')
+        return (self.constellation.target_text(target) if target != UNASSIGNED
+                else 'no plane (unassigned)')
 
     def _log_agreement(self, ag: Agreement) -> None:
         where = self._where(ag.target_of(self.craft))
