@@ -64,3 +64,33 @@ def test_demo_unknown_goal_names_constellation_among_the_choices():
     assert out.stderr.strip().splitlines() == [
         "orbit_autonomy demo: unknown goal 'constelation'; expected constellation or one of "
         'polar_circular, raan_circular, sma_circular']
+
+
+def test_demo_phased_constellation_reports_slots_and_draws_u_against_raan(tmp_path):
+    """Two spacecraft of config/walker12.yaml for the two slots (180° apart) of one plane,
+    over ROS: the rows carry assigned_slot, u_deg and u_error_deg, and the figure is drawn."""
+    from orbit_autonomy.campaign.args import load_scenario
+    from orbit_autonomy.ros.fleet_plots import final_raan_u_deg, slots_figure
+    from orbit_planner.constellation import Constellation
+    design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
+    fleet = load_scenario('config/walker12.yaml')[:2]
+    res = run_demo(goal='constellation', out=tmp_path, replan=False, constellation=design,
+                   spacecraft=fleet, mission={'n_slots': 36}, plots=False,
+                   planner={'profile': 'fuel', **TINY})
+    neg = res['negotiation']
+    assert neg['agreed'] and neg['targets'] == ['0.0', '0.1']
+    assert sorted(neg['assignment']) == [0, 1]
+    rows = res['spacecraft']
+    for row, target in zip(rows, neg['assignment']):
+        assert (row['assigned_plane'], row['assigned_slot']) == (0, target)
+        assert row['target_u_deg'] == pytest.approx(180.0 * target)
+        # Open loop with a small GA, two-body: measured u within 0.01°, a within 0.02 km.
+        assert row['u_error_deg'] < 2.0 and row['a_error_km'] < 10.0, row
+    final = final_raan_u_deg(res['mcap'])
+    for row in rows:     # the figure's points are the rows' final orbits
+        assert final[row['name']][1] == pytest.approx(row['u_deg'], abs=1e-6)
+    png = slots_figure(res['mcap'], tmp_path, design,
+                       {r['name']: (r['assigned_plane'], r['assigned_slot']) for r in rows})
+    assert png.stat().st_size > 10_000
+    text = format_result(res)
+    assert ' 0.1' in text and 'u 0.' in text

@@ -7,6 +7,7 @@ visible at a glance. Matplotlib (Agg) is imported here only.
 from __future__ import annotations
 
 import os
+import textwrap
 from pathlib import Path
 from typing import Mapping
 
@@ -124,8 +125,8 @@ def slots_figure(path, out_dir, constellation: Constellation,
     ax.set_yticks(np.arange(0, 361, 45))
     ax.set_xlabel('RAAN [deg]')
     ax.set_ylabel('argument of latitude u = ω + ν [deg]')
-    ax.set_title(f'At the final epoch: spacecraft (dots) and the pattern\'s slots (squares)\n'
-                 f'{c.describe()}', fontsize=9)
+    ax.set_title('At the final epoch: spacecraft (dots) and the pattern\'s slots (squares)\n'
+                 + textwrap.fill(c.describe(), 80), fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='center left', bbox_to_anchor=(1.01, 0.5), fontsize='x-small')
     fig.tight_layout()
