@@ -50,6 +50,8 @@ def test_bad_fleet_messages_are_one_sentence(values, word):
 
 @pytest.mark.parametrize('param, value, word', [
     ('constellation_pattern', 'ring', 'pattern'), ('constellation_planes', 0, 'planes'),
+    ('constellation_slots', 0, 'slots'), ('constellation_slots', 4, 'common semi-major axis'),
+    ('constellation_phasing', 4, 'phasing F must be an integer in 0..3'),
     ('fleet_heartbeat_timeout_s', 0.1, 'longer than period_s'),
     ('fleet_join_timeout_s', -1.0, 'join_timeout_s')])
 def test_bad_constellation_parameter_stops_start_up_with_one_sentence(param, value, word):
