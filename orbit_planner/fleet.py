@@ -12,9 +12,10 @@ The ROS adapter (``orbit_planner.ros.fleet_link``) only moves them over a topic.
    pattern, ``orbit_planner.constellation``), the member set
    it currently sees, and ``proposal``: a hash of (design, members, their rows).
 2. A member's view is itself plus every sender heard within
-   ``heartbeat_timeout_s``; a member expected (``expected``, from ``/mission``)
-   but never heard holds the negotiation open until ``join_timeout_s`` after
-   the start, then is dropped as silent.
+   ``heartbeat_timeout_s`` (judged at the last message it heard when it has heard no
+   one for longer: a deaf member does not drop everyone, ``FleetMember.members``); a
+   member expected (``expected``, from ``/mission``) but never heard holds the
+   negotiation open until ``join_timeout_s`` after the start, then is dropped as silent.
 3. A member **closes** when nothing is pending and every other member in its
    view has sent the same proposal hash as its own: equal hashes mean equal
    member sets and equal rows, hence the same matrix, and ``solve_assignment``
@@ -219,6 +220,7 @@ class FleetMember:
     heartbeat_timeout_s: float = 2.0
     join_timeout_s: float = 5.0
     closed_period_s: float = 1.0
+    deaf_timeout_s: float = 30.0
     peers: dict[str, _Peer] = field(default_factory=dict)
     agreement: Agreement | None = None
     late_joiners: set[str] = field(default_factory=set)
@@ -231,12 +233,16 @@ class FleetMember:
         self.costs_kms = tuple(float(x) + 0.0 for x in self.costs_kms)   # + 0.0: no -0.0
         if not self.costs_kms or any(not (x >= 0) for x in self.costs_kms):
             raise ValueError(f'{self.name}: the cost row must be non-empty, >= 0 or inf')
-        for key in ('period_s', 'heartbeat_timeout_s', 'join_timeout_s', 'closed_period_s'):
+        for key in ('period_s', 'heartbeat_timeout_s', 'join_timeout_s', 'closed_period_s',
+                    'deaf_timeout_s'):
             val = getattr(self, key)
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f'{key} must be a positive number of seconds, not {val}')
         if self.heartbeat_timeout_s <= self.period_s:
             raise ValueError('heartbeat_timeout_s must be longer than period_s')
+        if self.deaf_timeout_s <= self.heartbeat_timeout_s:
+            raise ValueError('deaf_timeout_s must be longer than heartbeat_timeout_s')
+        self.last_received_s = -math.inf      # the last valid message from any peer
         self.expected = frozenset(self.expected) - {self.name}
         self.start_s = float(self.now_s)
         self._next_send_s = self.start_s
@@ -250,9 +256,19 @@ class FleetMember:
         return self.agreement is not None
 
     def members(self, now_s: float) -> tuple[str, ...]:
-        """Self plus every peer heard within the heartbeat timeout, sorted."""
+        """Self plus every peer heard within the heartbeat timeout, sorted.
+
+        The silence is judged at ``now_s``, unless this member has heard no peer at all
+        for longer than the heartbeat timeout (but not ``deaf_timeout_s``): then it is
+        more likely deaf itself (a stalled executor: twelve planners on one, in the demo)
+        than every peer dead at once, so silence is judged at the last message it heard,
+        and the view keeps who was alive then. Past ``deaf_timeout_s`` it is alone.
+        """
+        quiet_s = now_s - self.last_received_s
+        judged_s = (self.last_received_s if self.heartbeat_timeout_s < quiet_s
+                    <= self.deaf_timeout_s else now_s)
         alive = {n for n, p in self.peers.items()
-                 if now_s - p.last_heard_s <= self.heartbeat_timeout_s}
+                 if judged_s - p.last_heard_s <= self.heartbeat_timeout_s}
         return tuple(sorted(alive | {self.name}))
 
     def pending(self, now_s: float) -> tuple[str, ...]:
@@ -301,6 +317,7 @@ class FleetMember:
             self._reject(f'{msg.sender} sent {len(msg.costs_kms)} costs for '
                          f'{len(self.costs_kms)} targets')
             return []
+        self.last_received_s = max(self.last_received_s, float(now_s))
         if self.closed:
             if msg.sender not in self.agreement.members:
                 self.late_joiners.add(msg.sender)

@@ -320,3 +320,28 @@ def test_a_member_not_yet_heard_is_pending_until_the_join_timeout_then_dropped()
     m = FleetMember('a', CFG, [1.0, 2.0], ['a', 'b'], 0.0)
     assert m.pending(4.9) == ('b',) and m.dropped(4.9) == ()
     assert m.pending(5.1) == () and m.dropped(5.1) == ('b',)
+
+
+def test_a_deaf_member_keeps_its_view_instead_of_closing_alone():
+    """Review of the twelve-planner demo: a planner whose executor stalled heard no one for
+    over the heartbeat timeout, dropped all eleven and closed alone on a slot another had.
+    Hearing no one at all, a member judges silence at its last message (up to
+    deaf_timeout_s), so it holds; past that it is alone."""
+    from orbit_planner.fleet import COLLECT, FleetMessage
+    m = FleetMember('a', 'cfg', [1.0, 2.0], ('a', 'b', 'c'), 0.0)
+    for t in (0.1, 0.5, 1.0):
+        for peer in ('b', 'c'):
+            m.receive(FleetMessage(peer, t, 1, 'cfg', COLLECT, (2.0, 1.0), ('a', 'b', 'c'),
+                                   'theirs'), t)
+    assert m.tick(6.0) and not m.closed           # deaf for 5 s > 2 s: the view is kept
+    assert m.members(6.0) == ('a', 'b', 'c') and m.dropped(6.0) == ()
+    m.tick(31.5)                                  # past deaf_timeout_s (30 s): alone
+    assert m.closed and m.agreement.members == ('a',)
+    # While the others are heard, a silent one is dropped after the heartbeat timeout.
+    n = FleetMember('a', 'cfg', [1.0, 2.0], ('a', 'b', 'c'), 0.0)
+    for t in np.arange(0.1, 4.0, 0.2):
+        n.receive(FleetMessage('b', t, 1, 'cfg', COLLECT, (2.0, 1.0), ('a', 'b'), 'x'), t)
+        if t < 1.0:
+            n.receive(FleetMessage('c', t, 1, 'cfg', COLLECT, (2.0, 1.0), ('a', 'b', 'c'),
+                                   'x'), t)
+    assert n.members(3.95) == ('a', 'b') and n.dropped(3.95) == ('c',)
