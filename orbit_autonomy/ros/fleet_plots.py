@@ -111,7 +111,7 @@ def slots_figure(path, out_dir, constellation: Constellation,
                         fontsize=7, color='grey')
     for i, (name, (raan, u)) in enumerate(sorted(final.items())):
         plane, slot = assignment.get(name, (UNASSIGNED, UNASSIGNED))
-        color = f'C{i % 10}'
+        color = plt.cm.tab20(i % 20)           # twelve and more told apart
         if plane != UNASSIGNED:        # beside its target, the short way round (360° = 0°)
             t_raan, t_u = float(c.raans_deg()[plane]), c.u_deg(plane, slot)
             raan = t_raan + (raan - t_raan + 180.0) % 360.0 - 180.0
