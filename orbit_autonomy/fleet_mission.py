@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -27,7 +27,7 @@ from orbit_planner.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FL
 from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config
-from orbit_sim.goals import dv_reference_kms, fitness
+from orbit_sim.goals import fitness
 from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
 from orbit_sim.scenario import Spacecraft
 
