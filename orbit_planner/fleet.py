@@ -220,7 +220,7 @@ class FleetMember:
     heartbeat_timeout_s: float = 2.0
     join_timeout_s: float = 5.0
     closed_period_s: float = 1.0
-    deaf_timeout_s: float = 30.0
+    deaf_timeout_s: float = math.nan       # NaN: 15 heartbeat timeouts, at least 30 s
     peers: dict[str, _Peer] = field(default_factory=dict)
     agreement: Agreement | None = None
     late_joiners: set[str] = field(default_factory=set)
@@ -231,6 +231,8 @@ class FleetMember:
 
     def __post_init__(self) -> None:
         self.costs_kms = tuple(float(x) + 0.0 for x in self.costs_kms)   # + 0.0: no -0.0
+        if math.isnan(self.deaf_timeout_s):
+            self.deaf_timeout_s = max(30.0, 15.0 * float(self.heartbeat_timeout_s))
         if not self.costs_kms or any(not (x >= 0) for x in self.costs_kms):
             raise ValueError(f'{self.name}: the cost row must be non-empty, >= 0 or inf')
         for key in ('period_s', 'heartbeat_timeout_s', 'join_timeout_s', 'closed_period_s',
