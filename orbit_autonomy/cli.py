@@ -63,10 +63,8 @@ def n_slots_arg(text: str) -> int:
     return value
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest='verb', required=True)
-
+def _add_demo(sub) -> None:
+    """The ``demo`` verb's options."""
     d = sub.add_parser('demo', help='fly the four-spacecraft mission in one process, '
                                     'record it to MCAP and draw the figures')
     d.add_argument('--goal', default='polar_circular',
@@ -74,6 +72,10 @@ def _build_parser() -> argparse.ArgumentParser:
                         'constellation (the bundled fleet of four negotiates the planes of a '
                         'Walker constellation, the bundled polar star unless designed with the '
                         '--constellation-* options, then flies them)')
+    d.add_argument('--timeline', default=None, metavar='SPEC',
+                   help="the mission as phases 'goal@slot, goal@slot' (for example "
+                        "'sma_circular@15, polar_circular@30'): each goal met at its deadline "
+                        'slot; replaces --goal')
     d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
     d.add_argument('--exec-error', action='store_true',
                    help='Δv execution errors (2%% magnitude, 1° pointing, 1σ, seeded)')
@@ -102,6 +104,13 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument('--foxglove-host', default='127.0.0.1',
                    help='address to bind (default 127.0.0.1; another address exposes the '
                         'mission to that network)')
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='orbit_autonomy', description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest='verb', required=True)
+
+    _add_demo(sub)
 
     r = sub.add_parser('reproduce', help="the paper's results table: 4 orbits x 3 goals x N seeds")
     r.add_argument('--seeds', type=int, default=5)

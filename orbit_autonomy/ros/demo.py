@@ -21,6 +21,8 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
+from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
+                                              timeline_parameters, timeline_settings)
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
@@ -67,7 +69,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              timeout_s: float = 600.0, foxglove_port: int | None = None,
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
              constellation=None, thrust_n: float | None = None,
-             spacecraft: tuple | None = None, mission: dict | None = None) -> dict:
+             spacecraft: tuple | None = None, mission: dict | None = None,
+             timeline: str | dict | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -81,14 +84,18 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     four, or the constellation fleet), each planner given its own tank and engine.
     ``mission``: simulator settings over the bundled ones (``slot_s``, ``n_slots``,
     ``truth_model``; ``j2`` True still flies J2), as ``--scenario`` and ``--n-slots`` give.
+    ``timeline``: every planner's phases ``'goal@slot, ...'`` or ``{name: spec}``
+    (``orbit_autonomy.ros.demo_timeline``): rows get ``phases``, a figure is drawn.
     """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
     fleet = _check_arguments(goal, constellation, generations, pop_size)
-    g = None if fleet else goal_from_name(goal)
     mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
+    tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
+    goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
+    g = None if fleet else goal_from_name(goal)
     if spacecraft is not None and thrust_n is not None:
         spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))
@@ -103,7 +110,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
                         constellation=constellation, replan=replan, generations=generations,
                         pop_size=pop_size, mcap_path=mcap_path,
                         thrust_n=None if spacecraft is not None else thrust_n,
-                        spacecraft=spacecraft)
+                        spacecraft=spacecraft, timelines=tls)
         if foxglove_port is not None:
             _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
         ex = SingleThreadedExecutor(context=ctx)
@@ -112,6 +119,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         _fly(ex, m, timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
         wall_s = time.monotonic() - t_wall0
         rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
+        add_phases(rows, m, tls)            # orbit_autonomy.ros.demo_timeline
         negotiation = fm.negotiation_of(m.planners) if fleet else None
         m.recorder.destroy_node()
         nodes.remove(m.recorder)
@@ -122,11 +130,14 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rclpy.try_shutdown(context=ctx)
     planners_constellation = m.planners[0].constellation
     figures = _figures(mcap_path, run_dir, rows, planners_constellation, fleet) if plots else []
+    if plots and tls:
+        figures.append(demo_timeline_figure(mcap_path, run_dir, m, tls))
     extra = {'negotiation': negotiation,
              'constellation': planners_constellation.describe()} if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
             'run_dir': str(run_dir), 'wall_s': wall_s,
-            'settings': {'goal': goal, 'j2': m.sim.sim.truth_model == 'j2',
+            'settings': {'goal': goal, **timeline_settings(tls),
+                         'j2': m.sim.sim.truth_model == 'j2',
                          'truth_model': m.sim.sim.truth_model, 'slot_s': m.sim.sim.slot_s,
                          'n_slots': m.sim.sim.n_slots, 'exec_error': exec_error,
                          'replan': replan, 'seed': seed, 'planner': describe(m.planners[0].base_config),
@@ -189,7 +200,8 @@ def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constel
 def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
-                thrust_n: float | None = None, spacecraft: tuple | None = None) -> _Mission:
+                thrust_n: float | None = None, spacecraft: tuple | None = None,
+                timelines: dict | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
@@ -209,7 +221,8 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec
                              pop_size=pop_size) + planner_engine
     own = craft_planner_parameters(spacecraft)
     planners = [PlannerNode(context=ctx, namespace=f'/{n}',
-                            parameter_overrides=ga + own.get(n, [])) for n in names]
+                            parameter_overrides=ga + own.get(n, [])
+                            + timeline_parameters(timelines, n)) for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
     recorder = RecorderNode(context=ctx, parameter_overrides=[
         Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
@@ -375,10 +388,18 @@ def format_result(res: dict) -> str:
                      + (f' | burns {r["burn_s_max"]:.0f} s max, {r["burn_s_total"]:.0f} s in all,'
                         f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
                         else ''))
+    for r in res['spacecraft']:
+        if r.get('phases'):
+            lines.append(f'{r["name"]:5s} phases: ' + '; '.join(
+                f'{ph["goal"]}@{ph["deadline_slot"]} {ph["fitness"]:.4f} '
+                f'{"met" if ph["met"] else "MISSED"}' for ph in r['phases']))
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
                 default=None)
-    lines.append(f'goal {res["settings"]["goal"]}: worst true final fitness {worst:.4f} '
+    tl = res['settings'].get('timeline')
+    what = (f'timeline {tl}' if isinstance(tl, str) else 'timelines per spacecraft' if tl
+            else f'goal {res["settings"]["goal"]}')
+    lines.append(f'{what}: worst true final fitness {worst:.4f} '
                  f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
                  f'worst dv/dv_ref {_ratio(ratio).strip()}; dv in km/s; whole run {res["wall_s"]:.1f} s')
     lines.append(f'planner: {res["settings"]["planner"]}')
@@ -430,6 +451,17 @@ def scenario_of(args) -> tuple[tuple | None, dict]:
     return spacecraft, mission
 
 
+def timelines_of_demo(args, spacecraft) -> dict | str | None:
+    """``--timeline SPEC`` for every spacecraft, else a ``--scenario`` file's planner
+    sections (``timeline``, per spacecraft or for all), else None."""
+    if getattr(args, 'timeline', None):
+        return args.timeline
+    if getattr(args, 'scenario', None) is None or spacecraft is None:
+        return None
+    from orbit_autonomy.campaign.args import planner_timelines
+    return planner_timelines(args.scenario, [s.name for s in spacecraft]) or None
+
+
 def main_demo(args) -> int:
     from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
@@ -442,6 +474,7 @@ def main_demo(args) -> int:
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
+                   timeline=timelines_of_demo(args, spacecraft),
                    spacecraft=spacecraft, mission=mission,
                    timeout_s=600.0 * max(1.0, mission.get('n_slots', 30) / 30),
                    replan=not args.no_replan, seed=args.seed, out=args.out,
