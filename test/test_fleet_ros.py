@@ -50,6 +50,8 @@ def test_bad_fleet_messages_are_one_sentence(values, word):
 
 @pytest.mark.parametrize('param, value, word', [
     ('constellation_pattern', 'ring', 'pattern'), ('constellation_planes', 0, 'planes'),
+    ('constellation_slots', 0, 'slots'), ('constellation_slots', 4, 'common semi-major axis'),
+    ('constellation_phasing', 4, 'phasing F must be an integer in 0..3'),
     ('fleet_heartbeat_timeout_s', 0.1, 'longer than period_s'),
     ('fleet_join_timeout_s', -1.0, 'join_timeout_s')])
 def test_bad_constellation_parameter_stops_start_up_with_one_sentence(param, value, word):
@@ -181,7 +183,7 @@ def test_a_spacecraft_without_a_plane_flies_idle_and_the_mission_goes_on():
                 (sim.sim.next_slot, diags)
             idle = dict(planners[1].commanded)
             dv2 = sim.sim.craft['node2'].dv_total_kms
-    assert [planners[0].fleet.agreement.plane_of(n) for n in ('node1', 'node2')] == [0, -1]
+    assert [planners[0].fleet.agreement.target_of(n) for n in ('node1', 'node2')] == [0, -1]
     assert set(idle) >= {0, 1} and all(not v.any() for v in idle.values())
     assert dv2 == 0.0 and sim.sim.craft['node2'].missed_slots == 0
     assert diags['node2'][0] == DiagnosticStatus.WARN and 'no plane' in diags['node2'][1]

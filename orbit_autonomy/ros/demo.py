@@ -289,7 +289,7 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
     final = m.sim.sim.elements(n)
     if fleet:
         ag = p.fleet.agreement
-        plane = ag.plane_of(n) if ag is not None else fm.UNASSIGNED
+        plane = ag.target_of(n) if ag is not None else fm.UNASSIGNED
         g = p.goal
     dv_ref_kms = dv_reference_kms(g, *m.initial_state[n],
                                   time_s=m.sim.sim.n_slots * m.sim.sim.slot_s)
@@ -361,6 +361,11 @@ def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
         figures.append(str(constellation_figure(
             mcap_path, run_dir, constellation,
             {r['name']: r['assigned_plane'] for r in rows})))
+        if constellation.phased:       # slots too: u against RAAN at the final epoch
+            from orbit_autonomy.ros.fleet_plots import slots_figure
+            figures.append(str(slots_figure(
+                mcap_path, run_dir, constellation,
+                {r['name']: (r['assigned_plane'], r['assigned_slot']) for r in rows})))
     return figures
 
 
