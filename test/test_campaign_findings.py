@@ -59,6 +59,30 @@ def test_mission_yaml_spacecraft_fly_their_own_tanks():
     assert row['propellant_used_kg'] + row['propellant_left_kg'] == pytest.approx(235.0)
 
 
+def test_a_campaign_flies_the_scenario_files_slot_grid_and_n_slots_overrides_it(tmp_path):
+    """config/walker12.yaml is a 72-slot day: its campaign must not fly the bundled 30 slots
+    (it did). --n-slots overrides the file; a bad count is one sentence, exit 2."""
+    from orbit_autonomy.campaign import config_from_args
+    parser = cli._build_parser()
+    doc = yaml.safe_load(open('config/mission.yaml'))
+    doc['orbit_sim']['ros__parameters'].update(n_slots=36, slot_s=900.0)
+    path = tmp_path / 'grid.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    cfg = config_from_args(parser.parse_args(['campaign', '--scenario', str(path)]), 1)
+    assert (cfg.ga.n_slots, cfg.ga.slot_s) == (36, 900.0)
+    cfg = config_from_args(parser.parse_args(['campaign', '--scenario', str(path),
+                                              '--n-slots', '40']), 1)
+    assert (cfg.ga.n_slots, cfg.ga.slot_s) == (40, 900.0)
+    walker = config_from_args(parser.parse_args(['campaign', '--scenario',
+                                                 'config/walker12.yaml', '--goal',
+                                                 'constellation']), 1)
+    assert walker.ga.n_slots == 72
+    assert config_from_args(parser.parse_args(['campaign']), 1).ga.n_slots == 30
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(['campaign', '--n-slots', '0'])
+    assert exc.value.code == 2
+
+
 def test_scenario_values_come_from_the_file_not_from_the_bundled_spacecraft(tmp_path):
     # config/mission.yaml holds the bundled values, so it cannot tell "read" from "bundled":
     # here sat2 has a tank and an engine of its own, and a spacecraft that is not bundled.

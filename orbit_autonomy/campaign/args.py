@@ -65,7 +65,7 @@ def add_arguments(c) -> None:
     c.add_argument('--runs', type=int, default=None,
                    help='missions to fly (default 100; with --resume, the file\'s count)')
     c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
-    from orbit_autonomy.cli import thrust_arg
+    from orbit_autonomy.cli import n_slots_arg, thrust_arg
     c.add_argument('--refine', default=None, metavar='MODE',
                    help="continuous (the fuel profile's) or none: the GA's discrete plans")
     c.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
@@ -83,6 +83,9 @@ def add_arguments(c) -> None:
                    help="'paper' (the four bundled orbits; the default), 'constellation' (the "
                         "bundled constellation fleet; the default with --goal constellation) "
                         'or a parameters file like config/mission.yaml')
+    c.add_argument('--n-slots', type=n_slots_arg, default=None, metavar='N',
+                   help="slots of every mission (default: the --scenario file's n_slots, "
+                        'else 30); the slot length is the file\'s slot_s, else 1200 s')
     c.add_argument('--spacecraft', nargs='+', default=None, help='subset of the scenario')
     c.add_argument('--goal', default='polar_circular',
                    help='a goal preset, or constellation: the fleet negotiates the planes of '
@@ -150,8 +153,9 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
     return fleet
 
 
-#: The mission settings of a parameters file's orbit_sim section that the demo flies as well
-#: as its spacecraft (``load_mission_file``); campaigns keep their own slot grid.
+#: The mission settings of a parameters file's orbit_sim section flown with its spacecraft
+#: (``load_mission_file``): the demo takes all three, campaigns the slot grid (their truth
+#: model is J2 unless ``--no-j2``).
 MISSION_KEYS = ('slot_s', 'n_slots', 'truth_model')
 
 
@@ -276,8 +280,12 @@ def config_from_args(args, runs: int):
     from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
     from orbit_planner.autonomy import CycleConfig
     from orbit_planner.profiles import ga_config, parse_levels_mps
-    fleet = load_scenario(args.scenario or (CONSTELLATION if args.goal == CONSTELLATION
-                                            else 'paper'), args.spacecraft)
+    fleet, mission = load_mission_file(args.scenario or (CONSTELLATION if args.goal ==
+                                                         CONSTELLATION else 'paper'),
+                                       args.spacecraft)
+    grid = {k: mission[k] for k in ('slot_s', 'n_slots') if k in mission}
+    if getattr(args, 'n_slots', None) is not None:
+        grid['n_slots'] = int(args.n_slots)
     levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
     over = {k: getattr(args, k) for k in ('generations', 'pop_size', 'polish_rounds')
             if getattr(args, k) is not None}
@@ -287,7 +295,7 @@ def config_from_args(args, runs: int):
     ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
                    directions=args.directions, objective=args.objective,
                    goal_tolerance=args.goal_tolerance, refine=getattr(args, 'refine', None),
-                   **over)
+                   **grid, **over)
     if getattr(args, 'thrust_n', None) is not None:
         from dataclasses import replace
         fleet = tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=args.thrust_n))
