@@ -57,6 +57,8 @@ BURN_MODELS = ('finite', 'impulsive')
 CAP_MARGIN = 0.98
 #: The fraction of a weak engine's Δv that turns the plane or circularises (2/π with ideal
 #: continuous steering, Edelbaum 1961; 0.48-0.55 measured slot by slot: the module's docstring).
+#: Calibrated on the bundled plane changes (polar_circular); a pure change of a by tangential
+#: thrust works at nearly 1, so for such goals the WARN is conservative (up to ~2x the slots).
 ARC_EFFICIENCY = 0.5
 #: A plan is primed (``primer_plan``) when the useful Δv of the slots left is below this
 #: many times the goal's textbook Δv: the engine must then burn in most slots.

@@ -65,10 +65,18 @@ class Timeline:
         return self.phases[-1].deadline_slot
 
     def check_slots(self, n_slots: int) -> None:
-        """One sentence (ValueError) when a deadline is beyond the mission's ``n_slots``."""
+        """One sentence (ValueError) when a deadline is beyond the mission's ``n_slots``, or
+        when the last phase is time-dependent and due before it: its goal stays the goal to
+        the end of the horizon, and a u target cannot hold at two epochs."""
         if self.last_deadline > n_slots:
             raise ValueError(f'the timeline\'s deadline slot {self.last_deadline} is beyond '
                              f'the mission\'s n_slots {n_slots}')
+        last = self.phases[-1]
+        if last.goal.time_dependent and last.deadline_slot < n_slots:
+            raise ValueError(f'the timeline\'s last phase {last.goal.name}@{last.deadline_slot} '
+                             f'has a u_deg target, so it must be due at n_slots {n_slots} (its '
+                             'goal is kept to the end of the horizon) or be followed by another '
+                             'phase')
 
     def current(self, k: int) -> Phase:
         """The phase in force at slot k: the first whose deadline is after k (the last
@@ -119,12 +127,18 @@ def parse_timeline(spec: str, *, goal_of: Callable[[str], Goal] = goal_from_name
     return timeline
 
 
-def ideal_end_elements(goal: Goal, el: Elements) -> Elements:
-    """The orbit a goal's textbook maneuver ends on, from elements ``el`` ``(N,)``.
+def ideal_end_elements(goal: Goal, el: Elements, time_s: float | None = None,
+                       mu: float = MU_EARTH_KM3_S2) -> Elements:
+    """The orbit a goal's textbook maneuver ends on, from elements ``el`` ``(N,)``, and
+    where along it the spacecraft is at the goal's deadline ``time_s`` seconds later.
 
     Each targeted element takes its target; a goal that circularises (an ``e`` or
     ``a_km`` target) ends circular at a* or, without a*, at the apoapsis (where
-    ``dv_reference_from_elements`` circularises); the other elements are kept.
+    ``dv_reference_from_elements`` circularises); the other elements are kept. The
+    argument of latitude is the target's with a u target; without one it moves on by the
+    end orbit's mean motion times ``time_s`` (the phasing reference's own assumption:
+    on the end orbit from the start), so a later phasing phase starts from where the
+    spacecraft then is. ``time_s`` None keeps it.
     """
     t = goal.targets
     a, e = np.atleast_1d(np.asarray(el.a_km, float)), np.atleast_1d(np.asarray(el.e, float))
@@ -140,6 +154,10 @@ def ideal_end_elements(goal: Goal, el: Elements) -> Elements:
     nu = np.atleast_1d(np.asarray(el.nu_rad, float))
     if 'u_deg' in t:                        # at the target argument of latitude u = ω + ν
         nu = np.mod(t['u_deg'] * RAD_PER_DEG - argp, 2.0 * np.pi)
+    elif time_s is not None:                # u = ω + ν carried on, ω as the end orbit's
+        u_then = np.atleast_1d(np.asarray(el.argp_rad, float)) + nu + \
+            np.sqrt(mu / a_end**3) * float(time_s)
+        nu = np.mod(u_then - argp, 2.0 * np.pi)
     return Elements(a_end, e_end, angle('i_deg', el.i_rad), angle('raan_deg', el.raan_rad),
                     argp, nu)
 
@@ -162,7 +180,7 @@ def dv_reference_timeline_kms(goals: Sequence[Goal], r_km, v_kms,
         total += float(np.asarray(dv_reference_from_elements(goal, el, mu, time_s=time_s)
                                   ).reshape(-1)[0])
         before_s += 0.0 if time_s is None else time_s
-        el = ideal_end_elements(goal, el)
+        el = ideal_end_elements(goal, el, time_s, mu)
     return total if math.isfinite(total) else math.nan
 
 

@@ -299,7 +299,8 @@ def test_a_goal_set_at_run_time_retargets_and_the_true_orbit_meets_it():
         probe = __import__('rclpy').create_node('probe', context=ctx)
         with executor_with(ctx, sim, planner, probe) as ex:
             assert spin_until(ex, lambda: sim.sim.next_slot >= 15, 120)
-            i_at_switch = math.degrees(sim.sim.elements('sat2').i_rad)
+            dv_at_switch = sim.sim.craft['sat2'].dv_total_kms
+            first_plans = list(planner.history)
             res = set_param(ex, probe, '/sat2/orbit_planner', 'goal', 'sma_circular')
             assert res.successful
             set_param(ex, probe, '/orbit_sim', 'goal', 'sma_circular')   # scored as such
@@ -312,9 +313,11 @@ def test_a_goal_set_at_run_time_retargets_and_the_true_orbit_meets_it():
     # is the bound.
     assert f_new < 0.01, (f_new, el)
     assert abs(el.a_km - 15000.0) < 150.0
-    # The first half flew towards polar (i from 75°; measured 81.4° at the switch), then
-    # the plan changed goal.
-    assert i_at_switch > 78.0
+    # The first half flew a polar plan (its predicted fitness within the tolerance; measured
+    # 0.0024 for 1.64 km/s, of which 0.20 km/s before slot 15: the refined plan turns the
+    # plane late, where it is cheapest, so i at the switch is no measure), then the plan
+    # changed goal.
+    assert first_plans and first_plans[0]['fitness'] <= 0.01 and dv_at_switch > 0.05
     assert any(h['slot'] >= 15 for h in planner.history)
     assert sc.refused_burns == 0 and sc.rejected == 0
 

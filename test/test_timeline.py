@@ -14,7 +14,7 @@ from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.phase_scoring import phase_fitness
 from orbit_planner.profiles import ga_config
 from orbit_planner.refine_problem import RefineProblem, plan_states
-from orbit_planner.timeline import (Timeline, dv_reference_timeline_kms, ideal_end_elements,
+from orbit_planner.timeline import (Phase, Timeline, dv_reference_timeline_kms, ideal_end_elements,
                                     parse_timeline)
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import PRESETS, Goal, dv_reference_kms, fitness
@@ -101,6 +101,39 @@ def test_the_reference_of_a_sequence_adds_each_change_from_the_last_ideal_orbit(
     # polar_circular circularises at the apoapsis: its ideal end is there.
     end = ideal_end_elements(POLAR, elements_from_state(r, v))
     assert end.a_km[0] == pytest.approx(10000.0 * 1.12) and end.i_rad[0] == np.pi / 2
+
+
+def test_a_phasing_phase_after_an_element_phase_counts_the_drift_before_it():
+    """On a polar 7000 km circle, [polar_circular@10, be at u*@30] where u* is where the
+    spacecraft drifts to by slot 30 with no burn: the sequence needs nothing (it needed
+    74 m/s when the ideal end orbit kept the initial ν and dropped the drift to slot 10),
+    and 10° beyond u* costs the phasing orbit over the 20 slots left."""
+    from orbit_sim.dynamics import state_from_elements
+    from orbit_sim.goals import phasing_dv_kms
+    mu, a = 398600.4418, 7000.0
+    r, v = state_from_elements(a, 0.0, np.pi / 2, 0.3, 0.0, 0.2)
+    n = np.sqrt(mu / a**3)
+    drift_u = 0.2 + n * 30 * 1200.0
+    for extra_deg, want in ((0.0, 0.0), (10.0, None)):
+        u_goal = Goal('u', {'u_deg': np.degrees(drift_u) + extra_deg})
+        got = dv_reference_timeline_kms([POLAR, u_goal], r, v,
+                                        deadlines_s=[10 * 1200.0, 30 * 1200.0])
+        if want is None:
+            at10 = elements_from_state(*state_from_elements(a, 0.0, np.pi / 2, 0.3, 0.0,
+                                                            0.2 + n * 12000.0))
+            want = float(phasing_dv_kms(at10, np.radians(np.degrees(drift_u) + extra_deg),
+                                        a, 20 * 1200.0))
+            assert want > 0.01
+        assert got == pytest.approx(want, abs=1e-9)
+
+
+def test_a_time_dependent_last_phase_must_be_due_at_the_end():
+
+    u_goal = Goal('u', {'u_deg': 10.0})
+    with pytest.raises(ValueError, match='must be due at n_slots 30'):
+        Timeline((Phase(POLAR, 10), Phase(u_goal, 20))).check_slots(30)
+    Timeline((Phase(u_goal, 20), Phase(POLAR, 30))).check_slots(30)
+    Timeline((Phase(POLAR, 10), Phase(u_goal, 30))).check_slots(30)
 
 
 # --------------------------------------------------------------------------- the scores

@@ -391,8 +391,10 @@ def format_result(res: dict) -> str:
     for r in res['spacecraft']:
         if r.get('phases'):
             lines.append(f'{r["name"]:5s} phases: ' + '; '.join(
-                f'{ph["goal"]}@{ph["deadline_slot"]} {ph["fitness"]:.4f} '
-                f'{"met" if ph["met"] else "MISSED"}' for ph in r['phases']))
+                f'{ph["goal"]}@{ph["deadline_slot"]} ' + (
+                    'not reported' if ph['fitness'] is None else
+                    f'{ph["fitness"]:.4f} {"met" if ph["met"] else "MISSED"}')
+                for ph in r['phases']))
     worst = max(r['fitness'] for r in res['spacecraft'])
     ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
                 default=None)

@@ -118,7 +118,8 @@ def timeline_settings(timelines: dict) -> dict:
 def add_phases(rows: list[dict], m, timelines: dict) -> None:
     """The rows of spacecraft with a timeline get ``phases``: the planner's result of each
     phase at its deadline (the true state it measured there; a phase due at the mission's
-    end is scored on the final true state when the planner's report has not come yet).
+    end is scored on the final true state when the planner's report has not come yet; an
+    earlier one never reported has a null fitness and is not met).
     Their fitness is the last phase's goal on the final state, their Δv reference the
     timeline's (its changes in sequence, ``dv_reference_timeline_kms``)."""
     sim = m.sim.sim
@@ -129,8 +130,8 @@ def add_phases(rows: list[dict], m, timelines: dict) -> None:
         tol = p.base_config.goal_tolerance
         sc = sim.craft[row['name']]
         got = {r['deadline_slot']: r for r in (p.cycle.phase_results if p.cycle else [])}
-        row['phases'] = [got.get(ph.deadline_slot) or
-                         phase_result(ph, sc.r_km, sc.v_kms, tol) for ph in tl.phases]
+        row['phases'] = [got.get(ph.deadline_slot) or _unreported(ph, sc, tol, sim.n_slots)
+                         for ph in tl.phases]
         row['fitness'] = float(fitness(tl.phases[-1].goal, sim.elements(row['name'])))
         ref = dv_reference_timeline_kms([ph.goal for ph in tl.phases],
                                         *m.initial_state[row['name']],
@@ -145,3 +146,13 @@ def demo_timeline_figure(mcap_path: Path, run_dir: Path, m, timelines: dict) -> 
     return str(timeline_figure(mcap_path, run_dir, timelines, start_time_s=sim.start_time_s,
                                slot_s=sim.slot_s,
                                tolerance=m.planners[0].base_config.goal_tolerance))
+
+
+def _unreported(phase, sc, tolerance: float, n_slots: int) -> dict:
+    """A phase the planner did not report: one due at the mission's end is scored on the
+    final true state (its deadline's); an earlier one has no state to score (the planner
+    was inactive, retargeted or stopped there), so its fitness is null and it is not met."""
+    if phase.deadline_slot == n_slots:
+        return phase_result(phase, sc.r_km, sc.v_kms, tolerance)
+    return {'goal': phase.goal.name, 'deadline_slot': int(phase.deadline_slot),
+            'fitness': None, 'met': False}
