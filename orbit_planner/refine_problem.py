@@ -49,6 +49,21 @@ if _jit.AVAILABLE:
             out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
 
 
+if _jit.AVAILABLE:
+    @numba.njit(cache=True, nogil=True)
+    def _slot_states_jit(r0, v0, dv, slot_s, mu, out_r, out_v):
+        """Compiled twin of ``plan_states``: the state at every slot boundary of one plan."""
+        x, y, z, vx, vy, vz = r0[0], r0[1], r0[2], v0[0], v0[1], v0[2]
+        for k in range(dv.shape[0]):
+            out_r[k, 0], out_r[k, 1], out_r[k, 2] = x, y, z
+            out_v[k, 0], out_v[k, 1], out_v[k, 2] = vx, vy, vz
+            x, y, z, vx, vy, vz, _, _ = _jit._kepler(x, y, z, vx + dv[k, 0], vy + dv[k, 1],
+                                                     vz + dv[k, 2], slot_s, mu)
+        n = dv.shape[0]
+        out_r[n, 0], out_r[n, 1], out_r[n, 2] = x, y, z
+        out_v[n, 0], out_v[n, 1], out_v[n, 2] = vx, vy, vz
+
+
 def _perigee_km(r: NDArray, v: NDArray, mu: float) -> NDArray[np.float64]:
     """Perigee radius h²/(μ(1 + e)) of ``(M, 3)`` states, km; NaN unless elliptic."""
     h = np.cross(r, v)
@@ -296,8 +311,15 @@ def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):
 
 
 def plan_positions_km(problem: RefineProblem, dv_kms: NDArray[np.float64]) -> NDArray:
-    """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan."""
-    return plan_states(problem, dv_kms)[0]
+    """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan (the
+    published prediction of a kept plan, every slot: compiled when numba is there, where
+    the numpy loop of one-state Kepler steps took 40 % of a twelve-spacecraft mission)."""
+    if not _jit.AVAILABLE:
+        return plan_states(problem, dv_kms)[0]
+    dv = np.ascontiguousarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    out_r, out_v = np.empty((problem.n_slots + 1, 3)), np.empty((problem.n_slots + 1, 3))
+    _slot_states_jit(problem.r0, problem.v0, dv, problem.slot_s, float(problem.mu), out_r, out_v)
+    return out_r
 
 
 def primer_kms(problem: RefineProblem, dv_kms: NDArray[np.float64], *, e_smooth: float = 0.0,

@@ -113,3 +113,17 @@ def test_no_plan_is_returned_as_feasible_when_the_start_orbit_is_below_the_minim
     out = refine_plan(p, start)
     assert not out.improved and not out.feasible
     np.testing.assert_array_equal(out.dv_kms, start)
+
+
+@pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
+def test_compiled_plan_positions_equal_the_numpy_plan_states():
+    """The kept plan's published positions (compiled) are ``plan_states``' (numpy) to 1 mm
+    over a 72-slot plan with burns (measured ~1e-9 km)."""
+    from orbit_planner.refine_problem import plan_positions_km
+    p = _problem(n_slots=72)
+    dv = np.zeros((72, 3))
+    dv[[3, 20, 51]] = [[0.05, 0.0, 0.01], [0.0, -0.03, 0.02], [0.01, 0.01, -0.04]]
+    want = plan_states(p, dv)[0]
+    got = plan_positions_km(p, dv)
+    assert got.shape == (73, 3)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
