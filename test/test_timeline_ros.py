@@ -85,3 +85,22 @@ def test_each_phase_is_reported_on_diagnostics_at_its_deadline():
         assert s.level == (DiagnosticStatus.OK if r['met'] else DiagnosticStatus.ERROR)
         assert ('missed' in s.message) == (not r['met'])
         assert v['goal'] in ('sma_circular', 'polar_circular')
+
+
+def test_a_phase_the_planner_never_reported_is_null_unless_due_at_the_end():
+    """--json phases: an earlier phase with no report has no state to score (null, not met),
+    not the final state's fitness; one due at the mission's end is scored on the final
+    state."""
+    from types import SimpleNamespace
+
+    from orbit_autonomy.ros.demo_timeline import _unreported
+    from orbit_planner.timeline import Phase
+    from orbit_sim.dynamics import state_from_elements
+    polar = PRESETS['polar_circular']
+    r_km, v_kms = state_from_elements(7000.0, 0.0, 1.5707963, 0.0, 0.0, 0.0)   # polar circle
+    sc = SimpleNamespace(r_km=r_km, v_kms=v_kms)
+    early = _unreported(Phase(polar, 10), sc, 0.01, 30)
+    assert early == {'goal': 'polar_circular', 'deadline_slot': 10, 'fitness': None,
+                     'met': False}
+    end = _unreported(Phase(polar, 30), sc, 0.01, 30)
+    assert end['met'] and end['fitness'] == pytest.approx(0.0, abs=1e-6)
