@@ -109,9 +109,9 @@ class RefineProblem:
             start += w.size
         self.groups, self.n_terms = tuple(groups), start
         # The compiled flights' goal (orbit_planner.refine_kernel): codes, targets in km/rad;
-        # a goal scored at the end of the horizon (u_deg) or a timeline flies the numpy batch.
-        self.compiled = refine_kernel.AVAILABLE and not goal.time_dependent and \
-            not self.phases and all(k in TERM_CODES for k in self.terms)
+        # a timeline (phases scored at their deadlines) flies the numpy batch.
+        self.compiled = refine_kernel.AVAILABLE and not self.phases and \
+            all(k in TERM_CODES for k in self.terms)
         self.term_codes = np.array([TERM_CODES.get(k, -1) for k in self.terms], dtype=np.int64)
         self.term_targets = np.array([goal.targets[k] if k in ('a_km', 'e') else
                                       math.radians(goal.targets[k]) for k in self.terms])

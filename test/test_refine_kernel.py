@@ -12,6 +12,7 @@ from orbit_planner import refine_kernel
 from orbit_planner.goals import PRESETS, goal_from_name
 from orbit_planner.refine import RefineProblem, RefineSettings, plan_states, refine_plan
 from orbit_planner.refine_problem import primer_kms
+from orbit_sim.goals import Goal
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.frames import vnb_basis
 
@@ -48,6 +49,32 @@ def test_the_compiled_flights_match_the_numpy_batch(goal_name, monkeypatch):
     # A perigee after burn b does not depend on the later burns.
     nt = len(p.terms)
     assert np.all(jac[nt, 3:] == 0.0) and np.any(jac[nt, :3] != 0.0)
+
+
+@pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
+@pytest.mark.parametrize('slots', [[0, 2, 5, 9, 20, 21], [3, 29]])
+def test_the_compiled_flights_of_a_phasing_goal_match_the_numpy_batch(slots, monkeypatch):
+    """A Walker slot's goal (a, e, i, RAAN and u at the end of the horizon): the kernel
+    coasts from the last burn to the horizon's end as ``RefineProblem.fly`` does (measured:
+    values equal to 1e-12, Jacobians within 1e-7). Without the coast the u term is off by
+    the arc after the last burn."""
+    goal = Goal('slot', {'a_km': 7000.0, 'e': 0.0, 'i_deg': 62.0, 'raan_deg': 3.0,
+                         'u_deg': 200.0}, {'u_deg': 0.2})
+    i = math.radians(60.0)
+    p = RefineProblem(np.array([R_KM, 0.0, 0.0]), V_KMS * np.array([0.0, math.cos(i),
+                      math.sin(i)]), goal, n_slots=30, slot_s=1200.0, mu=MU,
+                      goal_tolerance=TOL, rp_min_km=6578.137)
+    assert p.compiled
+    rng = np.random.default_rng(5)
+    slots = np.array(slots)
+    dv = rng.normal(0.0, 0.05, (slots.size, 3))
+    vals, jac = p.values(slots, dv, 1e-6, e_smooth=1e-4)
+    monkeypatch.setattr(refine_kernel, 'AVAILABLE', False)
+    ref_vals, ref_jac = p.values(slots, dv, 1e-6, e_smooth=1e-4)
+    np.testing.assert_allclose(vals, ref_vals, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(jac, ref_jac, rtol=0, atol=1e-7)
+    k = p.terms.index('u_deg')
+    assert np.abs(jac[k]).max() > 1.0                  # u moves with every burn's timing
 
 
 def test_the_e_term_is_smoothed_upwards_only():
