@@ -105,6 +105,9 @@ def fly_constellation(fleet: Sequence[Spacecraft] = CONSTELLATION_FLEET,
     goals = {n: constellation.goal_of_target(k) for n, k in target.items() if k != UNASSIGNED}
     dv_ref = {n: float(rows[n][target[n]]) if n in goals else 0.0 for n in names}
     ccfg = CycleConfig(replan=replan, replan_generations=replan_generations, seed=seed)
+    if exec_error is not None:              # the engine's accuracy is known on board
+        ga = replace(ga, exec_error_magnitude=exec_error.magnitude_sigma,
+                     exec_error_pointing_deg=exec_error.pointing_sigma_deg)
     cycles = {n: OnboardCycle(g, replace(ga, dv_budget_kms=cap[n]), grid, ccfg)
               for n, g in goals.items()}
     fly_closed_loop(sim, cycles, state_period_s=state_period_s or grid.slot_s)

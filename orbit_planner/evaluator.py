@@ -94,6 +94,11 @@ class GAConfig:
     max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
                                       # simulator's max_dv_mps default, 1000 m/s)
     refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
+    #: refinement: the engine's 1-σ execution errors (as the simulator's parameters of the
+    #: same names) the final slot's burn is sized for, since no later burn corrects it
+    #: (``orbit_planner.refine.final_burn_cap_kms``); 0 and 0: no such bound.
+    exec_error_magnitude: float = 0.0
+    exec_error_pointing_deg: float = 0.0
 
     def __post_init__(self) -> None:
         # Sorted, as the encoding keeps them (smallest first), so both say the same.
@@ -151,7 +156,12 @@ def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
              f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}'),
             (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}'),
             (0.0 <= cfg.refine_margin < 1.0,
-             f'refine_margin must be in [0, 1), not {cfg.refine_margin}')]
+             f'refine_margin must be in [0, 1), not {cfg.refine_margin}'),
+            (math.isfinite(cfg.exec_error_magnitude) and 0.0 <= cfg.exec_error_magnitude < 1.0,
+             f'exec_error_magnitude must be in [0, 1), not {cfg.exec_error_magnitude}'),
+            (math.isfinite(cfg.exec_error_pointing_deg)
+             and 0.0 <= cfg.exec_error_pointing_deg < 90.0,
+             f'exec_error_pointing_deg must be in [0, 90), not {cfg.exec_error_pointing_deg}')]
 
 
 class Evaluation(NamedTuple):

@@ -103,6 +103,12 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('refine', '', "continuous: refine the GA's best plan as free ECI burns (least "
               "Δv within goal_tolerance); none: the GA's discrete plan ('' = the profile's)",
               choices=REFINE_MODES, unset=''),
+    ParamSpec('exec_error_magnitude', 0.0, "refine continuous: the engine's 1σ relative "
+              "error of |Δv| (as the simulator's); the last two slots' burns are sized for it",
+              '1', (0.0, 1.0)),
+    ParamSpec('exec_error_pointing_deg', 0.0, "refine continuous: the engine's 1σ pointing "
+              "error (as the simulator's); the last two slots' burns are sized for it",
+              'deg', (0.0, 90.0)),
     ParamSpec('goal_tolerance', _NAN, "fuel objective: fitness to reach (NaN = the profile's)",
               '1', (1e-9, 10.0), unset=_NAN),
     ParamSpec('pop_size', 0, "GA plans per population (0 = the profile's)", '', (4, 100000),
@@ -131,7 +137,8 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               choices=BURN_MODELS, **_RO),
     ParamSpec('replan', True, 'replan the remaining slots after every slot'),
     ParamSpec('replan_when', CycleConfig.replan_when, "when to replan: 'needed' keeps a plan "
-              "whose prediction still meets goal_tolerance, 'every_slot' always replans, "
+              "whose prediction still meets goal_tolerance (a refined plan: halfway into its "
+              "margin), 'every_slot' always replans, "
               "'auto' is needed for the fuel objective", choices=REPLAN_WHEN),
     ParamSpec('replan_generations', 40, 'GA generations of a warm-started replan', '',
               (0, 100000), integer_range=True),
@@ -223,6 +230,8 @@ def ga_config_from_values(v: Mapping[str, Any]) -> GAConfig:
         goal_tolerance=None if math.isnan(tol) else tol,
         mutation_rate=None if math.isnan(mutation) else mutation,
         min_perigee_alt_km=float(v.get('min_perigee_alt_km', 200.0)),
+        exec_error_magnitude=float(v.get('exec_error_magnitude', 0.0)),
+        exec_error_pointing_deg=float(v.get('exec_error_pointing_deg', 0.0)),
         engine=engine_from_values(v) if 'dry_mass_kg' in v else None,
         **{k: (n or None) for k, n in counts.items()})
 

@@ -50,7 +50,9 @@ from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan
 from orbit_sim.frames import vnb_basis
 
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
-           'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots', 'plan_states', 'plan_positions_km', 'one_blas_thread']
+           'refine_evaluated_plan', 'check_refined_tail', 'uncorrected_burn_caps_kms',
+           'exec_error_sigma', 'keep_tolerance', 'refine_values', 'solve_slots',
+           'plan_states', 'plan_positions_km', 'one_blas_thread']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
 #: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
@@ -72,7 +74,10 @@ class RefineSettings:
     """How hard the refinement tries (per SLSQP solve) and its numerical choices."""
 
     max_iter: int = 100            # SLSQP iterations per solve
-    time_limit_s: float = 2.0      # wall seconds for the whole refinement
+    #: Wall seconds for the whole refinement; inf by default: the iteration limits bound
+    #: it, and the plan's own deadline (``should_stop``: the planner's ``plan_deadline_s``
+    #: and the sim clock) stops it, so a campaign's plans do not depend on the CPU load.
+    time_limit_s: float = math.inf
     eps_kms: float = 1e-4          # smoothing of |Δv| at zero (km/s)
     drop_kms: float = 1e-3         # burns smaller than this are dropped (km/s)
     fd_step_kms: float = 1e-6      # central-difference step (km/s)
@@ -414,19 +419,23 @@ def _peaks(values: NDArray, used: NDArray, floor: float) -> NDArray[np.int64]:
 
 def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
                 settings: RefineSettings = RefineSettings(), *,
-                should_stop: Callable[[], bool] | None = None) -> RefineResult:
+                should_stop: Callable[[], bool] | None = None,
+                guess_kms: NDArray[np.float64] | None = None) -> RefineResult:
     """Refine a plan ``(n_slots, 3)`` ECI km/s: least Σ|Δv| within the goal tolerance.
 
     Never worse than the start: the returned plan is the start unless a cheaper plan
-    (or, when the start misses the tolerance, any plan within it) verifies.
+    (or, when the start misses the tolerance or a bound, any plan within them) verifies.
+    ``guess_kms``: where the first solve starts (its burns' slots), when not the start.
     """
     t0 = time.monotonic()
     start = np.asarray(dv_start_kms, dtype=np.float64).reshape(problem.n_slots, 3).copy()
+    first = start if guess_kms is None else \
+        np.asarray(guess_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     search = _Search(problem, start, settings, should_stop)
-    slots = np.flatnonzero(np.linalg.norm(start, axis=1) > 0)
+    slots = np.flatnonzero(np.linalg.norm(first, axis=1) > 0)
     if slots.size:
         with one_blas_thread():
-            search.offer(search.drop_small(search.solve(slots, start[slots], main=True)))
+            search.offer(search.drop_small(search.solve(slots, first[slots], main=True)))
             if settings.neighbour_moves and search.best_dv < math.inf:
                 search.add_primer_burns()
                 search.spread_burns()
@@ -444,23 +453,133 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
                         search.iterations, search.limited, msg, time.monotonic() - t0)
 
 
+#: The burns of the last slots are sized for an execution error of this many σ (about
+#: 95 % of draws of one error).
+FINAL_BURN_SIGMAS = 2.0
+#: The planner commands slot k + 1 from its prediction at slot k (``OnboardCycle``), so the
+#: execution errors of the last two slots' burns are never measured before the mission ends.
+UNCORRECTED_SLOTS = 2
+#: The probe of a slot without a burn: the fitness's rise per km/s of error is measured at
+#: an error this burn would have (km/s).
+_PROBE_KMS = 0.1
+
+
+def exec_error_sigma(magnitude: float, pointing_deg: float) -> float:
+    """The RMS of a burn's execution error as a fraction of |Δv|: a 1-σ magnitude error
+    along it and a 1-σ tilt across it (``orbit_sim.mission.ExecutionError``)."""
+    return math.hypot(magnitude, math.radians(pointing_deg))
+
+
+def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64],
+                              sigma: float, fitness_room: float) -> NDArray[np.float64]:
+    """The largest |Δv| of a burn at each of the last ``UNCORRECTED_SLOTS`` slots so that
+    its execution error of ``FINAL_BURN_SIGMAS``·``sigma``·|Δv| raises the final fitness by
+    at most its share of ``fitness_room`` (room/√n of the n slots, their errors being
+    independent). No later burn corrects those errors, and a least-Δv plan tends to put
+    its largest burn last (measured: a 1000 m/s burn at the final slot with 2 % and 1°
+    errors took a plan predicted at 0.0035 to 0.0189).
+
+    Measured on plan ``dv_kms`` ``(n_slots, 3)``: the slot's burn (or a ``_PROBE_KMS`` one)
+    is perturbed by that error along ±x, ±y, ±z and the end goal's fitness flown; the rise
+    R for an error in any direction is bounded by the root sum square of the three axes'
+    larger rises (the fitness is a weighted sum of |terms|), and scales with |Δv|. inf
+    where σ = 0 or the goal does not depend on the slot's burn."""
+    n_last = min(UNCORRECTED_SLOTS, problem.n_slots)
+    caps = np.full(n_last, np.inf)
+    if not sigma > 0:
+        return caps
+    dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    used = np.flatnonzero(np.linalg.norm(dv, axis=1) > 0)
+    room = fitness_room / math.sqrt(n_last)
+    for j, slot in enumerate(range(problem.n_slots - n_last, problem.n_slots)):
+        slots = np.union1d(used, [slot])
+        col = int(np.searchsorted(slots, slot))
+        size = max(float(np.linalg.norm(dv[slot])), _PROBE_KMS)
+        probes = np.repeat(dv[slots][None], 7, axis=0)
+        probes[1:, col] += FINAL_BURN_SIGMAS * sigma * size * np.vstack([np.eye(3), -np.eye(3)])
+        r, v, _ = problem.fly(slots, probes)
+        with np.errstate(invalid='ignore'):
+            f = np.abs(problem.signed_terms(r, v)) @ problem.weights
+            rise = float(np.sqrt(np.sum(np.maximum(np.maximum(f[1:4], f[4:]) - f[0], 0.0) ** 2)))
+        if math.isfinite(rise) and rise > 0:
+            caps[j] = room * size / rise
+    return caps
+
+
+def keep_tolerance(goal_tolerance: float, refine_margin: float) -> float:
+    """The fitness a kept refined plan's prediction may reach before the planner replans:
+    halfway into the margin the refinement left free (``refine_margin``), so the other half
+    is left for the errors still to come (the tolerance itself without a margin)."""
+    return goal_tolerance * (1.0 - 0.5 * refine_margin)
+
+
+def _within_caps(problem: RefineProblem, start: NDArray, caps: NDArray) -> NDArray | None:
+    """A solve's guess from a plan ``start`` whose last burns break their caps: those burns
+    cut to 99.9 % of their cap, and the Δv cut added where the plan's primer vector peaks
+    before them, along it (where an added burn lowers Σ|Δv| most: Lawden; meaningful at a
+    least-Δv plan), so the solve has a slot to move the excess to. None when the plan is
+    within its caps."""
+    n_last = caps.size
+    mags = np.linalg.norm(start[-n_last:], axis=1)
+    over = mags > caps
+    if not np.any(over) or problem.n_slots <= n_last:
+        return None
+    primer = primer_kms(problem, start)[:-n_last]
+    norms = np.linalg.norm(primer, axis=1)
+    guess = start.copy()
+    cut = np.where(over, 0.999 * caps / np.maximum(mags, 1e-12), 1.0)
+    guess[-n_last:] *= cut[:, None]
+    excess = float(np.sum(mags - np.linalg.norm(guess[-n_last:], axis=1)))
+    j = int(np.argmax(norms))
+    if norms[j] > 0:
+        guess[j] += excess * primer[j] / norms[j]
+    return guess
+
+
 def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] | None = None,
                           max_dv_kms: NDArray[np.float64] | None = None,
                           settings: RefineSettings = RefineSettings()) -> RefineResult:
     """Refine a GA plan (genes) on its ``PlanEvaluator``'s problem: the start is its ECI
-    impulses (VNB resolved along the way)."""
+    impulses (VNB resolved along the way).
+
+    With the config's execution errors, the least-Δv plan's burns at the last slots are
+    bounded by ``uncorrected_burn_caps_kms`` (measured at that plan) within the margin the
+    refinement leaves free: when it breaks a cap, the problem is solved again with the caps
+    from the plan with those burns cut to them (``_within_caps``). If no plan within the
+    caps verifies, the least-Δv plan is kept and the message says so."""
+    cfg = evaluator.config
     problem = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     start = evaluator.impulses_kms(np.asarray(genes, dtype=np.int8).reshape(1, -1))[0]
-    margin = max(settings.tol_margin, evaluator.config.refine_margin)
-    return refine_plan(problem, start, replace(settings, tol_margin=margin),
-                       should_stop=should_stop)
+    settings = replace(settings, tol_margin=max(settings.tol_margin, cfg.refine_margin))
+    free = refine_plan(problem, start, settings, should_stop=should_stop)
+    sigma = exec_error_sigma(cfg.exec_error_magnitude, cfg.exec_error_pointing_deg)
+    caps = uncorrected_burn_caps_kms(problem, free.dv_kms, sigma,
+                                     settings.tol_margin * problem.tol)
+    mags = np.linalg.norm(free.dv_kms[problem.n_slots - caps.size:], axis=1)
+    if np.all(mags <= caps) or (should_stop is not None and should_stop()):
+        return free
+    note = (f'the last slots\' burns at most {"/".join(f"{c * 1000:.0f}" for c in caps)} m/s '
+            f'for their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
+    guess = _within_caps(problem, free.dv_kms, caps)
+    capped = RefineProblem.from_evaluator(evaluator, max_dv_kms)
+    last = slice(problem.n_slots - caps.size, problem.n_slots)
+    capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
+    out = refine_plan(capped, start, settings, should_stop=should_stop, guess_kms=guess)
+    both = dict(iterations=free.iterations + out.iterations, wall_s=free.wall_s + out.wall_s,
+                limited=free.limited or out.limited)
+    if not out.improved:
+        return replace(free, message=f'{free.message}; no plan with {note} verified: flying '
+                       'the least-Δv plan', **both)
+    return replace(out, message=f'{out.message} with {note} (least-Δv plan '
+                   f'{free.dv_total_kms * 1000:.1f} m/s)', **both)
 
 
-def check_refined_tail(evaluator, dv_kms: NDArray[np.float64]):
+def check_refined_tail(evaluator, dv_kms: NDArray[np.float64], tol: float | None = None):
     """A refined plan's burns ``(n, 3)`` ECI km/s flown on ``evaluator``'s problem:
-    (within the tolerance and feasible, fitness, Σ|Δv| km/s, positions at its n slots)."""
+    (within ``tol`` (default the goal tolerance) and feasible, fitness, Σ|Δv| km/s,
+    positions at its n slots)."""
     problem = RefineProblem.from_evaluator(evaluator)
-    ok, fit, total = problem.meets(dv_kms)
+    ok, fit, total = problem.meets(dv_kms, tol)
     return ok, fit, total, plan_positions_km(problem, dv_kms)[:-1]
 
 

@@ -63,13 +63,15 @@ def _set_threads(threads: int) -> None:
         pass
 
 
-def _planner_ga(ga, propulsion):
-    """A planner's GA settings for its spacecraft: its tank's Δv as the budget and, for a
-    finite thrust, its engine (levels capped, plans predicted with finite burns), as the
+def _planner_ga(cfg: CampaignConfig, propulsion):
+    """A planner's GA settings for its spacecraft: its tank's Δv as the budget, for a
+    finite thrust its engine (levels capped, plans predicted with finite burns), and the
+    engine's execution errors (its accuracy, as its thrust, is known on board), as the
     planner node builds them from its parameters."""
     from orbit_planner.engine import engine_of
-    return replace(ga, dv_budget_kms=float(propulsion.dv_capacity_kms()),
-                   engine=engine_of(propulsion))
+    return replace(cfg.ga, dv_budget_kms=float(propulsion.dv_capacity_kms()),
+                   engine=engine_of(propulsion), exec_error_magnitude=cfg.exec_error_magnitude,
+                   exec_error_pointing_deg=cfg.exec_error_pointing_deg)
 
 
 def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
@@ -126,7 +128,7 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                              grid) for n in sim.names}
     # Each planner has its own seed and knows its tank (plans needing more Δv than it
     # holds are infeasible).
-    cycles = {n: OnboardCycle(goals[n], _planner_ga(cfg.ga, sim.craft[n].spec.propulsion), grid,
+    cycles = {n: OnboardCycle(goals[n], _planner_ga(cfg, sim.craft[n].spec.propulsion), grid,
                   CycleConfig(replan=mode == 'replan', replan_generations=cfg.replan_generations,
                               replan_when=cfg.replan_when, seed=seeds[n]),
                   plan_cache=caches[n], timeline=timelines[n])

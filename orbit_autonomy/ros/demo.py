@@ -174,9 +174,15 @@ def _sim_parameters(goal: str, fleet: bool, seed: int, mission: dict, exec_error
                Parameter('truth_model', value=mission.get('truth_model', 'two_body'))]
     params += [Parameter(k, value=mission[k]) for k in ('slot_s', 'n_slots') if k in mission]
     if exec_error:
-        params += [Parameter('exec_error_magnitude', value=0.02),
-                   Parameter('exec_error_pointing_deg', value=1.0)]
+        params += _exec_error_parameters()
     return params
+
+
+def _exec_error_parameters() -> list[Parameter]:
+    """``--exec-error``: 2 % and 1° (1σ), given to the simulator (the truth) and to every
+    planner (its engine's accuracy, for which it sizes the last two slots' burns)."""
+    return [Parameter('exec_error_magnitude', value=0.02),
+            Parameter('exec_error_pointing_deg', value=1.0)]
 
 
 def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
@@ -219,6 +225,8 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec
     ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
                              seed=seed, replan=replan, generations=generations,
                              pop_size=pop_size) + planner_engine
+    if exec_error:
+        ga += _exec_error_parameters()
     own = craft_planner_parameters(spacecraft)
     planners = [PlannerNode(context=ctx, namespace=f'/{n}',
                             parameter_overrides=ga + own.get(n, [])
