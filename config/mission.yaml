@@ -48,6 +48,10 @@ orbit_sim:
     replan: true
     replan_generations: 40
     min_perigee_alt_km: 200.0
+    # The engine's 1-sigma execution errors, as orbit_sim's (0 = none assumed): the planner
+    # sizes the last two slots' burns, whose errors it never measures, for them.
+    exec_error_magnitude: 0.0
+    exec_error_pointing_deg: 0.0
     plan_deadline_s: 10.0
     command_margin_s: 300.0      # sim s; only when the simulator clock does not hold
     seed: 0

@@ -285,9 +285,9 @@ class OnboardCycle:
         and within the goal tolerance (a refined plan: within
         ``orbit_planner.refine.keep_tolerance``, halfway into the margin it was aimed
         with, so the rest is left for the errors to come), it is kept (its VNB
-        impulses resolved at the new state) and no GA runs. Returns the kept plan from slot k (its Δv
-        and the positions predicted from this state: what is flown now, for the
-        latched plan topic) and its report, or None to replan.
+        impulses resolved at the new state) and no GA runs. Returns the kept plan
+        from slot k (its Δv and the positions predicted from this state: what is
+        flown now, for the latched plan topic) and its report, or None to replan.
 
         ``auto`` keeps plans for the fuel objective only. Its contract is "within
         the tolerance at the least Δv": a plan that still meets the tolerance is
@@ -393,7 +393,8 @@ class OnboardCycle:
         key = None
         if self.plan_cache is not None:
             # The GA is deterministic for these inputs unless a stop cuts it short.
-            key = (repr(self.timeline.plan_phases(k, self.grid.n_slots)), repr(cfg), self.config.seed, self.config.backend, k,
+            key = (repr(self.timeline.plan_phases(k, self.grid.n_slots)), repr(cfg),
+                   self.config.seed, self.config.backend, k,
                    np.asarray(r_km, float).tobytes(), np.asarray(v_kms, float).tobytes(),
                    tuple(np.asarray(x, np.int8).tobytes() for x in seeds))
         if key is not None and key in self.plan_cache:

@@ -104,11 +104,11 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               "Δv within goal_tolerance); none: the GA's discrete plan ('' = the profile's)",
               choices=REFINE_MODES, unset=''),
     ParamSpec('exec_error_magnitude', 0.0, "refine continuous: the engine's 1σ relative "
-              "error of |Δv| (as the simulator's); the last two slots' burns are sized for it",
-              '1', (0.0, 1.0)),
+              "error of |Δv| (as the simulator's); the last two slots' burns are sized for it "
+              "(0 = no bound)", '1', (0.0, 1.0), **_RO),
     ParamSpec('exec_error_pointing_deg', 0.0, "refine continuous: the engine's 1σ pointing "
-              "error (as the simulator's); the last two slots' burns are sized for it",
-              'deg', (0.0, 90.0)),
+              "error (as the simulator's); the last two slots' burns are sized for it "
+              "(0 = no bound)", 'deg', (0.0, 90.0), **_RO),
     ParamSpec('goal_tolerance', _NAN, "fuel objective: fitness to reach (NaN = the profile's)",
               '1', (1e-9, 10.0), unset=_NAN),
     ParamSpec('pop_size', 0, "GA plans per population (0 = the profile's)", '', (4, 100000),

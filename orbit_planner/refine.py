@@ -262,7 +262,8 @@ class _Objective:
         total = float(np.sum(mags))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]
         likely = (all(np.dot(w, np.abs(t[g])) <= self.accept_tol for g, w in self.p.groups)
-                  and np.all(rp >= 0) and total <= self.p.budget and np.all(mags <= self.p.max_dv_kms[self.slots]))
+                  and np.all(rp >= 0) and total <= self.p.budget
+                  and np.all(mags <= self.p.max_dv_kms[self.slots]))
         if likely:
             self.noted.append((total, self.full_plan(x)))
 
@@ -424,7 +425,8 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
     """Refine a plan ``(n_slots, 3)`` ECI km/s: least Σ|Δv| within the goal tolerance.
 
     Never worse than the start: the returned plan is the start unless a cheaper plan
-    (or, when the start misses the tolerance or a bound, any plan within them) verifies.
+    (or, when the start misses the tolerance or a bound, any plan within them, however
+    dear: ``improved`` then means within them) verifies.
     ``guess_kms``: where the first solve starts (its burns' slots), when not the start.
     """
     t0 = time.monotonic()
@@ -475,7 +477,8 @@ def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64
     """The largest |Δv| of a burn at each of the last ``UNCORRECTED_SLOTS`` slots so that
     its execution error of ``FINAL_BURN_SIGMAS``·``sigma``·|Δv| raises the final fitness by
     at most its share of ``fitness_room`` (room/√n of the n slots, their errors being
-    independent). No later burn corrects those errors, and a least-Δv plan tends to put
+    independent; also when the horizon has one slot left, the other error being flown
+    already). No later burn corrects those errors, and a least-Δv plan tends to put
     its largest burn last (measured: a 1000 m/s burn at the final slot with 2 % and 1°
     errors took a plan predicted at 0.0035 to 0.0189).
 
@@ -490,7 +493,9 @@ def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64
         return caps
     dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     used = np.flatnonzero(np.linalg.norm(dv, axis=1) > 0)
-    room = fitness_room / math.sqrt(n_last)
+    # Both burns' errors land in the final orbit, also when one of them is already flown
+    # (a horizon of one slot): each gets 1/√2 of the room.
+    room = fitness_room / math.sqrt(UNCORRECTED_SLOTS)
     for j, slot in enumerate(range(problem.n_slots - n_last, problem.n_slots)):
         slots = np.union1d(used, [slot])
         col = int(np.searchsorted(slots, slot))
@@ -542,36 +547,47 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     """Refine a GA plan (genes) on its ``PlanEvaluator``'s problem: the start is its ECI
     impulses (VNB resolved along the way).
 
-    With the config's execution errors, the least-Δv plan's burns at the last slots are
-    bounded by ``uncorrected_burn_caps_kms`` (measured at that plan) within the margin the
-    refinement leaves free: when it breaks a cap, the problem is solved again with the caps
-    from the plan with those burns cut to them (``_within_caps``). If no plan within the
-    caps verifies, the least-Δv plan is kept and the message says so."""
+    With the config's execution errors and a ``refine_margin`` (the room they may use), the
+    least-Δv plan's burns at the last slots are bounded by ``uncorrected_burn_caps_kms``
+    (measured at that plan): when it breaks a cap, the problem is solved again with the
+    caps, from the plan with those burns cut to them (``_within_caps``), and the best plan
+    within the caps is flown: that solve's, else the GA's plan if it is within them (the
+    caps may make the flown plan dearer than the GA's). If no plan within the caps verifies,
+    the least-Δv plan is flown and the message says so."""
     cfg = evaluator.config
     problem = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     start = evaluator.impulses_kms(np.asarray(genes, dtype=np.int8).reshape(1, -1))[0]
     settings = replace(settings, tol_margin=max(settings.tol_margin, cfg.refine_margin))
     free = refine_plan(problem, start, settings, should_stop=should_stop)
     sigma = exec_error_sigma(cfg.exec_error_magnitude, cfg.exec_error_pointing_deg)
+    if not (sigma > 0 and cfg.refine_margin > 0):
+        return free                       # no errors to size for, or no room to size them in
     caps = uncorrected_burn_caps_kms(problem, free.dv_kms, sigma,
-                                     settings.tol_margin * problem.tol)
+                                     cfg.refine_margin * problem.tol)
     mags = np.linalg.norm(free.dv_kms[problem.n_slots - caps.size:], axis=1)
     if np.all(mags <= caps) or (should_stop is not None and should_stop()):
         return free
-    note = (f'the last slots\' burns at most {"/".join(f"{c * 1000:.0f}" for c in caps)} m/s '
-            f'for their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
-    guess = _within_caps(problem, free.dv_kms, caps)
+    note = ('the last slots\' burns at most '
+            f'{"/".join("-" if math.isinf(c) else f"{c * 1000:.0f}" for c in caps)} m/s for '
+            f'their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
     capped = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
-    out = refine_plan(capped, start, settings, should_stop=should_stop, guess_kms=guess)
+    out = refine_plan(capped, start, settings, should_stop=should_stop,
+                      guess_kms=_within_caps(problem, free.dv_kms, caps))
     both = dict(iterations=free.iterations + out.iterations, wall_s=free.wall_s + out.wall_s,
                 limited=free.limited or out.limited)
-    if not out.improved:
-        return replace(free, message=f'{free.message}; no plan with {note} verified: flying '
-                       'the least-Δv plan', **both)
-    return replace(out, message=f'{out.message} with {note} (least-Δv plan '
-                   f'{free.dv_total_kms * 1000:.1f} m/s)', **both)
+    stopped = ' (stopped at the iteration or time limit: best feasible plan so far)' \
+        if both['limited'] else ''
+    if out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]:
+        what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
+                if out.improved else f'kept the start plan ({out.dv_total_kms * 1000:.1f} m/s)')
+        return replace(out, message=f'{what} in {both["iterations"]} SLSQP iterations with '
+                       f'{note} (least-Δv plan {free.dv_total_kms * 1000:.1f} m/s){stopped}',
+                       **both)
+    cut = ' (that solve stopped at its limit)' if out.limited else ''
+    return replace(free, message=f'{free.message}; no plan with {note} verified{cut}: flying '
+                   'the least-Δv plan', **both)
 
 
 def check_refined_tail(evaluator, dv_kms: NDArray[np.float64], tol: float | None = None):

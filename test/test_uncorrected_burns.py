@@ -13,7 +13,7 @@ from orbit_planner.ga import PlanEvaluator
 from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.profiles import ga_config
 from orbit_planner.refine import (FINAL_BURN_SIGMAS, RefineProblem, RefineSettings,
-                                  check_refined_tail, exec_error_sigma, keep_tolerance,
+                                  accept_tolerance, exec_error_sigma, keep_tolerance,
                                   plan_states, refine_evaluated_plan,
                                   uncorrected_burn_caps_kms)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
@@ -121,11 +121,39 @@ def test_the_refinement_moves_a_burn_out_of_the_uncorrected_slots_at_no_cost():
     ma, mb = np.linalg.norm(a.dv_kms, axis=1), np.linalg.norm(b.dv_kms, axis=1)
     caps = uncorrected_burn_caps_kms(RefineProblem.from_evaluator(robust), a.dv_kms, SIGMA,
                                      0.75 * 0.01)             # at the least-Δv plan
-    assert a.improved and b.improved and b.fitness <= 0.0025 + 1e-9
+    accept = accept_tolerance(RefineProblem.from_evaluator(robust),
+                              RefineSettings(tol_margin=0.75))
+    assert a.improved and b.improved and b.feasible and b.fitness <= accept
     assert ma[3] > caps[1]                                    # the bound binds
     assert np.all(mb[2:] <= caps * (1 + 1e-9))
     assert b.dv_total_kms == pytest.approx(a.dv_total_kms, rel=0.005)
     assert 'the last slots' in b.message and 'the last slots' not in a.message
+
+
+def test_when_no_plan_within_the_caps_verifies_the_least_dv_plan_is_flown_and_said():
+    """Five SLSQP iterations a solve: the least-Δv plan (the whole 509 m/s tilt at the final
+    node) verifies, the capped solve does not; that plan is flown, within the tolerance, and
+    the message says the caps were not met and that a solve stopped at its limit."""
+    robust = _evaluator((0.02, 1.0))
+    genes = _genes_for(robust, 3, _tilt_at(_problem(), 3)[3])
+    out = refine_evaluated_plan(robust, genes, settings=RefineSettings(max_iter=5))
+    mags = np.linalg.norm(out.dv_kms, axis=1)
+    assert out.improved and out.feasible and out.fitness <= 0.0026 and out.limited
+    assert mags[3] > 0.3 and 'verified (that solve stopped at its limit): flying the ' \
+        'least-Δv plan' in out.message
+
+
+def test_without_a_margin_there_is_no_room_and_no_bound():
+    """refine_margin 0 (a library caller's GAConfig default) leaves no room for the errors:
+    the last burns are not bounded (bounding them into 1e-4 of the tolerance would forbid
+    them: 0.03 m/s)."""
+    r0, v0 = _start()
+    cfg = ga_config('fuel', n_slots=4, slot_s=HALF_PERIOD_S, exec_error_magnitude=0.02,
+                    exec_error_pointing_deg=1.0)
+    ev = PlanEvaluator(r0, v0, TILT, cfg, backend='numpy')
+    out = refine_evaluated_plan(ev, _genes_for(ev, 3, _tilt_at(_problem(), 3)[3]))
+    assert out.improved and 'the last slots' not in out.message
+    assert np.linalg.norm(out.dv_kms[3]) > 0.3
 
 
 def test_a_kept_refined_plan_is_replanned_halfway_into_its_margin():
@@ -175,6 +203,7 @@ def test_the_planner_parameters_reach_the_refinement_and_bad_values_are_one_sent
         ga_config('fuel', exec_error_magnitude=1.0)
     spec = next(s for s in PLANNER_PARAMS if s.name == 'exec_error_pointing_deg')
     assert check(spec, 95.0) is not None                      # refused by its descriptor
+    assert spec.read_only                   # the engine's accuracy is hardware, as thrust_n
 
 
 def test_campaign_planners_know_their_engines_errors():
