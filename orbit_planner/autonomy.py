@@ -283,8 +283,8 @@ class OnboardCycle:
         With ``replan_when='needed'`` the rest of the plan is flown once with the
         onboard model from the predicted state at slot k: if it stays feasible
         and within the goal tolerance (a refined plan: within
-        ``orbit_planner.refine.keep_tolerance``, halfway into the margin it was aimed
-        with, so the rest is left for the errors to come), it is kept (its VNB
+        ``orbit_planner.uncorrected_burns.keep_tolerance``, halfway into the margin it
+        was aimed with, so the rest is left for the errors to come), it is kept (its VNB
         impulses resolved at the new state) and no GA runs. Returns the kept plan
         from slot k (its Δv and the positions predicted from this state: what is
         flown now, for the latched plan topic) and its report, or None to replan.
@@ -323,7 +323,8 @@ class OnboardCycle:
 
     def _keep_refined(self, k: int, r_km, v_kms, cfg: GAConfig):
         """``keep_plan`` for a refined plan: its ECI burns from slot k flown from this state."""
-        from orbit_planner.refine import check_refined_tail, keep_tolerance
+        from orbit_planner.refine import check_refined_tail
+        from orbit_planner.uncorrected_burns import keep_tolerance
         dv = self.plan_dv_kms[k - self.plan_start:]
         ok, fit, total, positions = check_refined_tail(
             self._evaluator(k, r_km, v_kms, cfg), dv,

@@ -96,8 +96,8 @@ class GAConfig:
     refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
     #: refinement: the engine's 1-σ execution errors (as the simulator's parameters of the
     #: same names) the last two slots' burns are sized for, since their errors are never
-    #: measured (``orbit_planner.refine.uncorrected_burn_caps_kms``, within refine_margin);
-    #: 0 and 0, or refine_margin 0: no such bound.
+    #: measured (``orbit_planner.uncorrected_burns``, within refine_margin); 0 and 0, or
+    #: refine_margin 0: no such bound.
     exec_error_magnitude: float = 0.0
     exec_error_pointing_deg: float = 0.0
 

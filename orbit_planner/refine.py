@@ -47,11 +47,12 @@ except ImportError:  # pragma: no cover - depends on the install
 from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan_states,
                                           primer_kms)
+from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
+                                             uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.frames import vnb_basis
 
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
-           'refine_evaluated_plan', 'check_refined_tail', 'uncorrected_burn_caps_kms',
-           'exec_error_sigma', 'keep_tolerance', 'refine_values', 'solve_slots',
+           'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots',
            'plan_states', 'plan_positions_km', 'one_blas_thread']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
@@ -455,92 +456,6 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
                         search.iterations, search.limited, msg, time.monotonic() - t0)
 
 
-#: The burns of the last slots are sized for an execution error of this many σ (about
-#: 95 % of draws of one error).
-FINAL_BURN_SIGMAS = 2.0
-#: The planner commands slot k + 1 from its prediction at slot k (``OnboardCycle``), so the
-#: execution errors of the last two slots' burns are never measured before the mission ends.
-UNCORRECTED_SLOTS = 2
-#: The probe of a slot without a burn: the fitness's rise per km/s of error is measured at
-#: an error this burn would have (km/s).
-_PROBE_KMS = 0.1
-
-
-def exec_error_sigma(magnitude: float, pointing_deg: float) -> float:
-    """The RMS of a burn's execution error as a fraction of |Δv|: a 1-σ magnitude error
-    along it and a 1-σ tilt across it (``orbit_sim.mission.ExecutionError``)."""
-    return math.hypot(magnitude, math.radians(pointing_deg))
-
-
-def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64],
-                              sigma: float, fitness_room: float) -> NDArray[np.float64]:
-    """The largest |Δv| of a burn at each of the last ``UNCORRECTED_SLOTS`` slots so that
-    its execution error of ``FINAL_BURN_SIGMAS``·``sigma``·|Δv| raises the final fitness by
-    at most its share of ``fitness_room`` (room/√n of the n slots, their errors being
-    independent; also when the horizon has one slot left, the other error being flown
-    already). No later burn corrects those errors, and a least-Δv plan tends to put
-    its largest burn last (measured: a 1000 m/s burn at the final slot with 2 % and 1°
-    errors took a plan predicted at 0.0035 to 0.0189).
-
-    Measured on plan ``dv_kms`` ``(n_slots, 3)``: the slot's burn (or a ``_PROBE_KMS`` one)
-    is perturbed by that error along ±x, ±y, ±z and the end goal's fitness flown; the rise
-    R for an error in any direction is bounded by the root sum square of the three axes'
-    larger rises (the fitness is a weighted sum of |terms|), and scales with |Δv|. inf
-    where σ = 0 or the goal does not depend on the slot's burn."""
-    n_last = min(UNCORRECTED_SLOTS, problem.n_slots)
-    caps = np.full(n_last, np.inf)
-    if not sigma > 0:
-        return caps
-    dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
-    used = np.flatnonzero(np.linalg.norm(dv, axis=1) > 0)
-    # Both burns' errors land in the final orbit, also when one of them is already flown
-    # (a horizon of one slot): each gets 1/√2 of the room.
-    room = fitness_room / math.sqrt(UNCORRECTED_SLOTS)
-    for j, slot in enumerate(range(problem.n_slots - n_last, problem.n_slots)):
-        slots = np.union1d(used, [slot])
-        col = int(np.searchsorted(slots, slot))
-        size = max(float(np.linalg.norm(dv[slot])), _PROBE_KMS)
-        probes = np.repeat(dv[slots][None], 7, axis=0)
-        probes[1:, col] += FINAL_BURN_SIGMAS * sigma * size * np.vstack([np.eye(3), -np.eye(3)])
-        r, v, _ = problem.fly(slots, probes)
-        with np.errstate(invalid='ignore'):
-            f = np.abs(problem.signed_terms(r, v)) @ problem.weights
-            rise = float(np.sqrt(np.sum(np.maximum(np.maximum(f[1:4], f[4:]) - f[0], 0.0) ** 2)))
-        if math.isfinite(rise) and rise > 0:
-            caps[j] = room * size / rise
-    return caps
-
-
-def keep_tolerance(goal_tolerance: float, refine_margin: float) -> float:
-    """The fitness a kept refined plan's prediction may reach before the planner replans:
-    halfway into the margin the refinement left free (``refine_margin``), so the other half
-    is left for the errors still to come (the tolerance itself without a margin)."""
-    return goal_tolerance * (1.0 - 0.5 * refine_margin)
-
-
-def _within_caps(problem: RefineProblem, start: NDArray, caps: NDArray) -> NDArray | None:
-    """A solve's guess from a plan ``start`` whose last burns break their caps: those burns
-    cut to 99.9 % of their cap, and the Δv cut added where the plan's primer vector peaks
-    before them, along it (where an added burn lowers Σ|Δv| most: Lawden; meaningful at a
-    least-Δv plan), so the solve has a slot to move the excess to. None when the plan is
-    within its caps."""
-    n_last = caps.size
-    mags = np.linalg.norm(start[-n_last:], axis=1)
-    over = mags > caps
-    if not np.any(over) or problem.n_slots <= n_last:
-        return None
-    primer = primer_kms(problem, start)[:-n_last]
-    norms = np.linalg.norm(primer, axis=1)
-    guess = start.copy()
-    cut = np.where(over, 0.999 * caps / np.maximum(mags, 1e-12), 1.0)
-    guess[-n_last:] *= cut[:, None]
-    excess = float(np.sum(mags - np.linalg.norm(guess[-n_last:], axis=1)))
-    j = int(np.argmax(norms))
-    if norms[j] > 0:
-        guess[j] += excess * primer[j] / norms[j]
-    return guess
-
-
 def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] | None = None,
                           max_dv_kms: NDArray[np.float64] | None = None,
                           settings: RefineSettings = RefineSettings()) -> RefineResult:
@@ -549,8 +464,9 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
 
     With the config's execution errors and a ``refine_margin`` (the room they may use), the
     least-Δv plan's burns at the last slots are bounded by ``uncorrected_burn_caps_kms``
+    (``orbit_planner.uncorrected_burns``)
     (measured at that plan): when it breaks a cap, the problem is solved again with the
-    caps, from the plan with those burns cut to them (``_within_caps``), and the best plan
+    caps, from the plan with those burns cut to them (``within_caps``), and the best plan
     within the caps is flown: that solve's, else the GA's plan if it is within them (the
     caps may make the flown plan dearer than the GA's). If no plan within the caps verifies,
     the least-Δv plan is flown and the message says so."""
@@ -574,7 +490,7 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
     out = refine_plan(capped, start, settings, should_stop=should_stop,
-                      guess_kms=_within_caps(problem, free.dv_kms, caps))
+                      guess_kms=within_caps(problem, free.dv_kms, caps))
     both = dict(iterations=free.iterations + out.iterations, wall_s=free.wall_s + out.wall_s,
                 limited=free.limited or out.limited)
     stopped = ' (stopped at the iteration or time limit: best feasible plan so far)' \

@@ -29,7 +29,8 @@ def probe_file(tmp_path):
 
 def test_the_file_gives_the_spacecraft_their_engines_and_the_mission_settings(probe_file):
     from orbit_autonomy.fleet_mission import sim_parameters
-    from orbit_autonomy.ros.demo import craft_planner_parameters, scenario_of, with_thrust
+    from orbit_autonomy.ros.demo import scenario_of
+    from orbit_autonomy.ros.demo_parameters import craft_planner_parameters, with_thrust
     fleet, mission = load_mission_file(str(probe_file))
     assert mission == {'slot_s': 900.0, 'n_slots': 4, 'truth_model': 'j2'}
     (probe,) = fleet

@@ -1,6 +1,6 @@
 """The burns nobody corrects: the last two slots' burns are sized for the engine's execution
-errors (orbit_planner.refine.uncorrected_burn_caps_kms), and a kept refined plan is replanned
-halfway into its margin (orbit_planner.refine.keep_tolerance)."""
+errors (orbit_planner.uncorrected_burns, used by orbit_planner.refine.refine_evaluated_plan),
+and a kept refined plan is replanned halfway into its margin (keep_tolerance)."""
 from __future__ import annotations
 
 import math
@@ -12,10 +12,10 @@ from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
 from orbit_planner.ga import PlanEvaluator
 from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.profiles import ga_config
-from orbit_planner.refine import (FINAL_BURN_SIGMAS, RefineProblem, RefineSettings,
-                                  accept_tolerance, exec_error_sigma, keep_tolerance,
-                                  plan_states, refine_evaluated_plan,
-                                  uncorrected_burn_caps_kms)
+from orbit_planner.refine import (RefineProblem, RefineSettings, accept_tolerance,
+                                  plan_states, refine_evaluated_plan)
+from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
+                                             keep_tolerance, uncorrected_burn_caps_kms)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.goals import Goal
 from orbit_sim.parameters import check

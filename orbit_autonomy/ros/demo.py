@@ -21,12 +21,14 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
+from orbit_autonomy.ros.demo_parameters import (craft_planner_parameters, engine_parameters,
+                                                exec_error_parameters, planner_node_parameters,
+                                                sim_node_parameters, with_thrust)
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
 from orbit_planner.profiles import describe
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
-from orbit_sim.parameters import SIM_PARAMS
 
 
 
@@ -160,49 +162,6 @@ def _check_arguments(goal: str, constellation, generations: int | None,
     return fleet
 
 
-def _sim_parameters(goal: str, fleet: bool, seed: int, mission: dict, exec_error: bool,
-                    spacecraft: tuple | None = None) -> list[Parameter]:
-    """The simulator's parameters: started by the demo (autostart false), seeded, flying
-    ``spacecraft`` (None: the bundled four, or the constellation fleet) and ``mission``'s
-    settings (``slot_s``, ``n_slots``, ``truth_model``; the bundled ones otherwise)."""
-    params = [] if fleet else [Parameter('goal', value=goal)]
-    if fleet or spacecraft is not None:
-        params += [Parameter(k, value=v) for k, v in
-                   (fm.sim_parameters(spacecraft) if spacecraft is not None
-                    else fm.sim_parameters()).items()]
-    params += [Parameter('seed', value=seed), Parameter('autostart', value=False),
-               Parameter('truth_model', value=mission.get('truth_model', 'two_body'))]
-    params += [Parameter(k, value=mission[k]) for k in ('slot_s', 'n_slots') if k in mission]
-    if exec_error:
-        params += _exec_error_parameters()
-    return params
-
-
-def _exec_error_parameters() -> list[Parameter]:
-    """``--exec-error``: 2 % and 1° (1σ), given to the simulator (the truth) and to every
-    planner (its engine's accuracy, for which it sizes the last two slots' burns)."""
-    return [Parameter('exec_error_magnitude', value=0.02),
-            Parameter('exec_error_pointing_deg', value=1.0)]
-
-
-def _planner_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
-                        seed: int, replan: bool, generations: int | None,
-                        pop_size: int | None) -> list[Parameter]:
-    """Every planner's parameters: the encoding options, the goal (or the constellation
-    design), the seed and the GA budget."""
-    ga = [Parameter(k, value=v) for k, v in (planner or {}).items()]
-    ga += [Parameter(k, value=v) for k, v in
-           (fm.planner_parameters(constellation or fm.BUNDLED_CONSTELLATION) if fleet
-            else {'goal': goal}).items()]
-    ga += [Parameter('seed', value=seed), Parameter('replan', value=replan)]
-    if generations is not None:
-        ga.append(Parameter('generations', value=generations))
-    if pop_size is not None:
-        ga += [Parameter('pop_size', value=pop_size),
-               Parameter('elite', value=max(1, pop_size // 5))]
-    return ga
-
-
 def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec_error: bool,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
@@ -215,18 +174,18 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
-    sim_params = _sim_parameters(goal, fleet, seed, mission, exec_error, spacecraft)
+    sim_params = sim_node_parameters(goal, fleet, seed, mission, exec_error, spacecraft)
     sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
     sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
     names = sim.sim.names
     initial = {n: sim.sim.elements(n) for n in names}
     initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
                      for n in names}
-    ga = _planner_parameters(goal, fleet, planner=planner, constellation=constellation,
-                             seed=seed, replan=replan, generations=generations,
-                             pop_size=pop_size) + planner_engine
+    ga = planner_node_parameters(goal, fleet, planner=planner, constellation=constellation,
+                                 seed=seed, replan=replan, generations=generations,
+                                 pop_size=pop_size) + planner_engine
     if exec_error:
-        ga += _exec_error_parameters()
+        ga += exec_error_parameters()
     own = craft_planner_parameters(spacecraft)
     planners = [PlannerNode(context=ctx, namespace=f'/{n}',
                             parameter_overrides=ga + own.get(n, [])
@@ -324,32 +283,6 @@ def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
                                      dv_used_kms=sc.dv_total_kms, dv_ref_kms=dv_ref_kms))
     row.update(engine_columns(sc))
     return row
-
-
-def engine_parameters(thrust_n: float | None, sim_params: list) -> tuple[list, list]:
-    """(simulator, planner) parameters giving every spacecraft ``thrust_n`` (N); none for
-    None (the bundled 400 N engines)."""
-    if thrust_n is None:
-        return [], []
-    names = next((p.value for p in sim_params if p.name == 'spacecraft'),
-                 SIM_PARAMS[0].default)
-    return ([Parameter(f'{n}.thrust_n', value=float(thrust_n)) for n in names],
-            [Parameter('thrust_n', value=float(thrust_n))])
-
-
-def with_thrust(spacecraft: tuple, thrust_n: float) -> tuple:
-    """``spacecraft`` with every engine's thrust set to ``thrust_n`` (N)."""
-    from dataclasses import replace
-    return tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=float(thrust_n)))
-                 for sc in spacecraft)
-
-
-def craft_planner_parameters(spacecraft: tuple | None) -> dict[str, list[Parameter]]:
-    """Each spacecraft's planner parameters for its own tank and engine (none for None:
-    the planners default to the bundled spacecraft's)."""
-    keys = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
-    return {sc.name: [Parameter(k, value=float(getattr(sc.propulsion, k))) for k in keys]
-            for sc in spacecraft or ()}
 
 
 def engine_columns(sc) -> dict:
