@@ -10,7 +10,8 @@ GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solv
                 Σ|Δv| ≤ the propellant's Δv budget,
                 |Δv_b| ≤ max_dv_kms[slot_b]   (the engine's thrust window; inf = none)
 
-with scipy's SLSQP. The fitness is a weighted sum of |term|: each term gets a slack
+with scipy's SLSQP (one solve: ``orbit_planner.refine_solve``; this module is the search
+around it). The fitness is a weighted sum of |term|: each term gets a slack
 s_k ≥ ±t_k with Σ w_k s_k ≤ tolerance (the usual smooth form of an L1 bound). Orbits
 are predicted with the GA's model (two-body Kepler steps: ``orbit_planner.refine_problem``).
 Gradients are central differences, all of one iterate's in ONE compiled call
@@ -25,11 +26,11 @@ is verified with the same flight and the exact fitness: a refined plan is return
 only if it is feasible, within the tolerance and cheaper than its start (or reaches
 the tolerance where its start did not); otherwise the start is kept. A solve that
 hits its iteration or time limit keeps the best feasible iterate seen and says so
-(``RefineResult.limited``). ROS-free: numpy and scipy.
+(``RefineResult.limited``). With the engine's execution errors, the last slots' burns are
+sized for them (``orbit_planner.uncorrected_burns``). ROS-free: numpy and scipy.
 """
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from dataclasses import dataclass, replace
@@ -37,68 +38,19 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
-
-try:
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover - depends on the install
-    threadpool_limits = None
 
 from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan_states,
                                           primer_kms)
+from orbit_planner.refine_solve import (RefineSettings, accept_tolerance, one_blas_thread,
+                                        solve_slots)
 from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
                                              uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.frames import vnb_basis
 
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
            'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots',
-           'plan_states', 'plan_positions_km', 'one_blas_thread']
-
-_BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
-#: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
-#: its constraints to ~1e-7, and the final check takes them exactly (a 1 km/s burn solved to
-#: 1.0000001 km/s failed it).
-_INSIDE = 1e-6
-
-
-def one_blas_thread():
-    """SLSQP's QPs are tiny: BLAS threads only cost (100x per iteration measured on a busy
-    two-core machine), so the solve runs with one."""
-    if threadpool_limits is None:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api='blas')
-
-
-@dataclass(frozen=True)
-class RefineSettings:
-    """How hard the refinement tries (per SLSQP solve) and its numerical choices."""
-
-    max_iter: int = 100            # SLSQP iterations per solve
-    #: Wall seconds for the whole refinement; inf by default: the iteration limits bound
-    #: it, and the plan's own deadline (``should_stop``: the planner's ``plan_deadline_s``
-    #: and the sim clock) stops it, so a campaign's plans do not depend on the CPU load.
-    time_limit_s: float = math.inf
-    eps_kms: float = 1e-4          # smoothing of |Δv| at zero (km/s)
-    drop_kms: float = 1e-3         # burns smaller than this are dropped (km/s)
-    fd_step_kms: float = 1e-6      # central-difference step (km/s)
-    tol_margin: float = 1e-4       # solve to tolerance·(1 − margin): verified plans sit inside
-    #: After the first solve: burns added where the primer exceeds 1, then one solve from
-    #: the burns spread over their neighbouring slots and the primer again.
-    neighbour_moves: bool = True
-    primer_rounds: int = 3         # rounds of burns added where the primer exceeds 1
-    primer_tol: float = 0.005      # |primer| above 1 + this is worth a burn
-    primer_burns: int = 3          # at most this many burns added per round
-    spread_slots: int = 1          # the spread solve: this many slots each side of a burn
-    ftol: float = 1e-6             # SLSQP stopping tolerance on Σ|Δv| (km/s): 1 mm/s
-    e_smooth: float = 0.01         # the e term's smoothing at e = 0, in units of the tolerance
-    dv_unit_kms: float = 0.01      # the solver's unit of Δv (km/s)
-
-    def __post_init__(self) -> None:
-        if self.max_iter < 1:
-            raise ValueError(f'max_iter must be >= 1, not {self.max_iter}')
-        if not self.time_limit_s > 0:
-            raise ValueError(f'time_limit_s must be > 0, not {self.time_limit_s}')
+           'accept_tolerance', 'plan_states', 'plan_positions_km', 'one_blas_thread']
 
 
 @dataclass(frozen=True)
@@ -120,198 +72,6 @@ class RefineResult:
     limited: bool
     message: str
     wall_s: float
-
-
-def accept_tolerance(problem: RefineProblem, settings: RefineSettings) -> float:
-    """The fitness a refined plan must verify at: the solve's target tolerance·(1 − margin),
-    plus 0.1 % of the tolerance for SLSQP's constraint accuracy, never above the tolerance."""
-    return min(problem.tol, problem.tol * (1.0 - settings.tol_margin + 1e-3))
-
-
-# ---------------------------------------------------------------------- one SLSQP solve
-class _Stop(Exception):
-    """Raised from the SLSQP callback when the deadline or the stop flag is reached."""
-
-
-class _Objective:
-    """Values and central-difference Jacobians of one slot set's constraints, cached by x.
-
-    x = [Δv of each burn (n_burns·3) in units of ``dv_unit_kms``, slacks of the goal terms
-    (n_terms) in units of the tolerance]; the cost is in units of ``dv_unit_kms`` too.
-    SLSQP's first quasi-Newton step takes its Hessian as the identity: in these units
-    that step is about one unit, and the constraints' gradients are of order one.
-    """
-
-    def __init__(self, problem: RefineProblem, slots: NDArray[np.int64],
-                 settings: RefineSettings) -> None:
-        self.p, self.slots, self.s = problem, np.asarray(slots, dtype=np.int64), settings
-        self.nb, self.nt = len(slots), problem.n_terms
-        self.nx = 3 * self.nb
-        self._key: bytes | None = None
-        self._jac_key: bytes | None = None
-        self.accept_tol = accept_tolerance(problem, settings)
-        self.noted: list[tuple[float, NDArray]] = []     # (Σ|Δv|, plan) of likely iterates
-        cap = problem.max_dv_kms[self.slots]
-        self._capped = np.flatnonzero(np.isfinite(cap))
-        self._cap2 = np.maximum(cap[self._capped] ** 2, 1e-12)
-        self.ng = len(problem.groups)
-        self._jac_rows = self._jac_template()
-        self.e_smooth = settings.e_smooth * problem.tol
-        self.unit = settings.dv_unit_kms
-
-    def _jac_template(self) -> NDArray:
-        """The constraints' Jacobian with its constant parts filled in (slack columns)."""
-        nx, nt, nb = self.nx, self.nt, self.nb
-        ng = self.ng
-        n_rows = ng + 2 * nt + nb + int(math.isfinite(self.p.budget)) + self._capped.size
-        jac = np.zeros((n_rows, nx + nt))
-        for j, (g, w) in enumerate(self.p.groups):     # one fitness bound per phase
-            jac[j, nx + g.start:nx + g.stop] = -w
-        jac[ng:ng + nt, nx:] = np.eye(nt)
-        jac[ng + nt:ng + 2 * nt, nx:] = np.eye(nt)
-        return jac
-
-    def _eval(self, x: NDArray) -> None:
-        """Constraint values at x (one flight; line searches need no more)."""
-        key = x.tobytes()
-        if key != self._key:
-            self._vals, self._key = self.p.values(self.slots, self.dv(x),
-                                                  e_smooth=self.e_smooth)[0], key
-
-    def _eval_jac(self, x: NDArray) -> None:
-        """Values and central differences at x (``RefineProblem.values``)."""
-        key = x.tobytes()
-        if key == self._jac_key:
-            return
-        self._vals, self._jac = self.p.values(self.slots, self.dv(x), self.s.fd_step_kms,
-                                             self.e_smooth)
-        self._jac *= self.unit
-        self._key = self._jac_key = key
-
-    def dv(self, x: NDArray) -> NDArray:
-        """The burns ``(n_burns, 3)`` km/s of x."""
-        return x[:self.nx].reshape(-1, 3) * self.unit
-
-    def _mags2(self, x: NDArray) -> NDArray:
-        """|Δv|² of each burn, km²/s²."""
-        b = self.dv(x)
-        return np.einsum('ij,ij->i', b, b)
-
-    def smooth_dv_kms(self, x: NDArray) -> float:
-        """Σ sqrt(|Δv|² + ε²), km/s."""
-        return float(np.sum(np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)))
-
-    def cost(self, x: NDArray) -> float:
-        return self.smooth_dv_kms(x) / self.unit
-
-    def cost_grad(self, x: NDArray) -> NDArray:
-        g = np.zeros(self.nx + self.nt)
-        g[:self.nx] = (self.dv(x) / np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)[:, None]
-                       ).reshape(-1)
-        return g
-
-    def cons(self, x: NDArray) -> NDArray:
-        """Inequalities ≥ 0: 1 − margin − Σ w s, s ∓ t/tol, perigee, budget, bounds."""
-        self._eval(x)
-        nt = self.nt
-        t, rp = self._vals[:nt] / self.p.tol, self._vals[nt:]
-        s = x[self.nx:]
-        parts = [[1.0 - self.s.tol_margin - float(np.dot(w, s[g])) for g, w in self.p.groups],
-                 s - t, s + t, rp - _INSIDE]
-        if math.isfinite(self.p.budget):
-            # The smooth cost is above Σ|Δv|: a solve within it is within the budget.
-            parts.append([(self.p.budget * (1.0 - _INSIDE) - self.smooth_dv_kms(x)) / self.unit])
-        if self._capped.size:
-            parts.append(((1.0 - 2 * _INSIDE) * self._cap2 - self._mags2(x)[self._capped])
-                         / self._cap2)
-        out = np.concatenate(parts)
-        return np.where(np.isfinite(out), out, _BAD)
-
-    def cons_jac(self, x: NDArray) -> NDArray:
-        self._eval_jac(x)
-        nx, nt, nb, ng = self.nx, self.nt, self.nb, self.ng
-        jac = np.nan_to_num(self._jac, nan=0.0, posinf=0.0, neginf=0.0)
-        out = self._jac_rows.copy()
-        out[ng:ng + nt, :nx] = -jac[:nt] / self.p.tol
-        out[ng + nt:ng + 2 * nt, :nx] = jac[:nt] / self.p.tol
-        out[ng + 2 * nt:ng + 2 * nt + nb, :nx] = jac[nt:]
-        row = ng + 2 * nt + nb
-        if math.isfinite(self.p.budget):
-            out[row] = -self.cost_grad(x)
-            row += 1
-        for k, b in enumerate(self._capped):
-            out[row + k, 3 * b:3 * b + 3] = -2.0 * self.unit * self.dv(x)[b] / self._cap2[k]
-        return out
-
-    def _fitness_jac(self) -> NDArray:
-        """The rows of the fitness bounds (one per phase): −w/tol on their slacks."""
-        rows = np.zeros((len(self.p.groups), self.nx + self.nt))
-        for j, (g, w) in enumerate(self.p.groups):
-            rows[j, self.nx + g.start:self.nx + g.stop] = -w / self.p.tol
-        return rows
-
-    def full_plan(self, x: NDArray) -> NDArray:
-        dv = np.zeros((self.p.n_slots, 3))
-        dv[self.slots] = self.dv(x)
-        return dv
-
-    def watch(self, x: NDArray) -> None:
-        """Note x if it likely verifies: within the tolerance, perigees, budget and slot
-        bounds by the solve's own values (the exact checks wait for ``best_verified``)."""
-        self._eval(x)
-        mags = np.linalg.norm(self.dv(x), axis=1)
-        total = float(np.sum(mags))
-        t, rp = self._vals[:self.nt], self._vals[self.nt:]
-        likely = (all(np.dot(w, np.abs(t[g])) <= self.accept_tol for g, w in self.p.groups)
-                  and np.all(rp >= 0) and total <= self.p.budget
-                  and np.all(mags <= self.p.max_dv_kms[self.slots]))
-        if likely:
-            self.noted.append((total, self.full_plan(x)))
-
-    def best_verified(self) -> NDArray | None:
-        """The cheapest noted iterate that verifies exactly (the limit path returns it)."""
-        for _, plan in sorted(self.noted, key=lambda item: item[0]):
-            if self.p.meets(plan, self.accept_tol)[0]:
-                return plan
-        return None
-
-
-def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
-                settings: RefineSettings, *, deadline: float = math.inf,
-                should_stop: Callable[[], bool] | None = None):
-    """One SLSQP solve with free burns at ``slots`` from ``x0_kms`` ``(n_burns, 3)``.
-
-    Returns (the best verified plan ``(n_slots, 3)`` or None, iterations, hit a limit).
-    """
-    obj = _Objective(problem, slots, settings)
-    x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
-    vals = problem.values(obj.slots, x0b.reshape(-1, 3), e_smooth=obj.e_smooth)[0]
-    s0 = np.abs(np.nan_to_num(vals[:obj.nt], nan=1.0)) / problem.tol
-    x0 = np.concatenate([x0b / obj.unit, s0])
-    obj.watch(x0)
-    iters = [0]
-
-    def callback(xk: NDArray) -> None:
-        iters[0] += 1
-        obj.watch(xk)
-        if time.monotonic() > deadline or (should_stop is not None and should_stop()):
-            raise _Stop
-
-    bounds = [(None, None)] * obj.nx + [(0.0, None)] * obj.nt
-    limited = False
-    try:
-        res = minimize(obj.cost, x0, jac=obj.cost_grad, method='SLSQP', bounds=bounds,
-                       constraints=[{'type': 'ineq', 'fun': obj.cons, 'jac': obj.cons_jac}],
-                       callback=callback,
-                       options={'maxiter': settings.max_iter,
-                                'ftol': settings.ftol / obj.unit})
-        obj.watch(res.x)
-        limited = res.status == 9                      # iteration limit
-        iters[0] = max(iters[0], int(res.nit))
-    except _Stop:
-        limited = True
-    best = obj.best_verified()
-    return best, iters[0], limited
 
 
 # ---------------------------------------------------------------------- the refinement
