@@ -223,9 +223,9 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     impulses (VNB resolved along the way).
 
     With the config's execution errors and a ``refine_margin`` (the room they may use), the
-    least-Δv plan's burns at the last slots are bounded by ``uncorrected_burn_caps_kms``
-    (``orbit_planner.uncorrected_burns``)
-    (measured at that plan): when it breaks a cap, the problem is solved again with the
+    least-Δv plan's burns at the last slots are bounded by
+    ``orbit_planner.uncorrected_burns.uncorrected_burn_caps_kms``, measured at that
+    plan: when it breaks a cap, the problem is solved again with the
     caps, from the plan with those burns cut to them (``within_caps``), and the best plan
     within the caps is flown: that solve's, else the GA's plan if it is within them (the
     caps may make the flown plan dearer than the GA's). If no plan within the caps verifies,
