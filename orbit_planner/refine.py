@@ -31,6 +31,7 @@ sized for them (``orbit_planner.uncorrected_burns``). ROS-free: numpy and scipy.
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, replace
@@ -51,6 +52,10 @@ from orbit_sim.frames import vnb_basis
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
            'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots',
            'accept_tolerance', 'plan_states', 'plan_positions_km', 'one_blas_thread']
+
+
+#: What a message says of a refinement that stopped at a limit.
+_LIMITED = ' (stopped at the iteration or time limit: best feasible plan so far)'
 
 
 @dataclass(frozen=True)
@@ -211,7 +216,7 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
     else:
         msg = f'kept the start plan ({search.iterations} SLSQP iterations found none cheaper)'
     if search.limited:
-        msg += ' (stopped at the iteration or time limit: best feasible plan so far)'
+        msg += _LIMITED
     return RefineResult(search.best.copy(), fit, feasible, total, search.start_dv, improved,
                         search.iterations, search.limited, msg, time.monotonic() - t0)
 
@@ -246,15 +251,15 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     note = ('the last slots\' burns at most '
             f'{"/".join("-" if math.isinf(c) else f"{c * 1000:.0f}" for c in caps)} m/s for '
             f'their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
-    capped = RefineProblem.from_evaluator(evaluator, max_dv_kms)
+    capped = copy.copy(problem)                      # the same problem with the caps
+    capped.max_dv_kms = problem.max_dv_kms.copy()
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
     out = refine_plan(capped, start, settings, should_stop=should_stop,
                       guess_kms=within_caps(problem, free.dv_kms, caps))
     both = dict(iterations=free.iterations + out.iterations, wall_s=free.wall_s + out.wall_s,
                 limited=free.limited or out.limited)
-    stopped = ' (stopped at the iteration or time limit: best feasible plan so far)' \
-        if both['limited'] else ''
+    stopped = _LIMITED if both['limited'] else ''
     if out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]:
         what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
                 if out.improved else f'kept the start plan ({out.dv_total_kms * 1000:.1f} m/s)')

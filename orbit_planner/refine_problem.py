@@ -189,8 +189,8 @@ class RefineProblem:
     def values(self, slots: NDArray[np.int64], dv_kms: NDArray[np.float64],
                fd_step_kms: float | None = None, e_smooth: float = 0.0):
         """[signed goal terms (``timeline_terms``), perigee / minimum − 1 after each burn] of
-        burns ``dv_kms`` ``(n_burns, 3)`` at ``slots``, and with ``fd_step_kms`` their central-difference
-        Jacobian ``(n_values, 3·n_burns)`` (else None): one compiled call
+        burns ``dv_kms`` ``(n_burns, 3)`` at ``slots``, and with ``fd_step_kms`` their
+        central-difference Jacobian ``(n_values, 3·n_burns)`` (else None): one compiled call
         (``orbit_planner.refine_kernel``), or one numpy batch of every perturbation.
         ``e_smooth`` > 0: a goal of e = 0 scores sqrt(e² + e_smooth²) (smooth at e = 0, where
         least-Δv plans tend to end, and never below e)."""
@@ -219,6 +219,7 @@ class RefineProblem:
             return vals[0], None
         with np.errstate(invalid='ignore'):      # NaN rows (an escape): zeroed by the solve
             return vals[0], (vals[1:1 + nx] - vals[1 + nx:]).T / (2 * fd_step_kms)
+
     def timeline_terms(self, slots: NDArray[np.int64], dv: NDArray[np.float64], r: NDArray,
                        v: NDArray) -> NDArray[np.float64]:
         """Every phase's signed terms, the end goal's last, ``(M, n_terms)``, for burns

@@ -41,9 +41,9 @@ def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64
                               sigma: float, fitness_room: float) -> NDArray[np.float64]:
     """The largest |Δv| of a burn at each of the last ``UNCORRECTED_SLOTS`` slots so that
     its execution error of ``FINAL_BURN_SIGMAS``·``sigma``·|Δv| raises the final fitness by
-    at most its share of ``fitness_room`` (room/√n of the n slots, their errors being
-    independent; also when the horizon has one slot left, the other error being flown
-    already). No later burn corrects those errors, and a least-Δv plan tends to put
+    at most its share of ``fitness_room`` (room/√2: the two errors are independent, and
+    both land in the final orbit also when the horizon has one slot left, the other burn
+    being flown already). No later burn corrects those errors, and a least-Δv plan tends to put
     its largest burn last (measured: a 1000 m/s burn at the final slot with 2 % and 1°
     errors took a plan predicted at 0.0035 to 0.0189).
 
@@ -58,8 +58,6 @@ def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64
         return caps
     dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     used = np.flatnonzero(np.linalg.norm(dv, axis=1) > 0)
-    # Both burns' errors land in the final orbit, also when one of them is already flown
-    # (a horizon of one slot): each gets 1/√2 of the room.
     room = fitness_room / math.sqrt(UNCORRECTED_SLOTS)
     for j, slot in enumerate(range(problem.n_slots - n_last, problem.n_slots)):
         slots = np.union1d(used, [slot])
