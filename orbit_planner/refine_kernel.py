@@ -10,6 +10,12 @@ central difference in which a perturbed burn b starts from the nominal state at 
 slot (the arcs before it are not flown again). A time-dependent goal (``u_deg``) is
 scored after a coast from the last burn to the end of the horizon (``tail_s``), as
 ``RefineProblem.fly`` scores it. ``TERM_CODES`` names the goal terms.
+
+``SlsqpRows`` goes one step further for the solve (``orbit_planner.refine_solve``): the
+flight, SLSQP's inequality rows and their Jacobian, the cost and its gradient, and the
+check that an iterate likely verifies, each one compiled call per iterate. Assembled in
+numpy those cost ~0.3 ms an iteration against the flight's ~0.05 ms (measured on the
+reproduce pairs: 0.75 → 0.37 ms an iteration, the median plan 0.38 → 0.25 s).
 Pure numpy and numba; ``AVAILABLE`` is False without numba (callers fly numpy batches).
 """
 from __future__ import annotations
@@ -21,7 +27,7 @@ from numpy.typing import NDArray
 
 from orbit_sim import _jit
 
-__all__ = ['AVAILABLE', 'TERM_CODES', 'flight_values']
+__all__ = ['AVAILABLE', 'TERM_CODES', 'flight_values', 'SlsqpRows']
 
 #: The code of each goal target in the kernel (``orbit_sim.goals.TERM_NAMES``).
 TERM_CODES = {'a_km': 0, 'e': 1, 'i_deg': 2, 'raan_deg': 3, 'argp_deg': 4, 'u_deg': 5}
@@ -151,3 +157,169 @@ def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64]
             problem.term_targets, float(e_smooth), float(problem.rp_min_km),
             float(fd_step_kms) if with_jac else 0.0, with_jac, vals, jac)
     return vals, (jac if with_jac else None)
+
+
+if AVAILABLE:
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _slsqp_rows(x, unit, r0, v0, gaps_s, tail_s, mu, codes, targets, e_smooth, rp_min_km,
+                    h, tol, margin, inside, bad, term_group, term_weight, n_groups, budget,
+                    eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
+        """SLSQP's inequality rows (≥ 0) at x, and with ``with_jac`` their Jacobian, as
+        ``orbit_planner.refine_solve._Objective`` lays them out: one bound per phase
+        1 − margin − Σ w s, then s − t/tol, s + t/tol, perigee ratio − inside, the budget
+        row (when ``budget`` is finite) and one row per capped burn. x = [burns in
+        ``unit`` km/s, slacks in tolerances]; ``vals``/``jac`` are the flight's buffers."""
+        nt = codes.shape[0]
+        nb = gaps_s.shape[0]
+        nx = 3 * nb
+        dv = np.empty((nb, 3))
+        for b in range(nb):
+            for c in range(3):
+                dv[b, c] = x[3 * b + c] * unit
+        _flight(r0, v0, gaps_s, tail_s, dv, mu, codes, targets, e_smooth, rp_min_km, h,
+                with_jac, vals, jac)
+        if with_jac:
+            out_j[:, :] = 0.0
+        for j in range(n_groups):
+            out_c[j] = 1.0 - margin
+        for k in range(nt):
+            out_c[term_group[k]] -= term_weight[k] * x[nx + k]
+            t = vals[k] / tol
+            out_c[n_groups + k] = x[nx + k] - t
+            out_c[n_groups + nt + k] = x[nx + k] + t
+            if with_jac:
+                out_j[term_group[k], nx + k] = -term_weight[k]
+                out_j[n_groups + k, nx + k] = 1.0
+                out_j[n_groups + nt + k, nx + k] = 1.0
+                for col in range(nx):
+                    g = jac[k, col]
+                    g = g * unit / tol if math.isfinite(g) else 0.0
+                    out_j[n_groups + k, col] = -g
+                    out_j[n_groups + nt + k, col] = g
+        row = n_groups + 2 * nt
+        for b in range(nb):
+            out_c[row + b] = vals[nt + b] - inside
+            if with_jac:
+                for col in range(nx):
+                    g = jac[nt + b, col]
+                    out_j[row + b, col] = g * unit if math.isfinite(g) else 0.0
+        row += nb
+        if math.isfinite(budget):
+            smooth = 0.0
+            for b in range(nb):
+                smooth += math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
+                                    + eps_kms * eps_kms)
+            out_c[row] = (budget * (1.0 - inside) - smooth) / unit
+            if with_jac:
+                for b in range(nb):
+                    sq = math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
+                                   + eps_kms * eps_kms)
+                    for c in range(3):
+                        out_j[row, 3 * b + c] = -dv[b, c] / sq
+            row += 1
+        for q in range(capped.shape[0]):
+            b = capped[q]
+            m2 = dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
+            out_c[row + q] = ((1.0 - 2.0 * inside) * cap2[q] - m2) / cap2[q]
+            if with_jac:
+                for c in range(3):
+                    out_j[row + q, 3 * b + c] = -2.0 * unit * dv[b, c] / cap2[q]
+        for r in range(out_c.shape[0]):
+            if not math.isfinite(out_c[r]):
+                out_c[r] = bad
+
+    @numba.njit(cache=True, nogil=True)
+    def _smooth_cost(x, nx, unit, eps_kms, with_grad, grad):
+        """Σ sqrt(|Δv|² + ε²) / unit of the burns in x (``unit`` km/s), and with
+        ``with_grad`` its gradient into ``grad`` (zero on the slacks)."""
+        total = 0.0
+        for b in range(nx // 3):
+            d0, d1, d2 = x[3 * b] * unit, x[3 * b + 1] * unit, x[3 * b + 2] * unit
+            sq = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2 + eps_kms * eps_kms)
+            total += sq
+            if with_grad:
+                grad[3 * b], grad[3 * b + 1], grad[3 * b + 2] = d0 / sq, d1 / sq, d2 / sq
+        if with_grad:
+            grad[nx:] = 0.0
+        return total / unit
+
+    @numba.njit(cache=True, nogil=True)
+    def _likely_total(x, unit, vals, term_group, term_weight, n_groups, accept_tol, budget,
+                      max_dv_kms):
+        """Σ|Δv| km/s of the burns in x if the flight's ``vals`` are within ``accept_tol``
+        (every phase), every perigee ratio ≥ 0, within the budget and every burn within
+        ``max_dv_kms``; else −1."""
+        nb = max_dv_kms.shape[0]
+        nt = term_group.shape[0]
+        fit = np.zeros(n_groups)
+        for k in range(nt):
+            fit[term_group[k]] += term_weight[k] * abs(vals[k])
+        for j in range(n_groups):
+            if not fit[j] <= accept_tol:
+                return -1.0
+        total = 0.0
+        for b in range(nb):
+            if not vals[nt + b] >= 0.0:
+                return -1.0
+            m = unit * math.sqrt(x[3 * b] ** 2 + x[3 * b + 1] ** 2 + x[3 * b + 2] ** 2)
+            if not m <= max_dv_kms[b]:
+                return -1.0
+            total += m
+        return total if total <= budget else -1.0
+
+
+class SlsqpRows:
+    """One slot set's SLSQP rows in one compiled call per iterate (``_slsqp_rows``).
+
+    ``problem`` a ``RefineProblem`` with ``compiled`` set, ``slots`` the burns' slots;
+    the numbers are ``_Objective``'s (units, margins, caps). ``rows(x, with_jac)``
+    fills ``c`` (and ``j``) and the flight's ``vals``: signed terms, perigee ratios."""
+
+    def __init__(self, problem, slots: NDArray[np.int64], *, unit: float, fd_step_kms: float,
+                 e_smooth: float, margin: float, inside: float, bad: float, eps_kms: float,
+                 capped: NDArray[np.int64], cap2: NDArray[np.float64]) -> None:
+        slots = np.asarray(slots, dtype=np.int64)
+        nb, nt = slots.size, problem.n_terms
+        self.p = problem
+        self.gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * problem.slot_s
+        self.tail_s = float((problem.n_slots - (int(slots[-1]) if nb else 0)) * problem.slot_s
+                            if problem.goal.time_dependent else 0.0)
+        self.term_group = np.empty(nt, dtype=np.int64)
+        self.term_weight = np.empty(nt)
+        for j, (g, w) in enumerate(problem.groups):
+            self.term_group[g] = j
+            self.term_weight[g] = w
+        self.n_groups = len(problem.groups)
+        self.capped = np.asarray(capped, dtype=np.int64)
+        self.cap2 = np.asarray(cap2, dtype=np.float64)
+        self.numbers = (float(unit), float(fd_step_kms), float(e_smooth), float(margin),
+                        float(inside), float(bad), float(eps_kms))
+        n_rows = self.n_groups + 2 * nt + nb + int(math.isfinite(problem.budget)) + \
+            self.capped.size
+        self.vals = np.empty(nt + nb)
+        self._jac = np.empty((nt + nb, 3 * nb))
+        self.c = np.empty(n_rows)
+        self.j = np.empty((n_rows, 3 * nb + nt))
+        self.max_dv_kms = np.ascontiguousarray(problem.max_dv_kms[slots], dtype=np.float64)
+        self._no_grad = np.empty(0)
+
+    def cost(self, x: NDArray[np.float64], grad: NDArray[np.float64] | None = None) -> float:
+        """Σ sqrt(|Δv|² + ε²) in ``unit``, and its gradient into ``grad`` when given."""
+        unit, eps = self.numbers[0], self.numbers[6]
+        return _smooth_cost(x, 3 * self.gaps.size, unit, eps, grad is not None,
+                            self._no_grad if grad is None else grad)
+
+    def likely_total(self, x: NDArray[np.float64], accept_tol: float) -> float:
+        """Σ|Δv| km/s at x if its last flight (``rows``) likely verifies, else −1."""
+        return _likely_total(x, self.numbers[0], self.vals, self.term_group, self.term_weight,
+                             self.n_groups, float(accept_tol), float(self.p.budget),
+                             self.max_dv_kms)
+
+    def rows(self, x: NDArray[np.float64], with_jac: bool) -> None:
+        p = self.p
+        unit, h, e_smooth, margin, inside, bad, eps = self.numbers
+        _slsqp_rows(np.ascontiguousarray(x, dtype=np.float64), unit, p.r0, p.v0, self.gaps,
+                    self.tail_s, float(p.mu), p.term_codes, p.term_targets, e_smooth,
+                    float(p.rp_min_km), h, float(p.tol), margin, inside, bad,
+                    self.term_group, self.term_weight, self.n_groups, float(p.budget), eps,
+                    self.capped, self.cap2, with_jac, self.vals, self._jac, self.c, self.j)

@@ -4,8 +4,9 @@
 of slots from a start: the cost Σ sqrt(|Δv|² + ε²), one L1 fitness bound per phase (slacks
 s_k ≥ ±t_k, Σ w_k s_k ≤ tolerance·(1 − margin)), the perigee after every burn, the Δv budget
 and per-slot |Δv| bounds, with the constraints and their Jacobian from one call of
-``RefineProblem.values`` per iterate (``_Objective``), and keeps the cheapest iterate that
-verifies exactly. ``RefineSettings`` are its knobs and the refinement's.
+``RefineProblem.values`` per iterate (``_Objective``; assembled by one compiled call,
+``refine_kernel.SlsqpRows``, where the problem is compiled), and keeps the cheapest iterate
+that verifies exactly. ``RefineSettings`` are its knobs and the refinement's.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ try:
 except ImportError:  # pragma: no cover - depends on the install
     threadpool_limits = None
 
+from orbit_planner import refine_kernel
 from orbit_planner.refine_problem import RefineProblem
 
 __all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'one_blas_thread']
@@ -112,6 +114,12 @@ class _Objective:
         self._jac_rows = self._jac_template()
         self.e_smooth = settings.e_smooth * problem.tol
         self.unit = settings.dv_unit_kms
+        #: The rows and their Jacobian in one compiled call (None: assembled here in numpy).
+        self._rows = refine_kernel.SlsqpRows(
+            problem, self.slots, unit=self.unit, fd_step_kms=settings.fd_step_kms,
+            e_smooth=self.e_smooth, margin=settings.tol_margin, inside=_INSIDE, bad=_BAD,
+            eps_kms=settings.eps_kms, capped=self._capped, cap2=self._cap2) \
+            if problem.compiled and refine_kernel.AVAILABLE else None
 
     def _jac_template(self) -> NDArray:
         """The constraints' Jacobian with its constant parts filled in (slack columns)."""
@@ -128,14 +136,24 @@ class _Objective:
     def _eval(self, x: NDArray) -> None:
         """Constraint values at x (one flight; line searches need no more)."""
         key = x.tobytes()
-        if key != self._key:
-            self._vals, self._key = self.p.values(self.slots, self.dv(x),
-                                                  e_smooth=self.e_smooth)[0], key
+        if key == self._key:
+            return
+        if self._rows is not None:
+            self._rows.rows(x, False)
+            self._vals = self._rows.vals
+        else:
+            self._vals = self.p.values(self.slots, self.dv(x), e_smooth=self.e_smooth)[0]
+        self._key = key
 
     def _eval_jac(self, x: NDArray) -> None:
         """Values and central differences at x (``RefineProblem.values``)."""
         key = x.tobytes()
         if key == self._jac_key:
+            return
+        if self._rows is not None:
+            self._rows.rows(x, True)
+            self._vals = self._rows.vals
+            self._key = self._jac_key = key
             return
         self._vals, self._jac = self.p.values(self.slots, self.dv(x), self.s.fd_step_kms,
                                              self.e_smooth)
@@ -156,10 +174,15 @@ class _Objective:
         return float(np.sum(np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)))
 
     def cost(self, x: NDArray) -> float:
+        if self._rows is not None:
+            return self._rows.cost(x)
         return self.smooth_dv_kms(x) / self.unit
 
     def cost_grad(self, x: NDArray) -> NDArray:
         g = np.zeros(self.nx + self.nt)
+        if self._rows is not None:
+            self._rows.cost(x, g)
+            return g
         g[:self.nx] = (self.dv(x) / np.sqrt(self._mags2(x) + self.s.eps_kms ** 2)[:, None]
                        ).reshape(-1)
         return g
@@ -167,6 +190,8 @@ class _Objective:
     def cons(self, x: NDArray) -> NDArray:
         """Inequalities ≥ 0: 1 − margin − Σ w s, s ∓ t/tol, perigee, budget, bounds."""
         self._eval(x)
+        if self._rows is not None:
+            return self._rows.c.copy()
         nt = self.nt
         t, rp = self._vals[:nt] / self.p.tol, self._vals[nt:]
         s = x[self.nx:]
@@ -183,6 +208,8 @@ class _Objective:
 
     def cons_jac(self, x: NDArray) -> NDArray:
         self._eval_jac(x)
+        if self._rows is not None:
+            return self._rows.j.copy()
         nx, nt, nb, ng = self.nx, self.nt, self.nb, self.ng
         jac = np.nan_to_num(self._jac, nan=0.0, posinf=0.0, neginf=0.0)
         out = self._jac_rows.copy()
@@ -197,13 +224,6 @@ class _Objective:
             out[row + k, 3 * b:3 * b + 3] = -2.0 * self.unit * self.dv(x)[b] / self._cap2[k]
         return out
 
-    def _fitness_jac(self) -> NDArray:
-        """The rows of the fitness bounds (one per phase): −w/tol on their slacks."""
-        rows = np.zeros((len(self.p.groups), self.nx + self.nt))
-        for j, (g, w) in enumerate(self.p.groups):
-            rows[j, self.nx + g.start:self.nx + g.stop] = -w / self.p.tol
-        return rows
-
     def full_plan(self, x: NDArray) -> NDArray:
         dv = np.zeros((self.p.n_slots, 3))
         dv[self.slots] = self.dv(x)
@@ -213,6 +233,11 @@ class _Objective:
         """Note x if it likely verifies: within the tolerance, perigees, budget and slot
         bounds by the solve's own values (the exact checks wait for ``best_verified``)."""
         self._eval(x)
+        if self._rows is not None:
+            total = self._rows.likely_total(x, self.accept_tol)
+            if total >= 0.0:
+                self.noted.append((total, self.full_plan(x)))
+            return
         mags = np.linalg.norm(self.dv(x), axis=1)
         total = float(np.sum(mags))
         t, rp = self._vals[:self.nt], self._vals[self.nt:]

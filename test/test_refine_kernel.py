@@ -154,3 +154,82 @@ def test_compiled_plan_positions_equal_the_numpy_plan_states():
     got = plan_positions_km(p, dv)
     assert got.shape == (73, 3)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+
+
+def _rows_problem(goal: Goal) -> RefineProblem:
+    """``_problem``'s start with a Δv budget and per-slot caps (some slots without one)."""
+    i = math.radians(60.0)
+    caps = np.where(np.arange(30) % 3 == 0, np.inf, 0.3)
+    return RefineProblem(np.array([R_KM, 0.0, 0.0]), V_KMS * np.array([0.0, math.cos(i),
+                         math.sin(i)]), goal, n_slots=30, slot_s=1200.0, mu=MU,
+                         goal_tolerance=TOL, rp_min_km=6578.137, dv_budget_kms=1.5,
+                         max_dv_kms=caps)
+
+
+_SLOT_GOAL = Goal('slot', {'a_km': 7000.0, 'e': 0.0, 'i_deg': 62.0, 'raan_deg': 3.0,
+                           'u_deg': 200.0}, {'u_deg': 0.2})
+
+
+@pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
+@pytest.mark.parametrize('goal', [goal_from_name(g) for g in PRESETS] + [_SLOT_GOAL],
+                         ids=list(PRESETS) + ['slot'])
+def test_the_compiled_slsqp_rows_equal_the_numpy_assembly(goal):
+    """SLSQP's rows, their Jacobian, the cost and its gradient in one compiled call
+    (``refine_kernel.SlsqpRows``) against ``_Objective``'s numpy assembly of the same
+    flight, with a budget and caps on some burns (measured: equal to ~2e-16)."""
+    from orbit_planner.refine_solve import _Objective
+    p = _rows_problem(goal)
+    slots = np.array([0, 2, 5, 9, 20, 21])         # caps on 2, 5, 20 only
+    compiled = _Objective(p, slots, RefineSettings())
+    numpy_ = _Objective(p, slots, RefineSettings())
+    numpy_._rows = None
+    assert compiled._rows is not None and compiled._capped.tolist() == [1, 2, 4]
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x = np.concatenate([rng.normal(0.0, 8.0, 18), rng.uniform(0.0, 2.0, p.n_terms)])
+        np.testing.assert_allclose(compiled.cons(x), numpy_.cons(x), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(compiled.cons_jac(x), numpy_.cons_jac(x), rtol=0,
+                                   atol=1e-12)
+        assert compiled.cost(x) == pytest.approx(numpy_.cost(x), abs=1e-12)
+        np.testing.assert_allclose(compiled.cost_grad(x), numpy_.cost_grad(x), rtol=0,
+                                   atol=1e-12)
+    x[3 * 1] = 1e3                                  # a burn of 10 km/s: escapes, over cap
+    assert np.all(np.isfinite(compiled.cons(x)))
+    np.testing.assert_allclose(compiled.cons(x), numpy_.cons(x), rtol=0, atol=1e-12)
+
+
+@pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
+def test_the_compiled_watch_notes_the_iterates_the_numpy_one_notes():
+    """An iterate is noted (likely to verify) by the compiled check exactly when by the
+    numpy one, at the same Σ|Δv|: a refined plan with 1 % more Δv (inside the goal with the
+    e term smoothed) is noted; the same plan over a cap of 0.99 of its burn, over a budget
+    of 0.99 of its Δv, or at half its burns (off the goal) is not."""
+    from orbit_planner.refine_solve import _Objective
+    goal = Goal('tilt', {'e': 0.0, 'i_deg': 62.0})
+    p = _rows_problem(goal)
+    normal = np.cross(p.r0, p.v0) / np.linalg.norm(np.cross(p.r0, p.v0))
+    start = np.zeros((30, 3))
+    start[[0, 1]] = -0.2 * normal                  # about the 2° tilt, at and after the node
+    out = refine_plan(p, start, RefineSettings(neighbour_moves=False))
+    assert out.feasible and out.improved
+    plan = 1.01 * out.dv_kms
+    slots = np.flatnonzero(np.linalg.norm(plan, axis=1) > 0)
+    burn = np.linalg.norm(plan[slots[0]])
+    tight_cap, tight_budget = _rows_problem(goal), _rows_problem(goal)
+    tight_cap.max_dv_kms[slots[0]] = 0.99 * burn
+    tight_budget.budget = 0.99 * 1.01 * out.dv_total_kms
+    noted = {}
+    for name in ('compiled', 'numpy'):
+        got = []
+        for problem, scale in ((p, 1.0), (tight_cap, 1.0), (tight_budget, 1.0), (p, 0.5)):
+            obj = _Objective(problem, slots, RefineSettings())
+            if name == 'numpy':
+                obj._rows = None
+            obj.watch(np.concatenate([scale * plan[slots].reshape(-1) / obj.unit,
+                                      np.zeros(p.n_terms)]))
+            got.append([total for total, _ in obj.noted])
+        noted[name] = got
+    assert noted['compiled'][0] == pytest.approx([1.01 * out.dv_total_kms], abs=1e-9)
+    assert noted['compiled'][1:] == [[], [], []]
+    assert noted['numpy'][1:] == [[], [], []]
+    assert noted['numpy'][0] == pytest.approx(noted['compiled'][0], abs=1e-12)
