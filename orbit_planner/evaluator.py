@@ -85,6 +85,9 @@ class GAConfig:
     restarts: int = 1                 # independent evolutions + polish; the best one wins
     transfer_tries: int = 4           # fuel polish: samples of transfer moves in a row that
                                       # may bring nothing before it stops
+    #: fuel polish: rounds it may take once the plan is within goal_tolerance (None: all of
+    #: polish_rounds). With the continuous refinement 2: the refinement trims the Δv.
+    polish_past_goal: int | None = None
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2
     #: Finite burns (orbit_planner.engine): (thrust N, Isp s, mass kg at the start); the
@@ -129,6 +132,8 @@ class GAConfig:
             (self.polish_width >= 0, 'polish_width must be >= 0'),
             (self.restarts >= 1, 'restarts must be >= 1'),
             (self.transfer_tries >= 1, 'transfer_tries must be >= 1'),
+            (self.polish_past_goal is None or self.polish_past_goal >= 0,
+             f'polish_past_goal must be >= 0 or None, not {self.polish_past_goal}'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
         ]
         checks += _refine_checks(self)

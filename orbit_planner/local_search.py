@@ -131,7 +131,10 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     every improvement. With the ``fuel`` objective the last neighbourhood is
     ``transfer_neighbours``, too large to evaluate whole: each round takes a
     random ``transfer_sample`` of it (from ``rng``), and the search ends after
-    ``transfer_tries`` (default ``config.transfer_tries``) samples in a row bring nothing. For ``paper`` the score
+    ``transfer_tries`` (default ``config.transfer_tries``) samples in a row bring nothing,
+    or, with ``config.polish_past_goal``, that many rounds after the plan is within
+    ``goal_tolerance`` (where a continuous refinement follows, which trims the Δv better
+    than more discrete moves; the rounds that reach the goal are never cut). For ``paper`` the score
     is the goal fitness; for ``fuel`` it is lexicographic (tolerance first,
     then Δv, then the fitness as the tie-break: ``lex_better``, exact, so nearing
     the goal never buys Δv). ``plan_fitness`` is the start plan's fitness (evaluated
@@ -147,10 +150,15 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     if cfg.objective == 'fuel':
         steps.append(('transfer', 0))
         rng = rng if rng is not None else np.random.default_rng(0)
-    improved, step, failed_samples = 0, 0, 0
+    past_goal = cfg.polish_past_goal if cfg.objective == 'fuel' else None
+    improved, step, failed_samples, rounds_past_goal = 0, 0, 0, 0
     for _ in range(rounds):
         if should_stop is not None and should_stop():
             break
+        if past_goal is not None and best_fit <= cfg.goal_tolerance:
+            if rounds_past_goal >= past_goal:
+                break
+            rounds_past_goal += 1
         kind, width = steps[step]
         if kind == 'window':
             neigh, start = window_neighbours(best, width, n_values=cfg.n_values, with_start=True)

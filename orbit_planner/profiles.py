@@ -48,8 +48,12 @@ OBJECTIVE_SETTINGS: dict[str, dict[str, Any]] = {
 #: objective's 67 generations) is enough when its best plan is refined. The restarts were
 #: there to remove tails of poor structure, which the refinement removes: on the five worst
 #: reproduce pairs x 5 seeds the median Δv/dv_ref was 0.979-1.252 with one evolution and
-#: 0.982-1.249 with three, each refined (issue #19), for a third of the GA's work.
-REFINE_SETTINGS: dict[str, dict[str, Any]] = {'none': {}, 'continuous': {'restarts': 1}}
+#: 0.982-1.249 with three, each refined (issue #19), for a third of the GA's work. The
+#: local search stops two rounds after its plan reaches the tolerance (``polish_past_goal``):
+#: its later rounds trim Δv in discrete steps, which the refinement does continuously.
+REFINE_SETTINGS: dict[str, dict[str, Any]] = {'none': {},
+                                              'continuous': {'restarts': 1,
+                                                             'polish_past_goal': 2}}
 
 
 def parse_levels_mps(text: str | Sequence[float]) -> tuple[float, ...]:

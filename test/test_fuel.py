@@ -1,5 +1,7 @@
 """Plan encodings (VNB frame, several levels, diagonals), the fuel objective, the Δv budget,
 gene validation at the API boundary, profiles, and the GA steps that must happen."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -290,6 +292,42 @@ def test_interbreeding_immigrants_and_polish_each_happen_and_change_the_result()
     assert no_immigrants.plan.tobytes() != base.plan.tobytes()
     polished = run(stagnation_generations=3, polish_rounds=20)
     assert polished.polish_improvements >= 1 and polished.fitness < base.fitness
+
+
+def test_polish_past_goal_stops_that_many_rounds_after_the_plan_reaches_the_tolerance(
+        monkeypatch):
+    """``polish_past_goal`` k: the rounds that reach the tolerance all run, then k more
+    (each one batch of neighbours); without it the search runs on and trims more Δv. The
+    refined fuel profile sets 2, the unrefined none (its rounds are its only Δv trim)."""
+    cfg = ga_config('fuel', refine='none', generations=10, restarts=1)
+    assert cfg.polish_past_goal is None and ga_config('fuel').polish_past_goal == 2
+    r0, v0 = DEFAULT_SPACECRAFT[0].state_km()
+    goal = PRESETS['polar_circular']
+    start_ev = ga.PlanEvaluator(r0, v0, goal, replace(cfg, polish_rounds=0))
+    start = ga.run_ga(start_ev, np.random.default_rng(2))
+    assert start.fitness > 10 * cfg.goal_tolerance        # the polish must reach the goal
+    calls = []
+    real = ga.PlanEvaluator.evaluate_from
+    monkeypatch.setattr(ga.PlanEvaluator, 'evaluate_from',
+                        lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
+    out = {}
+    for k in (0, 2, None):
+        calls.clear()
+        ev = ga.PlanEvaluator(r0, v0, goal, replace(cfg, polish_past_goal=k))
+        p = ga.polish(ev, start.plan, start.score, 200, rng=np.random.default_rng(0),
+                      plan_fitness=start.fitness)
+        out[k] = (len(calls), p.fitness, float(ev.evaluate(p.plan[None]).dv_kms[0]))
+    assert all(fit <= cfg.goal_tolerance for _, fit, _ in out.values())
+    # k = 0 stops at the round that reached the tolerance: one round fewer had not.
+    ev = ga.PlanEvaluator(r0, v0, goal, cfg)
+    short = ga.polish(ev, start.plan, start.score, out[0][0] - 1,
+                      rng=np.random.default_rng(0), plan_fitness=start.fitness)
+    assert short.fitness > cfg.goal_tolerance
+    assert out[2][0] == out[0][0] + 2
+    assert out[None][0] > out[2][0] + 2                   # (measured: 0: 6, 2: 8, None: 23)
+    assert out[None][2] < out[2][2] < out[0][2]           # (measured: 2.45, 2.50, 2.55 km/s)
+    with pytest.raises(ValueError, match='polish_past_goal must be >= 0 or None, not -1'):
+        replace(cfg, polish_past_goal=-1)
 
 
 # --------------------------------------------------------------------------- profiles
