@@ -50,7 +50,11 @@ def one_blas_thread():
 class RefineSettings:
     """How hard the refinement tries (per SLSQP solve) and its numerical choices."""
 
-    max_iter: int = 100            # SLSQP iterations per solve
+    #: SLSQP iterations per solve: 100 stopped 48 % of the first solves on the reproduce
+    #: table (2 % with 200; the median first solve takes 99) and left a campaign plan whose
+    #: capped solve (``uncorrected_burns``) had not converged flying uncapped (fitness
+    #: 0.020); with 200 both converge, at the same median plan wall.
+    max_iter: int = 200
     #: Wall seconds for the whole refinement; inf by default: the iteration limits bound
     #: it, and the plan's own deadline (``should_stop``: the planner's ``plan_deadline_s``
     #: and the sim clock) stops it, so a campaign's plans do not depend on the CPU load.
