@@ -231,10 +231,11 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     least-Δv plan's burns at the last slots are bounded by
     ``orbit_planner.uncorrected_burns.uncorrected_burn_caps_kms``, measured at that
     plan: when it breaks a cap, the problem is solved again with the
-    caps, from the plan with those burns cut to them (``within_caps``), and the best plan
-    within the caps is flown: that solve's, else the GA's plan if it is within them (the
-    caps may make the flown plan dearer than the GA's). If no plan within the caps verifies,
-    the least-Δv plan is flown and the message says so."""
+    caps, from the plan with those burns cut to them (``within_caps``), and, if nothing
+    within the caps verifies from there, again from the GA's plan cut the same way. The best plan within the caps is flown: a solve's, else the
+    GA's plan if it is within them (the caps may make the flown plan dearer than the GA's).
+    If no plan within the caps verifies, the least-Δv plan is flown and the message says
+    so."""
     cfg = evaluator.config
     problem = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     start = evaluator.impulses_kms(np.asarray(genes, dtype=np.int8).reshape(1, -1))[0]
@@ -255,12 +256,25 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     capped.max_dv_kms = problem.max_dv_kms.copy()
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
-    out = refine_plan(capped, start, settings, should_stop=should_stop,
-                      guess_kms=within_caps(problem, free.dv_kms, caps))
-    both = dict(iterations=free.iterations + out.iterations, wall_s=free.wall_s + out.wall_s,
-                limited=free.limited or out.limited)
+    iterations, wall_s, limited = free.iterations, free.wall_s, free.limited
+    # From the least-Δv plan with its excess moved (``within_caps``), else from the GA's
+    # plan treated the same way: where the first guess failed in the campaign (the
+    # least-Δv plan then flew to fitness 0.013), the second verified, at 1-16 % more Δv.
+    guesses = []
+    for plan in (free.dv_kms, start):
+        guess = within_caps(problem, plan, caps)
+        if guess is None and None in guesses:      # a one-slot horizon: both from the start
+            break
+        guesses.append(guess)
+        out = refine_plan(capped, start, settings, should_stop=should_stop, guess_kms=guess)
+        iterations, wall_s = iterations + out.iterations, wall_s + out.wall_s
+        limited = limited or out.limited
+        within = out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]
+        if within or (should_stop is not None and should_stop()):
+            break
+    both = dict(iterations=iterations, wall_s=wall_s, limited=limited)
     stopped = _LIMITED if both['limited'] else ''
-    if out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]:
+    if within:
         what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
                 if out.improved else f'kept the start plan ({out.dv_total_kms * 1000:.1f} m/s)')
         return replace(out, message=f'{what} in {both["iterations"]} SLSQP iterations with '

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from orbit_planner.refine_problem import RefineProblem, primer_kms
 
 __all__ = ['FINAL_BURN_SIGMAS', 'UNCORRECTED_SLOTS', 'exec_error_sigma',
-           'uncorrected_burn_caps_kms', 'keep_tolerance', 'within_caps']
+           'uncorrected_burn_caps_kms', 'keep_tolerance', 'within_caps', 'cut_to_caps']
 
 #: The burns of the last slots are sized for an execution error of this many σ (about
 #: 95 % of draws of one error).
@@ -81,24 +81,35 @@ def keep_tolerance(goal_tolerance: float, refine_margin: float) -> float:
     return goal_tolerance * (1.0 - 0.5 * refine_margin)
 
 
+def cut_to_caps(plan: NDArray, caps: NDArray) -> NDArray:
+    """``plan`` ``(n_slots, 3)`` with its last ``caps.size`` burns cut to 99.9 % of their
+    cap where they break it (a copy)."""
+    out = np.array(plan, dtype=np.float64)
+    n_last = caps.size
+    mags = np.linalg.norm(out[-n_last:], axis=1)
+    cut = np.where(mags > caps, 0.999 * caps / np.maximum(mags, 1e-12), 1.0)
+    out[-n_last:] *= cut[:, None]
+    return out
+
+
 def within_caps(problem: RefineProblem, start: NDArray, caps: NDArray) -> NDArray | None:
     """A solve's guess from a plan ``start`` whose last burns break their caps: those burns
     cut to 99.9 % of their cap, and the Δv cut added where the plan's primer vector peaks
     before them, along it (where an added burn lowers Σ|Δv| most: Lawden; meaningful at a
-    least-Δv plan), so the solve has a slot to move the excess to. None when the plan is
-    within its caps."""
+    least-Δv plan), so the solve has a slot to move the excess to; that burn no larger than
+    its slot's bound (``max_dv_kms``). None when the plan is within its caps."""
     n_last = caps.size
     mags = np.linalg.norm(start[-n_last:], axis=1)
-    over = mags > caps
-    if not np.any(over) or problem.n_slots <= n_last:
+    if not np.any(mags > caps) or problem.n_slots <= n_last:
         return None
     primer = primer_kms(problem, start)[:-n_last]
     norms = np.linalg.norm(primer, axis=1)
-    guess = start.copy()
-    cut = np.where(over, 0.999 * caps / np.maximum(mags, 1e-12), 1.0)
-    guess[-n_last:] *= cut[:, None]
+    guess = cut_to_caps(start, caps)
     excess = float(np.sum(mags - np.linalg.norm(guess[-n_last:], axis=1)))
     j = int(np.argmax(norms))
     if norms[j] > 0:
         guess[j] += excess * primer[j] / norms[j]
+        size, bound = float(np.linalg.norm(guess[j])), 0.999 * float(problem.max_dv_kms[j])
+        if size > bound:
+            guess[j] *= bound / size
     return guess

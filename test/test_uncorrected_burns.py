@@ -14,8 +14,9 @@ from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.profiles import ga_config
 from orbit_planner.refine import (RefineProblem, RefineSettings, accept_tolerance,
                                   plan_states, refine_evaluated_plan)
-from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
-                                             keep_tolerance, uncorrected_burn_caps_kms)
+from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, cut_to_caps,
+                                             exec_error_sigma, keep_tolerance,
+                                             uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.goals import Goal
 from orbit_sim.parameters import check
@@ -141,6 +142,45 @@ def test_when_no_plan_within_the_caps_verifies_the_least_dv_plan_is_flown_and_sa
     assert out.improved and out.feasible and out.fitness <= 0.0026 and out.limited
     assert mags[3] > 0.3 and 'verified (that solve stopped at its limit): flying the ' \
         'least-Δv plan' in out.message
+
+
+def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried(
+        monkeypatch):
+    """The capped solve from the least-Δv plan with its excess moved (``within_caps``) can
+    fail (in the campaign it did, and a plan over its caps flew to 0.013); then it is solved
+    again from the GA's plan treated the same way. Here the first guess is made hopeless (no
+    burns at all): the second verifies within the caps."""
+    import orbit_planner.refine as refine
+    robust = _evaluator((0.02, 1.0))
+    genes = _genes_for(robust, 3, _tilt_at(_problem(), 3)[3])
+    tries = []
+    real = refine.within_caps
+
+    def first_hopeless(p, plan, caps):
+        tries.append(caps)
+        return np.zeros_like(plan) if len(tries) == 1 else real(p, plan, caps)
+    monkeypatch.setattr(refine, 'within_caps', first_hopeless)
+    out = refine_evaluated_plan(robust, genes, settings=RefineSettings(time_limit_s=30.0))
+    caps = tries[0]
+    mags = np.linalg.norm(out.dv_kms, axis=1)
+    assert out.improved and out.feasible and out.fitness <= 0.01
+    assert np.all(mags[2:] <= caps * (1 + 1e-9)) and mags[3] > 0.5 * caps[1]
+    assert 'the last slots' in out.message and 'flying the least' not in out.message
+
+
+def test_the_first_capped_guess_keeps_the_moved_burn_within_its_slot_bound():
+    """``within_caps`` moves the Δv cut from the last burns to the primer's peak, but never
+    beyond that slot's bound (an 1778 m/s guess at a 1000 m/s slot failed its solve in the
+    campaign); ``cut_to_caps`` cuts only the burns over their caps."""
+    p = _problem()
+    plan = _tilt_at(p, 3) * 1.0
+    p.max_dv_kms[:2] = 0.1                         # the earlier slots take at most 100 m/s
+    caps = np.array([0.05, 0.05])
+    guess = within_caps(p, plan, caps)
+    mags = np.linalg.norm(guess, axis=1)
+    assert mags[3] == pytest.approx(0.999 * 0.05)
+    assert 0.0999 * 0.99 < mags[:2].max() <= 0.0999 + 1e-12
+    assert cut_to_caps(plan, np.array([np.inf, 1.0])).tolist() == plan.tolist()
 
 
 def test_without_a_margin_there_is_no_room_and_no_bound():
