@@ -85,8 +85,8 @@ class GAConfig:
     restarts: int = 1                 # independent evolutions + polish; the best one wins
     transfer_tries: int = 4           # fuel polish: samples of transfer moves in a row that
                                       # may bring nothing before it stops
-    #: fuel polish: rounds it may take once the plan is within goal_tolerance (None: all of
-    #: polish_rounds). With the continuous refinement 2: the refinement trims the Δv.
+    #: fuel polish: rounds it may take once the plan is within goal_tolerance (None: no
+    #: such stop). With the continuous refinement 2: the refinement trims the Δv.
     polish_past_goal: int | None = None
     min_perigee_alt_km: float = 200.0
     mu: float = MU_EARTH_KM3_S2

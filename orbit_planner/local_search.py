@@ -132,7 +132,7 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     ``transfer_neighbours``, too large to evaluate whole: each round takes a
     random ``transfer_sample`` of it (from ``rng``), and the search ends after
     ``transfer_tries`` (default ``config.transfer_tries``) samples in a row bring nothing,
-    or, with ``config.polish_past_goal``, that many rounds after the plan is within
+    or ``config.polish_past_goal`` rounds (when set) after the plan is within
     ``goal_tolerance`` (where a continuous refinement follows, which trims the Δv better
     than more discrete moves; the rounds that reach the goal are never cut). For ``paper`` the score
     is the goal fitness; for ``fuel`` it is lexicographic (tolerance first,

@@ -232,10 +232,11 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     ``orbit_planner.uncorrected_burns.uncorrected_burn_caps_kms``, measured at that
     plan: when it breaks a cap, the problem is solved again with the
     caps, from the plan with those burns cut to them (``within_caps``), and, if nothing
-    within the caps verifies from there, again from the GA's plan cut the same way. The best plan within the caps is flown: a solve's, else the
-    GA's plan if it is within them (the caps may make the flown plan dearer than the GA's).
-    If no plan within the caps verifies, the least-Δv plan is flown and the message says
-    so."""
+    within the caps verifies from there, again from the GA's plan (cut the same way where it
+    breaks a cap, as it is where it does not). The best plan within the caps is flown: a
+    solve's, else the GA's plan if it is within them (the caps may make the flown plan
+    dearer than the GA's). If no plan within the caps verifies, the least-Δv plan is flown
+    and the message says so."""
     cfg = evaluator.config
     problem = RefineProblem.from_evaluator(evaluator, max_dv_kms)
     start = evaluator.impulses_kms(np.asarray(genes, dtype=np.int8).reshape(1, -1))[0]
@@ -256,23 +257,26 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     capped.max_dv_kms = problem.max_dv_kms.copy()
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
-    iterations, wall_s, limited = free.iterations, free.wall_s, free.limited
+    iterations, wall_s, capped_limited = free.iterations, free.wall_s, False
     # From the least-Δv plan with its excess moved (``within_caps``), else from the GA's
     # plan treated the same way: where the first guess failed in the campaign (the
     # least-Δv plan then flew to fitness 0.013), the second verified, at 1-16 % more Δv.
-    guesses = []
+    # A guess of None solves from the GA's plan itself, which is tried once.
+    from_start = False
     for plan in (free.dv_kms, start):
         guess = within_caps(problem, plan, caps)
-        if guess is None and None in guesses:      # a one-slot horizon: both from the start
-            break
-        guesses.append(guess)
+        if guess is None:
+            if from_start:                 # a horizon of the capped slots only: tried
+                break
+            from_start = True
         out = refine_plan(capped, start, settings, should_stop=should_stop, guess_kms=guess)
         iterations, wall_s = iterations + out.iterations, wall_s + out.wall_s
-        limited = limited or out.limited
+        capped_limited = capped_limited or out.limited
         within = out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]
         if within or (should_stop is not None and should_stop()):
             break
-    both = dict(iterations=iterations, wall_s=wall_s, limited=limited)
+    both = dict(iterations=iterations, wall_s=wall_s,
+                limited=free.limited or capped_limited)
     stopped = _LIMITED if both['limited'] else ''
     if within:
         what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
@@ -280,7 +284,7 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
         return replace(out, message=f'{what} in {both["iterations"]} SLSQP iterations with '
                        f'{note} (least-Δv plan {free.dv_total_kms * 1000:.1f} m/s){stopped}',
                        **both)
-    cut = ' (that solve stopped at its limit)' if out.limited else ''
+    cut = ' (a capped solve stopped at its limit)' if capped_limited else ''
     return replace(free, message=f'{free.message}; no plan with {note} verified{cut}: flying '
                    'the least-Δv plan', **both)
 

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from orbit_sim import _jit
 
-__all__ = ['AVAILABLE', 'TERM_CODES', 'flight_values', 'SlsqpRows']
+__all__ = ['AVAILABLE', 'TERM_CODES', 'arcs_s', 'flight_values', 'SlsqpRows']
 
 #: The code of each goal target in the kernel (``orbit_sim.goals.TERM_NAMES``).
 TERM_CODES = {'a_km': 0, 'e': 1, 'i_deg': 2, 'raan_deg': 3, 'argp_deg': 4, 'u_deg': 5}
@@ -137,19 +137,27 @@ if AVAILABLE:
                     out_jac[k, col] = (plus[k] - minus[k]) / (2.0 * h)
 
 
+def arcs_s(problem, slots: NDArray[np.int64]) -> tuple[NDArray[np.float64], float]:
+    """The coasts of a flight with burns at ``slots`` on ``problem``: before each burn
+    ``(n_burns,)`` s, and after the last one to where the goal is scored (the end of the
+    horizon for a time-dependent goal, else 0)."""
+    slots = np.asarray(slots, dtype=np.int64)
+    gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * problem.slot_s
+    tail_s = 0.0
+    if problem.goal.time_dependent:               # scored at the end of the horizon
+        tail_s = (problem.n_slots - (int(slots[-1]) if slots.size else 0)) * problem.slot_s
+    return gaps, float(tail_s)
+
+
 def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64],
                   fd_step_kms: float | None = None, e_smooth: float = 0.0):
     """[signed goal terms, perigee / minimum − 1 after each burn] ``(n_terms + n_burns,)``
     of burns ``dv_kms`` ``(n_burns, 3)`` at ``slots`` on ``problem`` (a ``RefineProblem``),
     and with ``fd_step_kms`` their central-difference Jacobian ``(n_values, 3·n_burns)``
     (else None); ``e_smooth``: see ``_terms``. Needs numba (``AVAILABLE``)."""
-    slots = np.asarray(slots, dtype=np.int64)
     dv = np.ascontiguousarray(dv_kms, dtype=np.float64).reshape(-1, 3)
     nb, nt = dv.shape[0], len(problem.terms)
-    gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * problem.slot_s
-    tail_s = 0.0
-    if problem.goal.time_dependent:               # scored at the end of the horizon
-        tail_s = (problem.n_slots - (int(slots[-1]) if nb else 0)) * problem.slot_s
+    gaps, tail_s = arcs_s(problem, slots)
     vals = np.empty(nt + nb)
     with_jac = fd_step_kms is not None
     jac = np.empty((nt + nb, 3 * nb) if with_jac else (0, 0))
@@ -281,9 +289,7 @@ class SlsqpRows:
         slots = np.asarray(slots, dtype=np.int64)
         nb, nt = slots.size, problem.n_terms
         self.p = problem
-        self.gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * problem.slot_s
-        self.tail_s = float((problem.n_slots - (int(slots[-1]) if nb else 0)) * problem.slot_s
-                            if problem.goal.time_dependent else 0.0)
+        self.gaps, self.tail_s = arcs_s(problem, slots)
         self.term_group = np.empty(nt, dtype=np.int64)
         self.term_weight = np.empty(nt)
         for j, (g, w) in enumerate(problem.groups):
@@ -300,6 +306,8 @@ class SlsqpRows:
         self._jac = np.empty((nt + nb, 3 * nb))
         self.c = np.empty(n_rows)
         self.j = np.empty((n_rows, 3 * nb + nt))
+        # The bounds as built: a problem's bounds are not changed in place during its
+        # solves (the capped problem of ``uncorrected_burns`` is a copy with its own).
         self.max_dv_kms = np.ascontiguousarray(problem.max_dv_kms[slots], dtype=np.float64)
         self._no_grad = np.empty(0)
 
@@ -316,6 +324,8 @@ class SlsqpRows:
                              self.max_dv_kms)
 
     def rows(self, x: NDArray[np.float64], with_jac: bool) -> None:
+        """Fly x and fill ``vals`` and the rows ``c``, and with ``with_jac`` their
+        Jacobian ``j`` (``n_rows``, 3·n_burns + n_terms)."""
         p = self.p
         unit, h, e_smooth, margin, inside, bad, eps = self.numbers
         _slsqp_rows(np.ascontiguousarray(x, dtype=np.float64), unit, p.r0, p.v0, self.gaps,

@@ -1,12 +1,13 @@
 """One SLSQP solve of the refinement: free burns at fixed slots, least Σ|Δv| (scipy).
 
-``solve_slots`` solves the problem of ``orbit_planner.refine`` for the burns at a given set
-of slots from a start: the cost Σ sqrt(|Δv|² + ε²), one L1 fitness bound per phase (slacks
-s_k ≥ ±t_k, Σ w_k s_k ≤ tolerance·(1 − margin)), the perigee after every burn, the Δv budget
-and per-slot |Δv| bounds, with the constraints and their Jacobian from one call of
-``RefineProblem.values`` per iterate (``_Objective``; assembled by one compiled call,
-``refine_kernel.SlsqpRows``, where the problem is compiled), and keeps the cheapest iterate
-that verifies exactly. ``RefineSettings`` are its knobs and the refinement's.
+``solve_slots`` solves the problem of ``orbit_planner.refine`` for the burns at a given
+set of slots from a start: the cost Σ sqrt(|Δv|² + ε²), one L1 fitness bound per phase
+(slacks s_k ≥ ±t_k, Σ w_k s_k ≤ tolerance·(1 − margin)), the perigee after every burn, the
+Δv budget and per-slot |Δv| bounds. ``_Objective`` gives SLSQP the constraints and their
+Jacobian per iterate: one compiled call of flight and assembly where the problem is
+compiled (``refine_kernel.SlsqpRows``), else one call of ``RefineProblem.values`` and a
+numpy assembly. The solve keeps the cheapest iterate that verifies exactly.
+``RefineSettings`` are its knobs and the refinement's.
 """
 from __future__ import annotations
 
@@ -124,6 +125,7 @@ class _Objective:
             e_smooth=self.e_smooth, margin=settings.tol_margin, inside=_INSIDE, bad=_BAD,
             eps_kms=settings.eps_kms, capped=self._capped, cap2=self._cap2) \
             if problem.compiled and refine_kernel.AVAILABLE else None
+        assert self._rows is None or self._rows.c.size == self._jac_rows.shape[0]
 
     def _jac_template(self) -> NDArray:
         """The constraints' Jacobian with its constant parts filled in (slack columns)."""
@@ -150,7 +152,8 @@ class _Objective:
         self._key = key
 
     def _eval_jac(self, x: NDArray) -> None:
-        """Values and central differences at x (``RefineProblem.values``)."""
+        """Values and central differences at x (``SlsqpRows.rows``, else
+        ``RefineProblem.values``)."""
         key = x.tobytes()
         if key == self._jac_key:
             return

@@ -81,7 +81,7 @@ def keep_tolerance(goal_tolerance: float, refine_margin: float) -> float:
     return goal_tolerance * (1.0 - 0.5 * refine_margin)
 
 
-def cut_to_caps(plan: NDArray, caps: NDArray) -> NDArray:
+def cut_to_caps(plan: NDArray[np.float64], caps: NDArray[np.float64]) -> NDArray[np.float64]:
     """``plan`` ``(n_slots, 3)`` with its last ``caps.size`` burns cut to 99.9 % of their
     cap where they break it (a copy)."""
     out = np.array(plan, dtype=np.float64)

@@ -196,6 +196,7 @@ def test_the_compiled_slsqp_rows_equal_the_numpy_assembly(goal):
     x[3 * 1] = 1e3                                  # a burn of 10 km/s: escapes, over cap
     assert np.all(np.isfinite(compiled.cons(x)))
     np.testing.assert_allclose(compiled.cons(x), numpy_.cons(x), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(compiled.cons_jac(x), numpy_.cons_jac(x), rtol=0, atol=1e-12)
 
 
 @pytest.mark.skipif(not refine_kernel.AVAILABLE, reason='needs numba')
@@ -203,7 +204,7 @@ def test_the_compiled_watch_notes_the_iterates_the_numpy_one_notes():
     """An iterate is noted (likely to verify) by the compiled check exactly when by the
     numpy one, at the same Σ|Δv|: a refined plan with 1 % more Δv (inside the goal with the
     e term smoothed) is noted; the same plan over a cap of 0.99 of its burn, over a budget
-    of 0.99 of its Δv, or at half its burns (off the goal) is not."""
+    of 0.99 of its Δv, or with every burn at half its size (off the goal) is not."""
     from orbit_planner.refine_solve import _Objective
     goal = Goal('tilt', {'e': 0.0, 'i_deg': 62.0})
     p = _rows_problem(goal)

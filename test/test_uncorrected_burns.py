@@ -140,16 +140,20 @@ def test_when_no_plan_within_the_caps_verifies_the_least_dv_plan_is_flown_and_sa
     out = refine_evaluated_plan(robust, genes, settings=RefineSettings(max_iter=5))
     mags = np.linalg.norm(out.dv_kms, axis=1)
     assert out.improved and out.feasible and out.fitness <= 0.0026 and out.limited
-    assert mags[3] > 0.3 and 'verified (that solve stopped at its limit): flying the ' \
+    assert mags[3] > 0.3 and 'verified (a capped solve stopped at its limit): flying the ' \
         'least-Δv plan' in out.message
 
 
+@pytest.mark.parametrize('second', ['cut', 'none'])
 def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried(
-        monkeypatch):
+        second, monkeypatch):
     """The capped solve from the least-Δv plan with its excess moved (``within_caps``) can
     fail (in the campaign it did, and a plan over its caps flew to 0.013); then it is solved
     again from the GA's plan treated the same way. Here the first guess is made hopeless (no
-    burns at all): the second verifies within the caps."""
+    burns at all): the second verifies within the caps. A second guess of None (a GA plan
+    within its caps is solved from as it is) is solved once; here that plan's one burn sits
+    at a capped slot, so nothing within the caps verifies and the least-Δv plan is flown,
+    said so."""
     import orbit_planner.refine as refine
     robust = _evaluator((0.02, 1.0))
     genes = _genes_for(robust, 3, _tilt_at(_problem(), 3)[3])
@@ -158,12 +162,17 @@ def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried
 
     def first_hopeless(p, plan, caps):
         tries.append(caps)
-        return np.zeros_like(plan) if len(tries) == 1 else real(p, plan, caps)
+        if len(tries) == 1:
+            return np.zeros_like(plan)
+        return real(p, plan, caps) if second == 'cut' else None
     monkeypatch.setattr(refine, 'within_caps', first_hopeless)
     out = refine_evaluated_plan(robust, genes, settings=RefineSettings(time_limit_s=30.0))
     caps = tries[0]
     mags = np.linalg.norm(out.dv_kms, axis=1)
-    assert out.improved and out.feasible and out.fitness <= 0.01
+    assert len(tries) == 2 and out.improved and out.feasible and out.fitness <= 0.01
+    if second == 'none':
+        assert mags[3] > caps[1] and 'flying the least-Δv plan' in out.message
+        return
     assert np.all(mags[2:] <= caps * (1 + 1e-9)) and mags[3] > 0.5 * caps[1]
     assert 'the last slots' in out.message and 'flying the least' not in out.message
 
@@ -181,6 +190,9 @@ def test_the_first_capped_guess_keeps_the_moved_burn_within_its_slot_bound():
     assert mags[3] == pytest.approx(0.999 * 0.05)
     assert 0.0999 * 0.99 < mags[:2].max() <= 0.0999 + 1e-12
     assert cut_to_caps(plan, np.array([np.inf, 1.0])).tolist() == plan.tolist()
+    cut = cut_to_caps(plan, np.array([0.0, 0.2]))
+    assert np.linalg.norm(cut[3]) == pytest.approx(0.999 * 0.2)
+    assert cut[:3].tolist() == plan[:3].tolist() and plan[3].tolist() != cut[3].tolist()
 
 
 def test_without_a_margin_there_is_no_room_and_no_bound():
