@@ -139,33 +139,25 @@ class _Objective:
         jac[ng + nt:ng + 2 * nt, nx:] = np.eye(nt)
         return jac
 
-    def _eval(self, x: NDArray) -> None:
-        """Constraint values at x (one flight; line searches need no more)."""
+    def _eval(self, x: NDArray, with_jac: bool = False) -> None:
+        """Constraint values at x (one flight; line searches need no more), and with
+        ``with_jac`` their central differences (``SlsqpRows.rows``, else
+        ``RefineProblem.values``), each cached by x."""
         key = x.tobytes()
-        if key == self._key:
+        if key == (self._jac_key if with_jac else self._key):
             return
         if self._rows is not None:
-            self._rows.rows(x, False)
+            self._rows.rows(x, with_jac)
             self._vals = self._rows.vals
         else:
-            self._vals = self.p.values(self.slots, self.dv(x), e_smooth=self.e_smooth)[0]
+            self._vals, jac = self.p.values(self.slots, self.dv(x),
+                                            self.s.fd_step_kms if with_jac else None,
+                                            self.e_smooth)
+            if with_jac:
+                self._jac = jac * self.unit
         self._key = key
-
-    def _eval_jac(self, x: NDArray) -> None:
-        """Values and central differences at x (``SlsqpRows.rows``, else
-        ``RefineProblem.values``)."""
-        key = x.tobytes()
-        if key == self._jac_key:
-            return
-        if self._rows is not None:
-            self._rows.rows(x, True)
-            self._vals = self._rows.vals
-            self._key = self._jac_key = key
-            return
-        self._vals, self._jac = self.p.values(self.slots, self.dv(x), self.s.fd_step_kms,
-                                             self.e_smooth)
-        self._jac *= self.unit
-        self._key = self._jac_key = key
+        if with_jac:
+            self._jac_key = key
 
     def dv(self, x: NDArray) -> NDArray:
         """The burns ``(n_burns, 3)`` km/s of x."""
@@ -214,7 +206,7 @@ class _Objective:
         return np.where(np.isfinite(out), out, _BAD)
 
     def cons_jac(self, x: NDArray) -> NDArray:
-        self._eval_jac(x)
+        self._eval(x, with_jac=True)
         if self._rows is not None:
             return self._rows.j.copy()
         nx, nt, nb, ng = self.nx, self.nt, self.nb, self.ng
