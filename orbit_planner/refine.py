@@ -192,7 +192,8 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
 
     Never worse than the start: the returned plan is the start unless a cheaper plan
     (or, when the start misses the tolerance or a bound, any plan within them, however
-    dear: ``improved`` then means within them) verifies.
+    dear: ``improved`` then means within them) verifies. A start without burns that misses
+    the tolerance is solved with a free burn at every slot.
     ``guess_kms``: where the first solve starts (its burns' slots), when not the start.
     """
     t0 = time.monotonic()
@@ -201,6 +202,10 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
         np.asarray(guess_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     search = _Search(problem, start, settings, should_stop)
     slots = np.flatnonzero(np.linalg.norm(first, axis=1) > 0)
+    if slots.size == 0 and search.best_dv == math.inf:
+        # An idle start that misses the goal (the GA's smallest level overshoots a small
+        # correction, seen late in campaign missions): every slot free, from no burns.
+        slots = np.arange(problem.n_slots)
     if slots.size:
         with one_blas_thread():
             search.offer(search.drop_small(search.solve(slots, first[slots], main=True)))

@@ -74,6 +74,26 @@ def test_plane_change_at_the_node_refines_to_the_textbook_dv(plane_change):
     assert fit <= TOL * (1 + 1e-6) and rp_low >= p.rp_min_km
 
 
+def test_an_idle_start_that_misses_the_goal_is_solved_with_every_slot_free():
+    """A GA plan without burns that misses the goal (late in a campaign mission the smallest
+    level, 50 m/s, overshoots a correction of a few m/s, and idle was flown to 0.0101-0.0115):
+    the refinement frees every slot and finds the textbook turn at the node, 2 v sin(Δθ/2)
+    with Δθ = 1° less the tolerance the i term gets (the solve scores e = 0 as its smoothing
+    floor, 1 % of the tolerance): 57.0 m/s, measured within 1e-5."""
+    i = math.radians(60.0)
+    p = RefineProblem(np.array([R_KM, 0.0, 0.0]), V_KMS * np.array([0.0, math.cos(i),
+                      math.sin(i)]), Goal('tilt', {'i_deg': 61.0, 'e': 0.0}), n_slots=6,
+                      slot_s=1200.0, mu=MU, goal_tolerance=TOL, rp_min_km=6578.137)
+    idle = np.zeros((6, 3))
+    assert p.check(idle)[0] > TOL
+    out = refine_plan(p, idle)
+    i_room = TOL - RefineSettings().e_smooth * TOL
+    textbook = 2.0 * V_KMS * math.sin((math.radians(1.0) - i_room) / 2.0)
+    assert out.improved and out.feasible and out.fitness <= TOL
+    assert out.dv_total_kms == pytest.approx(textbook, rel=1e-3)
+    assert np.flatnonzero(np.linalg.norm(out.dv_kms, axis=1)).tolist() == [0]
+
+
 def test_a_vanishing_burn_is_dropped(plane_change):
     p, start, out = plane_change
     burns = np.flatnonzero(np.linalg.norm(out.dv_kms, axis=1))
