@@ -149,11 +149,11 @@ def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried
         second, monkeypatch):
     """The capped solve from the least-Δv plan with its excess moved (``within_caps``) can
     fail (in the campaign it did, and a plan over its caps flew to 0.013); then it is solved
-    again from the GA's plan treated the same way. Here the first guess is made hopeless (no
-    burns at all): the second verifies within the caps. A second guess of None (a GA plan
-    within its caps is solved from as it is) is solved once; here that plan's one burn sits
-    at a capped slot, so nothing within the caps verifies and the least-Δv plan is flown,
-    said so."""
+    again from the GA's plan treated the same way. Here the first guess is made hopeless (one
+    small burn at the last slot, whose cap cannot turn the plane): the second verifies within
+    the caps. A second guess of None (a GA plan within its caps is solved from as it is) is
+    solved once; here that plan's one burn sits at a capped slot, so nothing within the caps
+    verifies and the least-Δv plan is flown, said so."""
     import orbit_planner.refine as refine
     robust = _evaluator((0.02, 1.0))
     genes = _genes_for(robust, 3, _tilt_at(_problem(), 3)[3])
@@ -162,8 +162,10 @@ def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried
 
     def first_hopeless(p, plan, caps):
         tries.append(caps)
-        if len(tries) == 1:
-            return np.zeros_like(plan)
+        if len(tries) == 1:               # one small burn at the last, capped slot only
+            hopeless = np.zeros_like(plan)
+            hopeless[-1, 0] = 1e-3
+            return hopeless
         return real(p, plan, caps) if second == 'cut' else None
     monkeypatch.setattr(refine, 'within_caps', first_hopeless)
     out = refine_evaluated_plan(robust, genes, settings=RefineSettings(time_limit_s=30.0))
