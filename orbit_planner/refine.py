@@ -27,7 +27,9 @@ only if it is feasible, within the tolerance and cheaper than its start (or reac
 the tolerance where its start did not); otherwise the start is kept. A solve that
 hits its iteration or time limit keeps the best feasible iterate seen and says so
 (``RefineResult.limited``). With the engine's execution errors, the last slots' burns are
-sized for them (``orbit_planner.uncorrected_burns``). ROS-free: numpy and scipy.
+sized for them (``orbit_planner.uncorrected_burns``). A GA plan without burns that misses
+the goal starts from one burn where the fitness falls fastest (``steepest_burn``), every
+slot free if that does not verify. ROS-free: numpy and scipy.
 """
 from __future__ import annotations
 
@@ -51,7 +53,8 @@ from orbit_sim.frames import vnb_basis
 
 __all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
            'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots',
-           'accept_tolerance', 'plan_states', 'plan_positions_km', 'one_blas_thread']
+           'accept_tolerance', 'plan_states', 'plan_positions_km', 'one_blas_thread',
+           'steepest_burn']
 
 
 #: What a message says of a refinement that stopped at a limit.
@@ -175,6 +178,26 @@ class _Search:
         self.offer(self.drop_small(self.solve(slots, start[slots])))
 
 
+def steepest_burn(problem: RefineProblem, settings: RefineSettings) -> NDArray[np.float64]:
+    """A plan ``(n_slots, 3)`` km/s of one ``drop_kms`` burn at the slot where a burn lowers
+    the fitness fastest, along that descent (the central differences of every phase's
+    weighted |terms| at no burns, one flight call); no burn where no burn changes it."""
+    n = problem.n_slots
+    vals, jac = problem.values(np.arange(n), np.zeros((n, 3)), settings.fd_step_kms,
+                               e_smooth=settings.e_smooth * problem.tol)
+    weights = np.zeros(problem.n_terms)
+    for cols, w in problem.groups:
+        weights[cols] = w
+    slope = np.nan_to_num((weights * np.sign(vals[:problem.n_terms])) @
+                          jac[:problem.n_terms]).reshape(n, 3)
+    norms = np.linalg.norm(slope, axis=1)
+    plan = np.zeros((n, 3))
+    k = int(np.argmax(norms))
+    if norms[k] > 0:
+        plan[k] = -settings.drop_kms * slope[k] / norms[k]
+    return plan
+
+
 def _peaks(values: NDArray, used: NDArray, floor: float) -> NDArray[np.int64]:
     """Unused slots whose value is above ``floor`` and no lower than either neighbour's,
     largest first."""
@@ -192,8 +215,9 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
 
     Never worse than the start: the returned plan is the start unless a cheaper plan
     (or, when the start misses the tolerance or a bound, any plan within them, however
-    dear: ``improved`` then means within them) verifies. A start without burns that misses
-    the tolerance is solved with a free burn at every slot.
+    dear: ``improved`` then means within them) verifies. A feasible start without burns
+    that misses the tolerance starts from one burn where the fitness falls fastest
+    (``steepest_burn``), with every slot free if that does not verify.
     ``guess_kms``: where the first solve starts (its burns' slots), when not the start.
     """
     t0 = time.monotonic()
@@ -201,14 +225,21 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
     first = start if guess_kms is None else \
         np.asarray(guess_kms, dtype=np.float64).reshape(problem.n_slots, 3)
     search = _Search(problem, start, settings, should_stop)
+    # An idle plan that is feasible but misses the goal (late in a mission the GA's smallest
+    # level overshoots a correction of a few m/s): one burn where the fitness falls fastest,
+    # and every slot free only if that does not verify.
+    idle_miss = (not np.any(start) and guess_kms is None and search.best_dv == math.inf
+                 and problem.check(start)[1])
+    if idle_miss:
+        first = steepest_burn(problem, settings)
     slots = np.flatnonzero(np.linalg.norm(first, axis=1) > 0)
-    if slots.size == 0 and search.best_dv == math.inf:
-        # An idle start that misses the goal (the GA's smallest level overshoots a small
-        # correction, seen late in campaign missions): every slot free, from no burns.
-        slots = np.arange(problem.n_slots)
     if slots.size:
         with one_blas_thread():
             search.offer(search.drop_small(search.solve(slots, first[slots], main=True)))
+            if idle_miss and search.best_dv == math.inf and not search.out_of_time():
+                every = np.arange(problem.n_slots)
+                search.offer(search.drop_small(search.solve(every, np.zeros((every.size, 3)),
+                                                            main=True)))
             if settings.neighbour_moves and search.best_dv < math.inf:
                 search.add_primer_burns()
                 search.spread_burns()

@@ -15,7 +15,7 @@ from orbit_planner.goals import Goal, fitness, goal_from_name
 from orbit_planner.params import PLANNER_PARAMS, settings_from
 from orbit_planner.profiles import ga_config
 from orbit_planner.refine import (RefineProblem, RefineSettings, plan_states,
-                                  refine_plan)
+                                  refine_plan, steepest_burn)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.dynamics import elements_from_state, propagate_kepler
 from orbit_sim.parameters import check
@@ -74,24 +74,49 @@ def test_plane_change_at_the_node_refines_to_the_textbook_dv(plane_change):
     assert fit <= TOL * (1 + 1e-6) and rp_low >= p.rp_min_km
 
 
-def test_an_idle_start_that_misses_the_goal_is_solved_with_every_slot_free():
+def _tilt_problem(i_goal_deg: float, n_slots: int, v_scale: float = 1.0) -> RefineProblem:
+    """Circular (or, ``v_scale`` < 1, at apogee), i = 60°, at the ascending node at slot
+    0; goal: i = ``i_goal_deg`` and e = 0."""
+    i = math.radians(60.0)
+    return RefineProblem(np.array([R_KM, 0.0, 0.0]), v_scale * V_KMS *
+                         np.array([0.0, math.cos(i), math.sin(i)]),
+                         Goal('tilt', {'i_deg': i_goal_deg, 'e': 0.0}), n_slots=n_slots,
+                         slot_s=1200.0, mu=MU, goal_tolerance=TOL, rp_min_km=6578.137)
+
+
+@pytest.mark.parametrize('i_goal_deg, n_slots', [(61.0, 6), (60.6, 30)])
+def test_an_idle_start_that_misses_the_goal_starts_from_its_steepest_burn(i_goal_deg,
+                                                                         n_slots):
     """A GA plan without burns that misses the goal (late in a campaign mission the smallest
     level, 50 m/s, overshoots a correction of a few m/s, and idle was flown to 0.0101-0.0115):
-    the refinement frees every slot and finds the textbook turn at the node, 2 v sin(Δθ/2)
-    with Δθ = 1° less the tolerance the i term gets (the solve scores e = 0 as its smoothing
-    floor, 1 % of the tolerance): 57.0 m/s, measured within 1e-5."""
-    i = math.radians(60.0)
-    p = RefineProblem(np.array([R_KM, 0.0, 0.0]), V_KMS * np.array([0.0, math.cos(i),
-                      math.sin(i)]), Goal('tilt', {'i_deg': 61.0, 'e': 0.0}), n_slots=6,
-                      slot_s=1200.0, mu=MU, goal_tolerance=TOL, rp_min_km=6578.137)
-    idle = np.zeros((6, 3))
+    the refinement starts from one burn where the fitness falls fastest and finds the
+    textbook turn at the node, 2 v sin(Δθ/2) with Δθ the tilt less the tolerance the i term
+    gets (the solve scores e = 0 as its smoothing floor, 1 % of the tolerance): one burn,
+    57.0 and 4.3 m/s, measured within 1e-5. (With every slot free from no burns instead,
+    the 30-slot correction came out as 30 burns of 1.2-1.5 × the Δv.)"""
+    p = _tilt_problem(i_goal_deg, n_slots)
+    idle = np.zeros((n_slots, 3))
     assert p.check(idle)[0] > TOL
+    seed = steepest_burn(p, RefineSettings())     # 1 m/s at the node, down the fitness
+    assert np.flatnonzero(np.linalg.norm(seed, axis=1)).tolist() == [0]
+    assert p.check(seed)[0] < p.check(idle)[0] - 1e-4
     out = refine_plan(p, idle)
     i_room = TOL - RefineSettings().e_smooth * TOL
-    textbook = 2.0 * V_KMS * math.sin((math.radians(1.0) - i_room) / 2.0)
+    textbook = 2.0 * V_KMS * math.sin((math.radians(i_goal_deg - 60.0) - i_room) / 2.0)
     assert out.improved and out.feasible and out.fitness <= TOL
     assert out.dv_total_kms == pytest.approx(textbook, rel=1e-3)
     assert np.flatnonzero(np.linalg.norm(out.dv_kms, axis=1)).tolist() == [0]
+
+
+def test_an_idle_start_within_the_goal_or_infeasible_is_kept_without_a_solve():
+    """Idle within the tolerance is the least-Δv plan; idle from an orbit whose perigee is
+    below the minimum cannot verify whatever the burns (the exact check takes the starting
+    orbit's): both are kept, with no SLSQP iteration."""
+    within = refine_plan(_tilt_problem(60.3, 6), np.zeros((6, 3)))
+    low = _tilt_problem(61.0, 6, v_scale=math.sqrt(2.0 * 6500.0 / (R_KM + 6500.0)))
+    below = refine_plan(low, np.zeros((6, 3)))
+    assert within.feasible and not within.improved and within.iterations == 0
+    assert not below.feasible and not below.improved and below.iterations == 0
 
 
 def test_a_vanishing_burn_is_dropped(plane_change):
