@@ -1,4 +1,5 @@
-"""One SLSQP solve of the refinement: free burns at fixed slots, least Σ|Δv| (scipy).
+"""One SLSQP solve of the refinement: free burns at fixed slots, least Σ|Δv| (scipy's SLSQP,
+driven by ``orbit_planner.slsqp_loop``).
 
 ``solve_slots`` solves the problem of ``orbit_planner.refine`` for the burns at a given
 set of slots from a start: the cost Σ sqrt(|Δv|² + ε²), one L1 fitness bound per phase
@@ -19,7 +20,6 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
 
 try:
     from threadpoolctl import threadpool_limits
@@ -28,6 +28,7 @@ except ImportError:  # pragma: no cover - depends on the install
 
 from orbit_planner import refine_kernel
 from orbit_planner.refine_problem import RefineProblem
+from orbit_planner.slsqp_loop import slsqp
 
 __all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'one_blas_thread']
 
@@ -275,17 +276,15 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
         if time.monotonic() > deadline or (should_stop is not None and should_stop()):
             raise _Stop
 
-    bounds = [(None, None)] * obj.nx + [(0.0, None)] * obj.nt
+    lower = np.concatenate([np.full(obj.nx, -np.inf), np.zeros(obj.nt)])
     limited = False
     try:
-        res = minimize(obj.cost, x0, jac=obj.cost_grad, method='SLSQP', bounds=bounds,
-                       constraints=[{'type': 'ineq', 'fun': obj.cons, 'jac': obj.cons_jac}],
-                       callback=callback,
-                       options={'maxiter': settings.max_iter,
-                                'ftol': settings.ftol / obj.unit})
+        res = slsqp(obj.cost, obj.cost_grad, obj.cons, obj.cons_jac, x0, lower,
+                    np.full(lower.size, np.inf), maxiter=settings.max_iter,
+                    ftol=settings.ftol / obj.unit, on_iterate=callback)
         obj.watch(res.x)
         limited = res.status == 9                      # iteration limit
-        iters[0] = max(iters[0], int(res.nit))
+        iters[0] = max(iters[0], res.nit)
     except _Stop:
         limited = True
     best = obj.best_verified()

@@ -1,0 +1,97 @@
+"""The lean SLSQP loop (orbit_planner.slsqp_loop) against ``scipy.optimize.minimize``: the
+same iterates to the bit, on a textbook problem and on a refinement solve."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from orbit_planner import refine_solve, slsqp_loop
+from orbit_planner.refine import RefineSettings, solve_slots
+from orbit_planner.slsqp_loop import slsqp
+from test_refine_kernel import _problem
+
+needs_lean = pytest.mark.skipif(not slsqp_loop.LEAN, reason='scipy release without the '
+                                'compiled routine this loop drives')
+
+# scipy's SLSQP example: the least (x0 − 1)² + (x1 − 2.5)² in a triangle, x ≥ 0; the
+# optimum is (1.4, 1.7), on the first constraint.
+A = np.array([[1.0, -2.0], [-1.0, -2.0], [-1.0, 2.0]])
+B = np.array([2.0, 6.0, 2.0])
+
+
+def _fun(x):
+    return float((x[0] - 1.0) ** 2 + (x[1] - 2.5) ** 2)
+
+
+def _grad(x):
+    return np.array([2.0 * (x[0] - 1.0), 2.0 * (x[1] - 2.5)])
+
+
+def _cons(x):
+    return A @ x + B
+
+
+def _cons_jac(x):
+    return A.copy()
+
+
+def _solve(lean, x0=(2.0, 0.0), maxiter=100, ftol=1e-10, on_iterate=None):
+    return slsqp(_fun, _grad, _cons, _cons_jac, np.array(x0), np.zeros(2),
+                 np.full(2, np.inf), maxiter=maxiter, ftol=ftol, on_iterate=on_iterate,
+                 lean=lean)
+
+
+@needs_lean
+def test_the_textbook_problem_ends_where_minimize_does():
+    lean, ref = _solve(True), _solve(False)
+    np.testing.assert_allclose(lean.x, [1.4, 1.7], atol=1e-8)
+    assert lean.status == ref.status == 0
+    assert lean.nit == ref.nit >= 2
+    assert np.array_equal(lean.x, ref.x) and lean.fun == ref.fun
+
+
+@needs_lean
+def test_every_iteration_is_reported_and_a_raise_from_it_stops_the_solve():
+    seen = []
+    out = _solve(True, on_iterate=seen.append)
+    assert len(seen) == out.nit and np.array_equal(seen[-1], out.x)
+    assert seen[0] is not seen[1]                      # copies, not the routine's x
+
+    class Enough(Exception):
+        pass
+
+    def stop_at_two(x):
+        seen.append(x)
+        if len(seen) == 2:
+            raise Enough
+    seen.clear()
+    with pytest.raises(Enough):
+        _solve(True, on_iterate=stop_at_two)
+    assert len(seen) == 2
+
+
+@needs_lean
+def test_the_iteration_limit_is_status_9_as_in_scipy():
+    lean, ref = _solve(True, maxiter=1), _solve(False, maxiter=1)
+    assert lean.status == ref.status == 9 and lean.nit == ref.nit == 1
+    assert np.array_equal(lean.x, ref.x)
+
+
+@needs_lean
+def test_a_refinement_solve_takes_the_same_iterates_either_way(monkeypatch):
+    """A refinement solve (four burns on the polar goal from a poor start, the compiled or
+    numpy rows): the same plan to the bit and the same iteration count (measured: 20-40
+    iterations) through the lean loop and through ``minimize``."""
+    p = _problem('polar_circular', n_slots=6)
+    slots = np.array([0, 1, 3, 4])
+    x0 = np.tile([0.0, -0.3, 0.3], (slots.size, 1))
+    settings = RefineSettings()
+    calls = []
+    real = slsqp_loop.slsqp
+    monkeypatch.setattr(refine_solve, 'slsqp', lambda *a, **k: calls.append(k) or real(*a, **k))
+    lean = solve_slots(p, slots, x0, settings)
+    monkeypatch.setattr(slsqp_loop, 'LEAN', False)
+    ref = solve_slots(p, slots, x0, settings)
+    assert len(calls) == 2
+    assert lean[0] is not None and np.array_equal(lean[0], ref[0])
+    assert lean[1] == ref[1] and lean[1] >= 5 and lean[2] == ref[2]
