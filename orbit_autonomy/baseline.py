@@ -80,7 +80,9 @@ def run_baseline(*, seed: int = 0, starts: int = 4, orbits: Sequence[str] | None
 
 
 def format_comparison(result: dict, baseline: list) -> str:
-    """Per pair: the planner's median Δv/dv_ref, fitness and wall beside the baseline's."""
+    """Per pair: the planner's median Δv/dv_ref, fitness and wall beside the baseline's.
+
+    The plan / peer Δv ratios have four decimals: the two differ by 0.01-0.5 % a pair."""
     lines = ['', f'{"goal":15s} {"orbit":6s} {"plan ratio":>10s} {"fitness":>8s} '
              f'{"wall_s":>7s} | {"slsqp ratio":>11s} {"fitness":>8s} {"wall_s":>7s} '
              f'{"plan/slsqp":>10s}', '-' * 92]
@@ -94,9 +96,9 @@ def format_comparison(result: dict, baseline: list) -> str:
         lines.append(f'{b["goal"]:15s} {b["orbit"]:6s} {ratio:10.3f} '
                      f'{np.median([r["fitness"] for r in sel]):8.4f} {wall:7.2f} | '
                      f'{b["dv_ratio"]:11.3f} {b["fitness"]:8.4f} {b["wall_s"]:7.2f} '
-                     f'{ratio / b["dv_ratio"]:10.3f}')
+                     f'{ratio / b["dv_ratio"]:10.4f}')
     lines.append('-' * 92)
-    lines.append(f'plan / slsqp Δv: median {np.nanmedian(ratios):.3f}, worst '
-                 f'{np.nanmax(ratios):.3f}; plan wall / slsqp wall: median '
+    lines.append(f'plan / slsqp Δv: median {np.nanmedian(ratios):.4f}, worst '
+                 f'{np.nanmax(ratios):.4f}; plan wall / slsqp wall: median '
                  f'{np.nanmedian(walls):.3f} (slsqp: multi-start, all slots free, no GA)')
     return '\n'.join(lines)

@@ -248,7 +248,7 @@ def test_the_slsqp_baseline_finds_the_textbook_plane_change_from_random_starts()
                      for x, w in ((1.1, 1.0), (1.0, 2.0), (1.2, 3.0))]}
     table = format_comparison(runs, [{'goal': 'g', 'orbit': 'o', 'dv_ratio': 0.8,
                                       'fitness': 0.01, 'wall_s': 20.0}])
-    assert 'plan / slsqp Δv: median 1.375' in table and 'median 0.100' in table
+    assert 'plan / slsqp Δv: median 1.3750, worst 1.3750' in table and 'median 0.100' in table
 
 
 def test_a_per_slot_dv_bound_is_respected():
