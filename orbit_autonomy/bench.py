@@ -66,7 +66,8 @@ GA_CASES = (('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', Non
 
 
 def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) -> list:
-    """Wall time of one paper-scale plan (2 × 100, 200 generations, 30 slots), per profile.
+    """Wall time of one paper-scale plan (2 × 100, 30 slots, the profile's generations and
+    evolutions: paper 200, fuel 3 × 67, fuel refined 30), per profile.
 
     ``spacecraft`` (default sat2) plans for polar_circular; ``overrides`` go to
     ``ga_config`` (tests use a small budget).
@@ -97,8 +98,8 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
                 ratios.append(ratio)
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
-                     'refine': cfg.refine,
-                     'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
+                     'refine': cfg.refine, 'generations': cfg.generations,
+                     'restarts': cfg.restarts, 'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
                      'median_fitness': float(np.median(fits)),
                      'median_dv_ratio': float(np.median(ratios)) if ratios else None,
                      'runs': len(walls)})
@@ -207,11 +208,12 @@ def main_bench(args) -> int:
     prop = bench_propagation(repeats=args.repeats)
     for row in prop:
         print(f'  {row["backend"]:26s} batch {row["batch"]:5d}: {row["ns_per_step"]:10.1f} ns/step')
-    print('== GA: one plan for sat2 polar_circular, 2 x 100 plans, 200 generations, 30 slots '
-          '(goal: paper <= 0.5 s, fuel <= 1 s median)')
+    print('== GA: one plan for sat2 polar_circular, 2 x 100 plans, 30 slots, the profile\'s '
+          'generations x evolutions (goal: paper <= 0.5 s, fuel <= 1 s median)')
     for row in bench_ga(repeats=args.repeats):
         print(f'  {row["backend"]:6s} {row["profile"]:5s} polish_rounds={row["polish_rounds"]:3d}'
-              + (' refine continuous' if row['refine'] == 'continuous' else '') + ': '
+              + (' refine continuous' if row['refine'] == 'continuous' else '')
+              + f' ({row["generations"]} x {row["restarts"]}): '
               f'median {row["median_wall_s"]:.3f} s over {row["runs"]} runs, '
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
               f'{row["median_fitness"]:.4f}, dv/dv_ref '
