@@ -8,14 +8,15 @@ more than the compiled flight or the QP. ``slsqp`` runs the same loop as
 compiled routine with the same arrays, so the iterates are the same to the bit (tested:
 ``test/test_slsqp_loop.py``), and calls the problem's functions directly.
 
-The compiled routine is private to scipy. Where its layout is not the one this loop was
-written against (another scipy release, or the routine missing), ``slsqp`` calls
+The compiled routine is private to scipy, so the loop is gated by scipy's release: on a
+release not in ``LEAN_RELEASES`` (or without the routine) ``slsqp`` calls
 ``scipy.optimize.minimize(method='SLSQP')`` with the same problem instead: the same
 iterates, only slower. ROS-free: numpy and scipy.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -38,30 +39,45 @@ LEAN = _routine is not None and \
     '.'.join(scipy.__version__.split('.')[:2]) in LEAN_RELEASES
 
 
+Vector = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
 class SlsqpOutcome:
     """Where a solve ended: ``x``, the cost ``fun`` there, ``nit`` iterations and
     ``status`` (scipy's exit mode: 0 converged, 9 iteration limit, others failed)."""
 
-    __slots__ = ('x', 'fun', 'nit', 'status')
+    x: Vector
+    fun: float
+    nit: int
+    status: int
 
-    def __init__(self, x: NDArray, fun: float, nit: int, status: int) -> None:
-        self.x, self.fun, self.nit, self.status = x, fun, nit, status
 
-
-def slsqp(fun: Callable[[NDArray], float], grad: Callable[[NDArray], NDArray],
-          cons: Callable[[NDArray], NDArray], cons_jac: Callable[[NDArray], NDArray],
-          x0: NDArray, lower: NDArray, upper: NDArray, *, maxiter: int, ftol: float,
-          on_iterate: Callable[[NDArray], None] | None = None,
+def slsqp(fun: Callable[[Vector], float], grad: Callable[[Vector], Vector],
+          cons: Callable[[Vector], Vector], cons_jac: Callable[[Vector], NDArray[np.float64]],
+          x0: Vector, lower: Vector, upper: Vector, *, maxiter: int, ftol: float,
+          on_iterate: Callable[[Vector], None] | None = None,
           lean: bool | None = None) -> SlsqpOutcome:
     """Minimise ``fun`` subject to ``cons(x) >= 0`` and ``lower <= x <= upper`` (±inf: no
     bound) by SLSQP from ``x0``, as ``scipy.optimize.minimize`` with ``method='SLSQP'``,
     ``jac=grad``, one inequality constraint ``{'fun': cons, 'jac': cons_jac}``,
     ``maxiter`` and ``ftol``. ``on_iterate(x)`` is called after every iteration (the
-    callback; an exception it raises ends the solve and propagates). ``lean``: force the
-    lean loop (True) or ``minimize`` (False); None takes the lean loop where it runs.
+    callback; an exception it raises ends the solve and propagates, StopIteration too,
+    which ``minimize`` would take as a halt). ``lean``: force the lean loop (True) or
+    ``minimize`` (False); None takes the lean loop where it runs. ``lower``, ``upper``
+    and ``grad(x)`` have the shape of ``x0`` (checked: the compiled routine reads them
+    unchecked).
     """
+    x = np.asarray(x0, dtype=np.float64).reshape(-1)
+    n = x.size
     lower = np.asarray(lower, dtype=np.float64)
     upper = np.asarray(upper, dtype=np.float64)
+    if lower.shape != (n,) or upper.shape != (n,):
+        raise ValueError(f'SLSQP bounds must have {n} entries like x0, got '
+                         f'{lower.shape} and {upper.shape}')
+    if np.any(lower > upper):
+        raise ValueError(f'SLSQP lower bound above its upper bound at variable '
+                         f'{int(np.argmax(lower > upper))}')
     if lean is None:
         lean = LEAN
     if not lean:
@@ -69,8 +85,7 @@ def slsqp(fun: Callable[[NDArray], float], grad: Callable[[NDArray], NDArray],
                               on_iterate)
     if _routine is None:
         raise RuntimeError('scipy has no compiled SLSQP routine to drive here')
-    x = np.clip(np.asarray(x0, dtype=np.float64).reshape(-1).copy(), lower, upper)
-    n = x.size
+    x = np.clip(x, lower, upper)               # a new array, as scipy's first step
     d0 = np.atleast_1d(np.asarray(cons(x), dtype=np.float64))
     m = d0.size
     # The routine marks infinite bounds with NaN.
@@ -89,10 +104,9 @@ def slsqp(fun: Callable[[NDArray], float], grad: Callable[[NDArray], NDArray],
     mult = np.zeros(max(1, m + 2 * n + 2), dtype=np.float64)
     C = np.zeros((max(1, m), n), dtype=np.float64, order='F')
     d = np.zeros(max(1, m), dtype=np.float64)
-    # As scipy: the cost and its gradient at x clipped to the bounds (the routine can step
-    # an ULP outside them), the constraints at x itself.
-    fx = float(fun(np.clip(x, lower, upper)))
-    g = np.asarray(grad(np.clip(x, lower, upper)), dtype=np.float64)
+    # As scipy's loop: every call at x itself (x0 is clipped to the bounds above).
+    fx = float(fun(x))
+    g = _gradient(grad, x, n)
     C[:m] = cons_jac(x)
     d[:m] = d0
     iter_prev = 0
@@ -100,10 +114,10 @@ def slsqp(fun: Callable[[NDArray], float], grad: Callable[[NDArray], NDArray],
         _routine(state, fx, g, C, d, x, mult, xl, xu, buffer, indices)
         mode = state['mode']
         if mode == 1:                  # the cost and constraints at the new x
-            fx = float(fun(np.clip(x, lower, upper)))
+            fx = float(fun(x))
             d[:m] = cons(x)
         elif mode == -1:               # their gradients
-            g = np.asarray(grad(np.clip(x, lower, upper)), dtype=np.float64)
+            g = _gradient(grad, x, n)
             C[:m] = cons_jac(x)
         if state['iter'] > iter_prev and on_iterate is not None:
             on_iterate(x.copy())
@@ -113,6 +127,14 @@ def slsqp(fun: Callable[[NDArray], float], grad: Callable[[NDArray], NDArray],
     return SlsqpOutcome(x, fx, int(state['iter']), int(state['mode']))
 
 
+def _gradient(grad: Callable[[Vector], Vector], x: Vector, n: int) -> Vector:
+    """``grad(x)`` as the routine reads it: n contiguous float64 values."""
+    g = np.ascontiguousarray(grad(x), dtype=np.float64)
+    if g.shape != (n,):
+        raise ValueError(f'the SLSQP gradient must have {n} entries, got shape {g.shape}')
+    return g
+
+
 def _with_minimize(fun, grad, cons, cons_jac, x0, lower, upper, maxiter, ftol, on_iterate):
     """The same solve through ``scipy.optimize.minimize``."""
     from scipy.optimize import minimize
@@ -120,6 +142,6 @@ def _with_minimize(fun, grad, cons, cons_jac, x0, lower, upper, maxiter, ftol, o
               for lo, up in zip(lower, upper)]
     res = minimize(fun, x0, jac=grad, method='SLSQP', bounds=bounds,
                    constraints=[{'type': 'ineq', 'fun': cons, 'jac': cons_jac}],
-                   callback=(lambda xk: on_iterate(np.array(xk))) if on_iterate else None,
+                   callback=on_iterate,
                    options={'maxiter': maxiter, 'ftol': ftol})
     return SlsqpOutcome(res.x, float(res.fun), int(res.nit), int(res.status))

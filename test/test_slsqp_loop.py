@@ -86,12 +86,35 @@ def test_a_refinement_solve_takes_the_same_iterates_either_way(monkeypatch):
     slots = np.array([0, 1, 3, 4])
     x0 = np.tile([0.0, -0.3, 0.3], (slots.size, 1))
     settings = RefineSettings()
-    calls = []
-    real = slsqp_loop.slsqp
+    calls, routine_calls = [], []
+    real, routine = slsqp_loop.slsqp, slsqp_loop._routine
     monkeypatch.setattr(refine_solve, 'slsqp', lambda *a, **k: calls.append(k) or real(*a, **k))
+    monkeypatch.setattr(slsqp_loop, '_routine',
+                        lambda *a: routine_calls.append(1) or routine(*a))
     lean = solve_slots(p, slots, x0, settings)
+    lean_routine_calls = len(routine_calls)
     monkeypatch.setattr(slsqp_loop, 'LEAN', False)
     ref = solve_slots(p, slots, x0, settings)
     assert len(calls) == 2
+    # The first solve drove the compiled routine itself, the second did not.
+    assert lean_routine_calls > lean[1] and len(routine_calls) == lean_routine_calls
     assert lean[0] is not None and np.array_equal(lean[0], ref[0])
     assert lean[1] == ref[1] and lean[1] >= 5 and lean[2] == ref[2]
+
+
+@pytest.mark.parametrize('lean', [True, False])
+def test_bounds_or_a_gradient_of_the_wrong_size_are_one_clear_error(lean):
+    """The compiled routine reads its arrays unchecked: the loop checks them first."""
+    if lean and not slsqp_loop.LEAN:
+        pytest.skip('scipy release without the compiled routine this loop drives')
+    x0 = np.array([2.0, 0.0])
+    with pytest.raises(ValueError, match='bounds must have 2 entries like x0'):
+        slsqp(_fun, _grad, _cons, _cons_jac, x0, np.zeros(3), np.full(2, np.inf),
+              maxiter=10, ftol=1e-10, lean=lean)
+    with pytest.raises(ValueError, match='lower bound above its upper bound at variable 1'):
+        slsqp(_fun, _grad, _cons, _cons_jac, x0, np.array([0.0, 2.0]), np.array([1.0, 1.0]),
+              maxiter=10, ftol=1e-10, lean=lean)
+    if lean:
+        with pytest.raises(ValueError, match='gradient must have 2 entries, got shape'):
+            slsqp(_fun, lambda x: np.zeros(3), _cons, _cons_jac, x0, np.zeros(2),
+                  np.full(2, np.inf), maxiter=10, ftol=1e-10, lean=True)
