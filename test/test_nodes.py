@@ -13,7 +13,7 @@ from orbit_sim.ros import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.ros.sim_node import COMMAND_QOS, STATE_QOS, SimNode
 
-from rosutil import (collect_rosout, executor_with, ros_context, spin_until, start_process,
+from rosutil import (executor_with, ros_context, spin_until, start_process,
                      stop_process)
 
 from nodeutil import FAST_GA, P, fly
@@ -179,20 +179,24 @@ def test_bad_parameters_as_a_process_exit_non_zero_without_traceback(tmp_path):
     assert 'Traceback' not in text
 
 
-def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
+def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans(capfd):
     with ros_context() as ctx:
         planner = PlannerNode(context=ctx, namespace='/sat1',
                               parameter_overrides=FAST_GA)
         probe = __import__('rclpy').create_node('probe', context=ctx)
         pub = probe.create_publisher(Odometry, '/sat1/state', STATE_QOS)
-        plans, diags, logs = [], [], []
+        plans, diags, stderr = [], [], []
         probe.create_subscription(MultiDOFJointTrajectory, '/sat1/plan', plans.append, STATE_QOS)
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)
-        collect_rosout(probe, logs)
 
         def ignored() -> list[str]:
-            return [text for name, _, text in logs
-                    if name == 'sat1.orbit_planner' and text.startswith('ignored')]
+            """The planner's 'ignored' log lines as its logger wrote them (the console, not
+            /rosout: one full run's /rosout reader got the lines logged before and not these
+            two within 10 s, while the console had them)."""
+            stderr.append(capfd.readouterr().err)
+            tag = '[sat1.orbit_planner]: '
+            return [line.split(tag, 1)[1] for line in ''.join(stderr).splitlines()
+                    if tag + 'ignored' in line]
         with executor_with(ctx, planner, probe) as ex:
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 20)
             r, v = np.array([7000.0, 0, 0]), np.array([0, 7.5, 0])
@@ -201,7 +205,7 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans():
             wrong.header.frame_id = 'map'
             pub.publish(wrong)
             # Both were taken and refused (one ERROR each), and nothing was planned from them.
-            assert spin_until(ex, lambda: len(ignored()) == 2, 10), logs
+            assert spin_until(ex, lambda: len(ignored()) == 2, 10), "".join(stderr)
             assert ignored()[0] == 'ignored a non-finite state.'
             assert 'map' in ignored()[1], ignored()
             assert not planner._handled and planner.plan is None
