@@ -44,14 +44,16 @@ OBJECTIVE_SETTINGS: dict[str, dict[str, Any]] = {
 }
 
 
-#: Search settings that come with the continuous refinement: one evolution of 30
-#: generations is enough when its best plan is refined. The restarts were there to remove
-#: tails of poor structure, which the refinement removes: on the five worst reproduce pairs
-#: x 5 seeds the median Δv/dv_ref was 0.979-1.252 with one evolution and 0.982-1.249 with
-#: three, each refined (issue #19), for a third of the GA's work. The refined Δv does not
-#: depend on the evolution's length either: over 15 seeds of the 12 pairs, plan / SLSQP peer
-#: at the median pair was 1.0003 (20 generations), 1.0002 (30), 1.0002 (40) and 1.0003 (67),
-#: and 30 takes 17 % fewer plan evaluations than 67. The local search stops two rounds after
+#: Search settings that come with the continuous refinement (of either encoding with the
+#: fuel objective): one evolution of 30 generations is enough when its best plan is refined.
+#: The restarts were there to remove tails of poor structure, which the refinement removes:
+#: on the five worst reproduce pairs x 5 seeds (evolutions of 67 generations) the median
+#: Δv/dv_ref was 0.979-1.252 with one evolution and 0.982-1.249 with three, each refined
+#: (issue #19), for a third of the GA's work. The refined Δv does not depend on the
+#: evolution's length either: over 15 seeds of the 12 pairs, plan / SLSQP peer at the median
+#: pair was 1.0003 (20 generations), 1.0002 (30), 1.0002 (40) and 1.0003 (67), and 30 takes
+#: 17 % fewer plan evaluations than 67 (the paper's encoding with the fuel objective, seeds
+#: 0-4: 1.0000 with 30, 1.0001 with 67). The local search stops two rounds after
 #: its plan reaches the tolerance (``polish_past_goal``): its later rounds trim Δv in
 #: discrete steps, which the refinement does continuously.
 REFINE_SETTINGS: dict[str, dict[str, Any]] = {'none': {},

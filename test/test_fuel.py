@@ -342,6 +342,15 @@ def test_profiles_and_overrides():
     assert paper == ga.GAConfig()                     # the paper's settings are the defaults
     mixed = ga_config('paper', objective='fuel', goal_tolerance=0.02)
     assert (mixed.frame, mixed.objective, mixed.goal_tolerance) == ('eci', 'fuel', 0.02)
+    # Refined, the fuel objective evolves once for 30 generations; unrefined, three of 67;
+    # the user's count wins either way.
+    assert (fuel.refine, fuel.restarts, fuel.generations) == ('continuous', 1, 30)
+    assert (ga_config('fuel', refine='none').restarts,
+            ga_config('fuel', refine='none').generations) == (3, 67)
+    assert (mixed.refine, mixed.generations) == ('none', 67)
+    assert ga_config('paper', objective='fuel', refine='continuous').generations == 30
+    assert ga_config('fuel', generations=80).generations == 80
+    assert paper.generations == 200
     assert parse_levels_mps('50, 100,400') == (0.05, 0.1, 0.4)
     for bad, match in (('fast', 'numbers'), ('-5', 'finite and > 0'), ('nan', 'finite'),
                        ('', 'at least one')):
