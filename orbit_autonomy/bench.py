@@ -66,8 +66,8 @@ GA_CASES = (('numba', 'paper', 0), ('numba', 'paper', 20), ('numba', 'fuel', Non
 
 
 def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) -> list:
-    """Wall time of one paper-scale plan (2 × 100, 30 slots, the profile's generations and
-    evolutions: paper 200, fuel 3 × 67, fuel refined 30), per profile.
+    """Wall time of one paper-scale plan (2 × 100, 30 slots, the profile's generations ×
+    evolutions: paper 200 × 1, fuel 67 × 3, fuel refined 30 × 1), per profile.
 
     ``spacecraft`` (default sat2) plans for polar_circular; ``overrides`` go to
     ``ga_config`` (tests use a small budget).
@@ -99,7 +99,8 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
         w = float(np.median(walls))
         rows.append({'backend': backend, 'profile': profile, 'polish_rounds': cfg.polish_rounds,
                      'refine': cfg.refine, 'generations': cfg.generations,
-                     'restarts': cfg.restarts, 'median_wall_s': w, 'steps_per_s': float(np.median(steps)) / w,
+                     'restarts': cfg.restarts, 'median_wall_s': w,
+                     'steps_per_s': float(np.median(steps)) / w,
                      'median_fitness': float(np.median(fits)),
                      'median_dv_ratio': float(np.median(ratios)) if ratios else None,
                      'runs': len(walls)})
