@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -39,12 +40,37 @@ _BAD = -10.0        # constraint value standing in for a non-finite one (escape,
 _INSIDE = 1e-6
 
 
+#: BLAS's thread count is one setting per process, and planners refine in threads of one
+#: process (the demo's four): the limit is set by the first refinement in and restored by
+#: the last out. Each setting its own, a planner that finished restored two threads under
+#: one still solving, whose iterates then changed in their last bits from run to run (the
+#: demo's sat2: 458 or 472 iterations, final a 14676.0 or 14677.7 km).
+_blas_lock = threading.Lock()
+_blas_users = 0
+_blas_limit = None
+
+
+@contextlib.contextmanager
 def one_blas_thread():
     """SLSQP's QPs are tiny: BLAS threads only cost (100x per iteration measured on a busy
-    two-core machine), so the solve runs with one."""
+    two-core machine), so the solve runs with one, for as long as any thread of the
+    process is in here."""
+    global _blas_users, _blas_limit
     if threadpool_limits is None:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api='blas')
+        yield
+        return
+    with _blas_lock:
+        if _blas_users == 0:
+            _blas_limit = threadpool_limits(limits=1, user_api='blas')
+        _blas_users += 1
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas_users -= 1
+            if _blas_users == 0:
+                _blas_limit.restore_original_limits()
+                _blas_limit = None
 
 
 

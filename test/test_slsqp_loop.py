@@ -118,3 +118,48 @@ def test_bounds_or_a_gradient_of_the_wrong_size_are_one_clear_error(lean):
         with pytest.raises(ValueError, match='gradient must have 2 entries, got shape'):
             slsqp(_fun, lambda x: np.zeros(3), _cons, _cons_jac, x0, np.zeros(2),
                   np.full(2, np.inf), maxiter=10, ftol=1e-10, lean=True)
+
+
+
+# Two planners' refinements in worker threads of one process, as in the demo; in a fresh
+# interpreter: this OpenBLAS ignores a thread count set from another thread once the main
+# thread has set one, which the rest of the test session has done.
+_OVERLAP = """
+import threading, threadpoolctl, scipy.linalg
+from orbit_planner.refine_solve import one_blas_thread
+def blas():
+    return sorted({p['num_threads'] for p in threadpoolctl.threadpool_info()
+                   if p['user_api'] == 'blas'})
+a_in, a_out, b_in, seen = threading.Event(), threading.Event(), threading.Event(), []
+def first():
+    with one_blas_thread():
+        a_in.set()
+        a_out.wait(10)
+def second():
+    a_in.wait(10)
+    with one_blas_thread():
+        b_in.set()
+        seen.append(blas())
+        a_out.set()
+        t1.join(10)
+        seen.append(blas())              # the first has left; this one solves on
+t1, t2 = threading.Thread(target=first), threading.Thread(target=second)
+before = blas()
+t1.start(); t2.start(); t2.join(10)
+print(before, seen, blas())
+"""
+
+
+def test_one_blas_thread_holds_while_any_thread_is_still_solving():
+    """The first refinement out must not give BLAS its threads back under one still
+    solving (it did: the demo's plans changed in their last bits from run to run)."""
+    pytest.importorskip('threadpoolctl')
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, OPENBLAS_NUM_THREADS='2')
+    out = subprocess.run([sys.executable, '-c', _OVERLAP], capture_output=True, text=True,
+                         env=env, timeout=120, check=True).stdout.strip().splitlines()[-1]
+    if out.startswith('[]'):
+        pytest.skip('no BLAS library loaded that threadpoolctl controls')
+    assert out == '[2] [[1], [1]] [2]', out
