@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -31,7 +30,8 @@ from orbit_planner import refine_kernel
 from orbit_planner.refine_problem import RefineProblem
 from orbit_planner.slsqp_loop import slsqp
 
-__all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'one_blas_thread']
+__all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'one_blas_thread',
+           'one_blas_thread_for_process']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
 #: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
@@ -40,37 +40,26 @@ _BAD = -10.0        # constraint value standing in for a non-finite one (escape,
 _INSIDE = 1e-6
 
 
-#: BLAS's thread count is one setting per process, and planners refine in threads of one
-#: process (the demo's four): the limit is set by the first refinement in and restored by
-#: the last out. Each setting its own, a planner that finished restored two threads under
-#: one still solving, whose iterates then changed in their last bits from run to run (the
-#: demo's sat2: 458 or 472 iterations, final a 14676.0 or 14677.7 km).
-_blas_lock = threading.Lock()
-_blas_users = 0
-_blas_limit = None
-
-
-@contextlib.contextmanager
 def one_blas_thread():
     """SLSQP's QPs are tiny: BLAS threads only cost (100x per iteration measured on a busy
-    two-core machine), so the solve runs with one, for as long as any thread of the
-    process is in here."""
-    global _blas_users, _blas_limit
+    two-core machine), so the solve runs with one. For a process that refines in several
+    threads at once, see ``one_blas_thread_for_process``."""
     if threadpool_limits is None:
-        yield
-        return
-    with _blas_lock:
-        if _blas_users == 0:
-            _blas_limit = threadpool_limits(limits=1, user_api='blas')
-        _blas_users += 1
-    try:
-        yield
-    finally:
-        with _blas_lock:
-            _blas_users -= 1
-            if _blas_users == 0:
-                _blas_limit.restore_original_limits()
-                _blas_limit = None
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api='blas')
+
+
+def one_blas_thread_for_process() -> None:
+    """BLAS on one thread for the rest of the process, for a process that refines in
+    several threads at once (the demo's four planners); call it from the main thread.
+
+    OpenBLAS's pool is process-wide, and threadpoolctl lets one thread at a time set it:
+    with two refinements overlapping, the first one out gave BLAS its threads back under
+    the other, whose iterates then changed in their last bits from run to run (the demo's
+    sat2: its first refinement 452-472 iterations in five runs), and the other's restore
+    left one thread. Set once here, every later limit and restore is one thread."""
+    if threadpool_limits is not None:
+        threadpool_limits(limits=1, user_api='blas')
 
 
 

@@ -121,16 +121,20 @@ def test_bounds_or_a_gradient_of_the_wrong_size_are_one_clear_error(lean):
 
 
 
-# Two planners' refinements in worker threads of one process, as in the demo; in a fresh
-# interpreter: this OpenBLAS ignores a thread count set from another thread once the main
-# thread has set one, which the rest of the test session has done.
+
+# Two planners' refinements overlapping in worker threads of one process, as in the demo,
+# in a fresh interpreter (threadpoolctl lets one thread at a time set OpenBLAS's pool, and
+# the rest of the session has set it); argv[1] 'process': the demo's process-wide limit.
 _OVERLAP = """
-import threading, threadpoolctl, scipy.linalg
-from orbit_planner.refine_solve import one_blas_thread
+import sys, threading, threadpoolctl, scipy.linalg
+from orbit_planner.refine_solve import one_blas_thread, one_blas_thread_for_process
 def blas():
     return sorted({p['num_threads'] for p in threadpoolctl.threadpool_info()
                    if p['user_api'] == 'blas'})
-a_in, a_out, b_in, seen = threading.Event(), threading.Event(), threading.Event(), []
+before = blas()
+if sys.argv[1] == 'process':
+    one_blas_thread_for_process()
+a_in, a_out, seen = threading.Event(), threading.Event(), []
 def first():
     with one_blas_thread():
         a_in.set()
@@ -138,28 +142,33 @@ def first():
 def second():
     a_in.wait(10)
     with one_blas_thread():
-        b_in.set()
         seen.append(blas())
         a_out.set()
         t1.join(10)
         seen.append(blas())              # the first has left; this one solves on
 t1, t2 = threading.Thread(target=first), threading.Thread(target=second)
-before = blas()
 t1.start(); t2.start(); t2.join(10)
 print(before, seen, blas())
 """
 
 
-def test_one_blas_thread_holds_while_any_thread_is_still_solving():
-    """The first refinement out must not give BLAS its threads back under one still
-    solving (it did: the demo's plans changed in their last bits from run to run)."""
-    pytest.importorskip('threadpoolctl')
+def _overlap(mode: str) -> str:
     import os
     import subprocess
     import sys
     env = dict(os.environ, OPENBLAS_NUM_THREADS='2')
-    out = subprocess.run([sys.executable, '-c', _OVERLAP], capture_output=True, text=True,
-                         env=env, timeout=120, check=True).stdout.strip().splitlines()[-1]
+    out = subprocess.run([sys.executable, '-c', _OVERLAP, mode], capture_output=True,
+                         text=True, env=env, timeout=120, check=True).stdout
+    return out.strip().splitlines()[-1]
+
+
+def test_overlapping_refinements_keep_one_blas_thread_with_the_process_limit():
+    """Per solve, the first refinement out gives BLAS its two threads back under one still
+    solving (the demo's plans then changed in their last bits run to run); with the
+    process-wide limit the demo sets, both solve on one thread throughout."""
+    pytest.importorskip('threadpoolctl')
+    out = _overlap('process')
     if out.startswith('[]'):
         pytest.skip('no BLAS library loaded that threadpoolctl controls')
-    assert out == '[2] [[1], [1]] [2]', out
+    # Without it (measured, threadpoolctl 3.8, OpenBLAS 0.3.30): '[2] [[1], [2]] [1]'.
+    assert out == '[2] [[1], [1]] [1]', out

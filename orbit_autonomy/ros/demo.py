@@ -27,6 +27,7 @@ from orbit_autonomy.ros.demo_parameters import (craft_planner_parameters, engine
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
 from orbit_planner.profiles import describe
+from orbit_planner.refine_solve import one_blas_thread_for_process
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
 
@@ -103,6 +104,9 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     run_dir = _fresh_run_dir(Path(out))
     mcap_path = run_dir / 'mission.mcap'
     t_wall0 = time.monotonic()
+    # The planners refine in threads at once: BLAS on one thread for all of them, so a
+    # plan does not depend on which other planner is solving (refine_solve).
+    one_blas_thread_for_process()
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     nodes = []
