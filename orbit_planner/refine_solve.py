@@ -62,7 +62,6 @@ def one_blas_thread_for_process() -> None:
         threadpool_limits(limits=1, user_api='blas')
 
 
-
 @dataclass(frozen=True)
 class RefineSettings:
     """How hard the refinement tries (per SLSQP solve) and its numerical choices."""
