@@ -102,11 +102,9 @@ def test_a_refinement_solve_takes_the_same_iterates_either_way(monkeypatch):
     assert lean[1] == ref[1] and lean[1] >= 5 and lean[2] == ref[2]
 
 
-@pytest.mark.parametrize('lean', [True, False])
+@pytest.mark.parametrize('lean', [pytest.param(True, marks=needs_lean), False])
 def test_bounds_or_a_gradient_of_the_wrong_size_are_one_clear_error(lean):
     """The compiled routine reads its arrays unchecked: the loop checks them first."""
-    if lean and not slsqp_loop.LEAN:
-        pytest.skip('scipy release without the compiled routine this loop drives')
     x0 = np.array([2.0, 0.0])
     with pytest.raises(ValueError, match='bounds must have 2 entries like x0'):
         slsqp(_fun, _grad, _cons, _cons_jac, x0, np.zeros(3), np.full(2, np.inf),
