@@ -47,6 +47,7 @@ from orbit_planner.cycle_types import (REPLAN_WHEN, Command, CycleConfig, Level,
 from orbit_planner.goals import Goal
 from orbit_planner.timeline import Timeline, phase_result
 from orbit_sim.dynamics import propagate_kepler
+from orbit_sim.spacecraft import G0_MPS2, burn_duration_s
 
 __all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle']
 
@@ -99,6 +100,7 @@ class OnboardCycle:
         self.missed_slots = 0
         self.kept_slots = 0                          # slots flown on a kept plan (no GA)
         self._warned_budget = False
+        self._warned_engine = False                  # the weak-engine WARN, once per goal
         self._pending: dict = {}                      # retarget(): applied at the next plan
         self._pending_lock = threading.Lock()
         #: (next slot, Δv used in km/s before it) from the last tank report (``measure_used``).
@@ -144,7 +146,7 @@ class OnboardCycle:
             return False
         self.timeline, self.goal = timeline, timeline.phases[-1].goal
         self.report_phases = self.report_phases or len(timeline.phases) > 1
-        self._warned_budget = False
+        self._warned_budget = self._warned_engine = False
         return True
 
     def _evaluator(self, k: int, r_km, v_kms, cfg: GAConfig) -> PlanEvaluator:
@@ -216,11 +218,20 @@ class OnboardCycle:
                 yield Report(k, Level.WARN, f'slot {k} passed before a command was ready; '
                              'assuming idle and planning from the next slot',
                              {'missed_slots': self.missed_slots})
+            elif self.ga_config.engine is not None:
+                # A finite burn centred on slot k ignites before its state is measured:
+                # the slot flies idle (a zero command, so lockstep goes on) and k+1 is planned.
+                self.commanded[k] = np.zeros(3)
+                yield Command(k, self.grid.time_s(k), np.zeros(3))
+                yield Report(k, Level.OK, f'slot {k}: a burn there would ignite before its '
+                             f'state was measured; flying it idle and planning from slot '
+                             f'{k + 1}')
+                fresh = True
             else:
                 # First plan (or slot k's command was missed): plan k.. and command k now.
                 planned = self.plan_from(k, r_km, v_kms, self.ga_config.generations,
                                          seeds=[] if fresh else self.tail(k))
-                yield self.choose_command(k)            # first: the command is what is late
+                yield from self.send_command(k)        # first: the command is what is late
                 yield from self._plan_outputs(k, planned)
                 fresh = not self.plan_feasible
         if k + 1 >= n:
@@ -230,16 +241,16 @@ class OnboardCycle:
             if np.all(np.isfinite(r1)) and np.all(np.isfinite(v1)):
                 kept = None if fresh else self.keep_plan(k + 1, r1, v1)
                 if kept is not None:
-                    yield self.choose_command(k + 1)
+                    yield from self.send_command(k + 1)
                     yield from kept
                     return
                 gens = self.ga_config.generations if fresh else self.config.replan_generations
                 planned = self.plan_from(k + 1, r1, v1, gens,
                                          seeds=[] if fresh else self.tail(k + 1))
-                yield self.choose_command(k + 1)
+                yield from self.send_command(k + 1)
                 yield from self._plan_outputs(k + 1, planned, missed=missed)
                 return
-        yield self.choose_command(k + 1)
+        yield from self.send_command(k + 1)
 
     def replan_now(self, t_s: float, r_km, v_kms) -> Iterator[Output]:
         """Replan from a state measured at ``t_s`` (any time): the slots not yet commanded.
@@ -251,7 +262,9 @@ class OnboardCycle:
         """
         retargeted = self._take_pending()
         n = self.grid.n_slots
-        k0 = next((j for j in range(n) if self.grid.time_s(j) >= t_s - 1e-6), n)
+        # The first slot whose longest burn would still ignite after t_s.
+        k0 = next((j for j in range(n)
+                   if self.grid.time_s(j) - self.burn_lead_s() >= t_s - 1e-6), n)
         k = max(max(self.commanded, default=-1) + 1, k0)
         if k >= n:
             yield Report(-1, Level.WARN, 'no slot is left to plan')
@@ -348,16 +361,44 @@ class OnboardCycle:
     def dv_budget_kms(self, k: int) -> float:
         """Δv the tank still holds for slots k..: the start budget less what was used before k.
 
-        Used: the last measurement (``measure_used``, before slot n ≤ k) plus the
-        commands n..k-1, or without one every command before k. Impulsive burns
-        add up in Δv (the rocket equation), so the commands add exactly; the
+        Used (``used_before_kms``): the last measurement (``measure_used``, before slot
+        n ≤ k) plus the commands n..k-1, or without one every command before k. Impulsive
+        burns add up in Δv (the rocket equation), so the commands add exactly; the
         measurement brings in what the truth consumed instead.
         """
+        return max(self.ga_config.dv_budget_kms - self.used_before_kms(k), 0.0)
+
+    def used_before_kms(self, k: int) -> float:
+        """Δv the tank has given before slot k: measured, plus the commands since (km/s)."""
         measured = self.measured
         first, used = (0, 0.0) if measured is None or measured[0] > k else measured
-        used += sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items()
-                    if first <= j < k)
-        return max(self.ga_config.dv_budget_kms - used, 0.0)
+        return used + sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items()
+                          if first <= j < k)
+
+    def mass_at_kg(self, k: int) -> float:
+        """The spacecraft's mass before slot k (kg): the start mass less the propellant of
+        ``used_before_kms`` (the rocket equation); NaN without a finite engine."""
+        if self.ga_config.engine is None:
+            return math.nan
+        _, isp_s, m0 = self.ga_config.engine
+        return m0 * math.exp(-self.used_before_kms(k) * 1000.0 / (isp_s * G0_MPS2))
+
+    def burn_lead_s(self, k: int | None = None, dv_kms=None) -> float:
+        """Seconds from ignition to the slot time of slot k's burn ``dv_kms`` (half its
+        duration), or with no burn given, of the longest burn a plan may command (half a
+        capped level's, or of a slot for a refined plan); 0 for impulses."""
+        engine = self.ga_config.engine
+        if engine is None:
+            return 0.0
+        thrust_n, isp_s, m0 = engine
+        mass = m0 if k is None else self.mass_at_kg(k)
+        if dv_kms is None:
+            largest = float(np.max(self.ga_config.encoding.magnitudes_kms))
+            if self.ga_config.refine != 'none':
+                return 0.5 * self.grid.slot_s
+        else:
+            largest = float(np.linalg.norm(dv_kms))
+        return 0.5 * float(burn_duration_s(mass, largest, isp_s, thrust_n))
 
     def plan_from(self, k: int, r_km, v_kms, generations: int, seeds) -> tuple:
         """Run the GA for slots k.. from the predicted state at slot k; keeps the result."""
@@ -372,7 +413,8 @@ class OnboardCycle:
         primer = primer_plan(ev)                   # a weak engine's seed (orbit_planner.engine)
         if primer is not None:
             seeds = [*seeds, primer]
-        t_slot = self.grid.time_s(k)
+        # A command must arrive before its burn ignites: half the longest burn before t_k.
+        t_slot = self.grid.time_s(k) - self.burn_lead_s(k)
         wall_start = time.monotonic()
         wall_deadline = wall_start + self.config.plan_deadline_s
         margin = self.config.command_margin_s
@@ -435,6 +477,22 @@ class OnboardCycle:
             dv = np.array(self.plan_dv_kms[k - self.plan_start], dtype=float)
         self.commanded[k] = dv
         return Command(k, self.grid.time_s(k), dv)
+
+    def send_command(self, k: int) -> Iterator[Output]:
+        """Slot k's command (``choose_command``); never a burn whose ignition has passed on
+        the sim clock (free-running: that slot flies idle, with a WARN)."""
+        cmd = self.choose_command(k)
+        if self.sim_now is not None and np.any(cmd.dv_kms):
+            ignition = cmd.t_s - self.burn_lead_s(k, cmd.dv_kms)
+            now = self.sim_now()
+            if now > ignition + 1e-6:
+                self.commanded[k] = np.zeros(3)
+                yield Command(k, cmd.t_s, np.zeros(3))
+                yield Report(k, Level.WARN, f'slot {k}: its burn would have ignited at t = '
+                             f'{ignition:.1f} s, before now (t = {now:.1f} s); flying it idle',
+                             {'late_burns': 1})
+                return
+        yield cmd
 
     def report(self, k: int, res: GAResult, *, missed: bool = False) -> Report:
         """The plan's diagnostics: ERROR infeasible, WARN stopped early or slot missed, else OK."""

@@ -8,13 +8,19 @@ Pure numpy, no rclpy. What the planner does with a finite thrust F
   at the mass at the start, ve ln(m / (m − F slot_s / ve)). The mass only drops,
   so a level that fits at the start fits at every later slot, and burns that
   fit their windows never overlap: the GA never proposes a burn the truth
-  refuses for its length. The margin leaves room for execution errors.
+  refuses for its length. Execution errors never lengthen a burn (the truth
+  flies a magnitude error as a thrust-level error over the commanded time,
+  ``orbit_sim.burns``); the margin keeps a capped burn clear of the window's
+  edge when the planner's mass and the truth's differ in their last digits.
 * **Populations are evaluated impulsively** (the GA's compiled kernel); the
   chosen plan is then **predicted with finite burns** by the truth's own core
-  (``orbit_sim.burns.fly_centred``, ``predict_plan``): without execution errors
+  (``orbit_sim.burns.fly_centred``, ``predict_plan``) with the planner's steering
+  (``GAConfig.steering``, checked against the simulator's ``/mission``) from the
+  mass its measured tank gives: with two-body truth and no execution errors
   that prediction is the truth's to the integrator's tolerance (tested). The
-  closed loop replans from the true state at every slot, so what the impulsive
-  search misses of the finite arcs is corrected as the mission flies.
+  onboard model does not know J2. The closed loop replans from the true state
+  at every slot, so what the impulsive search misses of the finite arcs and
+  of J2 is corrected as the mission flies.
 * **A weak engine is said up front** (``engine_shortfall``): when the goal's
   textbook Δv exceeds the *useful* Δv the planner can command over the
   remaining slots, one WARN with both numbers and the slots that would be
@@ -53,7 +59,8 @@ __all__ = ['BURN_MODELS', 'CAP_MARGIN', 'ARC_EFFICIENCY', 'PRIMER_MARGIN', 'engi
            'engine_mismatch']
 
 BURN_MODELS = ('finite', 'impulsive')
-#: Levels stay this far below one full window's Δv (execution errors lengthen burns).
+#: Levels stay this far below one full window's Δv: clear of the window's edge when the
+#: planner's mass differs from the truth's in the last digits (errors never lengthen burns).
 CAP_MARGIN = 0.98
 #: The fraction of a weak engine's Δv that turns the plane or circularises (2/π with ideal
 #: continuous steering, Edelbaum 1961; 0.48-0.55 measured slot by slot: the module's docstring).
@@ -180,37 +187,48 @@ def engine_outputs(cycle, k: int, ev, plan_dv_kms: NDArray[np.float64], need_kms
     if cfg.engine is None:
         return r_pred, []
     thrust_n, isp_s, m0 = cfg.engine                   # the levels are capped at m0
-    spent = sum(float(np.linalg.norm(dv)) for j, dv in cycle.commanded.items() if j < k)
-    mass = m0 * math.exp(-spent * 1000.0 / (isp_s * G0_MPS2))
+    mass = cycle.mass_at_kg(k)                         # from the measured tank
     reports = []
-    short = None if getattr(cycle, '_warned_engine', False) else engine_shortfall(
+    short = None if cycle._warned_engine else engine_shortfall(
         need_kms, m0, thrust_n, isp_s, cfg.slot_s, cfg.n_slots, cfg.dv_budget_kms)
     if short is not None:
         cycle._warned_engine = True
         reports.append(Report(k, Level.WARN, short[0], short[1]))
     r, v, _ = predict_plan(ev.r0, ev.v0, plan_dv_kms, mass_kg=mass, thrust_n=thrust_n,
-                           isp_s=isp_s, slot_s=cfg.slot_s, mu=cfg.mu)
+                           isp_s=isp_s, slot_s=cfg.slot_s, steering=cfg.steering, mu=cfg.mu)
     cycle.history[-1]['finite_fitness'] = float(fitness(cycle.goal,
                                                         elements_from_state(r[-1], v[-1])))
     return r[:-1], reports
 
 
-def engine_mismatch(engines, craft: str, propulsion) -> str | None:
+def engine_mismatch(engines, craft: str, propulsion, steerings=()) -> str | None:
     """One sentence when the simulator's engine for ``craft`` (``/mission`` ``engines``:
-    (name, thrust N, Isp s, mass kg)) differs from the planner's ``propulsion``; None when
-    they agree or the simulator does not say."""
+    (name, thrust N, Isp s, mass kg); ``steerings``: (name, steering)) differs from the
+    planner's ``propulsion``; None when they agree or the simulator does not say."""
     theirs = next((e for e in engines if e[0] == craft), None)
-    if theirs is None:
+    steer = next((st for n, st in steerings if n == craft), None)
+    if theirs is None and steer is None:
         return None
     ours = (propulsion.thrust_n, propulsion.isp_s, propulsion.wet_mass_kg)
-    same = all(a == b or (math.isfinite(a) and math.isfinite(b)
-                          and abs(a - b) <= 1e-9 * max(abs(a), abs(b)))
-               for a, b in zip(ours, theirs[1:]))
-    if same:
+    same = theirs is None or all(
+        a == b or (math.isfinite(a) and math.isfinite(b)
+                   and abs(a - b) <= 1e-9 * max(abs(a), abs(b)))
+        for a, b in zip(ours, theirs[1:]))
+    steer_same = steer is None or steer == propulsion.steering or propulsion.impulsive
+    if same and steer_same:
         return None
-    return (f'{craft}: the simulator flies thrust {theirs[1]:g} N, Isp {theirs[2]:g} s, '
-            f'{theirs[3]:g} kg, but the planner assumes {ours[0]:g} N, {ours[1]:g} s, '
-            f'{ours[2]:g} kg: set thrust_n, isp_s, dry_mass_kg and propellant_kg to match')
+    parts_sim, parts_ours, keys = [], [], []
+    if not same:
+        parts_sim.append(f'thrust {theirs[1]:g} N, Isp {theirs[2]:g} s, {theirs[3]:g} kg')
+        parts_ours.append(f'{ours[0]:g} N, {ours[1]:g} s, {ours[2]:g} kg')
+        keys += ['thrust_n', 'isp_s', 'dry_mass_kg', 'propellant_kg']
+    if not steer_same:
+        parts_sim.append(f'steering {steer}')
+        parts_ours.append(f'steering {propulsion.steering}')
+        keys.append('steering')
+    return (f'{craft}: the simulator flies {", ".join(parts_sim)}, but the planner assumes '
+            f'{", ".join(parts_ours)}: set {", ".join(keys[:-1])}{" and " if len(keys) > 1 else ""}'
+            f'{keys[-1]} to match')
 
 
 def primer_plan(ev) -> NDArray[np.int8] | None:

@@ -30,6 +30,7 @@ from orbit_sim.dynamics import (
     kepler_step_soa,
 )
 from orbit_sim.frames import vnb_basis
+from orbit_sim.spacecraft import STEERINGS
 
 __all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
            'PlanEvaluator', 'Evaluation', 'lex_best', 'lex_better']
@@ -93,6 +94,9 @@ class GAConfig:
     #: Finite burns (orbit_planner.engine): (thrust N, Isp s, mass kg at the start); the
     #: levels are then capped to what one slot's burn delivers. None: impulses.
     engine: tuple[float, float, float] | None = None
+    #: How a finite burn points (``orbit_sim.spacecraft.STEERINGS``), as the simulator's
+    #: ``<sc>.steering``: the finite-burn prediction flies it so.
+    steering: str = 'inertial'
     refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
     max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
                                       # simulator's max_dv_mps default, 1000 m/s)
@@ -135,6 +139,8 @@ class GAConfig:
             (self.polish_past_goal is None or self.polish_past_goal >= 0,
              f'polish_past_goal must be >= 0 or None, not {self.polish_past_goal}'),
             (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
+            (self.steering in STEERINGS,
+             f'steering must be one of {", ".join(STEERINGS)}, not {self.steering!r}'),
         ]
         checks += _refine_checks(self)
         for ok, msg in checks:

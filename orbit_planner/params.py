@@ -28,7 +28,7 @@ from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
 from orbit_planner.timeline import Timeline, parse_timeline
 from orbit_sim.parameters import ParamSpec, with_default
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
-from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
+from orbit_sim.spacecraft import DEFAULT_PROPULSION, STEERINGS, Propulsion
 
 __all__ = ['PLANNER_PARAMS', 'TARGETS', 'RUNTIME', 'PlannerSettings', 'settings_from',
            'goal_from_values', 'ga_config_from_values', 'propulsion_from_values',
@@ -132,6 +132,9 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('thrust_n', DEFAULT_PROPULSION.thrust_n, 'engine thrust: levels are capped to '
               "one slot's burn (inf = impulses)", 'N', number=True,
               doc_default='bundled (400)', **_RO),
+    ParamSpec('steering', 'inertial', "how a finite burn points, as the simulator's "
+              '<sc>.steering: fixed inertially along the command, or fixed in the local VNB '
+              'frame', choices=STEERINGS, **_RO),
     ParamSpec('burn_model', 'finite', 'finite: cap the levels and predict the plan with '
               'finite burns (when thrust_n is finite); impulsive: plan as impulses',
               choices=BURN_MODELS, **_RO),
@@ -233,13 +236,14 @@ def ga_config_from_values(v: Mapping[str, Any]) -> GAConfig:
         exec_error_magnitude=float(v.get('exec_error_magnitude', 0.0)),
         exec_error_pointing_deg=float(v.get('exec_error_pointing_deg', 0.0)),
         engine=engine_from_values(v) if 'dry_mass_kg' in v else None,
+        steering=str(v.get('steering', 'inertial')),
         **{k: (n or None) for k, n in counts.items()})
 
 
 def propulsion_from_values(v: Mapping[str, Any]) -> Propulsion:
     """The tank and engine; ``thrust_n`` absent = impulses (ValueError: one sentence)."""
     return Propulsion(float(v['dry_mass_kg']), float(v['propellant_kg']), float(v['isp_s']),
-                      v.get('thrust_n', math.inf))
+                      v.get('thrust_n', math.inf), str(v.get('steering', 'inertial')))
 
 
 def engine_from_values(v: Mapping[str, Any]) -> tuple[float, float, float] | None:

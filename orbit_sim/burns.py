@@ -24,10 +24,16 @@ time: the arc before the burn; after it: the arc after it).
 Refusals (``execute_command``, one sentence each, counted in
 ``refused_burns``, the slot flown idle): not enough propellant (as for
 impulses), a commanded burn longer than its window (half a slot on each side
-of t_k, i.e. t_b > slot_s), and a burn that would start before the previous
-one ended. The engine burns for the commanded t_b: an execution error of the
-magnitude is one of the thrust level (thrust and mass flow scaled together), so
-a burn whose command fits its window always does, errors or not.
+of t_k, i.e. t_b > slot_s), and a command that arrived after its burn would
+have started (t_k − t_b/2; also counted in ``late_commands``): the engine
+cannot ignite in the past. Two burns never overlap: each fits in its own
+window, and no burn outlasts its command, so the previous one ended by
+t_k − slot_s/2 (tested with back-to-back full-window burns). The engine burns
+for the commanded t_b: an execution error of the magnitude is one of the
+thrust level (thrust and mass flow scaled together), so a burn whose command
+fits its window always does, errors or not. A tank that runs dry ends the
+burn early: it ignites at the commanded time, t_k − t_b/2, and stops when the
+tank is empty.
 With ``thrust_n`` inf the burn is today's impulse, bit for bit.
 Units: km, km/s, s, kg, N.
 """
@@ -45,7 +51,7 @@ from orbit_sim.propagators import integrate_burn
 from orbit_sim.spacecraft import burn_duration_s, propellant_for_dv_kg
 
 __all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'slots_needed',
-           'burn_values', 'engines']
+           'burn_values', 'engines', 'steerings']
 
 FloatArray = NDArray[np.float64]
 
@@ -85,15 +91,17 @@ def coast(r_km: FloatArray, v_kms: FloatArray, dt_s: ArrayLike, model: str,
 def fly_centred(r_km: ArrayLike, v_kms: ArrayLike, m_kg: ArrayLike, dv_kms: ArrayLike, *,
                 thrust_n: ArrayLike, isp_s: ArrayLike, steering: str = 'inertial',
                 model: str = 'two_body', mu: float = MU_EARTH_KM3_S2,
-                duration_s: ArrayLike | None = None
+                duration_s: ArrayLike | None = None, lead_s: ArrayLike | None = None
                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Burns of Δv centred on the slot time, from the coast states there; batch-first.
 
     ``r_km``, ``v_kms``, ``dv_kms`` ``(N, 3)`` (inertial Δv, the direction and size of
     each burn), ``m_kg`` ``(N,)``; thrust (N) and Isp (s) per row or scalar.
-    ``duration_s`` overrides t_b (a tank that runs dry). Returns the equivalent states
-    at the slot time (see the module), the masses after the burns (kg) and t_b (s).
-    An infinite thrust is an impulse v + Δv; a zero Δv leaves the row as it is.
+    ``duration_s`` overrides t_b and ``lead_s`` the time from ignition to the slot time
+    (default t_b/2): a tank that runs dry ignites at the commanded time and stops early.
+    Returns the equivalent states at the slot time (see the module), the masses after
+    the burns (kg) and t_b (s). An infinite thrust is an impulse v + Δv; a zero Δv leaves
+    the row as it is.
     """
     r = np.atleast_2d(np.asarray(r_km, dtype=np.float64))
     v = np.atleast_2d(np.asarray(v_kms, dtype=np.float64))
@@ -116,11 +124,12 @@ def fly_centred(r_km: ArrayLike, v_kms: ArrayLike, m_kg: ArrayLike, dv_kms: Arra
         u = dv[fly] / norm[fly, None]
         if steering == 'vnb':
             u = eci_to_vnb(r[fly], v[fly], u)
-        half = 0.5 * tb[fly]
-        r0, v0 = coast(r[fly], v[fly], -half, model, mu)
+        lead = 0.5 * tb[fly] if lead_s is None else \
+            np.broadcast_to(np.asarray(lead_s, dtype=np.float64), (n,))[fly]
+        r0, v0 = coast(r[fly], v[fly], -lead, model, mu)
         r1, v1, m1 = integrate_burn(r0, v0, m[fly], tb[fly], u, thrust_n=thrust[fly],
                                     isp_s=isp[fly], steering=steering, j2=model == 'j2', mu=mu)
-        r_out[fly], v_out[fly] = coast(r1, v1, -half, model, mu)
+        r_out[fly], v_out[fly] = coast(r1, v1, lead - tb[fly], model, mu)
         m_end[fly] = m1
     return r_out, v_out, m_end, tb
 
@@ -131,12 +140,14 @@ def _refuse(sim, sc, text: str) -> np.ndarray:
     return np.zeros(3)
 
 
-def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
+def execute_command(sim, sc, k: int, cmd_kms: np.ndarray,
+                    arrival_s: float | None = None) -> np.ndarray:
     """Fly spacecraft ``sc``'s command for slot ``k`` of ``sim`` (a ``MissionSim``).
 
     Refusals, execution errors and the propellant it burns; updates the state and the
     burn record of ``sc`` in place and returns the delivered Δv (km/s, inertial; zero
-    when refused). A tank that the execution error empties burns to depletion.
+    when refused). ``arrival_s``: the sim time the command arrived (None: in time). A
+    tank that the execution error empties burns to depletion from the commanded ignition.
     """
     norm = float(np.linalg.norm(cmd_kms))
     if norm == 0.0:
@@ -148,11 +159,19 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
                        f'{need:.2f} kg of propellant and {sc.propellant_left_kg:.2f} kg are '
                        f'left (Δv {sc.dv_left_kms * 1000:.1f} m/s)')
     t_k = sim.slot_time(k)
-    if not prop.impulsive and need / prop.mass_flow_kgps > sim.slot_s * (1 + 1e-12):
+    t_b = 0.0 if prop.impulsive else need / prop.mass_flow_kgps   # the commanded burn
+    if t_b > sim.slot_s * (1 + 1e-12):
         return _refuse(sim, sc, f'burn of {norm * 1000:.1f} m/s at slot {k} refused: at '
                        f'{prop.thrust_n:g} N from {sc.mass_kg:.1f} kg it lasts '
-                       f'{need / prop.mass_flow_kgps:.0f} s, longer than its window of '
+                       f'{t_b:.0f} s, longer than its window of '
                        f'{sim.slot_s:g} s (half a slot on each side)')
+    ignition_s = t_k - 0.5 * t_b
+    if arrival_s is not None and arrival_s > ignition_s + 1e-9:
+        sc.late_commands += 1
+        return _refuse(sim, sc, f'burn of {norm * 1000:.1f} m/s at slot {k} refused: its '
+                       f'command arrived at t = {arrival_s:.1f} s, after the burn would have '
+                       f'started at t = {ignition_s:.1f} s ({t_b:.0f} s centred on the slot '
+                       f'time {t_k:g} s)')
     rng = sim.rng[sc.spec.name] if isinstance(sim.rng, dict) else sim.rng  # its own stream
     dv = sim.execution_error.apply(cmd_kms, rng)
     dv_norm = float(np.linalg.norm(dv))
@@ -166,10 +185,6 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
     if depleted:
         need = sc.propellant_left_kg
     duration = 0.0 if prop.impulsive else need / (prop.mass_flow_kgps * thrust_scale)
-    if not prop.impulsive and t_k - 0.5 * duration < sc.burn_end_s - 1e-9:
-        return _refuse(sim, sc, f'burn at slot {k} refused: it would start at t = '
-                       f'{t_k - 0.5 * duration:.1f} s, before the previous burn ends at t = '
-                       f'{sc.burn_end_s:.1f} s')
     if depleted:
         left = sc.dv_left_kms
         sim._event('warn', sc.spec.name,
@@ -185,18 +200,17 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray) -> np.ndarray:
         r, v, _, _ = fly_centred(sc.r_km, sc.v_kms, sc.mass_kg + need, dv,
                                  thrust_n=prop.thrust_n * thrust_scale, isp_s=prop.isp_s,
                                  steering=prop.steering, model=sim.truth_model, mu=sim.mu,
-                                 duration_s=duration)
+                                 duration_s=duration, lead_s=t_k - ignition_s)
         # The finite-burn loss: delivered |Δv| less the equivalent impulse at the slot time.
         sc.burn_loss_kms += float(np.linalg.norm(dv)) - float(np.linalg.norm(v[0] - sc.v_kms))
         sc.r_km, sc.v_kms = r[0], v[0]
-    _record(sc, BurnRecord(k, t_k - 0.5 * duration, t_k + 0.5 * duration, duration,
+    _record(sc, BurnRecord(k, ignition_s, ignition_s + duration, duration,
                            float(np.linalg.norm(dv))))
     return dv
 
 
 def _record(sc, burn: BurnRecord) -> None:
     sc.last_burn = burn
-    sc.burn_end_s = burn.end_s
     sc.burn_s_total += burn.duration_s
     sc.burn_s_max = max(sc.burn_s_max, burn.duration_s)
 
@@ -232,3 +246,8 @@ def engines(sim) -> tuple[tuple[str, float, float, float], ...]:
     """(name, thrust N, Isp s, mass kg now) of every spacecraft of ``sim``, for /mission."""
     return tuple((n, sc.spec.propulsion.thrust_n, sc.spec.propulsion.isp_s, sc.mass_kg)
                  for n, sc in sim.craft.items())
+
+
+def steerings(sim) -> tuple[tuple[str, str], ...]:
+    """(name, steering) of every spacecraft of ``sim``: how its finite burns point."""
+    return tuple((n, sc.spec.propulsion.steering) for n, sc in sim.craft.items())

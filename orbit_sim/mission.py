@@ -12,8 +12,11 @@ refused (counted in ``refused_burns``; the spacecraft flies that slot idle).
 If the execution error makes the delivered burn larger than what is left,
 the engine burns to depletion and delivers only the Δv the tank held. With a
 finite thrust the burn is a constant-thrust arc centred on the slot time, and
-one longer than its window or overlapping the previous burn is refused too
-(``orbit_sim.burns``); with ``thrust_n`` inf it is an impulse.
+one longer than its window, or whose command arrived after its ignition time,
+is refused too (``orbit_sim.burns``); with ``thrust_n`` inf it is an impulse.
+Every command is stamped with the sim time it arrived (``submit_command``);
+``command_deadline_s`` is the earliest ignition any burn of a slot can have,
+where a lockstep simulator holds its clock for the slot's commands.
 
 Safety: a spacecraft whose true orbit reaches ``r_min = R_earth +
 min_altitude_km`` at any time is lost at that instant: its state is frozen
@@ -144,12 +147,14 @@ class SpacecraftState:
     r_km: np.ndarray
     v_kms: np.ndarray
     commands: dict = field(default_factory=dict)   # slot index → dv_kms
+    arrivals: dict = field(default_factory=dict)   # slot index → sim time it arrived (s)
     last_dv_kms: np.ndarray = field(default_factory=lambda: np.zeros(3))
     dv_total_kms: float = 0.0
     rejected: int = 0
     missed_slots: int = 0
     propellant_left_kg: float = 0.0
     refused_burns: int = 0
+    late_commands: int = 0                         # refused: arrived after their ignition
     lost: bool = False
     lost_time_s: float = math.nan
     lost_reason: str = ''
@@ -157,7 +162,6 @@ class SpacecraftState:
     perigee_low: bool = False
     escaping: bool = False                         # unbound orbit (specific energy >= 0)
     last_burn: BurnRecord | None = None            # the last burn flown (orbit_sim.burns)
-    burn_end_s: float = -math.inf                  # when it ended (a next one may not overlap)
     burn_s_total: float = 0.0
     burn_s_max: float = 0.0
     burn_loss_kms: float = 0.0                     # Σ delivered |Δv| − |equivalent impulse|
@@ -265,6 +269,21 @@ class MissionSim:
     def complete(self) -> bool:
         return self.next_slot >= self.n_slots and self.t_s >= self.end_time_s - 1e-9
 
+    def command_deadline_s(self, k: int, name: str | None = None) -> float:
+        """The earliest ignition a burn of slot k can have (sim s): t_k − slot_s/2 for a
+        spacecraft with a finite thrust (a burn longer than its slot is refused), t_k for
+        impulses; never before the mission's start. ``name`` None: the earliest of the
+        spacecraft still flying. A command must arrive by its burn's ignition, so a lockstep
+        simulator holds its clock here until those spacecraft's commands are in."""
+        t_k = self.slot_time(k)
+        crafts = self._active() if name is None else [self.craft[name]]
+        finite = any(not sc.spec.propulsion.impulsive for sc in crafts)
+        return max(t_k - (0.5 * self.slot_s if finite else 0.0), self.start_time_s)
+
+    def finite_names(self) -> list[str]:
+        """The spacecraft still flying whose engine has a finite thrust."""
+        return [sc.spec.name for sc in self._active() if not sc.spec.propulsion.impulsive]
+
     def slot_index(self, t_s: float) -> int | None:
         """The slot whose time is ``t_s`` (within ``SLOT_TIME_TOL_S``), else None."""
         return slot_index_at(t_s, self.start_time_s, self.slot_s)
@@ -282,7 +301,9 @@ class MissionSim:
     def submit_command(self, name: str, dv_kms, slot_time_s: float, frame_id: str) -> int:
         """Buffer a Δv for one slot; returns the slot index or raises ``CommandRejected``.
 
-        A later command for the same slot replaces the earlier one (replanning).
+        A later command for the same slot replaces the earlier one (replanning). The
+        command is stamped with the sim time now: a burn whose ignition has passed when
+        its command arrives is refused when the slot flies (``orbit_sim.burns``).
         A lost spacecraft's commands are all rejected.
         """
         sc = self.craft.get(name)
@@ -298,6 +319,7 @@ class MissionSim:
             raise
         k, dv = reason
         sc.commands[k] = dv
+        sc.arrivals[k] = self.t_s
         return k
 
     def _check(self, dv_kms, slot_time_s: float, frame_id: str) -> tuple[int, np.ndarray]:
@@ -326,9 +348,12 @@ class MissionSim:
         """Every spacecraft still flying has a command for the next slot (lockstep waits)."""
         return all(self.next_slot in sc.commands for sc in self.craft.values() if not sc.lost)
 
-    def missing_commands(self) -> list[str]:
-        return [n for n, sc in self.craft.items()
-                if not sc.lost and self.next_slot not in sc.commands]
+    def missing_commands(self, names=None) -> list[str]:
+        """The spacecraft still flying (of ``names``, default all) without a command for the
+        next slot."""
+        return [n for n, sc in self.craft.items() if not sc.lost and (names is None or n in
+                                                                       names)
+                and self.next_slot not in sc.commands]
 
     # ------------------------------------------------------------------ time
     def advance_to(self, t_s: float) -> None:
@@ -424,6 +449,7 @@ class MissionSim:
         sc.r_km, sc.v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
         sc.lost, sc.lost_time_s, sc.lost_reason = True, float(t_s), reason
         sc.commands.clear()
+        sc.arrivals.clear()
         self._event('error', sc.spec.name,
                     f'{sc.spec.name} lost at t = {t_s:.1f} s: {reason} '
                     f'(altitude {float(np.linalg.norm(sc.r_km)) - R_EARTH_KM:.1f} km); '
@@ -473,13 +499,14 @@ class MissionSim:
         delivered = {}
         for name, sc in self.craft.items():
             cmd = sc.commands.pop(k, None)
+            arrival = sc.arrivals.pop(k, None)
             if sc.lost:
                 delivered[name] = np.zeros(3)
                 continue
             if cmd is None:
                 sc.missed_slots += 1
                 cmd = np.zeros(3)
-            dv = execute_command(self, sc, k, np.asarray(cmd, dtype=float))
+            dv = execute_command(self, sc, k, np.asarray(cmd, dtype=float), arrival)
             sc.last_dv_kms = dv
             sc.dv_total_kms += float(np.linalg.norm(dv))
             delivered[name] = dv

@@ -146,9 +146,14 @@ def _one(thrust_n, propellant_kg=290.0, **kw):
 
 
 def _fly(sim, dvs):
-    for k, dv in enumerate(dvs):
-        sim.advance_to(sim.slot_time(k))
+    """Fly ``dvs`` from slot 1 (slot 0 idle: no finite burn can ignite before the mission
+    starts), each command sent at its slot's command deadline, as lockstep does."""
+    sim.advance_to(sim.slot_time(0))
+    sim.apply_slot()
+    for k, dv in enumerate(dvs, start=1):
+        sim.advance_to(sim.command_deadline_s(k))
         sim.submit_command('sat1', dv, sim.slot_time(k), 'eci')
+        sim.advance_to(sim.slot_time(k))
         sim.apply_slot()
     return sim.craft['sat1'], [e.text for e in sim.pop_events()]
 
@@ -159,11 +164,11 @@ def test_burns_longer_than_their_window_are_refused_and_counted():
     sc, events = _fly(_one(100.0), [[0.3, 0, 0], [0.25, 0, 0], [0, 0, 0]])
     assert sc.refused_burns == 1
     assert sc.dv_total_kms == pytest.approx(0.25, abs=1e-12)
-    assert events == ['sat1: burn of 300.0 m/s at slot 0 refused: at 100 N from 440.0 kg it '
+    assert events == ['sat1: burn of 300.0 m/s at slot 1 refused: at 100 N from 440.0 kg it '
                       'lasts 1257 s, longer than its window of 1200 s (half a slot on each '
                       'side); flying idle.']
-    assert sc.last_burn.slot == 1 and sc.last_burn.duration_s == pytest.approx(1055.9, abs=0.1)
-    assert sc.last_burn.start_s == pytest.approx(1200 - 1055.9 / 2, abs=0.1)
+    assert sc.last_burn.slot == 2 and sc.last_burn.duration_s == pytest.approx(1055.9, abs=0.1)
+    assert sc.last_burn.start_s == pytest.approx(2400 - 1055.9 / 2, abs=0.1)
     assert sc.burn_s_max == sc.burn_s_total == sc.last_burn.duration_s
 
 
@@ -185,14 +190,14 @@ def test_an_execution_error_changes_the_thrust_not_the_burn_time():
                                                                        310.0)), rel=1e-9)
     sim2 = _one(100.0, execution_error=ExecutionError(0.2, 0.0), rng=np.random.default_rng(0))
     sc2, events2 = _fly(sim2, [[0.28, 0, 0], [0.28, 0, 0]])
-    assert events2 == [] and sc2.refused_burns == 0 and sc2.last_burn.slot == 1
+    assert events2 == [] and sc2.refused_burns == 0 and sc2.last_burn.slot == 2
     assert sc2.burn_s_max <= 1200.0
 
 
 def test_a_burn_that_needs_more_propellant_than_is_left_is_refused():
     sc, events = _fly(_one(400.0, propellant_kg=5.0), [[0.3, 0, 0], [0.01, 0, 0]])
     assert sc.refused_burns == 1 and 'kg of propellant' in events[0]
-    assert sc.last_burn.slot == 1 and sc.dv_total_kms == pytest.approx(0.01, abs=1e-12)
+    assert sc.last_burn.slot == 2 and sc.dv_total_kms == pytest.approx(0.01, abs=1e-12)
 
 
 @pytest.mark.parametrize('bad', [0.0, -5.0, math.nan, 'x'])

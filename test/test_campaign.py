@@ -42,10 +42,12 @@ def test_rows_carry_the_outcome_and_flags(uninterrupted):
     assert r['seed'] == [7, 0] and r['mode'] == 'replan' and r['spacecraft'] == 'sat2'
     assert {'d_a_km', 'd_e', 'd_i_deg', 'final', 'fitness', 'dv_used_kms', 'dv_ref_kms',
             'plan_wall_s', 'infeasible_plans', 'missed_slots', 'success'} <= set(r)
-    # Replanning (the paper's objective): one plan per slot. Open loop: the first feasible
-    # plan only; sat2's own 230 kg tank is short for the paper's encoding, so the first
-    # slots' plans are infeasible and each slot plans afresh until one fits (measured 4).
-    assert r['plans'] == 30
+    # Replanning (the paper's objective): one plan per slot from slot 1 (slot 0 flies idle:
+    # a 400 N burn centred on t = 0 would ignite before the mission starts). Open loop:
+    # the first feasible plan only; sat2's own 230 kg tank is short for the paper's
+    # encoding, so the first slots' plans are infeasible and each slot plans afresh until
+    # one fits (measured 4).
+    assert r['plans'] == 29
     assert rows[1]['plans'] == rows[1]['infeasible_plans'] + 1 and rows[1]['plans'] > 1
     assert all(x['missed_slots'] == 0 and x['rejected_commands'] == 0 for x in rows)
     # Dispersed: each run starts from its own orbit, the same in both modes (paired), and

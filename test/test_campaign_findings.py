@@ -322,13 +322,15 @@ def test_each_spacecraft_draws_its_own_execution_errors_in_missionsim():
     def delivered_a(b_burns: bool, shared: bool):
         rngs = ({'sat1': np.random.default_rng(1), 'sat2': np.random.default_rng(2)}
                 if not shared else np.random.default_rng(1))
-        sim = MissionSim([a, b], execution_error=err, rng=rngs, n_slots=3)
+        sim = MissionSim([a, b], execution_error=err, rng=rngs, n_slots=4)
+        sim.apply_slot()             # slot 0 idle: no finite burn ignites before the start
         out = []
-        for k in range(3):
+        for k in range(1, 4):
             t = sim.slot_time(k)
-            sim.advance_to(t)
+            sim.advance_to(sim.command_deadline_s(k))   # commands in before any ignition
             sim.submit_command('sat1', np.array([0.0, 0.01, 0.0]), t, 'eci')
             sim.submit_command('sat2', np.array([0.01 if b_burns else 0.0, 0.0, 0.0]), t, 'eci')
+            sim.advance_to(t)
             out.append(sim.apply_slot()['sat1'])
         return np.array(out)
     np.testing.assert_array_equal(delivered_a(True, False), delivered_a(False, False))

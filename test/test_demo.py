@@ -54,10 +54,12 @@ def test_demo_recording_read_by_independent_reader(demo_result):
     assert expected <= set(topics)
     wall_s = demo_result['wall_s']
     for k in range(1, 5):
-        # One command and one plan (replanned or kept) per slot; states every 60 s over 10 h
-        # (601), plus the boundary state a holding simulator sends again every wall second
-        # (measured 639 in 115 s); elements go out with every state.
-        assert topics[f'/sat{k}/dv_command'] == topics[f'/sat{k}/plan'] == 30, topics
+        # One command per slot and one plan (replanned or kept) per slot from slot 1 (slot
+        # 0 is a zero command: a 400 N burn centred on t = 0 would ignite before the start);
+        # states every 60 s over 10 h (601), plus the boundary state a holding simulator
+        # sends again every wall second (measured 639 in 115 s); elements with every state.
+        assert topics[f'/sat{k}/dv_command'] == 30, topics
+        assert topics[f'/sat{k}/plan'] == 29, topics
         assert 601 <= topics[f'/sat{k}/state'] <= 601 + wall_s, (topics, wall_s)
         assert topics[f'/sat{k}/elements'] == topics[f'/sat{k}/state'], topics
     assert topics['/mission'] == 1                     # latched, sent once

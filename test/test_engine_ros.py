@@ -115,17 +115,20 @@ def test_demo_thrust_option_parameters_and_burn_columns(capsys):
     assert [(p.name, p.value) for p in plan_p] == [('thrust_n', 22.0)]
     assert len(engine_parameters(100.0, [])[0]) == 4 and engine_parameters(None, []) == ([], [])
     s = DEFAULT_SPACECRAFT[0]
-    sim = MissionSim([replace(s, propulsion=replace(s.propulsion, thrust_n=100.0))], n_slots=2)
-    for k, dv in enumerate(([0.0, 0.0, 0.1], [0.05, 0.0, 0.0])):
-        sim.advance_to(sim.slot_time(k))
+    sim = MissionSim([replace(s, propulsion=replace(s.propulsion, thrust_n=100.0))], n_slots=3)
+    sim.apply_slot()                  # slot 0 idle: no finite burn ignites before the start
+    for k, dv in enumerate(([0.0, 0.0, 0.1], [0.05, 0.0, 0.0]), start=1):
+        sim.advance_to(sim.command_deadline_s(k))
         sim.submit_command('sat1', dv, sim.slot_time(k), 'eci')
+        sim.advance_to(sim.slot_time(k))
         sim.apply_slot()
     cols = engine_columns(sim.craft['sat1'])
-    t0 = 440.0 * 310 * 9.80665 * -math.expm1(-100 / (310 * 9.80665)) / 100.0     # 435 s
+    t0 = 440.0 * 310 * 9.80665 * -math.expm1(-100 / (310 * 9.80665)) / 100.0     # 432.8 s
     assert cols['burn_s_max'] == pytest.approx(t0, abs=1e-6)
     assert cols['burn_s_total'] == pytest.approx(t0 + sim.craft['sat1'].last_burn.duration_s)
-    # Σ delivered |Δv| − |equivalent impulse|: second order in the burn length, either sign.
-    assert cols['finite_burn_loss_mps'] == pytest.approx(-0.00728, abs=1e-4)
+    # Σ delivered |Δv| − |equivalent impulse|: second order in the burn length, either sign
+    # (measured −0.683 m/s for these burns at slots 1 and 2).
+    assert cols['finite_burn_loss_mps'] == pytest.approx(-0.683, abs=1e-3)
     assert cols['thrust_n'] == 100.0
 
 

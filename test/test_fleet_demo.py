@@ -74,7 +74,7 @@ def test_demo_phased_constellation_reports_slots_and_draws_u_against_raan(tmp_pa
     from orbit_planner.constellation import Constellation
     design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
     fleet = load_scenario('config/walker12.yaml')[:2]
-    res = run_demo(goal='constellation', out=tmp_path, replan=False, constellation=design,
+    res = run_demo(goal='constellation', out=tmp_path, replan=True, constellation=design,
                    spacecraft=fleet, mission={'n_slots': 36}, plots=False,
                    planner={'profile': 'fuel', **TINY})
     neg = res['negotiation']
@@ -84,8 +84,9 @@ def test_demo_phased_constellation_reports_slots_and_draws_u_against_raan(tmp_pa
     for row, target in zip(rows, neg['assignment']):
         assert (row['assigned_plane'], row['assigned_slot']) == (0, target)
         assert row['target_u_deg'] == pytest.approx(180.0 * target)
-        # Open loop with a small GA, two-body: measured u within 0.01°, a within 0.02 km.
-        assert row['u_error_deg'] < 2.0 and row['a_error_km'] < 10.0, row
+        # Replanning with a small GA, two-body: measured u within 0.0083°, a within
+        # 0.0085 km (open loop, w02's one plan from slot 1 ended at fitness 0.056).
+        assert row['u_error_deg'] < 0.1 and row['a_error_km'] < 0.1, row
     final = final_raan_u_deg(res['mcap'])
     for row in rows:     # the figure's points are the rows' final orbits
         assert final[row['name']][1] == pytest.approx(row['u_deg'], abs=1e-6)

@@ -11,6 +11,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from orbit_planner.ros.planner_node import PlannerNode
 from orbit_sim.ros import conversions as conv
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
+from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.ros.sim_node import COMMAND_QOS, STATE_QOS, SimNode
 
 from rosutil import (executor_with, ros_context, spin_until, start_process,
@@ -54,9 +55,10 @@ def test_closed_loop_j2_and_execution_errors_with_replanning():
         assert float(fitness(g, sim.elements(name))) < 0.012
         assert sc.dv_total_kms < 1.6 * dv_reference_kms(g, *sc.spec.state_km())
         assert sc.refused_burns == 0
-    # Every slot after the first was either kept (its prediction met the tolerance) or
-    # replanned, and the errors made at least one spacecraft replan. Measured: plans 2 2 1 2.
-    assert all(len(p['history']) + p['kept'] == 30 for p in planners)
+    # Every slot from slot 1 (slot 0 flies idle: a 400 N burn centred on t = 0 would ignite
+    # before the start) was either planned afresh, kept (its prediction met the tolerance)
+    # or replanned, and the errors made at least one spacecraft replan.
+    assert all(len(p['history']) + p['kept'] == 29 for p in planners)
     assert any(len(p['history']) > 1 for p in planners)
 
 
@@ -212,8 +214,10 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans(capfd):
             pub.publish(conv.state_to_odometry(r * 1.5, v / np.sqrt(1.5) * 1.05, 0.0, 'sat1'))
             assert spin_until(ex, lambda: len(plans) >= 1, 60)
             t0, offs, dv, pos = conv.msg_to_plan(plans[0])
-            assert t0 == 0.0 and offs.tolist() == [1200.0 * k for k in range(30)]
-            assert pos[0] == pytest.approx(r * 1.5)
+            # From slot 1 (slot 0 flies idle with a finite engine), predicted by a coast.
+            assert t0 == 1200.0 and offs.tolist() == [1200.0 * k for k in range(29)]
+            r1, _ = propagate_kepler(r * 1.5, v / np.sqrt(1.5) * 1.05, 1200.0)
+            assert pos[0] == pytest.approx(r1, abs=1e-6)
             # The default fuel profile: every burn is one of its levels (m/s on the wire).
             mags = np.linalg.norm(dv, axis=1)[np.any(dv != 0, axis=1)]
             assert mags.size and np.all(np.min(np.abs(mags[:, None] - np.array(

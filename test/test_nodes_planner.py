@@ -96,11 +96,12 @@ def test_planner_custom_goal_and_plan_deadline_through_parameters():
     assert vals['stopped_early'] == 'True' and int(vals['generation']) < 100000
     assert wall < 20.0                                # 100000 generations would take minutes
     # The reported fitness is the custom goal's on the plan's own final orbit.
+    # The plan is of slots 1..29 (slot 0 flies idle with a finite engine), from the coast.
     _, _, dv, _ = conv.msg_to_plan(plans[0])
-    rr, vv = r, v
-    for k in range(30):
+    rr, vv = propagate_kepler(r, v, 1200.0)
+    for k in range(29):
         vv = vv + dv[k]
-        if k < 29:
+        if k < 28:
             rr, vv = propagate_kepler(rr, vv, 1200.0)
     f = float(fitness(planner.goal, elements_from_state(rr, vv)))
     assert float(vals['best_fitness']) == pytest.approx(f, rel=1e-5)

@@ -194,9 +194,11 @@ def test_lockstep_stops_waiting_for_a_commander_that_left_and_waits_again_when_o
     commander that is back, seen in the graph or by its command, is waited for again."""
     import time
     with ros_context() as ctx:
+        # Impulses: the clock holds at the slot times, where the slot's state is sent again
+        # (finite engines are held for half a slot earlier: test_late_commands).
         sim = SimNode(context=ctx, parameter_overrides=[
             P('spacecraft', ['sat1', 'sat2']), P('n_slots', 8), P('lockstep_timeout_s', 30.0),
-            P('autostart', False)])
+            P('autostart', False), P('sat1.thrust_n', math.inf), P('sat2.thrust_n', math.inf)])
         probe = __import__('rclpy').create_node('probe', context=ctx)
         diags = []
         probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, STATE_QOS)

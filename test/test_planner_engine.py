@@ -44,24 +44,28 @@ def test_levels_are_capped_to_what_one_slot_delivers_at_the_start_mass():
         assert cfg.engine is None and cfg.encoding.levels_kms == (0.05, 0.1, 0.2, 0.4)
 
 
+@pytest.mark.parametrize('steering', ['inertial', 'vnb'])
 @pytest.mark.parametrize('model', ['two_body', 'j2'])
-def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model):
-    """Six slots of commands at 100 N (a 1015 s burn among them), no execution errors: the
-    planner's predict_plan and the simulator's truth agree to 1e-6 km (measured ~1e-10)."""
-    spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=100.0))
-    dv = np.array([[0.0, 0.24, 0.0], [0, 0, 0], [0.1, -0.1, 0.05], [0, 0, 0.2],
+def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model, steering):
+    """Six slots of commands at 100 N (a 1015 s burn among them), no execution errors, each
+    sent at its command deadline: the planner's predict_plan with the simulator's steering
+    and the truth agree to 1e-6 km (measured ~1e-10)."""
+    spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=100.0,
+                                            steering=steering))
+    dv = np.array([[0, 0, 0], [0.0, 0.24, 0.0], [0.1, -0.1, 0.05], [0, 0, 0.2],
                    [0, 0, 0], [-0.05, 0.0, 0.0]])
     sim = MissionSim([spec], n_slots=6, truth_model=model)
     sc = sim.craft['sat1']
     r0, v0 = sc.r_km.copy(), sc.v_kms.copy()
     for k in range(6):
-        sim.advance_to(sim.slot_time(k))
+        sim.advance_to(sim.command_deadline_s(k))
         sim.submit_command('sat1', dv[k], sim.slot_time(k), 'eci')
+        sim.advance_to(sim.slot_time(k))
         sim.apply_slot()
     sim.advance_to(sim.end_time_s)
     assert sc.refused_burns == 0 and sc.burn_s_max == pytest.approx(1015.4, abs=0.1)
     r, v, m = engine.predict_plan(r0, v0, dv, mass_kg=440.0, thrust_n=100.0, isp_s=310.0,
-                                  slot_s=1200.0, model=model)
+                                  slot_s=1200.0, model=model, steering=steering)
     assert np.linalg.norm(r[-1] - sc.r_km) < 1e-6
     assert np.linalg.norm(v[-1] - sc.v_kms) < 1e-9
     assert m[-1] == pytest.approx(sc.mass_kg, abs=1e-6)
@@ -111,8 +115,9 @@ def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, war
 
 
 def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan():
-    """22 N, 8 slots, a small GA: one WARN at the first plan, the mission flies to its end
-    without a refused burn, and every plan's finite-burn prediction is recorded."""
+    """22 N, 8 slots, a small GA: one WARN at the first plan (slot 1: a burn at slot 0
+    would ignite before the mission starts), the mission flies to its end without a refused
+    burn, and every plan's finite-burn prediction is recorded."""
     v = _values(thrust_n=22.0, generations=8, pop_size=16, elite=4, polish_rounds=1)
     st = settings_from(v)
     spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=22.0))
@@ -121,8 +126,8 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     cycles = cycles_for(['sat1'], st.goal, cfg, SlotGrid(0.0, 1200.0, 8), st.cycle_config)
     out = fly_closed_loop(sim, cycles)
     warns = [r for r in out.reports['sat1'] if r.level == Level.WARN and 'too weak' in r.message]
-    assert len(warns) == 1 and warns[0].slot == 0
-    assert warns[0].values['slots_needed'] == 69 and warns[0].values['slots_left'] == 8
+    assert len(warns) == 1 and warns[0].slot == 1
+    assert warns[0].values['slots_needed'] == 69 and warns[0].values['slots_left'] == 7
     assert sim.complete and sim.craft['sat1'].refused_burns == 0
     assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
 

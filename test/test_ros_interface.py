@@ -166,7 +166,9 @@ def test_a_late_subscriber_gets_the_latched_plan_and_replan_answers_with_the_fit
                               30)
             r, v = np.array([10000.0, 0, 0]), np.array([0, 6.0, 1.5])
             pub.publish(conv.state_to_odometry(r, v, 0.0, 'sat1'))
-            assert spin_until(ex, lambda: len(planner.history) >= 2 and not planner.busy, 60)
+            # One plan, of slots 1.. (slot 0 flies idle: a finite burn there would ignite
+            # before the state was measured).
+            assert spin_until(ex, lambda: len(planner.history) >= 1 and not planner.busy, 60)
             # Joins after the plan went out (as `ros2 topic echo` started later would).
             late = []
             probe.create_subscription(MultiDOFJointTrajectory, '/sat1/plan', late.append,

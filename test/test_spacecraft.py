@@ -1,5 +1,6 @@
 """Propellant (rocket equation, refused burns) and the safety of the truth (loss at r_min)."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -238,7 +239,10 @@ def test_reentry_between_slot_times_is_found_at_the_crossing(model, tol_s):
 
 
 def test_a_lost_spacecraft_is_refused_frozen_and_the_others_fly_on():
+    # Impulses: the commands go in at their slot times (a finite burn's must go in before
+    # its ignition: test_burns), and what this tests is the loss.
     other = DEFAULT_SPACECRAFT[1]
+    other = replace(other, propulsion=replace(other.propulsion, thrust_n=math.inf))
     sim = MissionSim([DOOMED, other])
     alone = MissionSim([other])                     # the same spacecraft without the doomed one
     burns = {0: [0.0, 0.1, 0.0], 3: [0.05, 0.0, 0.0], 4: [0.0, 0.0, -0.1]}

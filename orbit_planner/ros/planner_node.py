@@ -329,7 +329,8 @@ class PlannerNode(SlotJobs, LifecycleNode):
         if self.craft not in info.spacecraft:
             self.get_logger().warning(f'the simulator does not fly {self.craft} '
                                       f'(it flies {", ".join(info.spacecraft)})')
-        engine_warn = engine_mismatch(info.engines, self.craft, self.propulsion)
+        engine_warn = engine_mismatch(info.engines, self.craft, self.propulsion,
+                                      info.steerings)
         if engine_warn and engine_warn not in self.config_warnings:   # orbit_planner.engine
             self.config_warnings.append(engine_warn)
             self.get_logger().warning(engine_warn)

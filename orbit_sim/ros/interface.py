@@ -15,7 +15,8 @@ slot k at start_time_s + k·slot_s), ``spacecraft`` (comma-separated names),
 ``lockstep`` (``true`` when the clock holds at a slot until every command
 arrives) and ``real_time_factor``. Planners learn the grid from it. ``<sc>.engine``
 (optional) is ``thrust_n,isp_s,mass_kg`` of spacecraft ``<sc>`` (thrust ``inf``: impulses;
-mass at the start); a missing one reads as unknown.
+mass at the start) and ``<sc>.steering`` (``inertial`` or ``vnb``: how its finite burns
+point); a missing one reads as unknown.
 """
 from __future__ import annotations
 
@@ -79,6 +80,8 @@ class MissionInfo:
     engines: tuple[tuple[str, float, float, float], ...] = ()
     #: The largest |Δv| the simulator accepts per command (m/s); NaN: not said (older sims).
     max_dv_mps: float = math.nan
+    #: (name, steering) per spacecraft; () = unknown (an older simulator).
+    steerings: tuple[tuple[str, str], ...] = ()
 
 
 def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
@@ -88,7 +91,8 @@ def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
               'lockstep': 'true' if info.lockstep else 'false',
               'real_time_factor': repr(float(info.real_time_factor)),
               'max_dv_mps': repr(float(info.max_dv_mps)),
-              **{f'{e[0]}.engine': ','.join(repr(float(x)) for x in e[1:]) for e in info.engines}}
+              **{f'{e[0]}.engine': ','.join(repr(float(x)) for x in e[1:]) for e in info.engines},
+              **{f'{n}.steering': st for n, st in info.steerings}}
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
                             message=f'{info.n_slots} slots of {info.slot_s:g} s from '
                                     f'{info.start_time_s:g} s',
@@ -116,7 +120,9 @@ def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
                            tuple(n for n in vals.get('spacecraft', '').split(',') if n),
                            vals.get('lockstep', 'false') == 'true',
                            float(vals.get('real_time_factor', 'nan')), _engines(vals),
-                           max_dv_mps=float(vals.get('max_dv_mps', 'nan')))
+                           max_dv_mps=float(vals.get('max_dv_mps', 'nan')),
+                           steerings=tuple((k[:-len('.steering')], v) for k, v in vals.items()
+                                           if k.endswith('.steering')))
     except KeyError as exc:
         raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
     except ValueError as exc:

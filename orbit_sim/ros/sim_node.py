@@ -4,7 +4,10 @@ Per spacecraft ``<sc>`` it publishes ``/<sc>/state`` (nav_msgs/Odometry) and
 ``/<sc>/elements`` (std_msgs/Float64MultiArray) every ``state_period_s`` of sim
 time and at every slot time (before that slot's impulse), takes
 ``/<sc>/dv_command`` (geometry_msgs/Vector3Stamped), and reports on
-``/diagnostics``. The step loop runs on a steady-clock timer: sim time is
+``/diagnostics``. In lockstep it holds its clock for a slot's commands where that
+slot's burns could ignite: at ``MissionSim.command_deadline_s`` (half a slot before the
+slot time for a finite engine, the slot time for impulses); a command that arrives after
+its burn's ignition is refused as late. The step loop runs on a steady-clock timer: sim time is
 advanced and the slot impulses are applied inside it, never from a sim-time
 timer (rcl skips missed periods when /clock jumps).
 """
@@ -31,7 +34,7 @@ from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
                                  MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
                                  command_topic, elements_topic, mission_to_msg, state_topic)
-from orbit_sim.burns import burn_values, engines
+from orbit_sim.burns import burn_values, engines, steerings
 from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim, execution_streams
 from orbit_sim.ros.node_main import run_node
 from orbit_sim.ros.node_params import declare, describe_builtin, descriptor, guard
@@ -78,7 +81,7 @@ class SimNode(Node):
         self.mission_pub.publish(mission_to_msg(MissionInfo(
             self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
             self.lockstep, self.real_time_factor, engines=engines(self.sim),
-            max_dv_mps=self.sim.max_dv_kms * 1000.0)))
+            max_dv_mps=self.sim.max_dv_kms * 1000.0, steerings=steerings(self.sim))))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
@@ -92,12 +95,14 @@ class SimNode(Node):
         self.commanders = CommanderWatch(grace_s=1.0)
         self._next_state_t = self.sim.t_s
         self._hold_since: float | None = None     # wall time the clock started holding
+        self._released = -1                       # last slot whose lockstep hold has ended
         # Real time: sim time = anchor_sim + factor * (wall - anchor_wall). The anchor is
         # set at start and after every lockstep hold, never per tick, so wall time a tick
         # could not keep up with is made up by the next ones instead of being lost.
         self._anchor_wall = time.monotonic()
         self._anchor_sim = self.sim.t_s
         self._boundary_published = -1             # last slot whose boundary state went out
+        self._boundary: tuple | None = None       # (t_s, {name: (r, v)}) of that state
         self._last_boundary_wall = 0.0
         self._last_clock_wall = 0.0
         self.finished = False
@@ -237,11 +242,16 @@ class SimNode(Node):
         else:
             horizon = math.inf
         while not self.finished and time.monotonic() < budget_end:
+            if self._at_deadline():
+                if not self._hold_for_commands():
+                    break            # holding for commands (lockstep)
+                continue
             if self._at_slot():
                 if not self._maybe_apply_slot():
                     break            # holding for commands (lockstep)
                 continue
-            t_next = min(self._next_state_t, self.sim.next_slot_time, self.sim.end_time_s)
+            t_next = min(self._next_state_t, self._next_deadline(), self.sim.next_slot_time,
+                         self.sim.end_time_s)
             if t_next > horizon:
                 if horizon > self.sim.t_s:
                     self.sim.advance_to(horizon)
@@ -267,6 +277,68 @@ class SimNode(Node):
                 self.finished = True
                 self.get_logger().info(f'mission complete at t = {self.sim.t_s:g} s')
 
+    def _next_deadline(self) -> float:
+        """Where lockstep holds for the next slot's finite burns before its slot time: their
+        earliest ignition (``MissionSim.command_deadline_s``); inf once released or without
+        a finite engine (impulses are held for at the slot time)."""
+        k = self.sim.next_slot
+        if not self.lockstep or k >= self.sim.n_slots or self._released == k:
+            return math.inf
+        t = self.sim.command_deadline_s(k)
+        return t if t < self.sim.slot_time(k) - 1e-9 else math.inf
+
+    def _at_deadline(self) -> bool:
+        """At the next slot's command deadline for its finite burns."""
+        return abs(self.sim.t_s - self._next_deadline()) < 1e-9
+
+    def _hold_for_commands(self) -> bool:
+        """Lockstep at a command deadline: hold until the commands of the spacecraft with a
+        finite engine are in (their burns may ignite from here on, and a command must arrive
+        before its burn) or the timeout; True once released. They are not held for again at
+        the slot time: a command later than this is refused by the core as late."""
+        names = self.sim.finite_names()
+        if self._holding(names):
+            now = time.monotonic()
+            if now - self._last_clock_wall > 0.1:
+                self._publish_clock()
+            if self._boundary is not None and now - self._last_boundary_wall >= 1.0:
+                # The last slot's state again, every wall second (as a hold at a slot time
+                # sends its own): a planner that starts, or is activated, while the clock
+                # holds here plans this slot from it.
+                self._last_boundary_wall = now
+                t_b, states = self._boundary
+                for name, (r, v) in states.items():
+                    if not self.sim.craft[name].lost:
+                        self.state_pubs[name].publish(conv.state_to_odometry(r, v, t_b, name))
+            return False
+        self._released = self.sim.next_slot
+        return True
+
+    def _holding(self, names=None) -> bool:
+        """Whether lockstep still waits for a commander of the next slot among ``names``
+        (default all; while the timeout has not passed); a timeout is logged once and the
+        slot then flies without them."""
+        waiting = self._waited_for(names) if self.lockstep else []
+        if not waiting:
+            self._hold_since = None
+            return False
+        now = time.monotonic()
+        if self._hold_since is None:
+            self._hold_since = now
+        if now - self._hold_since < self.lockstep_timeout_s:
+            # Real time resumes from here once the hold ends, not from before it.
+            self._anchor_wall, self._anchor_sim = now, self.sim.t_s
+            return True
+        self.get_logger().warning(
+            f'slot {self.sim.next_slot}: no command from {", ".join(waiting)} within '
+            f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
+        for name in self.commanders.hold_timed_out(waiting):
+            self.get_logger().warning(
+                f'{name}: no node has ever published {command_topic(name)}: its slots '
+                'fly idle without a lockstep hold until a publisher or a command appears.')
+        self._hold_since = None
+        return False
+
     def _at_slot(self) -> bool:
         return self.sim.next_slot < self.sim.n_slots and \
             abs(self.sim.t_s - self.sim.next_slot_time) < 1e-9
@@ -288,31 +360,23 @@ class SimNode(Node):
         self._last_boundary_wall = now
         self._publish_clock()
         self._publish_states()
+        self._boundary = (self.sim.t_s, {n: (sc.r_km.copy(), sc.v_kms.copy())
+                                         for n, sc in self.sim.craft.items() if not sc.lost})
         if abs(self.sim.t_s - self._next_state_t) < 1e-9:
             self._next_state_t += self.state_period_s
         elif self._next_state_t < self.sim.t_s:
             self._next_state_t = self.sim.t_s + self.state_period_s
 
     def _maybe_apply_slot(self) -> bool:
-        """At a slot time: apply it now, or hold (lockstep) until commands or timeout."""
+        """At a slot time: apply it now, or hold (lockstep) until commands or timeout.
+
+        Spacecraft with a finite engine were held for at the slot's command deadline
+        (``_hold_for_commands``), so here only the impulsive ones are waited for."""
         self._publish_boundary()
-        waiting = self._waited_for() if self.lockstep else []
-        if waiting:
-            now = time.monotonic()
-            if self._hold_since is None:
-                self._hold_since = now
-            if now - self._hold_since < self.lockstep_timeout_s:
-                # Real time resumes from here once the hold ends, not from before it.
-                self._anchor_wall, self._anchor_sim = now, self.sim.t_s
-                return False
-            self.get_logger().warning(
-                f'slot {self.sim.next_slot}: no command from {", ".join(waiting)} within '
-                f'{self.lockstep_timeout_s:g} s of wall time; flying idle.')
-            for name in self.commanders.hold_timed_out(waiting):
-                self.get_logger().warning(
-                    f'{name}: no node has ever published {command_topic(name)}: its slots '
-                    'fly idle without a lockstep hold until a publisher or a command appears.')
-        self._hold_since = None
+        early = set(self.sim.finite_names()) if self._released == self.sim.next_slot \
+            else set()
+        if self._holding([n for n in self.sim.names if n not in early]):
+            return False
         self.sim.apply_slot()
         self._log_events()
         self._publish_diagnostics()
@@ -323,11 +387,12 @@ class SimNode(Node):
         """Spacecraft whose commander has left (``orbit_sim.commanders``)."""
         return self.commanders.departed
 
-    def _waited_for(self) -> list[str]:
-        """The spacecraft this slot's lockstep hold waits for (``CommanderWatch.hold``: not
-        those whose commander left). A deactivated lifecycle planner keeps its publisher:
-        it is waited for (up to ``lockstep_timeout_s``), so a quick off/on loses no slot."""
-        hold = self.commanders.hold(self.sim.missing_commands(),
+    def _waited_for(self, names=None) -> list[str]:
+        """The spacecraft (of ``names``, default all) this lockstep hold waits for
+        (``CommanderWatch.hold``: not those whose commander left). A deactivated lifecycle
+        planner keeps its publisher: it is waited for (up to ``lockstep_timeout_s``), so a
+        quick off/on loses no slot."""
+        hold = self.commanders.hold(self.sim.missing_commands(names),
                                     lambda n: self.count_publishers(command_topic(n)),
                                     time.monotonic())
         for name in hold.back:
@@ -406,6 +471,7 @@ class SimNode(Node):
                 'propellant_used_kg': f'{sc.propellant_used_kg:.3f}',
                 'dv_left_mps': f'{sc.dv_left_kms * 1000:.1f}',
                 'refused_burns': str(sc.refused_burns),
+                'late_commands': str(sc.late_commands),
                 'perigee_alt_km': f'{sc.perigee_alt_km:.1f}',
                 'escaping': 'true' if sc.escaping else 'false',
                 'commander_left': 'true' if name in self.departed else 'false',
