@@ -1,5 +1,7 @@
 """Finite burns (orbit_sim.burns): an independent integrator, the impulse limit, the rocket
-equation, refusals, and today's impulses bit for bit with thrust_n = inf."""
+equation, refusals, and with thrust_n = inf the impulse (to the bit in one process, to
+1e-12 of the impulsive truth of f7bd8e8 written on another machine)."""
+import ast
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -115,13 +117,33 @@ def _inf_thrust(spacecraft):
     return [replace(s, propulsion=replace(s.propulsion, thrust_n=math.inf)) for s in spacecraft]
 
 
-def test_infinite_thrust_flies_todays_impulses_bit_for_bit():
-    """A 6-slot mission (execution errors, a refusal) with thrust_n = inf: every final state
-    and tank equals, to the bit, what the impulsive truth of f7bd8e8 gave (the table in
-    test/data was written by that code)."""
+def _golden_impulse_truth():
+    """test/data's table by (model, spacecraft): [r_km x3, v_kms x3, propellant kg], refused."""
+    rows = {}
     golden = Path(__file__).with_name('data').joinpath('impulse_truth_f7bd8e8.txt')
-    want = golden.read_text().splitlines()
-    got = []
+    for line in golden.read_text().splitlines():
+        if line.startswith('#'):
+            continue
+        model, name, rest = line.split(' ', 2)
+        values, refused = rest.rsplit(' ', 1)
+        rows[model, name] = (np.array(ast.literal_eval(values)), int(refused))
+    return rows
+
+
+# The golden table was written on another machine: its last bits are that machine's libm
+# and SIMD rounding. Measured here: two_body sat1 off by 1.8e-15 of |r| (17 nm) and of |v|,
+# its propellant and the other seven rows equal to the bit. 1e-12 relative (~10 µm, ~5e-12
+# km/s, ~1e-10 kg) is 500 times that, and 2000 times below the 2.4e-9 of |r| (22 mm) the
+# mission ends off when its burns fly as 1e9 N arcs instead of impulses (measured).
+GOLDEN_REL = 1e-12
+
+
+def test_infinite_thrust_flies_the_impulses_of_f7bd8e8():
+    """A 6-slot mission (execution errors, a refusal) with thrust_n = inf: every final state
+    and tank equals what the impulsive truth of f7bd8e8 gave (the table in test/data was
+    written by that code on another machine) to 1e-12 relative, the refusals exactly."""
+    want = _golden_impulse_truth()
+    got = {}
     for model in ('two_body', 'j2'):
         sim = MissionSim(_inf_thrust(DEFAULT_SPACECRAFT), n_slots=6, truth_model=model,
                          max_dv_kms=2.0, execution_error=ExecutionError(0.05, 1.0),
@@ -135,9 +157,39 @@ def test_infinite_thrust_flies_todays_impulses_bit_for_bit():
             sim.apply_slot()
         sim.advance_to(sim.end_time_s)
         for n, sc in sim.craft.items():
-            values = [*sc.r_km.tolist(), *sc.v_kms.tolist(), sc.propellant_left_kg]
-            got.append(f'{model} {n} {[x.hex() for x in values]} {sc.refused_burns}')
-    assert got == want
+            got[model, n] = (np.array([*sc.r_km, *sc.v_kms, sc.propellant_left_kg]),
+                             sc.refused_burns)
+    assert sorted(got) == sorted(want)
+    for key, (values, refused) in got.items():
+        ref, ref_refused = want[key]
+        assert refused == ref_refused, key
+        for part in (slice(0, 3), slice(3, 6), slice(6, 7)):       # r, v, propellant
+            err = np.linalg.norm(values[part] - ref[part])
+            assert err <= GOLDEN_REL * np.linalg.norm(ref[part]), (key, part, err)
+    assert sum(r for _, r in got.values()) == 2                  # sat4's 1.9 km/s, each model
+
+
+# fly_centred computes t_b x F = 0 s x inf N for its impulse rows before it overwrites them.
+@pytest.mark.filterwarnings('ignore:invalid value encountered in multiply:RuntimeWarning')
+@pytest.mark.parametrize('model', ['two_body', 'j2'])
+def test_infinite_thrust_is_the_plain_impulse_to_the_bit(model):
+    """In one process: ``fly_centred`` at thrust_n = inf (as ``engine.predict_plan`` calls
+    it) leaves r as it is and gives v + Δv and m minus the rocket equation's propellant to
+    the bit, for either steering, with t_b = 0."""
+    rng = np.random.default_rng(11)
+    r0, v0 = dyn.state_from_elements(rng.uniform(7000, 20000, 4), rng.uniform(0, 0.3, 4),
+                                     rng.uniform(0, 3, 4), 1.0, 2.0, rng.uniform(0, 6, 4))
+    dv = rng.normal(0, 0.2, (4, 3))
+    m0 = rng.uniform(150, 450, 4)
+    want_m = m0 - propellant_for_dv_kg(m0, np.linalg.norm(dv, axis=1), 310.0)
+    for steering in ('inertial', 'vnb'):
+        r, v, m, t_b = burns.fly_centred(r0, v0, m0, dv, thrust_n=math.inf, isp_s=310.0,
+                                         steering=steering, model=model)
+        np.testing.assert_array_equal(r, r0)
+        np.testing.assert_array_equal(v, v0 + dv)
+        np.testing.assert_array_equal(m, want_m)
+        np.testing.assert_array_equal(t_b, np.zeros(4))
+        assert np.all(m < m0 - 1.0), steering                # every burn used propellant
 
 
 def _one(thrust_n, propellant_kg=290.0, **kw):
