@@ -38,7 +38,8 @@ def _rhs(thrust_n, isp_s, u, steering, j2):
 @pytest.mark.parametrize('j2', [False, True])
 def test_a_20_minute_burn_agrees_with_scipy_dop853(steering, j2):
     """A 1200 s burn at 100 N from 440 kg (262 m/s) against solve_ivp DOP853 at rtol 1e-13:
-    the end positions agree to 10 m (measured: below 1 mm), the masses to 1 µg."""
+    the end positions agree to 1 mm (measured: 0.30-0.32 mm), the velocities to 1e-9 km/s
+    (measured: 2.5-2.7e-10), the masses to 1 µg (measured: below 3e-13 kg)."""
     r0, v0 = dyn.state_from_elements(9000.0, 0.1, 1.2, 0.3, 0.7, 0.4)
     u = np.array([0.6, -0.48, 0.64])
     thrust, isp, m0, t_b = 100.0, 310.0, 440.0, 1200.0
@@ -48,8 +49,7 @@ def test_a_20_minute_burn_agrees_with_scipy_dop853(steering, j2):
     for backend in ('numpy', 'auto'):
         r, v, m = prop.integrate_burn(r0, v0, m0, t_b, u, thrust_n=thrust, isp_s=isp,
                                       steering=steering, j2=j2, backend=backend)
-        assert np.linalg.norm(r[0] - sol.y[:3, -1]) * 1000 < 10.0, backend
-        assert np.linalg.norm(r[0] - sol.y[:3, -1]) < 1e-6, backend     # measured < 1 mm
+        assert np.linalg.norm(r[0] - sol.y[:3, -1]) < 1e-6, backend     # km; 0.32 mm
         assert np.linalg.norm(v[0] - sol.y[3:6, -1]) < 1e-9, backend
         assert abs(m[0] - sol.y[6, -1]) < 1e-9, backend
 
@@ -94,8 +94,10 @@ def test_a_very_large_thrust_is_the_impulse(model):
     """F -> inf: the centred burn's equivalent state tends to the impulse v + Δv. The
     velocity agrees to 1e-10 km/s; the position offset shrinks as 1/F (the mass drops
     during the burn, so its second half pushes harder): measured 7.7e-6 km at 1e7 N
-    (8 ms), 7.7e-8 km at 1e9 N. At 400 N (213 s) the orbit differs by ~0.2 km an hour on.
-    (A VNB-steered burn has no such limit: its own Δv turns the frame it is fixed in.)"""
+    (8 ms), 7.7e-8 km at 1e9 N. At 400 N (213 s) the orbit 3000 s on differs from the
+    impulse's by 0.936 km in its largest component (measured: 0.9357 two-body, 0.9366 J2;
+    asserted to 2 %: both models, with room for another machine's last bits). (A
+    VNB-steered burn has no such limit: its own Δv turns the frame it is fixed in.)"""
     r0, v0 = dyn.state_from_elements(10000.0, 0.12, 1.2, 0.3, 0.7, 0.0)
     dv = np.array([0.1, 0.15, -0.05])
     for steering in ('inertial',):
@@ -110,7 +112,7 @@ def test_a_very_large_thrust_is_the_impulse(model):
     r, v, _, _ = burns.fly_centred(r0, v0, 440.0, dv, thrust_n=400.0, isp_s=310.0, model=model)
     r1, _ = burns.coast(r, v, 3000.0, model)
     r2, _ = burns.coast(r0[None, :], (v0 + dv)[None, :], 3000.0, model)
-    assert 0.01 < float(np.max(np.abs(r1 - r2))) < 5.0
+    assert float(np.max(np.abs(r1 - r2))) == pytest.approx(0.936, rel=0.02)
 
 
 def _inf_thrust(spacecraft):
