@@ -233,7 +233,10 @@ def _fly(sc, cycle_for, n_slots=30):
 def test_the_timeline_meets_each_phase_at_its_deadline_within_the_reference():
     """sat2 with a tank for both changes: each phase met at its deadline's true state, Δv
     within 1.3x the sequence's textbook Δv. Measured (GA alone, two-body, 400 N): 0.0034
-    and 0.0075, 2.05 km/s against dv_ref 2.00 km/s."""
+    and 0.0075, 2.05 km/s against dv_ref 2.00 km/s. Phase 1 is asserted below 0.005: the
+    loop is deterministic here, but another machine's last bits can turn a near tie among
+    the GA's plans, so 1.5x the measured value, and still below the 0.0062 it reaches when
+    the phase is scored without its last slot's burn."""
     sc = _fleet('sat2', 600.0)
     tl = parse_timeline(SPEC, n_slots=30)
     sim, cyc, reports = _fly(sc, lambda ga, grid: OnboardCycle(
@@ -241,7 +244,7 @@ def test_the_timeline_meets_each_phase_at_its_deadline_within_the_reference():
     res = cyc.phase_results
     assert [(p['goal'], p['deadline_slot'], p['met']) for p in res] == [
         ('sma_circular', 15, True), ('polar_circular', 30, True)]
-    assert res[0]['fitness'] <= 0.02 and res[1]['fitness'] <= 0.01
+    assert res[0]['fitness'] <= 0.005 and res[1]['fitness'] <= 0.01      # 0.0034, 0.0075
     phase_reports = [r for r in reports if 'phase_index' in r.values]
     assert [(r.slot, r.level) for r in phase_reports] == [(15, Level.OK), (30, Level.OK)]
     # The phase's fitness is that of the true state at its deadline (the sim's at the end).
