@@ -131,7 +131,8 @@ def test_demo_thrust_option_parameters_and_burn_columns(capsys):
 
 def test_a_planner_that_assumes_another_engine_than_the_simulator_warns_on_diagnostics():
     """The simulator flies sat1 at 100 N, its planner assumes the bundled 400 N: one WARN on
-    /diagnostics naming both engines; a planner told 100 N stays quiet."""
+    /diagnostics naming both engines, not repeated when /mission comes again; a planner told
+    100 N stays quiet."""
     from orbit_planner.ros.planner_node import PlannerNode
     with ros_context() as ctx:
         sim = SimNode(context=ctx, parameter_overrides=[
@@ -142,13 +143,27 @@ def test_a_planner_that_assumes_another_engine_than_the_simulator_warns_on_diagn
         right = PlannerNode(context=ctx, namespace='/sat2',
                             parameter_overrides=small + [P('thrust_n', 100.0)])
         probe = __import__('rclpy').create_node('probe', context=ctx)
-        warns = []
-        probe.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: warns.extend(
-            (st.hardware_id, st.message) for st in arr.status
-            if st.level == DiagnosticStatus.WARN and 'planner assumes' in st.message), STATE_QOS)
+        warns, inactive = [], set()
+
+        def on_diagnostics(arr):
+            for st in arr.status:
+                if st.level == DiagnosticStatus.WARN and 'planner assumes' in st.message:
+                    warns.append((st.hardware_id, st.message))
+                elif st.message.startswith('inactive: autonomy off'):
+                    inactive.add(st.hardware_id)
+        probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, STATE_QOS)
         with executor_with(ctx, sim, wrong, right, probe) as ex:
             assert spin_until(ex, lambda: warns and wrong.mission and right.mission, 20), warns
-            spin_until(ex, lambda: False, 0.3)                 # a second WARN would come now
+            # /mission again, as a restarted simulator sends it. Once both planners have taken
+            # it, each goes inactive: its 'inactive' diagnostic comes after any second WARN
+            # it would have sent (one publisher, reliable, in order).
+            first = wrong.mission, right.mission
+            sim.mission_pub.publish(mission_to_msg(first[0]))
+            assert spin_until(ex, lambda: wrong.mission is not first[0]
+                              and right.mission is not first[1], 20)
+            wrong.trigger_deactivate()
+            right.trigger_deactivate()
+            assert spin_until(ex, lambda: inactive == {'sat1', 'sat2'}, 20), inactive
     assert warns == [('sat1', 'sat1: the simulator flies thrust 100 N, Isp 310 s, 440 kg, but '
                       'the planner assumes 400 N, 310 s, 440 kg: set thrust_n, isp_s, '
                       'dry_mass_kg and propellant_kg to match')]
