@@ -110,9 +110,43 @@ def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, war
     assert got == warned
 
 
-def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan():
+def _truth_fitness(spec, r0, v0, mass_kg, dv_kms, goal):
+    """The simulator's truth flying ``dv_kms`` (one row a slot, no errors) from the state
+    (r0, v0) at ``mass_kg``: the goal's fitness at the end (two-body: the start time does
+    not matter, so the mission starts at 0)."""
+    from orbit_sim.dynamics import elements_from_state
+    from orbit_sim.goals import fitness
+    el = elements_from_state(r0, v0)
+    p = spec.propulsion
+    start = replace(spec, a_km=float(el.a_km), e=float(el.e), i_deg=math.degrees(el.i_rad),
+                    raan_deg=math.degrees(el.raan_rad), argp_deg=math.degrees(el.argp_rad),
+                    nu_deg=math.degrees(el.nu_rad),
+                    propulsion=replace(p, propellant_kg=mass_kg - p.dry_mass_kg))
+    sim = MissionSim([start], n_slots=len(dv_kms))
+    for k, dv in enumerate(dv_kms):
+        sim.advance_to(sim.slot_time(k))
+        sim.submit_command(spec.name, dv, sim.slot_time(k), 'eci')
+        sim.apply_slot()
+    sim.advance_to(sim.end_time_s)
+    assert sim.craft[spec.name].refused_burns == 0
+    return float(fitness(goal, sim.elements(spec.name)))
+
+
+def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partial_plan(
+        monkeypatch):
     """22 N, 8 slots, a small GA: one WARN at the first plan, the mission flies to its end
-    without a refused burn, and every plan's finite-burn prediction is recorded."""
+    without a refused burn, and every plan's recorded finite-burn fitness is what the truth
+    gives flying that plan from the plan's state and mass. Measured: 0.352-0.381, equal to
+    the truth's to 1.9e-15 (the plan's state goes through elements); 1e-9 is asserted, well
+    below the 3.7e-6 to 1.3e-3 by which each plan's impulsive fitness differs."""
+    from orbit_planner import autonomy
+    plans = {}
+    real = autonomy.engine_outputs
+
+    def spy(cycle, k, ev, plan_dv_kms, *args):
+        plans[k] = (ev.r0.copy(), ev.v0.copy(), np.array(plan_dv_kms, dtype=float))
+        return real(cycle, k, ev, plan_dv_kms, *args)
+    monkeypatch.setattr(autonomy, 'engine_outputs', spy)
     v = _values(thrust_n=22.0, generations=8, pop_size=16, elite=4, polish_rounds=1)
     st = settings_from(v)
     spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=22.0))
@@ -124,7 +158,19 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     assert len(warns) == 1 and warns[0].slot == 0
     assert warns[0].values['slots_needed'] == 69 and warns[0].values['slots_left'] == 8
     assert sim.complete and sim.craft['sat1'].refused_burns == 0
-    assert all(np.isfinite(h['finite_fitness']) for h in cycles['sat1'].history)
+    history = cycles['sat1'].history
+    assert [h['slot'] for h in history] == list(range(8)) == sorted(plans)
+    sent = out.commands['sat1']
+    ve_kms = spec.propulsion.isp_s * G0_MPS2 / 1000.0
+    for h in history:
+        k = h['slot']
+        r0, v0, dv = plans[k]
+        assert dv.shape == (8 - k, 3)
+        # The mass the commands before slot k leave (rocket equation, no execution errors).
+        mass = spec.propulsion.wet_mass_kg * math.exp(
+            -sum(float(np.linalg.norm(sent[j])) for j in range(k)) / ve_kms)
+        truth = _truth_fitness(spec, r0, v0, mass, dv, st.goal)
+        assert h['finite_fitness'] == pytest.approx(truth, abs=1e-9), k
 
 
 def test_bad_engine_parameters_are_one_sentence():
