@@ -25,9 +25,9 @@ Safety (issue #9): a plan the GA reports infeasible is never commanded; that
 slot flies idle (a zero Δv is still sent so a lockstep simulator does not
 wait), the report is ERROR, and the next slot plans again from scratch.
 
-``fly_closed_loop`` drives a ``orbit_sim.mission.MissionSim`` with one cycle
-per spacecraft in lockstep: every slot's command exists before the slot is
-applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
+``orbit_planner.closed_loop.fly_closed_loop`` drives a ``orbit_sim.mission.MissionSim``
+with one cycle per spacecraft in lockstep: every slot's command exists before the slot
+is applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 """
 from __future__ import annotations
 
@@ -46,11 +46,16 @@ from orbit_planner.cycle_types import (REPLAN_WHEN, Command, CycleConfig, Level,
                                        Output, PlanOut, Report, SlotGrid)
 from orbit_planner.goals import Goal
 from orbit_planner.timeline import Timeline, phase_result
+from orbit_sim._moved import moved_names
 from orbit_sim.dynamics import propagate_kepler
 
 __all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle']
 
-
+# The ROS-free closed loop, here in 0.1.0, moved out in 0.2.0 (closed_loop imports this
+# module): deprecated aliases until 0.4.0, importing closed_loop when read.
+__getattr__ = moved_names(__name__, dict.fromkeys(
+    ['fly_closed_loop', 'ClosedLoopResult', 'cycles_for'], 'orbit_planner.closed_loop'),
+    moved_in='0.2.0', removed_in='0.4.0')
 
 
 class OnboardCycle:

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from orbit_sim._moved import moved_names
 from orbit_sim.constants import ANGLE_TOL, ECC_TOL, J2_EARTH, MU_EARTH_KM3_S2, R_EARTH_KM, TWO_PI
 
 __all__ = [
@@ -38,6 +39,12 @@ __all__ = [
     'kepler_step_soa', 'solve_kepler_markley', 'apply_impulse', 'perigee_radius_km',
     'orbit_energy', 'angular_momentum',
 ]
+
+# 0.1.0's names of the integrators and the dispatcher, which 0.2.0 moved out (the import
+# circle with _jit): deprecated aliases until 0.4.0, importing the module when read.
+__getattr__ = moved_names(__name__, dict.fromkeys(
+    ['propagate', 'propagate_j2', 'integrate_cowell', 'two_body_acceleration',
+     'j2_acceleration'], 'orbit_sim.propagators'), moved_in='0.2.0', removed_in='0.4.0')
 
 
 FloatArray = NDArray[np.float64]

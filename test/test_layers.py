@@ -1,6 +1,7 @@
 """The folder tree is the layer map: modules under a ``ros/`` folder are the ROS adapters,
 every other module is ROS-free and imports numpy and the standard library (and its own
 numerical or file-format libraries), never rclpy or a message package."""
+import ast
 import pathlib
 import subprocess
 import sys
@@ -76,10 +77,22 @@ def test_nodes_do_not_import_matplotlib(module):
 
 
 def test_no_import_cycle_between_the_propagators():
-    """dynamics ← _jit and dynamics ← propagators; neither imports back (constants shared)."""
+    """dynamics ← _jit and dynamics ← propagators; neither imports back (constants shared):
+    no import statement of dynamics or constants names them, and importing either in a
+    fresh interpreter loads neither. (dynamics' deprecated aliases of the names 0.2.0 moved
+    to propagators import it when one is read, test_deprecations.py.)"""
     for module, forbidden in [('orbit_sim.dynamics', ('_jit', 'propagators')),
                               ('orbit_sim.constants', ('dynamics', '_jit', 'propagators'))]:
-        text = (ROOT / (module.replace('.', '/') + '.py')).read_text()
+        tree = ast.parse((ROOT / (module.replace('.', '/') + '.py')).read_text())
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                imported |= {node.module or '', *(f'{node.module}.{a.name}' for a in node.names)}
+        assert 'orbit_sim.constants' in imported or module == 'orbit_sim.constants', imported
+        loaded = set(_imported(module, ('orbit_sim',)).split(','))
+        assert module in loaded, loaded
         for name in forbidden:
-            assert f'orbit_sim.{name}' not in text.replace(f'``orbit_sim.{name}``', '') and \
-                f'import {name}' not in text, (module, name)
+            assert f'orbit_sim.{name}' not in imported, (module, name)
+            assert f'orbit_sim.{name}' not in loaded, (module, name, loaded)
