@@ -1,5 +1,7 @@
 """Finite burns (orbit_sim.burns): an independent integrator, the impulse limit, the rocket
-equation, refusals, and today's impulses bit for bit with thrust_n = inf."""
+equation, refusals, and with thrust_n = inf the impulse (to the bit in one process, to
+1e-12 of the impulsive truth of f7bd8e8 written on another machine)."""
+import ast
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -36,7 +38,8 @@ def _rhs(thrust_n, isp_s, u, steering, j2):
 @pytest.mark.parametrize('j2', [False, True])
 def test_a_20_minute_burn_agrees_with_scipy_dop853(steering, j2):
     """A 1200 s burn at 100 N from 440 kg (262 m/s) against solve_ivp DOP853 at rtol 1e-13:
-    the end positions agree to 10 m (measured: below 1 mm), the masses to 1 µg."""
+    the end positions agree to 1 mm (measured: 0.30-0.32 mm), the velocities to 1e-9 km/s
+    (measured: 2.5-2.7e-10), the masses to 1 µg (measured: below 3e-13 kg)."""
     r0, v0 = dyn.state_from_elements(9000.0, 0.1, 1.2, 0.3, 0.7, 0.4)
     u = np.array([0.6, -0.48, 0.64])
     thrust, isp, m0, t_b = 100.0, 310.0, 440.0, 1200.0
@@ -46,8 +49,7 @@ def test_a_20_minute_burn_agrees_with_scipy_dop853(steering, j2):
     for backend in ('numpy', 'auto'):
         r, v, m = prop.integrate_burn(r0, v0, m0, t_b, u, thrust_n=thrust, isp_s=isp,
                                       steering=steering, j2=j2, backend=backend)
-        assert np.linalg.norm(r[0] - sol.y[:3, -1]) * 1000 < 10.0, backend
-        assert np.linalg.norm(r[0] - sol.y[:3, -1]) < 1e-6, backend     # measured < 1 mm
+        assert np.linalg.norm(r[0] - sol.y[:3, -1]) < 1e-6, backend     # km; 0.32 mm
         assert np.linalg.norm(v[0] - sol.y[3:6, -1]) < 1e-9, backend
         assert abs(m[0] - sol.y[6, -1]) < 1e-9, backend
 
@@ -92,8 +94,10 @@ def test_a_very_large_thrust_is_the_impulse(model):
     """F -> inf: the centred burn's equivalent state tends to the impulse v + Δv. The
     velocity agrees to 1e-10 km/s; the position offset shrinks as 1/F (the mass drops
     during the burn, so its second half pushes harder): measured 7.7e-6 km at 1e7 N
-    (8 ms), 7.7e-8 km at 1e9 N. At 400 N (213 s) the orbit differs by ~0.2 km an hour on.
-    (A VNB-steered burn has no such limit: its own Δv turns the frame it is fixed in.)"""
+    (8 ms), 7.7e-8 km at 1e9 N. At 400 N (213 s) the orbit 3000 s on differs from the
+    impulse's by 0.936 km in its largest component (measured: 0.9357 two-body, 0.9366 J2;
+    asserted to 2 %: both models, with room for another machine's last bits). (A
+    VNB-steered burn has no such limit: its own Δv turns the frame it is fixed in.)"""
     r0, v0 = dyn.state_from_elements(10000.0, 0.12, 1.2, 0.3, 0.7, 0.0)
     dv = np.array([0.1, 0.15, -0.05])
     for steering in ('inertial',):
@@ -108,20 +112,40 @@ def test_a_very_large_thrust_is_the_impulse(model):
     r, v, _, _ = burns.fly_centred(r0, v0, 440.0, dv, thrust_n=400.0, isp_s=310.0, model=model)
     r1, _ = burns.coast(r, v, 3000.0, model)
     r2, _ = burns.coast(r0[None, :], (v0 + dv)[None, :], 3000.0, model)
-    assert 0.01 < float(np.max(np.abs(r1 - r2))) < 5.0
+    assert float(np.max(np.abs(r1 - r2))) == pytest.approx(0.936, rel=0.02)
 
 
 def _inf_thrust(spacecraft):
     return [replace(s, propulsion=replace(s.propulsion, thrust_n=math.inf)) for s in spacecraft]
 
 
-def test_infinite_thrust_flies_todays_impulses_bit_for_bit():
-    """A 6-slot mission (execution errors, a refusal) with thrust_n = inf: every final state
-    and tank equals, to the bit, what the impulsive truth of f7bd8e8 gave (the table in
-    test/data was written by that code)."""
+def _golden_impulse_truth():
+    """test/data's table by (model, spacecraft): [r_km x3, v_kms x3, propellant kg], refused."""
+    rows = {}
     golden = Path(__file__).with_name('data').joinpath('impulse_truth_f7bd8e8.txt')
-    want = golden.read_text().splitlines()
-    got = []
+    for line in golden.read_text().splitlines():
+        if line.startswith('#'):
+            continue
+        model, name, rest = line.split(' ', 2)
+        values, refused = rest.rsplit(' ', 1)
+        rows[model, name] = (np.array(ast.literal_eval(values)), int(refused))
+    return rows
+
+
+# The golden table was written on another machine: its last bits are that machine's libm
+# and SIMD rounding. Measured here: two_body sat1 off by 1.8e-15 of |r| (17 nm) and of |v|,
+# its propellant and the other seven rows equal to the bit. 1e-12 relative (~10 µm, ~5e-12
+# km/s, ~1e-10 kg) is 500 times that, and 2000 times below the 2.4e-9 of |r| (22 mm) the
+# mission ends off when its burns fly as 1e9 N arcs instead of impulses (measured).
+GOLDEN_REL = 1e-12
+
+
+def test_infinite_thrust_flies_the_impulses_of_f7bd8e8():
+    """A 6-slot mission (execution errors, a refusal) with thrust_n = inf: every final state
+    and tank equals what the impulsive truth of f7bd8e8 gave (the table in test/data was
+    written by that code on another machine) to 1e-12 relative, the refusals exactly."""
+    want = _golden_impulse_truth()
+    got = {}
     for model in ('two_body', 'j2'):
         sim = MissionSim(_inf_thrust(DEFAULT_SPACECRAFT), n_slots=6, truth_model=model,
                          max_dv_kms=2.0, execution_error=ExecutionError(0.05, 1.0),
@@ -135,9 +159,39 @@ def test_infinite_thrust_flies_todays_impulses_bit_for_bit():
             sim.apply_slot()
         sim.advance_to(sim.end_time_s)
         for n, sc in sim.craft.items():
-            values = [*sc.r_km.tolist(), *sc.v_kms.tolist(), sc.propellant_left_kg]
-            got.append(f'{model} {n} {[x.hex() for x in values]} {sc.refused_burns}')
-    assert got == want
+            got[model, n] = (np.array([*sc.r_km, *sc.v_kms, sc.propellant_left_kg]),
+                             sc.refused_burns)
+    assert sorted(got) == sorted(want)
+    for key, (values, refused) in got.items():
+        ref, ref_refused = want[key]
+        assert refused == ref_refused, key
+        for part in (slice(0, 3), slice(3, 6), slice(6, 7)):       # r, v, propellant
+            err = np.linalg.norm(values[part] - ref[part])
+            assert err <= GOLDEN_REL * np.linalg.norm(ref[part]), (key, part, err)
+    assert sum(r for _, r in got.values()) == 2                  # sat4's 1.9 km/s, each model
+
+
+# fly_centred computes t_b x F = 0 s x inf N for its impulse rows before it overwrites them.
+@pytest.mark.filterwarnings('ignore:invalid value encountered in multiply:RuntimeWarning')
+@pytest.mark.parametrize('model', ['two_body', 'j2'])
+def test_infinite_thrust_is_the_plain_impulse_to_the_bit(model):
+    """In one process: ``fly_centred`` at thrust_n = inf (as ``engine.predict_plan`` calls
+    it) leaves r as it is and gives v + Δv and m minus the rocket equation's propellant to
+    the bit, for either steering, with t_b = 0."""
+    rng = np.random.default_rng(11)
+    r0, v0 = dyn.state_from_elements(rng.uniform(7000, 20000, 4), rng.uniform(0, 0.3, 4),
+                                     rng.uniform(0, 3, 4), 1.0, 2.0, rng.uniform(0, 6, 4))
+    dv = rng.normal(0, 0.2, (4, 3))
+    m0 = rng.uniform(150, 450, 4)
+    want_m = m0 - propellant_for_dv_kg(m0, np.linalg.norm(dv, axis=1), 310.0)
+    for steering in ('inertial', 'vnb'):
+        r, v, m, t_b = burns.fly_centred(r0, v0, m0, dv, thrust_n=math.inf, isp_s=310.0,
+                                         steering=steering, model=model)
+        np.testing.assert_array_equal(r, r0)
+        np.testing.assert_array_equal(v, v0 + dv)
+        np.testing.assert_array_equal(m, want_m)
+        np.testing.assert_array_equal(t_b, np.zeros(4))
+        assert np.all(m < m0 - 1.0), steering                # every burn used propellant
 
 
 def _one(thrust_n, propellant_kg=290.0, **kw):
