@@ -98,8 +98,9 @@ class GAConfig:
     #: ``<sc>.steering``: the finite-burn prediction flies it so.
     steering: str = 'inertial'
     refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
-    max_burn_kms: float = 1.0         # refinement: largest |Δv| of one command (the
-                                      # simulator's max_dv_mps default, 1000 m/s)
+    #: The largest |Δv| of one command (km/s): levels and refined burns are capped to it.
+    #: The simulator's max_dv_mps default (1000 m/s); a planner node takes its /mission's.
+    max_burn_kms: float = 1.0
     refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
     #: refinement: the engine's 1-σ execution errors (as the simulator's parameters of the
     #: same names) the last two slots' burns are sized for, since their errors are never
@@ -150,8 +151,12 @@ class GAConfig:
 
     @property
     def encoding(self) -> PlanEncoding:
+        """The plan encoding: the levels capped to one slot's burn (``engine``) and to the
+        largest command the simulator accepts (``max_burn_kms``), equal ones merged."""
         levels = self.dv_levels_kms if self.engine is None else \
             capped_levels_kms(self.dv_levels_kms, self.engine, self.slot_s)
+        if max(levels) > self.max_burn_kms:
+            levels = tuple(dict.fromkeys(min(x, self.max_burn_kms) for x in levels))
         return PlanEncoding(self.frame, levels, self.directions)
 
     @property

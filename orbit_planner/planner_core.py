@@ -15,7 +15,7 @@ from orbit_planner.autonomy import SlotGrid
 from orbit_sim.spacecraft import Propulsion
 
 __all__ = ['DEFAULT_GRID', 'SIM_STATUS_PREFIX', 'grid_mismatch', 'grid_from',
-           'dv_used_kms', 'sim_tank_report', 'max_dv_warning', 'replan_answer']
+           'dv_used_kms', 'sim_tank_report', 'max_burn_kms', 'max_dv_warning', 'replan_answer']
 
 #: The grid used when neither /mission nor a parameter gives it (the bundled mission).
 DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
@@ -68,15 +68,34 @@ def sim_tank_report(craft: str, name: str, values: Mapping[str, str]) -> tuple[i
     return slot, left
 
 
-def max_dv_warning(levels_kms: Sequence[float], max_dv_mps: float) -> str | None:
-    """A one-sentence warning when the largest impulse level exceeds what the simulator
-    accepts per slot (``max_dv_mps``; NaN when the simulator does not say), else None."""
-    largest_mps = max(levels_kms) * 1000.0
-    if not math.isfinite(max_dv_mps) or largest_mps <= max_dv_mps * (1 + 1e-12):
+def max_burn_kms(max_dv_mps: float, default_kms: float) -> float:
+    """The largest command the planner may send (km/s): ``default_kms`` (the planner's
+    ``GAConfig.max_burn_kms``), or the simulator's ``max_dv_mps`` when it is smaller (NaN:
+    not said)."""
+    if not math.isfinite(max_dv_mps) or max_dv_mps <= 0:
+        return default_kms
+    return min(default_kms, max_dv_mps / 1000.0)
+
+
+def max_dv_warning(levels_kms: Sequence[float], max_dv_mps: float,
+                   refine_cap_kms: float | None = None) -> str | None:
+    """A one-sentence warning when the largest impulse level, or the refinement's own cap on
+    a burn (``refine_cap_kms``; None: no refinement), exceeds what the simulator accepts per
+    slot (``max_dv_mps``; NaN when the simulator does not say), else None: the planner then
+    caps both at ``max_dv_mps``."""
+    if not math.isfinite(max_dv_mps):
         return None
-    return (f'the largest impulse level is {largest_mps:g} m/s but the simulator accepts at '
-            f'most {max_dv_mps:g} m/s per slot (max_dv_mps): plans that use it will be '
-            'rejected; lower dv_levels_mps or raise the simulator\'s max_dv_mps')
+    largest_mps = max(levels_kms) * 1000.0
+    over = []
+    if largest_mps > max_dv_mps * (1 + 1e-12):
+        over.append(f'its largest impulse level is {largest_mps:g} m/s')
+    if refine_cap_kms is not None and refine_cap_kms * 1000.0 > max_dv_mps * (1 + 1e-12):
+        over.append(f'its refinement would size burns up to {refine_cap_kms * 1000.0:g} m/s')
+    if not over:
+        return None
+    return (f'the simulator accepts at most {max_dv_mps:g} m/s per slot (max_dv_mps), but '
+            f'{" and ".join(over)}: the planner caps its levels and refined burns at '
+            f'{max_dv_mps:g} m/s')
 
 
 def replan_answer(history: list[dict], n_before: int, n_slots: int, t_s: float

@@ -13,7 +13,8 @@ from std_srvs.srv import Trigger
 from orbit_autonomy.fleet_mission import planner_parameters
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, CONSTELLATION_FLEET
 from orbit_planner.fleet import Agreement
-from orbit_planner.planner_core import dv_used_kms, max_dv_warning, sim_tank_report
+from orbit_planner.planner_core import (dv_used_kms, max_burn_kms, max_dv_warning,
+                                        sim_tank_report)
 from orbit_planner.ros.planner_node import PlannerNode
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
@@ -173,6 +174,56 @@ def test_levels_above_the_simulators_max_dv_give_one_start_up_warning():
             warnings = list(planner.config_warnings)
     assert len(warnings) == 1 and '400 m/s' in warnings[0] and 'at most 300 m/s' in warnings[0], \
         warnings
+
+
+def test_the_simulators_max_dv_caps_the_refined_burns_and_the_warning_says_so():
+    """/mission's max_dv_mps of 250: the planner's GA config then caps levels and refined
+    burns at 250 m/s, and one WARN names the refinement's 1000 m/s cap it lowers."""
+    text = max_dv_warning((0.05, 0.2), 250.0, 1.0)
+    assert text == ('the simulator accepts at most 250 m/s per slot (max_dv_mps), but its '
+                    'refinement would size burns up to 1000 m/s: the planner caps its levels '
+                    'and refined burns at 250 m/s')
+    assert max_dv_warning((0.05, 0.2), 250.0, None) is None       # no refinement, levels fit
+    assert max_burn_kms(250.0, 1.0) == 0.25 and max_burn_kms(math.nan, 1.0) == 1.0
+    assert max_burn_kms(2000.0, 1.0) == 1.0
+    with ros_context() as ctx:
+        planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=SMALL)
+        probe = _probe(ctx)
+        pub = probe.create_publisher(DiagnosticStatus, iface.MISSION_TOPIC, iface.MISSION_QOS)
+        with executor_with(ctx, planner, probe) as ex:
+            pub.publish(_mission(['sat1'], max_dv_mps=250.0))
+            assert spin_until(ex, lambda: planner.mission is not None, 30)
+            cfg = planner._cycle_ga_config()
+            warnings = list(planner.config_warnings)
+    assert cfg.max_burn_kms == 0.25 and max(cfg.encoding.levels_kms) == 0.25
+    assert len(warnings) == 1 and 'refinement would size burns up to 1000 m/s' in warnings[0]
+
+
+def test_refined_burns_within_the_simulators_max_dv_are_flown_not_rejected():
+    """The issue's defect, ROS-free: the simulator takes 500 m/s a command. Refined with the
+    1000 m/s cap, sat1's plan has burns the simulator rejects (5 here) and it misses the goal
+    (0.374); capped at 500 m/s (what a planner node takes from /mission) nothing is rejected
+    and it ends at 0.0033."""
+    from dataclasses import replace
+
+    from orbit_planner.autonomy import SlotGrid
+    from orbit_planner.closed_loop import cycles_for, fly_closed_loop
+    from orbit_planner.params import planner_specs, settings_from
+    from orbit_sim.goals import fitness
+    from orbit_sim.mission import MissionSim
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    sc = DEFAULT_SPACECRAFT[0]
+    st = settings_from({s.name: s.default for s in planner_specs('sat1')})
+    out = {}
+    for cap in (1.0, 0.5):
+        cfg = replace(st.ga_config, dv_budget_kms=sc.propulsion.dv_capacity_kms(),
+                      max_burn_kms=cap)
+        sim = MissionSim([sc], max_dv_kms=0.5)
+        fly_closed_loop(sim, cycles_for(['sat1'], st.goal, cfg, SlotGrid(0.0, 1200.0, 30),
+                                        st.cycle_config))
+        out[cap] = (sim.craft['sat1'].rejected, float(fitness(st.goal, sim.elements('sat1'))))
+    assert out[1.0][0] >= 1 and out[1.0][1] > 0.1
+    assert out[0.5][0] == 0 and out[0.5][1] < 0.01
 
 
 # --------------------------------------------------------------------------- /diagnostics tank

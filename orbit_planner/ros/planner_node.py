@@ -51,6 +51,7 @@ from orbit_planner.planner_core import (
     dv_used_kms,
     grid_from,
     grid_mismatch,
+    max_burn_kms,
     max_dv_warning,
     sim_tank_report,
 )
@@ -297,8 +298,12 @@ class PlannerNode(SlotJobs, LifecycleNode):
                                                                         self.grid.n_slots))
 
     def _cycle_ga_config(self) -> GAConfig:
+        """The GA settings the cycle plans with: the tank's Δv budget and, once /mission says
+        it, no command above the simulator's max_dv_mps (``planner_core.max_burn_kms``)."""
+        limit = self.mission.max_dv_mps if self.mission is not None else math.nan
         return replace(self.base_config,
-                       dv_budget_kms=float(self.propulsion.dv_capacity_kms()))
+                       dv_budget_kms=float(self.propulsion.dv_capacity_kms()),
+                       max_burn_kms=max_burn_kms(limit, self.base_config.max_burn_kms))
 
     # ------------------------------------------------------------------ the slot grid
     def _set_grid(self, grid: SlotGrid) -> None:
@@ -348,11 +353,15 @@ class PlannerNode(SlotJobs, LifecycleNode):
             self._set_grid(grid_from(self.grid_override, info))
 
     def _check_max_dv(self) -> None:
-        """One WARN when the largest impulse level exceeds the simulator's max_dv_mps."""
+        """The simulator's max_dv_mps caps the levels and the refined burns (the cycle takes
+        it at its next plan); one WARN when the levels or the refinement's own cap exceed it."""
         if self.mission is None:
             return
-        key = (max(self.base_config.dv_levels_kms), self.mission.max_dv_mps)
-        text = max_dv_warning(self.base_config.dv_levels_kms, self.mission.max_dv_mps)
+        if self.cycle is not None:
+            self.cycle.retarget(ga_config=self._cycle_ga_config())
+        cap = self.base_config.max_burn_kms if self.base_config.refine != 'none' else None
+        key = (max(self.base_config.dv_levels_kms), cap, self.mission.max_dv_mps)
+        text = max_dv_warning(self.base_config.dv_levels_kms, self.mission.max_dv_mps, cap)
         if text is None or key == self._max_dv_checked:
             return
         self._max_dv_checked = key
