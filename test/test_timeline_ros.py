@@ -104,3 +104,30 @@ def test_a_phase_the_planner_never_reported_is_null_unless_due_at_the_end():
                      'met': False}
     end = _unreported(Phase(polar, 30), sc, 0.01, 30)
     assert end['met'] and end['fitness'] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_timeline_the_missions_grid_cannot_hold_is_an_error_and_the_goal_flies_alone():
+    """Issue #33: 'sma_circular@10, custom@20' with a u target passes the start-up checks
+    (the grid is not known yet); /mission then says 30 slots, where a last phase with a u
+    target must be due at the end. The planner says so once (ERROR, one sentence), flies its
+    goal alone, and its worker lives on (it used to raise in the subscription callback)."""
+    from orbit_sim.ros import interface as iface
+    with ros_context() as ctx:
+        planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=[
+            *FAST_GA, P('timeline', 'sma_circular@10, custom@20'),
+            P('target_a_km', 15000.0), P('target_u_deg', 40.0)])
+        probe = __import__('rclpy').create_node('probe', context=ctx)
+        pub = probe.create_publisher(DiagnosticStatus, iface.MISSION_TOPIC, iface.MISSION_QOS)
+        with executor_with(ctx, planner, probe) as ex:
+            pub.publish(iface.mission_to_msg(iface.MissionInfo(0.0, 1200.0, 30, ('sat1',),
+                                                               True, 0.0)))
+            assert spin_until(ex, lambda: planner.cycle is not None, 30)
+            errors = list(planner.grid_errors)
+            assert planner.timeline is None and not planner.cycle.report_phases
+            assert planner._worker.is_alive()
+    assert len(errors) == 1, errors
+    assert errors[0] == (
+        "the timeline sma_circular@10, custom@20 does not fit the mission's 30 slots (the "
+        "timeline's last phase custom@20 has a u_deg target, so it must be due at n_slots 30 "
+        "(its goal is kept to the end of the horizon) or be followed by another phase); "
+        'flying goal polar_circular alone')

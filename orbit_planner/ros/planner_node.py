@@ -307,12 +307,18 @@ class PlannerNode(SlotJobs, LifecycleNode):
 
     # ------------------------------------------------------------------ the slot grid
     def _set_grid(self, grid: SlotGrid) -> None:
+        """The slot grid is known: build the cycle. A timeline the grid cannot hold (a
+        deadline beyond it, a u target due before its end: ``Timeline.check_slots``) is an
+        ERROR, and the goal is flown alone."""
         self.grid = grid
-        if self.timeline is not None and self.timeline.last_deadline > grid.n_slots:
-            self._grid_error(f'the timeline {self.timeline.describe()} ends after the '
-                             f'mission\'s last slot {grid.n_slots}; flying goal '
-                             f'{self.goal.name} alone')
-            self.timeline = None
+        if self.timeline is not None:
+            try:
+                self.timeline.check_slots(grid.n_slots)
+            except ValueError as exc:
+                self._grid_error(f'the timeline {self.timeline.describe()} does not fit the '
+                                 f'mission\'s {grid.n_slots} slots ({exc}); flying goal '
+                                 f'{self.goal.name} alone')
+                self.timeline = None
         self.cycle = OnboardCycle(
             self.goal, self._cycle_ga_config(), grid, self.cycle_config, sim_now=self._sim_now,
             clock_holds=lambda: self.mission is not None and self.mission.lockstep,
