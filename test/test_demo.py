@@ -165,7 +165,7 @@ def test_planner_against_a_replay_replans_from_the_recorded_states(demo_result):
                 replay._pubs))].get_subscription_count() > 0, 30)
             replay.start(delay_s=0.2)
             assert spin_until(ex, lambda: replay.done.is_set(), 60)
-            spin_until(ex, lambda: not planner.busy and planner._jobs.empty(), 10)
+            spin_until(ex, lambda: not planner.busy and planner.worker.jobs.empty(), 10)
             slots = sorted(h['slot'] for h in planner.history)
     # It planned from the recorded slot states: slot 0 or 1 first, then replans onward
     # (it skips slots it is too late for at 4000x, as in real time: measured 12 of the 30,

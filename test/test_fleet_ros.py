@@ -92,8 +92,10 @@ def test_planner_nodes_agree_on_the_optimum_over_the_fleet_topic(drop):
             # the worker (which once took 38 s after a kernel change invalidated numba's cache).
             assert wall < 10.0
             ags = [p.fleet.agreement for p in planners]
-            # Before the first maneuver slot: the lockstep simulator still holds slot 0.
-            assert sim.sim.next_slot == 0
+            # Before the first maneuver: slot 0 flies idle (a finite burn there would ignite
+            # before the start), and the lockstep simulator holds for slot 1's commands.
+            assert sim.sim.next_slot <= 1
+            assert all(sc.dv_total_kms == 0.0 for sc in sim.sim.craft.values())
     assert len({(a.members, a.assignment, a.proposal) for a in ags}) == 1
     assert ags[0].members == NAMES and ags[0].assignment == (0, 1, 2, 3)
     assert ags[0].total_cost_kms == pytest.approx(5.730, abs=0.002)   # the scipy optimum

@@ -210,7 +210,7 @@ def test_planner_ignores_non_finite_and_wrong_frame_states_then_plans(capfd):
             assert spin_until(ex, lambda: len(ignored()) == 2, 10), "".join(stderr)
             assert ignored()[0] == 'ignored a non-finite state.'
             assert 'map' in ignored()[1], ignored()
-            assert not planner._handled and planner.plan is None
+            assert not planner.worker.handled and planner.plan is None
             pub.publish(conv.state_to_odometry(r * 1.5, v / np.sqrt(1.5) * 1.05, 0.0, 'sat1'))
             assert spin_until(ex, lambda: len(plans) >= 1, 60)
             t0, offs, dv, pos = conv.msg_to_plan(plans[0])

@@ -143,7 +143,7 @@ def test_an_inactive_planner_without_a_plane_sends_no_idle_commands():
             assert spin_until(ex, lambda: planner.busy and planner.fleet.member is not None, 10)
             planner.trigger_deactivate()
             assert spin_until(ex, lambda: not planner.busy, 10), 'the worker kept waiting'
-            assert planner.commanded == {} and 0 not in planner._handled
+            assert planner.commanded == {} and 0 not in planner.worker.handled
             assert planner.fleet.agreement is None
     assert sent == []
 
@@ -259,3 +259,64 @@ def test_the_simulators_tank_report_is_the_planners_measured_budget():
     assert start == pytest.approx(planner_budget, rel=1e-12)
     assert budget == pytest.approx(planner_budget - measured[1], rel=1e-12)
     assert 0 < budget < start
+
+
+# --------------------------------------------------------------------------- the worker
+
+def test_a_reconfigure_during_a_slow_warm_up_leaves_one_worker_driving_the_cycle(monkeypatch):
+    """Issue #33: a cleanup whose worker is still warming up (a numba compile can take
+    tens of seconds) must not let that thread take the next configuration's jobs. The
+    first warm-up blocks until released; cleanup says the worker did not stop (one ERROR)
+    and configure starts another; once released, the old thread ends without planning, and
+    every slot of the new configuration is flown by the new thread alone."""
+    import threading
+
+    from orbit_planner.autonomy import OnboardCycle
+    release, warm_ups, drivers = threading.Event(), [], []
+    real_warm_up, real_handle = PlannerNode.warm_up, OnboardCycle.handle_slot
+    real_stop = PlannerNode._stop_worker
+
+    def slow_warm_up(self):
+        warm_ups.append(threading.current_thread())
+        if len(warm_ups) == 1:
+            release.wait(30.0)
+        real_warm_up(self)
+
+    def handle_slot(self, *args, **kwargs):
+        drivers.append(threading.current_thread())
+        return real_handle(self, *args, **kwargs)
+    monkeypatch.setattr(PlannerNode, 'warm_up', slow_warm_up)
+    monkeypatch.setattr(OnboardCycle, 'handle_slot', handle_slot)
+    monkeypatch.setattr(PlannerNode, '_stop_worker',
+                        lambda self, timeout_s=0.3: real_stop(self, timeout_s))
+    errors = []
+    with ros_context() as ctx:
+        planner = PlannerNode(context=ctx, namespace='/sat1', parameter_overrides=SMALL)
+        monkeypatch.setattr(planner, 'log_error', errors.append)
+        logged = []
+        real_logger = planner.get_logger()
+        monkeypatch.setattr(planner, 'get_logger', lambda: type('L', (), {
+            'error': lambda _s, t: logged.append(t), 'warning': real_logger.warning,
+            'info': real_logger.info})())
+        probe = _probe(ctx)
+        pub = probe.create_publisher(Odometry, '/sat1/state', iface.STATE_QOS)
+        with executor_with(ctx, planner, probe) as ex:
+            old = planner.worker
+            assert spin_until(ex, lambda: len(warm_ups) == 1, 10)
+            planner.trigger_deactivate()
+            planner.trigger_cleanup()
+            assert old.alive and planner.worker is None
+            assert logged == ['sat1: the GA worker did not stop within 0.3 s; it ends with its '
+                              'current job and sends nothing more']
+            planner.trigger_configure()
+            planner.trigger_activate()
+            new = planner.worker
+            assert new is not old and spin_until(ex, lambda: planner.ready, 30)
+            release.set()
+            assert spin_until(ex, lambda: not old.alive, 10), 'the old worker lives on'
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 10)
+            pub.publish(conv.state_to_odometry(*CONSTELLATION_FLEET[0].state_km(), 0.0,
+                                               'sat1'))
+            assert spin_until(ex, lambda: planner.history, 30)
+    assert drivers and all(t is new._thread for t in drivers)
+    assert errors == []

@@ -270,7 +270,7 @@ def test_autostart_false_waits_unconfigured_for_the_transitions():
         with executor_with(ctx, planner, probe) as ex:
             assert call(ex, get, GetState.Request()).current_state.label == 'unconfigured'
             # Nothing is offered before configure: no plan topic, no ~/replan, no worker.
-            assert probe.count_publishers('/sat1/plan') == 0 and planner._worker is None
+            assert probe.count_publishers('/sat1/plan') == 0 and planner.worker is None
             for tid, label in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
                                (Transition.TRANSITION_ACTIVATE, 'active'),
                                (Transition.TRANSITION_DEACTIVATE, 'inactive'),
@@ -284,7 +284,7 @@ def test_autostart_false_waits_unconfigured_for_the_transitions():
                                Trigger.Request())
                     assert not ans.success and ans.message == \
                         'cannot replan: the planner is not active'
-            assert planner._worker is None and not planner.active
+            assert planner.worker is None and not planner.active
 
 
 # --------------------------------------------------------------------------- retarget

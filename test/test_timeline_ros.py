@@ -124,7 +124,7 @@ def test_a_timeline_the_missions_grid_cannot_hold_is_an_error_and_the_goal_flies
             assert spin_until(ex, lambda: planner.cycle is not None, 30)
             errors = list(planner.grid_errors)
             assert planner.timeline is None and not planner.cycle.report_phases
-            assert planner._worker.is_alive()
+            assert planner.worker.alive
     assert len(errors) == 1, errors
     assert errors[0] == (
         "the timeline sma_circular@10, custom@20 does not fit the mission's 30 slots (the "

@@ -11,8 +11,9 @@ latched) and ``/diagnostics``.
 
 A managed node: ``autostart`` (default) configures and activates it at once;
 deactivating it is the autonomy-off switch. ``~/replan`` (std_srvs/Trigger)
-replans now, served as a coroutine in its own callback group: the worker plans
-while the executor goes on (fleet ticks, states, parameters). Parameters come
+replans now, served as a coroutine: the worker plans while the coroutine gives the
+executor back at every wake-up, so the executor goes on (fleet ticks, states,
+parameters) whether it is single- or multi-threaded; no callback group is needed. Parameters come
 from ``orbit_planner.params``: bad or inconsistent sets are refused with the
 reason, and those that may change take effect at the next plan (a new goal
 retargets the spacecraft from the next slot). The simulator's ``/diagnostics``
@@ -23,7 +24,6 @@ are in ``orbit_planner.planner_core``.
 from __future__ import annotations
 
 import math
-import queue
 import sys
 import threading
 import time
@@ -34,7 +34,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
@@ -56,7 +55,7 @@ from orbit_planner.planner_core import (
     sim_tank_report,
 )
 from orbit_planner.profiles import describe
-from orbit_planner.slot_jobs import SlotJobs
+from orbit_planner.node.worker import PlannerWorker
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
 from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, run_node
@@ -75,7 +74,7 @@ def _next_wake():
     yield
 
 
-class PlannerNode(SlotJobs, LifecycleNode):
+class PlannerNode(LifecycleNode):
     """Plans and commands one spacecraft's slots: a managed (lifecycle) node.
 
     Parameters are declared in ``__init__`` (from ``orbit_planner.params``); with
@@ -131,12 +130,11 @@ class PlannerNode(SlotJobs, LifecycleNode):
         self.config_warnings: list[str] = []       # e.g. levels above the sim's max_dv_mps
         self._max_dv_checked: tuple | None = None  # (largest level, max_dv_mps) warned about
         self.active = False
-        self._active_lock = threading.Lock()
+        self.active_lock = threading.Lock()
         self._latest_state: tuple | None = None   # (r_km, v_kms, t_s): for ~/replan
-        self._worker: threading.Thread | None = None
+        self.worker: PlannerWorker | None = None  # this configuration's (orbit_planner.node)
         self._entities: list = []
         self._reset()
-        self.ready = False                        # kernels warmed up
         goal_text = (self.goal.name if self.constellation is None else
                      f'constellation ({self.constellation.describe()}; plane negotiated)')
         self.get_logger().info(f'planning {self.craft} for goal {goal_text} ('
@@ -153,11 +151,7 @@ class PlannerNode(SlotJobs, LifecycleNode):
         self.grid, self.cycle = None, None
         self._pending: list[tuple] = []           # states that arrived before the grid
         self._pending_since: float | None = None
-        self._jobs: queue.Queue = queue.Queue()
-        self._stop = threading.Event()
-        self._handled: set[int] = set()
         self._tank: tuple[int, float] | None = None   # (next slot, Δv used km/s) measured
-        self.busy = False
         self._last_progress = 0.0
 
     # ------------------------------------------------------------------ lifecycle
@@ -181,20 +175,18 @@ class PlannerNode(SlotJobs, LifecycleNode):
             self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
                                      iface.MISSION_QOS),
             self.create_timer(0.1, self._check_mission_wait, clock=steady),
-            self.create_service(Trigger, '~/replan', self._on_replan,
-                                callback_group=MutuallyExclusiveCallbackGroup()),
+            self.create_service(Trigger, '~/replan', self._on_replan),
             self._wake]
         if self.constellation is not None and self.fleet is None:   # kept across cleanup
             self.fleet = FleetLink(self, self.craft, self.constellation, **self.fleet_options)
+        self.worker = PlannerWorker(self, name=f'ga-{self.craft}')
         if len(self.grid_override) == 3:          # fully given: no need to wait for /mission
             self._set_grid(grid_from(self.grid_override))
-        self._worker = threading.Thread(target=self._work, name=f'ga-{self.craft}',
-                                        daemon=True)
-        self._worker.start()
+        self.worker.start()
         return super().on_configure(state)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._active_lock:
+        with self.active_lock:
             self.active = True
         self.get_logger().info(f'{self.craft}: autonomy on (planning from the next slot)')
         result = super().on_activate(state)
@@ -202,7 +194,7 @@ class PlannerNode(SlotJobs, LifecycleNode):
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._active_lock:
+        with self.active_lock:
             self.active = False                   # the worker sends nothing from now on
         self.get_logger().warning(f'{self.craft}: autonomy off (no commands until activated)')
         self._publish_diag(Report(-1, Level.WARN, 'inactive: autonomy off, no commands'))
@@ -213,17 +205,14 @@ class PlannerNode(SlotJobs, LifecycleNode):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._active_lock:
+        with self.active_lock:
             self.active = False
         self._teardown()
         return super().on_shutdown(state)
 
     def _teardown(self) -> None:
         """Stop the worker and destroy what configure created."""
-        self._stop.set()
-        if self._worker is not None:
-            self._worker.join(timeout=5.0)
-            self._worker = None
+        self._stop_worker()
         for e in self._entities:
             kind = type(e).__name__
             {'Subscription': self.destroy_subscription, 'Timer': self.destroy_timer,
@@ -319,11 +308,14 @@ class PlannerNode(SlotJobs, LifecycleNode):
                                  f'mission\'s {grid.n_slots} slots ({exc}); flying goal '
                                  f'{self.goal.name} alone')
                 self.timeline = None
+        worker = self.worker
+        lockstep = (lambda: self.mission is not None and self.mission.lockstep)
         self.cycle = OnboardCycle(
             self.goal, self._cycle_ga_config(), grid, self.cycle_config, sim_now=self._sim_now,
-            clock_holds=lambda: self.mission is not None and self.mission.lockstep,
-            should_stop=lambda: self._stop.is_set() or not self.active,
+            clock_holds=lockstep,
+            should_stop=lambda: worker.stop.is_set() or not self.active,
             on_progress=self._on_progress, timeline=self.timeline)
+        worker.attach(self.cycle, grid, lockstep)
         if self._tank is not None:
             self.cycle.measure_used(*self._tank)
         pending, self._pending = self._pending, []
@@ -421,14 +413,106 @@ class PlannerNode(SlotJobs, LifecycleNode):
             return
         self._route(r, v, t)
 
+    # ------------------------------------------------------------------ the worker's host
+    @property
+    def history(self) -> list[dict]:
+        return self.cycle.history if self.cycle else []
+
+    @property
+    def commanded(self) -> dict:
+        return self.cycle.commanded if self.cycle else {}
+
+    @property
+    def plan(self):
+        return self.cycle.plan if self.cycle else None
+
+    @property
+    def ready(self) -> bool:
+        """The worker has its GA kernels loaded."""
+        return self.worker is not None and self.worker.ready
+
+    @property
+    def busy(self) -> bool:
+        """The worker is in a job (planning, negotiating)."""
+        return self.worker is not None and self.worker.busy
+
+    def _route(self, r, v, t) -> None:
+        """A measured state (executor side): kept for ~/replan; its slot to the worker once,
+        if active (and, with a fleet, the negotiation started while the kernels warm up)."""
+        self._latest_state = (r, v, t)
+        if self.worker is None:
+            return
+        k = self.worker.route(r, v, t, active=self.active)
+        if k is not None and self.fleet is not None:
+            self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self._fleet_expected(),
+                             time_s=self._time_left_s(t))
+
+    def publish(self, out) -> None:
+        self._publish(out)
+
+    def log_warning(self, text: str) -> None:
+        self.get_logger().warning(text)
+
+    def log_error(self, text: str) -> None:
+        self.get_logger().error(text)
+
+    def replan_done(self) -> None:
+        self._wake.trigger()              # the executor resumes ~/replan's coroutine
+
+    def warm_up(self) -> None:
+        """Load or compile the GA kernels now, so the first slot is not late."""
+        r, v = np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0])
+        ev = PlanEvaluator(r, v, self.goal, replace(self.base_config, n_slots=2),
+                           backend=self.backend)
+        ev.evaluate(np.zeros((2, 2), dtype=np.int8))
+        plan, start = np.zeros(2, dtype=np.int8), np.zeros(1, dtype=np.int64)
+        rr, vv, ok = ev.prefix_states(plan)
+        ev.evaluate_from(plan[None], start, rr[start], vv[start], ok[start])
+
+    def _time_left_s(self, t_s: float) -> float:
+        """Sim seconds from ``t_s`` to the mission's end (the phased targets' epoch)."""
+        return self.grid.time_s(self.grid.n_slots) - float(t_s)
+
+    def _fleet_expected(self) -> tuple[str, ...]:
+        return self.mission.spacecraft if self.mission is not None else ()
+
+    def fleet_goal(self, k: int, r, v, stopped) -> bool:
+        """Constellation (worker side): wait for the agreement, then plan for its target.
+
+        False (slot k flies idle: zero commands, so a lockstep simulator does not wait)
+        while the spacecraft has no target (plane, or plane and slot); True without a fleet.
+        """
+        if self.fleet is None:
+            return True
+        ag = self.fleet.negotiate(r, v, self.propulsion.dv_capacity_kms(),
+                                  self._fleet_expected(),
+                                  time_s=self._time_left_s(self.grid.time_s(k)),
+                                  should_stop=stopped)
+        if ag is None and not stopped():
+            self._publish(Report(k, Level.ERROR, 'the fleet did not agree within 60 s; '
+                                 'flying idle and waiting for it again at the next slot'))
+        elif ag is not None:
+            self._adopt(ag)
+        return ag is not None and ag.target_of(self.craft) != UNASSIGNED
+
+    def _adopt(self, ag) -> None:
+        """Once: plan for the agreed target (ordered with parameter sets by the goal lock)."""
+        with self._goal_lock:
+            if self._fleet_target is not None:
+                return
+            self._fleet_target = ag.target_of(self.craft)
+            if self._fleet_target != UNASSIGNED:
+                self.retarget(self.constellation.goal_of_target(self._fleet_target))
+
     # ------------------------------------------------------------------ ~/replan
     async def _on_replan(self, _request: Trigger.Request, response: Trigger.Response
                          ) -> Trigger.Response:
         """``~/replan`` (std_srvs/Trigger): replan now from the latest state; answer the fitness.
 
-        A coroutine in its own callback group: the worker plans (one GA run, at
-        most plan_deadline_s of wall time) while this waits without holding the
-        executor, so the fleet timer, states and parameters go on meanwhile.
+        A coroutine: the worker plans (one GA run, at most plan_deadline_s of wall
+        time) while this awaits the worker's guard condition without holding the
+        executor (single-threaded, as every node here runs), so the fleet timer, states
+        and parameters go on meanwhile.
         """
         why = ('the planner is not active' if not self.active else
                'no slot grid yet (no /mission)' if self.cycle is None else
@@ -436,12 +520,12 @@ class PlannerNode(SlotJobs, LifecycleNode):
         if why:
             response.success, response.message = False, f'cannot replan: {why}'
             return response
-        done, stop = threading.Event(), self._stop      # this configuration's worker
-        result: dict = {}
-        self._jobs.put(('replan', done, result))
+        worker = self.worker                              # this configuration's
+        done, result = threading.Event(), {}
+        worker.request_replan(self._latest_state, done, result)
         deadline = time.monotonic() + self.cycle_config.plan_deadline_s + 30.0
         while not done.is_set():
-            if time.monotonic() > deadline or stop.is_set():
+            if time.monotonic() > deadline or worker.stop.is_set():
                 response.success, response.message = False, 'the replan did not finish in time'
                 return response
             await _next_wake()
@@ -490,10 +574,17 @@ class PlannerNode(SlotJobs, LifecycleNode):
         return cyc.goal if cyc is not None and cyc.report_phases else self.goal
 
     def destroy_node(self) -> None:
-        self._stop.set()
-        if self._worker is not None:
-            self._worker.join(timeout=5.0)
+        self._stop_worker()
         super().destroy_node()
+
+    def _stop_worker(self, timeout_s: float = 5.0) -> None:
+        """Stop this configuration's worker; one ERROR if it is still in a job after
+        ``timeout_s`` (it then ends with that job, taking no other and sending nothing)."""
+        worker, self.worker = self.worker, None
+        if worker is not None and not worker.shutdown(timeout_s):
+            self.get_logger().error(
+                f'{self.craft}: the GA worker did not stop within {timeout_s:g} s; it ends with '
+                'its current job and sends nothing more')
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,1 @@
+"""The planner node's ROS-free parts: its worker thread and decisions on plain values."""
