@@ -11,9 +11,12 @@ latched) and ``/diagnostics``.
 
 A managed node: ``autostart`` (default) configures and activates it at once;
 deactivating it is the autonomy-off switch. ``~/replan`` (std_srvs/Trigger)
-replans now, served as a coroutine: the worker plans while the coroutine gives the
-executor back at every wake-up, so the executor goes on (fleet ticks, states,
-parameters) whether it is single- or multi-threaded; no callback group is needed. Parameters come
+replans now, served as a coroutine in its own callback group: the worker plans
+while the coroutine gives the executor back at every wake-up. The group is what lets
+the executor go on, single-threaded as it is: rclpy runs one callback of a mutually
+exclusive group at a time, and an awaiting coroutine still counts, so in the node's
+default group it would hold the state subscription and the fleet timer until the answer
+(test_planner_ros's replan-during-the-negotiation test fails without it). Parameters come
 from ``orbit_planner.params``: bad or inconsistent sets are refused with the
 reason, and those that may change take effect at the next plan (a new goal
 retargets the spacecraft from the next slot). The simulator's ``/diagnostics``
@@ -34,6 +37,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
@@ -175,7 +179,8 @@ class PlannerNode(LifecycleNode):
             self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
                                      iface.MISSION_QOS),
             self.create_timer(0.1, self._check_mission_wait, clock=steady),
-            self.create_service(Trigger, '~/replan', self._on_replan),
+            self.create_service(Trigger, '~/replan', self._on_replan,
+                                callback_group=MutuallyExclusiveCallbackGroup()),
             self._wake]
         if self.constellation is not None and self.fleet is None:   # kept across cleanup
             self.fleet = FleetLink(self, self.craft, self.constellation, **self.fleet_options)
@@ -509,10 +514,10 @@ class PlannerNode(LifecycleNode):
                          ) -> Trigger.Response:
         """``~/replan`` (std_srvs/Trigger): replan now from the latest state; answer the fitness.
 
-        A coroutine: the worker plans (one GA run, at most plan_deadline_s of wall
-        time) while this awaits the worker's guard condition without holding the
-        executor (single-threaded, as every node here runs), so the fleet timer, states
-        and parameters go on meanwhile.
+        A coroutine in its own callback group: the worker plans (one GA run, at most
+        plan_deadline_s of wall time) while this awaits the worker's guard condition
+        without holding the executor or the default group's callbacks, so the fleet
+        timer, states and parameters go on meanwhile (the module docstring).
         """
         why = ('the planner is not active' if not self.active else
                'no slot grid yet (no /mission)' if self.cycle is None else
