@@ -10,8 +10,9 @@ from orbit_planner.refine import RefineSettings, solve_slots
 from orbit_planner.slsqp_loop import slsqp
 from test_refine_kernel import _problem
 
-needs_lean = pytest.mark.skipif(not slsqp_loop.LEAN, reason='scipy release without the '
-                                'compiled routine this loop drives')
+needs_lean = pytest.mark.skipif(not slsqp_loop.LEAN, reason='this scipy has no compiled '
+                                'SLSQP routine this loop drives the same way as minimize (its '
+                                'self-test at import)')
 
 # scipy's SLSQP example: the least (x0 − 1)² + (x1 − 2.5)² in a triangle, x ≥ 0; the
 # optimum is (1.4, 1.7), on the first constraint.
@@ -170,3 +171,62 @@ def test_overlapping_refinements_keep_one_blas_thread_with_the_process_limit():
         pytest.skip('no BLAS library loaded that threadpoolctl controls')
     # Without it (measured, threadpoolctl 3.8, OpenBLAS 0.3.30): '[2] [[1], [2]] [1]'.
     assert out == '[2] [[1], [1]] [1]', out
+
+
+# --------------------------------------------------------------------------- the gate
+
+@needs_lean
+def test_the_self_test_refuses_a_routine_whose_iterates_differ(monkeypatch):
+    """The lean loop is trusted by a solve, not by scipy's release number: a routine that
+    moves x by one part in 1e12 (a changed layout would do worse) fails the self-test, as
+    one that raises or is missing does."""
+    assert slsqp_loop.self_test()
+    routine = slsqp_loop._routine
+
+    def off_by_a_hair(state, fx, g, C, d, x, *rest):
+        routine(state, fx, g, C, d, x, *rest)
+        x *= 1.0 + 1e-12
+    monkeypatch.setattr(slsqp_loop, '_routine', off_by_a_hair)
+    assert not slsqp_loop.self_test()
+
+    def broken(*_args):
+        raise TypeError('a changed signature')
+    monkeypatch.setattr(slsqp_loop, '_routine', broken)
+    assert not slsqp_loop.self_test()
+    monkeypatch.setattr(slsqp_loop, '_routine', None)
+    assert not slsqp_loop.self_test()
+
+
+@needs_lean
+def test_a_routine_that_raises_falls_back_to_minimize_once_and_for_all(monkeypatch):
+    """The compiled routine raising mid-solve is not the plan's failure: the solve is done
+    by ``minimize`` (the same result as lean=False), one warning says so, and every later
+    solve takes ``minimize``; forcing lean=True then is one clear error."""
+    expect = _solve(False)
+    calls = []
+
+    def fails_on_the_third_call(*args):
+        calls.append(1)
+        if len(calls) == 3:
+            raise ValueError('buffer too small')
+        return routine(*args)
+    routine = slsqp_loop._routine
+    monkeypatch.setattr(slsqp_loop, '_routine', fails_on_the_third_call)
+    monkeypatch.setattr(slsqp_loop, 'LEAN', True)
+    with pytest.warns(RuntimeWarning, match=r"routine raised ValueError\('buffer too small'\)"):
+        got = _solve(None)
+    assert np.array_equal(got.x, expect.x) and got.nit == expect.nit
+    assert not slsqp_loop.LEAN and len(calls) == 3
+    again = _solve(None)                      # minimize: the routine is not called again
+    assert len(calls) == 3 and np.array_equal(again.x, expect.x)
+    with pytest.raises(RuntimeError, match='did not pass its self-test'):
+        _solve(True)
+
+
+def test_an_exception_of_the_problem_propagates_not_falls_back():
+    """Only the routine's own failure falls back: a cost that raises ends the solve."""
+    def bad_fun(_x):
+        raise ZeroDivisionError('the problem')
+    with pytest.raises(ZeroDivisionError, match='the problem'):
+        slsqp(bad_fun, _grad, _cons, _cons_jac, np.array([2.0, 0.0]), np.zeros(2),
+              np.full(2, np.inf), maxiter=10, ftol=1e-10)
