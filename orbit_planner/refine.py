@@ -45,8 +45,8 @@ from numpy.typing import NDArray
 from orbit_planner.evaluator import REFINE_MODES
 from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan_states,
                                           primer_kms)
-from orbit_planner.refine_solve import (RefineSettings, accept_tolerance, one_blas_thread,
-                                        solve_slots)
+from orbit_planner.refine_solve import (RefineSettings, accept_tolerance, modes_note,
+                                        one_blas_thread, solve_slots)
 from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
                                              uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.frames import vnb_basis
@@ -80,6 +80,10 @@ class RefineResult:
     limited: bool
     message: str
     wall_s: float
+    #: Every SLSQP solve's exit mode, in order (``slsqp_loop.EXIT_MODES``; None: stopped by
+    #: the deadline). A failing mode is no failed plan (every plan is verified exactly)
+    #: but is named in ``message``.
+    modes: tuple = ()
 
 
 # ---------------------------------------------------------------------- the refinement
@@ -96,7 +100,7 @@ class _Search:
         problem.values(np.array([0]), np.zeros((1, 3)), settings.fd_step_kms)
         self.deadline = time.monotonic() + settings.time_limit_s
         self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
-        self.iterations, self.limited, self.solves = 0, False, 0
+        self.iterations, self.limited, self.modes = 0, False, []
 
     def out_of_time(self) -> bool:
         return time.monotonic() > self.deadline or \
@@ -105,11 +109,11 @@ class _Search:
     def solve(self, slots, x0: NDArray, *, main: bool = False) -> NDArray | None:
         """One solve; the main one's iteration limit and any time limit count as limits
         (a burn-shift try that runs out of iterations is only a try that failed)."""
-        plan, it, lim = solve_slots(self.p, np.sort(np.asarray(slots)), x0, self.s,
-                                    deadline=self.deadline, should_stop=self.should_stop)
+        plan, it, lim, mode = solve_slots(self.p, np.sort(np.asarray(slots)), x0, self.s,
+                                          deadline=self.deadline, should_stop=self.should_stop)
         self.iterations += it
         self.limited |= (lim and main) or self.out_of_time()
-        self.solves += 1
+        self.modes.append(mode)
         return plan
 
     def offer(self, plan: NDArray | None) -> bool:
@@ -253,8 +257,10 @@ def refine_plan(problem: RefineProblem, dv_start_kms: NDArray[np.float64],
         msg = f'kept the start plan ({search.iterations} SLSQP iterations found none cheaper)'
     if search.limited:
         msg += _LIMITED
+    msg += modes_note(search.modes)
     return RefineResult(search.best.copy(), fit, feasible, total, search.start_dv, improved,
-                        search.iterations, search.limited, msg, time.monotonic() - t0)
+                        search.iterations, search.limited, msg, time.monotonic() - t0,
+                        tuple(search.modes))
 
 
 def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] | None = None,
@@ -293,7 +299,7 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     capped.max_dv_kms = problem.max_dv_kms.copy()
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
-    iterations, wall_s, capped_limited = free.iterations, free.wall_s, False
+    iterations, wall_s, capped_limited, modes = free.iterations, free.wall_s, False, free.modes
     # From the least-Δv plan with its excess moved (``within_caps``), else from the GA's
     # plan treated the same way: where the first guess failed in the campaign (the
     # least-Δv plan then flew to fitness 0.013), the second verified, at 1-16 % more Δv.
@@ -307,13 +313,14 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
             from_start = True
         out = refine_plan(capped, start, settings, should_stop=should_stop, guess_kms=guess)
         iterations, wall_s = iterations + out.iterations, wall_s + out.wall_s
+        modes = modes + out.modes
         capped_limited = capped_limited or out.limited
         within = out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]
         if within or (should_stop is not None and should_stop()):
             break
     both = dict(iterations=iterations, wall_s=wall_s,
-                limited=free.limited or capped_limited)
-    stopped = _LIMITED if both['limited'] else ''
+                limited=free.limited or capped_limited, modes=modes)
+    stopped = (_LIMITED if both['limited'] else '') + modes_note(modes)
     if within:
         what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
                 if out.improved else f'kept the start plan ({out.dv_total_kms * 1000:.1f} m/s)')
@@ -322,7 +329,7 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
                        **both)
     cut = ' (a capped solve stopped at its limit)' if capped_limited else ''
     return replace(free, message=f'{free.message}; no plan with {note} verified{cut}: flying '
-                   'the least-Δv plan', **both)
+                   f'the least-Δv plan{modes_note(out_modes(modes, free.modes))}', **both)
 
 
 def check_refined_tail(evaluator, dv_kms: NDArray[np.float64], tol: float | None = None):
@@ -334,10 +341,17 @@ def check_refined_tail(evaluator, dv_kms: NDArray[np.float64], tol: float | None
     return ok, fit, total, plan_positions_km(problem, dv_kms)[:-1]
 
 
+def out_modes(modes: tuple, already: tuple) -> tuple:
+    """The modes of ``modes`` after the first ``len(already)`` (those already named)."""
+    return tuple(modes[len(already):])
+
+
 def refine_values(ref: RefineResult | None) -> dict:
-    """Diagnostics values of a refinement (empty without one)."""
+    """Diagnostics values of a refinement (empty without one): ``refine_slsqp_modes`` is
+    every solve's SLSQP exit mode in order (``-`` for one the deadline stopped)."""
     if ref is None:
         return {}
     return {'refined': bool(ref.improved), 'refine_iterations': int(ref.iterations),
             'refine_limited': bool(ref.limited), 'refine_wall_s': float(ref.wall_s),
-            'refine_start_dv_kms': float(ref.start_dv_kms)}
+            'refine_start_dv_kms': float(ref.start_dv_kms),
+            'refine_slsqp_modes': ','.join('-' if m is None else str(m) for m in ref.modes)}

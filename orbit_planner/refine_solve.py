@@ -16,7 +16,7 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,10 +28,10 @@ except ImportError:  # pragma: no cover - depends on the install
 
 from orbit_planner import refine_kernel
 from orbit_planner.refine_problem import RefineProblem
-from orbit_planner.slsqp_loop import slsqp
+from orbit_planner.slsqp_loop import EXIT_MODES, slsqp
 
-__all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'one_blas_thread',
-           'one_blas_thread_for_process']
+__all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'Solve', 'modes_note',
+           'one_blas_thread', 'one_blas_thread_for_process']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
 #: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
@@ -269,13 +269,21 @@ class _Objective:
         return None
 
 
+class Solve(NamedTuple):
+    """One solve's outcome: the best verified plan ``(n_slots, 3)`` km/s or None, its
+    iterations, whether it hit a limit, and SLSQP's exit mode (``slsqp_loop.EXIT_MODES``;
+    None when the deadline or the stop flag ended it)."""
+
+    plan: NDArray[np.float64] | None
+    iterations: int
+    limited: bool
+    mode: int | None
+
+
 def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
                 settings: RefineSettings, *, deadline: float = math.inf,
-                should_stop: Callable[[], bool] | None = None):
-    """One SLSQP solve with free burns at ``slots`` from ``x0_kms`` ``(n_burns, 3)``.
-
-    Returns (the best verified plan ``(n_slots, 3)`` or None, iterations, hit a limit).
-    """
+                should_stop: Callable[[], bool] | None = None) -> Solve:
+    """One SLSQP solve with free burns at ``slots`` from ``x0_kms`` ``(n_burns, 3)``."""
     obj = _Objective(problem, slots, settings)
     x0b = np.asarray(x0_kms, dtype=np.float64).reshape(-1)
     vals = problem.values(obj.slots, x0b.reshape(-1, 3), e_smooth=obj.e_smooth)[0]
@@ -291,15 +299,25 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
             raise _Stop
 
     lower = np.concatenate([np.full(obj.nx, -np.inf), np.zeros(obj.nt)])
-    limited = False
+    limited, mode = False, None
     try:
         res = slsqp(obj.cost, obj.cost_grad, obj.cons, obj.cons_jac, x0, lower,
                     np.full(lower.size, np.inf), maxiter=settings.max_iter,
                     ftol=settings.ftol / obj.unit, on_iterate=callback)
         obj.watch(res.x)
-        limited = res.status == 9                      # iteration limit
+        mode = res.status
+        limited = mode == 9                            # iteration limit
         iters[0] = max(iters[0], res.nit)
     except _Stop:
         limited = True
-    best = obj.best_verified()
-    return best, iters[0], limited
+    return Solve(obj.best_verified(), iters[0], limited, mode)
+
+
+def modes_note(modes) -> str:
+    """'' when every solve converged (or stopped at a limit, said elsewhere); else how
+    many of the solves ended in which failing SLSQP exit mode, named."""
+    failed = [m for m in modes if m is not None and m not in (0, 9)]
+    if not failed:
+        return ''
+    kinds = '; '.join(f'mode {m}, {EXIT_MODES.get(m, "unknown")}' for m in sorted(set(failed)))
+    return f' ({len(failed)} of {len(modes)} SLSQP solves failed: {kinds})'

@@ -290,6 +290,33 @@ def test_every_refined_burn_fits_one_command():
         ga_config('fuel', refine_margin=1.0)
 
 
+def test_a_solve_that_ends_in_a_failing_slsqp_mode_is_named_not_taken_for_convergence(
+        monkeypatch):
+    """Issue #33: SLSQP's modes 3-8 are failures of the search, not convergence. One solve
+    made to end in mode 8: the result records every solve's mode, the message names it, and
+    /diagnostics gets them all; the plan is still one that verifies (or the start)."""
+    from orbit_planner import refine_solve
+    from orbit_planner.refine import refine_values
+    real, calls = refine_solve.slsqp, []
+
+    def eighth_mode(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append(out.status)
+        return replace(out, status=8) if len(calls) == 1 else out
+    monkeypatch.setattr(refine_solve, 'slsqp', eighth_mode)
+    p = _plane_change_problem()
+    out = refine_plan(p, _wasteful_start(p))
+    assert out.modes[0] == 8 and len(out.modes) == len(calls) >= 2
+    assert all(m in (0, 9) for m in out.modes[1:]), out.modes
+    assert out.message.endswith(f'(1 of {len(calls)} SLSQP solves failed: mode 8, positive '
+                                'directional derivative in the line search)'), out.message
+    vals = refine_values(out)
+    assert vals['refine_slsqp_modes'] == ','.join(str(m) for m in out.modes)
+    assert p.meets(out.dv_kms)[0] or np.array_equal(out.dv_kms, _wasteful_start(p))
+    monkeypatch.setattr(refine_solve, 'slsqp', real)
+    assert refine_plan(p, _wasteful_start(p)).message.endswith('iterations')
+
+
 def test_a_margin_holds_for_every_plan_returned_even_at_the_iteration_limit():
     p = _plane_change_problem()
     start = _wasteful_start(p)
