@@ -67,6 +67,29 @@ def test_run_i_depends_only_on_campaign_seed_and_i(uninterrupted):
     assert other[0]['d_a_km'] != again[0]['d_a_km']
 
 
+def _blas_threads() -> int:
+    """The BLAS pool's thread count in this process (threadpoolctl)."""
+    from threadpoolctl import threadpool_info
+    return max(p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas')
+
+
+def test_a_campaign_leaves_every_worker_on_one_blas_thread(tmp_path):
+    """Workers the campaign did not start (their BLAS on two threads here, as a scheduler's
+    workers with several threads may be) refine on one BLAS thread once a campaign ran on
+    them: the worker plugin (runs in threads of one worker race on OpenBLAS's
+    process-wide pool otherwise)."""
+    from orbit_autonomy.campaign import dask_client
+    client, cluster = dask_client(1, None, 1, worker_env={'OPENBLAS_NUM_THREADS': '2'})
+    try:
+        before = client.run(_blas_threads)
+        run_campaign(CampaignConfig(**{**TINY.__dict__, 'runs': 1}), tmp_path, client=client)
+        after = client.run(_blas_threads)
+    finally:
+        client.close()
+        cluster.close()
+    assert set(before.values()) == {2} and set(after.values()) == {1}, (before, after)
+
+
 def test_dask_local_cluster_with_two_workers_gives_the_in_process_rows(uninterrupted, tmp_path):
     from orbit_autonomy.campaign import dask_client
     client, cluster = dask_client(2, None, 1)

@@ -320,3 +320,13 @@ def test_a_reconfigure_during_a_slow_warm_up_leaves_one_worker_driving_the_cycle
             assert spin_until(ex, lambda: planner.history, 30)
     assert drivers and all(t is new._thread for t in drivers)
     assert errors == []
+
+
+def test_the_planners_main_puts_blas_on_one_thread_for_the_process(monkeypatch):
+    """orbit_planner's console script sets one BLAS thread for its process before the node
+    runs (refine_solve.one_blas_thread_for_process), as the demo does for its four."""
+    from orbit_planner.ros import planner_node
+    calls = []
+    monkeypatch.setattr(planner_node, 'one_blas_thread_for_process', lambda: calls.append('blas'))
+    monkeypatch.setattr(planner_node, 'run_node', lambda prog, cls, args: calls.append(prog) or 0)
+    assert planner_node.main([]) == 0 and calls == ['blas', 'orbit_planner']

@@ -38,6 +38,10 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, resume: bool = False,
         from orbit_autonomy.campaign.cluster import dask_client
         own = dask_client(workers, scheduler, threads)
         client = own[0]
+    if todo and not in_process:
+        # Every worker process refines on one BLAS thread (worker_plugin: threads race).
+        from orbit_autonomy.campaign.worker_plugin import PLUGIN_NAME, OneBlasThread
+        client.register_plugin(OneBlasThread(), name=PLUGIN_NAME)
     results = ResultsFile(path, cfg, kept)
     all_rows = [r for i in sorted(kept) for r in kept[i]]
     bar = _progress_bar(cfg.runs, len(kept)) if progress else None

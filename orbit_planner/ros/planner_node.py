@@ -59,6 +59,7 @@ from orbit_planner.planner_core import (
     sim_tank_report,
 )
 from orbit_planner.profiles import describe
+from orbit_planner.refine_solve import one_blas_thread_for_process
 from orbit_planner.node.worker import PlannerWorker
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
@@ -594,6 +595,9 @@ class PlannerNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)   # see orbit_sim.ros.node_main
+    # The refinement's QPs on one BLAS thread for the whole process: its per-solve limit
+    # races on OpenBLAS's process-wide pool when threads refine at once (refine_solve).
+    one_blas_thread_for_process()
     return run_node('orbit_planner', PlannerNode, args)
 
 
