@@ -1,4 +1,4 @@
-# The bundled four orbits flying a timeline (orbit_planner.timeline, issue #20): first
+# The bundled four orbits flying a timeline (orbit_planner.onboard.timeline, issue #20): first
 # sma_circular by slot 15, then polar_circular by slot 30.
 #   orbit_autonomy demo --scenario config/timeline.yaml
 #   orbit_autonomy campaign --scenario config/timeline.yaml

@@ -4,7 +4,7 @@ What an engineer would otherwise do with scipy: free Δv vectors (ECI, km/s) at 
 slot, least Σ|Δv| subject to the goal tolerance, the minimum perigee and the
 propellant, solved by SLSQP from random starts (a seeded ``numpy.random.Generator``);
 the cheapest verified plan wins. It uses the planner's own continuous problem
-(``orbit_planner.refine``: the same two-body flights, constraints and final check),
+(``orbit_planner.refine.search``: the same two-body flights, constraints and final check),
 so the only difference from the GA-plus-refinement is where the starts come from.
 """
 from __future__ import annotations
@@ -16,9 +16,12 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_planner.ga import GAConfig, PlanEvaluator
-from orbit_planner.goals import PRESETS, goal_from_name
-from orbit_planner.refine import RefineProblem, RefineSettings, refine_plan
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import PRESETS, goal_from_name
+from orbit_planner.refine.problem import RefineProblem
+from orbit_planner.refine.search import refine_plan
+from orbit_planner.refine.solve import RefineSettings
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 __all__ = ['BASELINES', 'random_start_kms', 'slsqp_multistart', 'run_baseline',

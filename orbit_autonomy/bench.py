@@ -72,9 +72,10 @@ def bench_ga(repeats: int = 5, *, spacecraft=None, cases=GA_CASES, **overrides) 
     ``spacecraft`` (default sat2) plans for polar_circular; ``overrides`` go to
     ``ga_config`` (tests use a small budget).
     """
-    from orbit_planner.ga import PlanEvaluator, run_ga
-    from orbit_planner.goals import PRESETS, dv_reference_kms
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.evaluator import PlanEvaluator
+    from orbit_planner.search.ga import run_ga
+    from orbit_sim.goals import PRESETS, dv_reference_kms
+    from orbit_planner.search.profiles import ga_config
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
     r0, v0 = (spacecraft or DEFAULT_SPACECRAFT[1]).state_km()
@@ -186,7 +187,7 @@ def bench_walker(repeats: int = 3) -> dict:
     one that loads the compiled kernels: the median wall time, that mission's planning
     time, worst u error and Δv over the summed references."""
     from orbit_autonomy.fleet_mission import fly_constellation, load_constellation_scenario
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.profiles import ga_config
     fleet, design, mission = load_constellation_scenario()
     ga = ga_config('fuel', n_slots=mission['n_slots'], slot_s=mission['slot_s'])
     fly_constellation(fleet[:1], design, ga=replace(ga, n_slots=2))       # load the kernels
@@ -220,7 +221,7 @@ def main_bench(args) -> int:
               f'{row["median_fitness"]:.4f}, dv/dv_ref '
               + (f'{row["median_dv_ratio"]:.2f}' if row['median_dv_ratio'] is not None else '—'))
     if not getattr(args, 'skip_campaign', False):
-        print('== campaign: ROS-free closed loop (orbit_planner.autonomy + orbit_sim.mission), '
+        print('== campaign: ROS-free closed loop (orbit_planner.onboard.cycle + orbit_sim.mission), '
               'Dask LocalCluster, 1 numba thread per worker')
         for line in format_campaign_bench(bench_campaign(runs=getattr(args, 'campaign_runs', 4))):
             print(line)

@@ -16,7 +16,7 @@ class UserError(Exception):
 
 
 def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
-    """The planner settings shared by demo, reproduce and tradeoff (see orbit_planner.profiles)."""
+    """The planner settings shared by demo, reproduce and tradeoff (see orbit_planner.search.profiles)."""
     p.add_argument('--profile', choices=('paper', 'fuel'), default=None,
                    help=f'bundled planner settings (default: {default_profile})')
     p.add_argument('--frame', choices=('eci', 'vnb'), default=None,

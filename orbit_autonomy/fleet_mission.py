@@ -2,11 +2,11 @@
 
 The fleet's cost rows are computed from the true states at the first slot
 (what each planner measures there, with the time left to the mission's end
-for a phased pattern), the protocol of ``orbit_planner.fleet`` runs on a
+for a phased pattern), the protocol of ``orbit_planner.fleet.negotiation`` runs on a
 lossless simulated bus (the same state machine the planner nodes run over the
 fleet topic), and each assigned spacecraft then flies its target (a plane, or
 a plane and slot) as a custom goal through the same closed loop as campaigns
-(``orbit_planner.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
+(``orbit_planner.onboard.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``:
 replanning, J2 and execution errors all apply). An unassigned spacecraft has
 no cycle and flies idle.
 """
@@ -20,13 +20,14 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
-from orbit_planner.closed_loop import fly_closed_loop
-from orbit_planner.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import CycleConfig, SlotGrid
+from orbit_planner.onboard.closed_loop import fly_closed_loop
+from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
                                          Constellation, cost_row_kms)
-from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
-from orbit_planner.ga import GAConfig
-from orbit_planner.profiles import ga_config
+from orbit_planner.fleet.negotiation import UNASSIGNED, negotiate_offline, solve_assignment
+from orbit_planner.types import GAConfig
+from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import fitness
 from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
 from orbit_sim.scenario import Spacecraft
@@ -260,7 +261,7 @@ def load_constellation_scenario(path: str = WALKER12) -> tuple[tuple, Constellat
     """A parameters file's fleet, constellation design (its planner section) and mission
     settings (``slot_s``, ``n_slots``, ``truth_model`` when set); one sentence if bad."""
     from orbit_autonomy.campaign.args import load_mission_file, planner_section
-    from orbit_planner.params import constellation_from_values
+    from orbit_planner.node.params import constellation_from_values
     fleet, mission = load_mission_file(path)
     design = constellation_from_values({'goal': 'constellation', **planner_section(path)})
     return fleet, design, mission

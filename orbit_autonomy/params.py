@@ -65,7 +65,7 @@ BRIDGE_PARAMS: tuple[ParamSpec, ...] = (
 
 
 def _planner_params():
-    from orbit_planner.params import PLANNER_PARAMS       # the layer above orbit_sim
+    from orbit_planner.node.params import PLANNER_PARAMS       # the layer above orbit_sim
     return PLANNER_PARAMS
 
 

@@ -10,12 +10,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from orbit_planner.engine import engine_of, predict_plan
+from orbit_planner.flight.reference import predict_plan
+from orbit_planner.flight.thrust import engine_of
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import dv_ratio, fitness
-from orbit_planner.ga import GAConfig, PlanEvaluator, plan_report, run_ga
-from orbit_planner.goals import PRESETS, dv_reference_kms, goal_from_name
-from orbit_planner.profiles import describe, ga_config, parse_levels_mps, settings_of
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import plan_report, run_ga
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import PRESETS, dv_reference_kms, goal_from_name
+from orbit_planner.search.profiles import describe, ga_config, parse_levels_mps, settings_of
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 

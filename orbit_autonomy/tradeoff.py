@@ -15,8 +15,10 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
-from orbit_planner.goals import dv_reference_kms, goal_from_name
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import run_ga
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import dv_reference_kms, goal_from_name
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 
 DEFAULT_TOLERANCES = (0.1, 0.05, 0.02, 0.01, 0.005)

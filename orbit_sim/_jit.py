@@ -5,7 +5,7 @@ batch size (~200 plans) a numpy Kepler step is bound by per-call overhead
 (~45 ufunc calls of ~1 µs each), so evaluating a whole population costs
 ~30 such calls per plan. This module compiles the same Kepler step
 (eccentric-anomaly f and g functions, Markley's solver) for scalars; the
-GA's fused plan kernel (``orbit_planner._kernel``) inlines it. Tests check
+GA's fused plan kernel (``orbit_planner.search.kernel``) inlines it. Tests check
 both against the numpy path.
 
 Numba is used when it imports and ``ORBIT_AUTONOMY_NO_JIT`` is unset or "0";

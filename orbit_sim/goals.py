@@ -22,15 +22,17 @@ phasing changes. A goal with it (``Goal.time_dependent``) is scored on the state
 at the deadline itself, not on the orbit right after the last burn, and its Δv
 reference needs the time left (``time_s``).
 The goal functions score an orbit, so they live beside the dynamics: the
-simulator scores its true orbit with them, the planner optimises them
-(``orbit_planner.goals`` re-exports this module). Pure numpy; no rclpy.
+simulator scores its true orbit with them, the planner optimises them. This is the
+numpy home of the goal terms (and their angle wrapping) and of the Δv reference, a
+single goal's and a timeline's (``dv_reference_timeline_kms``);
+``orbit_planner.flight.compiled`` holds their compiled twins. Pure numpy; no rclpy.
 """
 from __future__ import annotations
 
 import math
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,7 +42,8 @@ from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
 __all__ = ['Goal', 'PRESETS', 'goal_from_name', 'goal_terms', 'fitness', 'dv_reference_kms',
            'dv_reference_from_elements', 'dv_ratio', 'DV_REF_FLOOR_KMS', 'TERM_NAMES',
            'TERM_KEYS', 'RAD_PER_DEG', 'TIME_DEPENDENT_TERMS', 'argument_of_latitude_rad',
-           'phasing_dv_kms']
+           'phasing_dv_kms', 'ideal_end_elements', 'dv_reference_timeline_kms',
+           'signed_goal_terms', 'wrap_signed']
 
 #: The goal's target names (user-facing, in km and degrees).
 TERM_NAMES = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'u_deg')
@@ -108,30 +111,44 @@ def goal_from_name(name: str) -> Goal:
         raise ValueError(f'unknown goal {name!r}; expected one of {sorted(PRESETS)}') from None
 
 
+def wrap_signed(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An angle wrapped to [−π, π) (rad)."""
+    return np.mod(angle_rad + np.pi, 2.0 * np.pi) - np.pi
+
+
 def _wrapped(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:
     """Distance of an angle from 0, wrapped to [0, π]."""
-    return np.abs(np.mod(angle_rad + np.pi, 2.0 * np.pi) - np.pi)
+    return np.abs(wrap_signed(angle_rad))
+
+
+def signed_goal_terms(goal: Goal, el: Elements) -> dict[str, NDArray[np.float64]]:
+    """The goal's terms before their absolute value, keyed by ``TERM_KEYS`` in ``TERM_NAMES``
+    order: (a − a*)/a*, e − e*, i − i* (rad), and the node, the periapsis and the argument
+    of latitude from their targets wrapped to [−π, π) (rad). The one home of the terms and
+    of their angle wrapping; ``goal_terms`` is their absolute values, the refinement's
+    constraints take them signed."""
+    out: dict[str, NDArray[np.float64]] = {}
+    t = goal.targets
+    if 'a_km' in t:
+        out['a_rel'] = (np.asarray(el.a_km) - t['a_km']) / t['a_km']
+    if 'e' in t:
+        out['e'] = np.asarray(el.e) - t['e']
+    if 'i_deg' in t:
+        out['i_rad'] = np.asarray(el.i_rad) - t['i_deg'] * RAD_PER_DEG
+    if 'raan_deg' in t:
+        out['raan_rad'] = wrap_signed(np.asarray(el.raan_rad) - t['raan_deg'] * RAD_PER_DEG)
+    if 'argp_deg' in t:
+        out['argp_rad'] = wrap_signed(np.asarray(el.argp_rad) - t['argp_deg'] * RAD_PER_DEG)
+    if 'u_deg' in t:
+        out['u_rad'] = wrap_signed(argument_of_latitude_rad(el) - t['u_deg'] * RAD_PER_DEG)
+    return out
 
 
 def goal_terms(goal: Goal, el: Elements) -> dict[str, NDArray[np.float64]]:
     """Unweighted terms of the goal for a batch of element sets, keyed by ``TERM_KEYS``
     (``a_rel`` relative, ``e`` dimensionless, ``i_rad``/``raan_rad``/``argp_rad`` radians),
-    in ``TERM_NAMES`` order."""
-    out: dict[str, NDArray[np.float64]] = {}
-    t = goal.targets
-    if 'a_km' in t:
-        out['a_rel'] = np.abs(np.asarray(el.a_km) - t['a_km']) / t['a_km']
-    if 'e' in t:
-        out['e'] = np.abs(np.asarray(el.e) - t['e'])
-    if 'i_deg' in t:
-        out['i_rad'] = np.abs(np.asarray(el.i_rad) - t['i_deg'] * RAD_PER_DEG)
-    if 'raan_deg' in t:
-        out['raan_rad'] = _wrapped(np.asarray(el.raan_rad) - t['raan_deg'] * RAD_PER_DEG)
-    if 'argp_deg' in t:
-        out['argp_rad'] = _wrapped(np.asarray(el.argp_rad) - t['argp_deg'] * RAD_PER_DEG)
-    if 'u_deg' in t:
-        out['u_rad'] = _wrapped(argument_of_latitude_rad(el) - t['u_deg'] * RAD_PER_DEG)
-    return out
+    in ``TERM_NAMES`` order: the absolute values of ``signed_goal_terms``."""
+    return {k: np.abs(x) for k, x in signed_goal_terms(goal, el).items()}
 
 
 def argument_of_latitude_rad(el: Elements) -> NDArray[np.float64]:
@@ -254,6 +271,63 @@ def phasing_dv_kms(el: Elements, target_u_rad: float, r_target_km, time_s: float
         du = np.abs(np.mod(target_u_rad - u_free + np.pi, 2.0 * np.pi) - np.pi)
         revs = np.maximum(1.0, np.floor(float(time_s) * n_star / (2.0 * np.pi)))
         return np.sqrt(mu / r_t) * du / (3.0 * np.pi * revs)
+
+
+def ideal_end_elements(goal: Goal, el: Elements, time_s: float | None = None,
+                       mu: float = MU_EARTH_KM3_S2) -> Elements:
+    """The orbit a goal's textbook maneuver ends on, from elements ``el`` ``(N,)``, and
+    where along it the spacecraft is at the goal's deadline ``time_s`` seconds later.
+
+    Each targeted element takes its target; a goal that circularises (an ``e`` or
+    ``a_km`` target) ends circular at a* or, without a*, at the apoapsis (where
+    ``dv_reference_from_elements`` circularises); the other elements are kept. The
+    argument of latitude is the target's with a u target; without one it moves on by the
+    end orbit's mean motion times ``time_s`` (the phasing reference's own assumption:
+    on the end orbit from the start), so a later phasing phase starts from where the
+    spacecraft then is. ``time_s`` None keeps it.
+    """
+    t = goal.targets
+    a, e = np.atleast_1d(np.asarray(el.a_km, float)), np.atleast_1d(np.asarray(el.e, float))
+    circularise = 'e' in t or 'a_km' in t
+    a_end = np.full_like(a, t['a_km']) if 'a_km' in t else (a * (1 + e) if circularise else a)
+    e_end = np.full_like(e, t.get('e', 0.0)) if circularise else e
+
+    def angle(key: str, now) -> np.ndarray:
+        now = np.atleast_1d(np.asarray(now, float))
+        return np.full_like(now, t[key] * RAD_PER_DEG) if key in t else now
+
+    argp = angle('argp_deg', el.argp_rad)
+    nu = np.atleast_1d(np.asarray(el.nu_rad, float))
+    if 'u_deg' in t:                        # at the target argument of latitude u = ω + ν
+        nu = np.mod(t['u_deg'] * RAD_PER_DEG - argp, 2.0 * np.pi)
+    elif time_s is not None:                # u = ω + ν carried on, ω as the end orbit's
+        u_then = np.atleast_1d(np.asarray(el.argp_rad, float)) + nu + \
+            np.sqrt(mu / a_end**3) * float(time_s)
+        nu = np.mod(u_then - argp, 2.0 * np.pi)
+    return Elements(a_end, e_end, angle('i_deg', el.i_rad), angle('raan_deg', el.raan_rad),
+                    argp, nu)
+
+
+def dv_reference_timeline_kms(goals: Sequence[Goal], r_km, v_kms,
+                              mu: float = MU_EARTH_KM3_S2, *,
+                              deadlines_s: Sequence[float] | None = None) -> float:
+    """The textbook Δv of a timeline's changes in sequence (km/s): goal 1's reference
+    (``orbit_sim.goals.dv_reference_kms``) from the initial state, plus goal 2's from goal
+    1's ideal end orbit (``ideal_end_elements``), and so on. One goal: its reference.
+
+    ``deadlines_s``: each goal's deadline in seconds from the start; a time-dependent
+    goal's phasing is counted over the time from the previous deadline to its own.
+    """
+    el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
+    el = Elements(*(np.atleast_1d(np.asarray(x, float)) for x in el))
+    total, before_s = 0.0, 0.0
+    for j, goal in enumerate(goals):
+        time_s = None if deadlines_s is None else float(deadlines_s[j]) - before_s
+        total += float(np.asarray(dv_reference_from_elements(goal, el, mu, time_s=time_s)
+                                  ).reshape(-1)[0])
+        before_s += 0.0 if time_s is None else time_s
+        el = ideal_end_elements(goal, el, time_s, mu)
+    return total if math.isfinite(total) else math.nan
 
 
 #: Below this reference (km/s, 1 mm/s) a spacecraft is already on its goal: no ratio.

@@ -5,11 +5,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from orbit_planner.autonomy import (Command, CycleConfig, Level, OnboardCycle, PlanOut, Report,
-                                    SlotGrid)
-from orbit_planner.closed_loop import fly_closed_loop
-from orbit_planner.ga import GAConfig, PlanEvaluator
-from orbit_planner.goals import goal_from_name
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import Command, CycleConfig, Level, PlanOut, Report, SlotGrid
+from orbit_planner.onboard.closed_loop import fly_closed_loop
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import goal_from_name
 from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.goals import fitness
 from orbit_sim.mission import ExecutionError, MissionSim
@@ -460,7 +461,7 @@ def test_the_closed_loop_budget_is_what_the_simulator_reports_the_tank_gave():
     """A simulator that accepts at most 0.1 km/s per command rejects every 0.2 km/s
     command: the tank gives nothing, and the budget stays the start's (5 km/s) instead of
     falling by every command sent (measured 5.8 km/s commanded, 29 rejected)."""
-    from orbit_planner.closed_loop import reported_dv_used_kms
+    from orbit_planner.onboard.closed_loop import reported_dv_used_kms
     ga = replace(SMALL_GA, dv_budget_kms=5.0)
     crafts = [replace(s, propulsion=Propulsion(s.propulsion.dry_mass_kg, 2000.0,
                                                s.propulsion.isp_s))

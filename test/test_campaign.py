@@ -10,7 +10,7 @@ import pytest
 from orbit_autonomy import cli
 from orbit_autonomy.campaign import (RESULTS_NAME, TIMING_FIELDS, CampaignConfig, read_results,
                                      run_campaign, run_one, summarize)
-from orbit_planner.ga import GAConfig
+from orbit_planner.types import GAConfig
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 from rosutil import start_process

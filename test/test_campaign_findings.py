@@ -12,7 +12,7 @@ from orbit_autonomy import cli
 from orbit_autonomy.campaign import (RESULTS_NAME, TIMING_FIELDS, CampaignConfig, Dispersions,
                                      dv_ratio, format_summary, load_scenario, read_results,
                                      run_campaign, run_one, summarize)
-from orbit_planner.ga import GAConfig
+from orbit_planner.types import GAConfig
 from orbit_sim.dynamics import R_EARTH_KM
 from orbit_sim.mission import ExecutionError, MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
@@ -381,7 +381,7 @@ def test_same_seed_same_rows_bit_for_bit_also_resumed(tmp_path):
 def test_tradeoff_and_constellation_tables_print_a_spacecraft_on_its_goal():
     from orbit_autonomy.fleet_mission import format_constellation, spacecraft_row
     from orbit_autonomy.tradeoff import format_tradeoff
-    from orbit_planner.constellation import Constellation
+    from orbit_planner.fleet.constellation import Constellation
     from orbit_sim.dynamics import elements_from_state
     text = format_tradeoff({'goal': 'polar_circular', 'points': [
         {'orbit': 'polar1', 'tolerance': 0.01, 'fitness': 0.0, 'dv_used_kms': 0.0,

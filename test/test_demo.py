@@ -7,7 +7,7 @@ import pytest
 from orbit_autonomy import cli
 from orbit_autonomy.ros.demo import run_demo
 from orbit_autonomy.ros.plots import FIGURES, make_figures, read_recording
-from orbit_planner.profiles import ga_config
+from orbit_planner.search.profiles import ga_config
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 

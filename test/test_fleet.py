@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from orbit_planner.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
+from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
                                          Constellation, cost_row_kms)
-from orbit_planner.fleet import (CLOSED, UNASSIGNED, FleetMember, FleetMessage, SimulatedBus,
+from orbit_planner.fleet.negotiation import (CLOSED, UNASSIGNED, FleetMember, FleetMessage, SimulatedBus,
                                  negotiate_offline, proposal_hash, solve_assignment)
 
 CFG = BUNDLED_CONSTELLATION.key()
@@ -327,7 +327,7 @@ def test_a_deaf_member_keeps_its_view_instead_of_closing_alone():
     over the heartbeat timeout, dropped all eleven and closed alone on a slot another had.
     Hearing no one at all, a member judges silence at its last message (up to
     deaf_timeout_s), so it holds; past that it is alone."""
-    from orbit_planner.fleet import COLLECT, FleetMessage
+    from orbit_planner.fleet.negotiation import COLLECT, FleetMessage
     m = FleetMember('a', 'cfg', [1.0, 2.0], ('a', 'b', 'c'), 0.0)
     for t in (0.1, 0.5, 1.0):
         for peer in ('b', 'c'):

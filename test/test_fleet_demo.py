@@ -10,7 +10,7 @@ from scipy.optimize import linear_sum_assignment
 
 from orbit_autonomy.ros.demo import format_result, run_demo
 from orbit_autonomy.ros.fleet_plots import constellation_figure
-from orbit_planner.constellation import BUNDLED_CONSTELLATION
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION
 
 # A tiny GA and one plan per spacecraft (open loop): this test checks the wiring and the
 # fields; the closed-loop accuracy is test_fleet_mission's (and the README's full demo).
@@ -71,7 +71,7 @@ def test_demo_phased_constellation_reports_slots_and_draws_u_against_raan(tmp_pa
     over ROS: the rows carry assigned_slot, u_deg and u_error_deg, and the figure is drawn."""
     from orbit_autonomy.campaign.args import load_scenario
     from orbit_autonomy.ros.fleet_plots import final_raan_u_deg, slots_figure
-    from orbit_planner.constellation import Constellation
+    from orbit_planner.fleet.constellation import Constellation
     design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
     fleet = load_scenario('config/walker12.yaml')[:2]
     res = run_demo(goal='constellation', out=tmp_path, replan=True, constellation=design,

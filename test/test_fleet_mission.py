@@ -6,8 +6,8 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from orbit_autonomy.fleet_mission import fly_constellation, negotiation_table
-from orbit_planner.constellation import BUNDLED_CONSTELLATION
-from orbit_planner.profiles import ga_config
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION
+from orbit_planner.search.profiles import ga_config
 from orbit_sim.mission import ExecutionError
 
 # A smaller GA budget than the defaults (10-22 s for this mission here); measured 7-13 s.
@@ -40,7 +40,7 @@ def test_constellation_closed_loop_with_j2_errors_and_replanning():
 def test_constellation_campaign_run_negotiates_from_dispersed_states():
     """A campaign run with five spacecraft for four planes: one gets none and is not scored."""
     from orbit_autonomy.campaign import CampaignConfig, run_one, summarize
-    from orbit_planner.constellation import CONSTELLATION_FLEET
+    from orbit_planner.fleet.constellation import CONSTELLATION_FLEET
     from orbit_sim.scenario import Spacecraft
     spare = Spacecraft('node5', a_km=21000.0, e=0.10, i_deg=90.0, raan_deg=70.0, argp_deg=90.0,
                        nu_deg=0.0)
@@ -81,7 +81,7 @@ def test_a_constellation_of_ones_own_from_the_cli_and_from_a_parameters_file(tmp
 
     from orbit_autonomy import cli
     from orbit_autonomy.campaign import config_from_args, config_from_header, read_results
-    from orbit_planner.constellation import Constellation
+    from orbit_planner.fleet.constellation import Constellation
     code = cli.main(['campaign', '--runs', '1', '--goal', 'constellation', '--no-j2',
                      '--constellation-planes', '2', '--constellation-pattern', 'delta',
                      '--constellation-raan0-deg', '20', '--generations', '6', '--pop-size',

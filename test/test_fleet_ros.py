@@ -7,8 +7,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.parameter import Parameter
 
 from orbit_autonomy.fleet_mission import planner_parameters, sim_parameters
-from orbit_planner.constellation import BUNDLED_CONSTELLATION
-from orbit_planner.fleet import FleetMessage
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION
+from orbit_planner.fleet.negotiation import FleetMessage
 from orbit_planner.ros.fleet_link import fleet_to_msg, msg_to_fleet
 from orbit_planner.ros.planner_node import PlannerNode
 from orbit_sim.ros import interface as iface

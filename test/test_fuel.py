@@ -5,10 +5,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from orbit_planner import ga
-from orbit_planner.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
-from orbit_planner.goals import PRESETS, Goal, dv_reference_from_elements, dv_reference_kms
-from orbit_planner.profiles import ga_config, parse_levels_mps
+from orbit_planner.search.evaluator import (DIRECTIONS, INFEASIBLE, N_GENE_VALUES, PlanEvaluator,
+                                            lex_best, lex_better)
+from orbit_planner.search.ga import run_ga
+from orbit_planner.search.local_search import polish, transfer_count, transfer_neighbours
+from orbit_planner.search.operators import mate, random_genes, random_population
+from orbit_planner.types import GAConfig
+from orbit_planner.search.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
+from orbit_sim.goals import PRESETS, Goal, dv_reference_from_elements, dv_reference_kms
+from orbit_planner.search.profiles import ga_config, parse_levels_mps
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
 from orbit_sim.frames import eci_to_vnb, vnb_basis, vnb_to_eci
@@ -61,8 +66,8 @@ def test_vnb_impulses_do_what_their_names_say():
 
 def test_encoding_tables_exact():
     paper = PlanEncoding()
-    np.testing.assert_array_equal(paper.table, ga.DIRECTIONS * 0.2)
-    assert paper.n_values == ga.N_GENE_VALUES == 7
+    np.testing.assert_array_equal(paper.table, DIRECTIONS * 0.2)
+    assert paper.n_values == N_GENE_VALUES == 7
     enc = PlanEncoding('vnb', (0.05, 0.4), 'diagonal')
     assert enc.n_dir == 18 and enc.n_values == 37
     np.testing.assert_allclose(np.linalg.norm(enc.table, axis=1), enc.magnitudes_kms)
@@ -81,24 +86,24 @@ def test_encoding_tables_exact():
 
 
 def test_genes_are_validated_at_the_boundary():
-    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
-                          ga.GAConfig())
+    ev = PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          GAConfig())
     for bad, match in (([7] + [0] * 29, r'0\.\.6'), ([-1] + [0] * 29, r'0\.\.6'),
                        ([0] * 29, '30 genes'), ([0.5] + [0] * 29, 'integers')):
         with pytest.raises(ValueError, match=match):
             ev.evaluate(np.array([bad]))
     with pytest.raises(ValueError, match='seed plan 0'):
-        ga.run_ga(ev, np.random.default_rng(0), seeds=[[7] * 30])
+        run_ga(ev, np.random.default_rng(0), seeds=[[7] * 30])
     assert validate_genes([1, 2, 3], 3, 7).dtype == np.int8
 
 
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_vnb_evaluation_matches_a_step_by_step_flight(backend):
     """Each gene is the table's Δv in the VNB frame of the state at its slot, then two-body."""
-    cfg = ga.GAConfig(**FUEL)
+    cfg = GAConfig(**FUEL)
     r0, v0 = DEFAULT_SPACECRAFT[2].state_km()
-    ev = ga.PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
-    plans = ga.random_population(6, 30, np.random.default_rng(4), cfg.n_values, 0.7)
+    ev = PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=backend)
+    plans = random_population(6, 30, np.random.default_rng(4), cfg.n_values, 0.7)
     out = ev.evaluate(plans)
     table = cfg.encoding.table
     for k in range(6):
@@ -120,19 +125,19 @@ def test_vnb_evaluation_matches_a_step_by_step_flight(backend):
 
 @NO_JIT
 def test_numba_kernel_matches_numpy_in_the_vnb_frame_with_prefix_starts():
-    cfg = ga.GAConfig(**FUEL)
-    plans = ga.random_population(300, 30, np.random.default_rng(12), cfg.n_values, 0.6)
+    cfg = GAConfig(**FUEL)
+    plans = random_population(300, 30, np.random.default_rng(12), cfg.n_values, 0.6)
     for sc in DEFAULT_SPACECRAFT[:2]:
         r0, v0 = sc.state_km()
-        out_np = ga.PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg,
+        out_np = PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg,
                                   backend='numpy').evaluate(plans)
-        jit = ga.PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg, backend='numba')
+        jit = PlanEvaluator(r0, v0, PRESETS['sma_circular'], cfg, backend='numba')
         out_jit = jit.evaluate(plans)
         assert out_np.feasible.tolist() == out_jit.feasible.tolist()
         assert 0 < out_np.feasible.sum() < len(plans)
         np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
         base = plans[int(np.argmax(out_np.feasible))]
-        neigh, start = ga.transfer_neighbours(base, cfg.encoding, with_start=True)
+        neigh, start = transfer_neighbours(base, cfg.encoding, with_start=True)
         r, v, ok = jit.prefix_states(base)
         part = jit.evaluate_from(neigh, start, r[start], v[start], ok[start])
         full = jit.evaluate(neigh)
@@ -143,14 +148,14 @@ def test_transfer_neighbours_exact_set():
     enc = PlanEncoding('vnb', (0.1, 0.2), 'axes')     # 13 values
     plan = np.zeros(4, dtype=np.int8)
     plan[1] = enc.gene(1, 2)                          # 0.2 along +B at slot 1
-    neigh, start = ga.transfer_neighbours(plan, enc, with_start=True)
+    neigh, start = transfer_neighbours(plan, enc, with_start=True)
     # Slot 1 becomes idle or 0.1 +B (2 ways); one of 3 other slots takes any of 12 new values.
     assert neigh.shape == (2 * 3 * 12, 4)
     assert set(neigh[:, 1].tolist()) == {0, enc.gene(0, 2)}
     changed = (neigh != plan).sum(axis=1)
     assert changed.tolist() == [2] * neigh.shape[0]
     assert np.all(start == np.minimum(1, np.argmax((neigh != plan) & (np.arange(4) != 1), 1)))
-    assert ga.transfer_neighbours(np.zeros(4, dtype=np.int8), enc).shape == (0, 4)
+    assert transfer_neighbours(np.zeros(4, dtype=np.int8), enc).shape == (0, 4)
     # Every row is a distinct plan, and the order is burn, cheaper gene, other slot, value.
     assert len({row.tobytes() for row in neigh}) == neigh.shape[0]
     assert neigh[0].tolist() == [1, 0, 0, 0] and neigh[12].tolist() == [0, 0, 1, 0]
@@ -179,26 +184,26 @@ def test_a_picked_sample_of_transfer_moves_is_those_rows_of_the_whole_set():
     for enc in (PlanEncoding('vnb', (0.05, 0.1, 0.2, 0.4), 'diagonal'),
                 PlanEncoding('eci', (0.2,), 'axes')):
         for n_slots in (1, 3, 9, 30):
-            plan = ga.random_genes(n_slots, rng, enc.n_values, 0.5)
+            plan = random_genes(n_slots, rng, enc.n_values, 0.5)
             whole, start = _transfer_moves_by_loops(plan, enc)
-            built, built_start = ga.transfer_neighbours(plan, enc, with_start=True)
+            built, built_start = transfer_neighbours(plan, enc, with_start=True)
             assert built.tolist() == whole.tolist() and built_start.tolist() == start.tolist()
-            assert ga.transfer_count(plan, enc) == whole.shape[0]
+            assert transfer_count(plan, enc) == whole.shape[0]
             pick = np.sort(rng.choice(max(whole.shape[0], 1), min(40, whole.shape[0]),
                                       replace=False))
-            rows, s = ga.transfer_neighbours(plan, enc, with_start=True, pick=pick)
+            rows, s = transfer_neighbours(plan, enc, with_start=True, pick=pick)
             assert rows.tolist() == whole[pick].tolist() and s.tolist() == start[pick].tolist()
             for bad in ([-1], [whole.shape[0]]):
                 with pytest.raises(ValueError, match='pick must index the'):
-                    ga.transfer_neighbours(plan, enc, pick=bad)
+                    transfer_neighbours(plan, enc, pick=bad)
 
 
 # --------------------------------------------------------------------------- objective
 
 def test_scores_paper_and_lexicographic_exact():
-    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
-                          ga.GAConfig(objective='fuel', goal_tolerance=0.01, fuel_weight=0.5))
-    fit = np.array([0.005, 0.009, 0.02, 0.5, ga.INFEASIBLE])
+    ev = PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          GAConfig(objective='fuel', goal_tolerance=0.01, fuel_weight=0.5))
+    fit = np.array([0.005, 0.009, 0.02, 0.5, INFEASIBLE])
     dv = np.array([3.0, 1.0, 0.5, 0.0, 0.1])
     score, lex = ev.scores(fit, dv, np.array([0.0, 0.2, 0.3, 2.0, 0.0]))
     s = ev.dv_scale_kms
@@ -207,9 +212,9 @@ def test_scores_paper_and_lexicographic_exact():
     # Within the tolerance: Δv alone (ties go to the fitness, a second key); above it:
     # after every such plan.
     np.testing.assert_allclose(lex[:4], [3.0, 1.0, 1e3 + 0.02, 1e3 + 0.5], rtol=0, atol=0)
-    assert score[4] == lex[4] == ga.INFEASIBLE
+    assert score[4] == lex[4] == INFEASIBLE
     assert np.argsort(lex).tolist() == [1, 0, 2, 3, 4]
-    paper = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ga.GAConfig())
+    paper = PlanEvaluator(ev.r0, ev.v0, ev.goal, GAConfig())
     assert all(np.array_equal(x, fit) for x in paper.scores(fit, dv))
 
 
@@ -234,16 +239,16 @@ def test_dv_budget_makes_costly_plans_infeasible_and_the_ga_respects_it():
     plans = np.zeros((3, 30), dtype=np.int8)
     plans[1, :5] = 2                                  # 5 × 0.2 km/s = 1.0 km/s
     plans[2, :6] = 2                                  # 1.2 km/s
-    ev = ga.PlanEvaluator(r0, v0, goal, ga.GAConfig(dv_budget_kms=1.1))
+    ev = PlanEvaluator(r0, v0, goal, GAConfig(dv_budget_kms=1.1))
     out = ev.evaluate(plans)
     assert out.feasible.tolist() == [True, True, False]
-    assert out.fitness[2] == ga.INFEASIBLE
-    small = ga.GAConfig(dv_budget_kms=0.6, generations=30, pop_size=40, elite=8)
-    res = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, small), np.random.default_rng(0))
+    assert out.fitness[2] == INFEASIBLE
+    small = GAConfig(dv_budget_kms=0.6, generations=30, pop_size=40, elite=8)
+    res = run_ga(PlanEvaluator(r0, v0, goal, small), np.random.default_rng(0))
     assert res.feasible and res.dv_kms <= 0.6 + 1e-12
     # An empty tank: only the idle plan is feasible.
-    empty = ga.GAConfig(dv_budget_kms=0.0, generations=5, pop_size=20, elite=4)
-    res0 = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, empty), np.random.default_rng(0))
+    empty = GAConfig(dv_budget_kms=0.0, generations=5, pop_size=20, elite=4)
+    res0 = run_ga(PlanEvaluator(r0, v0, goal, empty), np.random.default_rng(0))
     assert res0.dv_kms == 0.0 or not res0.feasible
 
 
@@ -252,15 +257,15 @@ def test_fuel_objective_reaches_the_tolerance_with_far_less_dv_than_the_paper():
     r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
     goal = PRESETS['polar_circular']
     ref = dv_reference_kms(goal, r0, v0)
-    fuel = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('fuel')),
+    fuel = run_ga(PlanEvaluator(r0, v0, goal, ga_config('fuel')),
                      np.random.default_rng(0))
-    paper = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('paper')),
+    paper = run_ga(PlanEvaluator(r0, v0, goal, ga_config('paper')),
                       np.random.default_rng(0))
     assert fuel.fitness <= 0.01 and paper.fitness <= 0.01
     assert fuel.dv_kms <= 1.6 * ref                   # measured 1.45 (margin for seeds)
     assert paper.dv_kms >= 2.5 * ref                  # the paper's plans: 2.5-8 x
     # The paper's encoding made fuel-aware lands in between.
-    pf = ga.run_ga(ga.PlanEvaluator(r0, v0, goal, ga_config('paper', objective='fuel')),
+    pf = run_ga(PlanEvaluator(r0, v0, goal, ga_config('paper', objective='fuel')),
                    np.random.default_rng(0))
     assert pf.fitness <= 0.01 and fuel.dv_kms < pf.dv_kms < paper.dv_kms
 
@@ -270,7 +275,7 @@ def test_fuel_objective_reaches_the_tolerance_with_far_less_dv_than_the_paper():
 def _small(**kw):
     base = dict(generations=40, pop_size=40, elite=8, polish_rounds=0)
     base.update(kw)
-    return ga.GAConfig(**base)
+    return GAConfig(**base)
 
 
 def test_interbreeding_immigrants_and_polish_each_happen_and_change_the_result():
@@ -278,7 +283,7 @@ def test_interbreeding_immigrants_and_polish_each_happen_and_change_the_result()
     goal = PRESETS['polar_circular']
 
     def run(**kw):
-        return ga.run_ga(ga.PlanEvaluator(r0, v0, goal, _small(**kw)), np.random.default_rng(5))
+        return run_ga(PlanEvaluator(r0, v0, goal, _small(**kw)), np.random.default_rng(5))
 
     base = run(stagnation_generations=3)
     assert base.interbreed_generations == 40 // 5
@@ -303,24 +308,24 @@ def test_polish_past_goal_stops_that_many_rounds_after_the_plan_reaches_the_tole
     assert cfg.polish_past_goal is None and ga_config('fuel').polish_past_goal == 2
     r0, v0 = DEFAULT_SPACECRAFT[0].state_km()
     goal = PRESETS['polar_circular']
-    start_ev = ga.PlanEvaluator(r0, v0, goal, replace(cfg, polish_rounds=0))
-    start = ga.run_ga(start_ev, np.random.default_rng(2))
+    start_ev = PlanEvaluator(r0, v0, goal, replace(cfg, polish_rounds=0))
+    start = run_ga(start_ev, np.random.default_rng(2))
     assert start.fitness > 10 * cfg.goal_tolerance        # the polish must reach the goal
     calls = []
-    real = ga.PlanEvaluator.evaluate_from
-    monkeypatch.setattr(ga.PlanEvaluator, 'evaluate_from',
+    real = PlanEvaluator.evaluate_from
+    monkeypatch.setattr(PlanEvaluator, 'evaluate_from',
                         lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
     out = {}
     for k in (0, 2, None):
         calls.clear()
-        ev = ga.PlanEvaluator(r0, v0, goal, replace(cfg, polish_past_goal=k))
-        p = ga.polish(ev, start.plan, start.score, 200, rng=np.random.default_rng(0),
+        ev = PlanEvaluator(r0, v0, goal, replace(cfg, polish_past_goal=k))
+        p = polish(ev, start.plan, start.score, 200, rng=np.random.default_rng(0),
                       plan_fitness=start.fitness)
         out[k] = (len(calls), p.fitness, float(ev.evaluate(p.plan[None]).dv_kms[0]))
     assert all(fit <= cfg.goal_tolerance for _, fit, _ in out.values())
     # k = 0 stops at the round that reached the tolerance: one round fewer had not.
-    ev = ga.PlanEvaluator(r0, v0, goal, cfg)
-    short = ga.polish(ev, start.plan, start.score, out[0][0] - 1,
+    ev = PlanEvaluator(r0, v0, goal, cfg)
+    short = polish(ev, start.plan, start.score, out[0][0] - 1,
                       rng=np.random.default_rng(0), plan_fitness=start.fitness)
     assert short.fitness > cfg.goal_tolerance
     assert out[2][0] == out[0][0] + 2
@@ -339,7 +344,7 @@ def test_profiles_and_overrides():
     paper = ga_config('paper')
     assert (paper.frame, paper.dv_levels_kms, paper.objective, paper.idle_prob) == \
         ('eci', (0.2,), 'paper', None)
-    assert paper == ga.GAConfig()                     # the paper's settings are the defaults
+    assert paper == GAConfig()                     # the paper's settings are the defaults
     mixed = ga_config('paper', objective='fuel', goal_tolerance=0.02)
     assert (mixed.frame, mixed.objective, mixed.goal_tolerance) == ('eci', 'fuel', 0.02)
     # Refined, the fuel objective evolves once for 30 generations; unrefined, three of 67;
@@ -400,7 +405,7 @@ def test_reproduce_and_tradeoff_print_dv_beside_the_reference(capsys, tmp_path):
 def test_sparse_random_genes_for_the_fuel_objective():
     """idle_prob: that share of random genes is idle, the rest uniform over the impulses."""
     rng = np.random.default_rng(7)
-    g = ga.random_genes((400, 30), rng, 73, 0.9)
+    g = random_genes((400, 30), rng, 73, 0.9)
     assert abs(np.mean(g == 0) - 0.9) < 0.005             # 12000 draws: sd 0.0017
     burns = g[g > 0]
     counts = np.bincount(burns, minlength=73)[1:]
@@ -409,7 +414,7 @@ def test_sparse_random_genes_for_the_fuel_objective():
     m = np.zeros((2000, 30), dtype=np.int8)
     f = m.copy()
     f[:, 15:] = 5
-    child = ga.mate(m, f, 0.0, rng, 73, 0.9)
+    child = mate(m, f, 0.0, rng, 73, 0.9)
     assert np.all(child[:, :15] == 0)
     assert abs(np.mean(child[:, 15:] == 0) - 0.9) < 0.01
 
@@ -425,30 +430,30 @@ def test_transfer_moves_make_a_burn_cheaper_whatever_order_the_levels_come_in(le
     for lv in levels:
         plan = np.zeros(6, dtype=np.int8)
         plan[2] = enc.gene(enc.levels_kms.index(lv), 3)
-        rows = ga.transfer_neighbours(plan, enc)
+        rows = transfer_neighbours(plan, enc)
         smaller = sum(x < lv for x in levels)
-        assert rows.shape[0] == ga.transfer_count(plan, enc) == \
+        assert rows.shape[0] == transfer_count(plan, enc) == \
             (1 + smaller) * 5 * (enc.n_values - 1)
         assert np.all(mags[rows[:, 2]] < lv), (lv, sorted(set(mags[rows[:, 2]])))
         assert set(enc.direction(rows[:, 2][rows[:, 2] > 0])) <= {3}
     assert enc.levels_kms == tuple(sorted(levels))
-    assert ga.GAConfig(dv_levels_kms=levels).dv_levels_kms == tuple(sorted(levels))
+    assert GAConfig(dv_levels_kms=levels).dv_levels_kms == tuple(sorted(levels))
 
 
 def test_the_lexicographic_order_never_lets_the_fitness_buy_dv():
     """Within the tolerance Δv comes first, exactly: a plan 5 m/s dearer is never better,
     however much nearer the goal (the old dv + 1·fitness let 0.009 of fitness buy 9 m/s)."""
-    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
-                          ga.GAConfig(objective='fuel', goal_tolerance=0.01,
+    ev = PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), PRESETS['polar_circular'],
+                          GAConfig(objective='fuel', goal_tolerance=0.01,
                                       dv_levels_kms=(0.005,)))
     fit = np.array([0.009, 0.0, 0.004])
     dv = np.array([0.010, 0.015, 0.010 + 1e-16])    # the third: the first's Δv, rounded
     _, lex = ev.scores(fit, dv)
-    assert ga.lex_best(lex, fit) == 2                 # least Δv; of those, nearest the goal
-    assert not ga.lex_better(lex[1], fit[1], lex[0], fit[0])
-    assert ga.lex_better(lex[0], fit[0], lex[1], fit[1])
-    assert ga.lex_better(lex[2], fit[2], lex[0], fit[0], min_gain=1e-4)
-    assert not ga.lex_better(lex[0], fit[0], lex[2], fit[2])
+    assert lex_best(lex, fit) == 2                 # least Δv; of those, nearest the goal
+    assert not lex_better(lex[1], fit[1], lex[0], fit[0])
+    assert lex_better(lex[0], fit[0], lex[1], fit[1])
+    assert lex_better(lex[2], fit[2], lex[0], fit[0], min_gain=1e-4)
+    assert not lex_better(lex[0], fit[0], lex[2], fit[2])
 
 
 @pytest.mark.parametrize('backend', BACKENDS)
@@ -456,15 +461,15 @@ def test_polish_keeps_the_least_dv_plan_when_a_burn_would_near_the_goal(backend)
     """A goal whose fitness falls 0.06 per 5 m/s burn, every plan within the tolerance: the
     idle plan (0 m/s) is the lexicographic optimum and the polish must not leave it."""
     goal = Goal('steep', {'a_km': 15000.0, 'e': 0.0}, {'a_km': 100.0})
-    cfg = ga.GAConfig(n_slots=6, objective='fuel', goal_tolerance=100.0,
+    cfg = GAConfig(n_slots=6, objective='fuel', goal_tolerance=100.0,
                       dv_levels_kms=(0.005,), frame='vnb')
-    ev = ga.PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), goal, cfg, backend=backend)
+    ev = PlanEvaluator(*DEFAULT_SPACECRAFT[0].state_km(), goal, cfg, backend=backend)
     idle = np.zeros(6, dtype=np.int8)
     one_burn = idle.copy()
     one_burn[0] = 1                                   # +V, 5 m/s: a rises ~9 km
     out = ev.evaluate(np.stack([idle, one_burn]))
     assert out.fitness[0] - out.fitness[1] > 0.05     # the burn buys fitness ...
-    plan, lex, fit, _ = ga.polish(ev, idle, float(out.lex[0]), 10, rng=np.random.default_rng(0))
+    plan, lex, fit, _ = polish(ev, idle, float(out.lex[0]), 10, rng=np.random.default_rng(0))
     assert plan.tolist() == idle.tolist() and lex == 0.0   # ... but never Δv
     assert fit == out.fitness[0]
 
@@ -473,11 +478,11 @@ def test_polish_keeps_the_least_dv_plan_when_a_burn_would_near_the_goal(backend)
 def test_compiled_and_numpy_lexicographic_scores_are_the_dv_within_the_tolerance():
     """Every feasible plan within a wide tolerance: the lexicographic score is its Δv alone,
     to the bit, in both backends (the tie-break is the fitness, a second key)."""
-    cfg = ga.GAConfig(objective='fuel', goal_tolerance=100.0, frame='vnb', n_slots=12,
+    cfg = GAConfig(objective='fuel', goal_tolerance=100.0, frame='vnb', n_slots=12,
                       dv_levels_kms=(0.005, 0.05), directions='diagonal')
     r0, v0 = DEFAULT_SPACECRAFT[1].state_km()
-    genes = ga.random_population(300, 12, np.random.default_rng(5), cfg.n_values, 0.7)
-    ref, jit = (ga.PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=b)
+    genes = random_population(300, 12, np.random.default_rng(5), cfg.n_values, 0.7)
+    ref, jit = (PlanEvaluator(r0, v0, PRESETS['polar_circular'], cfg, backend=b)
                 .evaluate(genes) for b in ('numpy', 'numba'))
     ok = ref.feasible
     assert jit.feasible.tolist() == ok.tolist() and ok.sum() > 200

@@ -2,8 +2,15 @@
 import numpy as np
 import pytest
 
-from orbit_planner import _kernel, ga
-from orbit_planner.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name, goal_terms
+from orbit_planner.search import kernel as _kernel
+
+from orbit_planner.search.evaluator import DIRECTIONS, INFEASIBLE, PlanEvaluator
+from orbit_planner.search.ga import plan_report, run_ga
+from orbit_planner.search.local_search import polish, window_neighbours
+from orbit_planner.search.operators import (immigrants, mate, random_population,
+                                            rank_probabilities, select_parents)
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import Goal, PRESETS, dv_reference_kms, fitness, goal_from_name, goal_terms
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
@@ -22,7 +29,7 @@ def test_mate_keeps_agreeing_genes_and_randomises_the_rest():
     mothers = np.zeros((4000, 30), dtype=np.int8)
     fathers = mothers.copy()
     fathers[:, 15:] = 3                          # disagree on the second half
-    child = ga.mate(mothers, fathers, 0.0, rng)
+    child = mate(mothers, fathers, 0.0, rng)
     assert np.all(child[:, :15] == 0)
     values, counts = np.unique(child[:, 15:], return_counts=True)
     assert list(values) == list(range(7))        # drawn from all seven values
@@ -34,27 +41,27 @@ def test_mutation_rate_within_statistical_bounds():
     rng = np.random.default_rng(1)
     parents = np.full((5000, 30), 2, dtype=np.int8)
     rate = 0.05
-    child = ga.mate(parents, parents, rate, rng)
+    child = mate(parents, parents, rate, rng)
     changed = np.mean(child != 2)
     # A mutated gene lands on the old value 1/7 of the time.
     expected = rate * 6 / 7
     sigma = np.sqrt(expected * (1 - expected) / child.size)
     assert abs(changed - expected) < 5 * sigma
-    assert np.all(ga.mate(parents, parents, 0.0, rng) == 2)
+    assert np.all(mate(parents, parents, 0.0, rng) == 2)
 
 
 def test_immigrants_are_seeded_around_the_parent():
     rng = np.random.default_rng(2)
     parent = np.arange(30, dtype=np.int8) % 7
-    imm = ga.immigrants(parent, 2000, 0.8, rng)
+    imm = immigrants(parent, 2000, 0.8, rng)
     same = np.mean(imm == parent)
     assert abs(same - (0.8 + 0.2 / 7)) < 0.01
     assert imm.shape == (2000, 30) and imm.dtype == np.int8
 
 
 def test_rank_probabilities_order_and_infeasible_last():
-    fit = np.array([0.5, ga.INFEASIBLE, 0.1, 0.3, ga.INFEASIBLE])
-    p = ga.rank_probabilities(fit)
+    fit = np.array([0.5, INFEASIBLE, 0.1, 0.3, INFEASIBLE])
+    p = rank_probabilities(fit)
     assert p.sum() == pytest.approx(1.0)
     assert p[2] > p[3] > p[0] > p[1] and p[0] > p[4]
     assert p[2] == pytest.approx(5 / 15) and p[3] == pytest.approx(4 / 15)
@@ -62,8 +69,8 @@ def test_rank_probabilities_order_and_infeasible_last():
 
 def test_selection_favours_fitter_plans():
     rng = np.random.default_rng(3)
-    p = ga.rank_probabilities(np.arange(10.0))
-    mothers, _ = ga.select_parents(p, p, 20000, rng)
+    p = rank_probabilities(np.arange(10.0))
+    mothers, _ = select_parents(p, p, 20000, rng)
     counts = np.bincount(mothers, minlength=10)
     assert counts[0] > counts[5] > counts[9]
     assert counts[0] / counts[9] == pytest.approx(10.0, rel=0.25)
@@ -71,28 +78,28 @@ def test_selection_favours_fitter_plans():
 
 def test_parents_are_drawn_as_numpy_choice_draws_them():
     """The inverse-CDF draw is ``rng.choice(n, p=prob)``'s, number for number."""
-    p = ga.rank_probabilities(np.random.default_rng(1).random(100))
+    p = rank_probabilities(np.random.default_rng(1).random(100))
     a, b = np.random.default_rng(7), np.random.default_rng(7)
     for _ in range(5):
-        mothers, fathers = ga.select_parents(p, p[::-1], 80, a)
+        mothers, fathers = select_parents(p, p[::-1], 80, a)
         assert mothers.tolist() == b.choice(100, 80, p=p).tolist()
         assert fathers.tolist() == b.choice(100, 80, p=p[::-1]).tolist()
 
 
 def _evaluator(sc_index=1, goal='polar_circular', **cfg):
     r, v = DEFAULT_SPACECRAFT[sc_index].state_km()
-    return ga.PlanEvaluator(r, v, goal_from_name(goal), ga.GAConfig(**cfg))
+    return PlanEvaluator(r, v, goal_from_name(goal), GAConfig(**cfg))
 
 
 def test_evaluation_matches_step_by_step_simulation():
     ev = _evaluator()
     rng = np.random.default_rng(4)
-    plans = ga.random_population(5, 30, rng)
+    plans = random_population(5, 30, rng)
     out = ev.evaluate(plans)
     for k in range(5):
         r, v = ev.r0.copy(), ev.v0.copy()
         for g in plans[k]:
-            v = v + ga.DIRECTIONS[g] * ev.config.dv_levels_kms[0]
+            v = v + DIRECTIONS[g] * ev.config.dv_levels_kms[0]
             r, v = prop.propagate(r, v, ev.config.slot_s)
         el = dyn.elements_from_state(r, v)
         want = abs(el.i_rad - np.pi / 2) + el.e
@@ -102,7 +109,7 @@ def test_evaluation_matches_step_by_step_simulation():
 def test_infeasible_plans_get_the_penalty_and_rank_last():
     # From a low orbit, repeated retrograde-ish burns drop the perigee into the atmosphere.
     r, v = dyn.state_from_elements(6878.0, 0.0, 0.5, 0.0, 0.0, 0.0)
-    ev = ga.PlanEvaluator(r, v, PRESETS['polar_circular'], ga.GAConfig(dv_levels_kms=(0.3,)))
+    ev = PlanEvaluator(r, v, PRESETS['polar_circular'], GAConfig(dv_levels_kms=(0.3,)))
     idle = np.zeros((1, 30), dtype=np.int8)
     # Burn against the velocity at slot 0: velocity is +y at nu = 0 (raan = argp = 0).
     retro = idle.copy()
@@ -110,24 +117,24 @@ def test_infeasible_plans_get_the_penalty_and_rank_last():
     escape = np.full((1, 30), 2, dtype=np.int8)
     out = ev.evaluate(np.concatenate([idle, retro, escape]))
     assert out.feasible.tolist() == [True, False, False]
-    assert out.fitness[1] == ga.INFEASIBLE and out.fitness[2] == ga.INFEASIBLE
+    assert out.fitness[1] == INFEASIBLE and out.fitness[2] == INFEASIBLE
     assert np.all(np.isfinite(out.fitness))
-    assert ga.rank_probabilities(out.fitness)[0] > ga.rank_probabilities(out.fitness)[1]
+    assert rank_probabilities(out.fitness)[0] > rank_probabilities(out.fitness)[1]
 
 
 def test_same_seed_same_plan_bit_for_bit():
-    runs = [ga.run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(9))
+    runs = [run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(9))
             for _ in range(2)]
     assert runs[0].plan.tobytes() == runs[1].plan.tobytes()
     assert runs[0].fitness == runs[1].fitness
-    other = ga.run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(10))
+    other = run_ga(_evaluator(generations=15, pop_size=30), np.random.default_rng(10))
     assert other.plan.tobytes() != runs[0].plan.tobytes()
 
 
 def test_anytime_callback_stop_flag_and_warm_start():
     seen = []
     ev = _evaluator(generations=50, pop_size=20, elite=4)
-    res = ga.run_ga(ev, np.random.default_rng(0), callback=seen.append,
+    res = run_ga(ev, np.random.default_rng(0), callback=seen.append,
                     should_stop=lambda: len(seen) >= 7)
     assert res.stopped_early and res.generations == 7 and len(seen) == 7
     assert [g.generation for g in seen] == list(range(1, 8))
@@ -135,20 +142,20 @@ def test_anytime_callback_stop_flag_and_warm_start():
     # One evaluation after the loop: the chosen plan's final report (polish stopped at once).
     assert seen[-1].evaluations == ev.evaluations - 1
     # A warm start with a good plan can only keep or improve it.
-    warm = ga.run_ga(_evaluator(generations=3, pop_size=20, elite=4), np.random.default_rng(1),
+    warm = run_ga(_evaluator(generations=3, pop_size=20, elite=4), np.random.default_rng(1),
                      seeds=[res.plan])
     assert warm.fitness <= res.fitness
     with pytest.raises(ValueError, match='seed plan 0'):
-        ga.run_ga(ev, np.random.default_rng(0), seeds=[[9] * 30])
+        run_ga(ev, np.random.default_rng(0), seeds=[[9] * 30])
 
 
 def test_ga_reaches_paper_result_on_one_orbit():
     ev = _evaluator(sc_index=1)
-    res = ga.run_ga(ev, np.random.default_rng(0))
+    res = run_ga(ev, np.random.default_rng(0))
     # Measured 0.0076 (the reproduce table's worst over 60 runs is 0.0097); the paper's 0.1
     # would let a GA that barely works pass.
     assert res.feasible and res.fitness < 0.01
-    rep = ga.plan_report(ev, res.plan)
+    rep = plan_report(ev, res.plan)
     assert rep['dv_used_kms'] == pytest.approx(rep['n_impulses'] * ev.config.dv_levels_kms[0])
     assert rep['fitness'] == pytest.approx(res.fitness)
 
@@ -238,25 +245,25 @@ def test_dv_reference_is_zero_not_nan_on_the_goal_orbit():
 
 def test_bad_config_is_one_clear_error():
     with pytest.raises(ValueError, match='impulse levels'):
-        ga.GAConfig(dv_levels_kms=(float('nan'),))
+        GAConfig(dv_levels_kms=(float('nan'),))
     with pytest.raises(ValueError, match='elite'):
-        ga.GAConfig(pop_size=10, elite=10)
+        GAConfig(pop_size=10, elite=10)
     with pytest.raises(ValueError, match='finite'):
-        ga.PlanEvaluator([np.nan, 0, 0], [0, 7, 0], PRESETS['polar_circular'], ga.GAConfig())
+        PlanEvaluator([np.nan, 0, 0], [0, 7, 0], PRESETS['polar_circular'], GAConfig())
 
 
 @NO_JIT
 def test_numba_backend_matches_numpy_backend():
     rng = np.random.default_rng(12)
-    plans = ga.random_population(300, 30, rng)
+    plans = random_population(300, 30, rng)
     starts = [sc.state_km() for sc in DEFAULT_SPACECRAFT]
     starts.append(dyn.state_from_elements(7200.0, 0.05, 0.5, 0.1, 0.2, 0.3))  # low: some crash
     mixed = False
     for r0, v0 in starts:
         for goal in (*PRESETS.values(), Goal('phase', {'u_deg': 200.0, 'e': 0.0})):
-            cfg = ga.GAConfig(dv_levels_kms=(0.35,))
-            out_np = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numpy').evaluate(plans)
-            out_jit = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba').evaluate(plans)
+            cfg = GAConfig(dv_levels_kms=(0.35,))
+            out_np = PlanEvaluator(r0, v0, goal, cfg, backend='numpy').evaluate(plans)
+            out_jit = PlanEvaluator(r0, v0, goal, cfg, backend='numba').evaluate(plans)
             assert out_np.feasible.tolist() == out_jit.feasible.tolist()
             mixed |= out_np.feasible.any() and not out_np.feasible.all()
             np.testing.assert_allclose(out_jit.fitness, out_np.fitness, rtol=1e-10, atol=1e-12)
@@ -275,7 +282,7 @@ def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
     AVX-512 machines, the kernel's is libm's), so 1e-13 is asserted there. Replans have
     1-29 slots (Δv adds < 8 genes one by one, more in numpy's pairwise blocks) and numpy
     takes over the sum above 128 slots."""
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.profiles import ga_config
     rng = np.random.default_rng(21)
     goals = [*PRESETS.values(), Goal('plane', {'i_deg': 80.0}), Goal('node', {'raan_deg': 45.0}),
              Goal('phase', {'u_deg': 250.0}), Goal('phase_a', {'a_km': 12000.0, 'u_deg': -30.0}),
@@ -287,8 +294,8 @@ def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
         for sc in DEFAULT_SPACECRAFT[::3]:
             r0, v0 = sc.state_km()
             for goal in goals:
-                ev = ga.PlanEvaluator(r0, v0, goal, cfg, backend='numba')
-                genes = ga.random_population(400, n_slots, rng, cfg.n_values,
+                ev = PlanEvaluator(r0, v0, goal, cfg, backend='numba')
+                genes = random_population(400, n_slots, rng, cfg.n_values,
                                              1.0 - min(0.3, 9.0 / n_slots))
                 r, v, ok = _kernel.evaluate_plans(r0, v0, ev._dv_table, genes, cfg.slot_s,
                                                      cfg.mu, ev.rp_min_km, vnb=True)
@@ -320,10 +327,10 @@ def test_compiled_scoring_equals_numpy_scoring(objective, n_slots):
 
 def test_window_neighbours_exact_sets():
     plan = np.zeros(4, dtype=np.int8)
-    w1 = ga.window_neighbours(plan, 1)
+    w1 = window_neighbours(plan, 1)
     assert w1.shape == (4 * 6, 4)
     assert np.all(np.count_nonzero(w1, axis=1) == 1)
-    w2, start = ga.window_neighbours(plan, 2, with_start=True)
+    w2, start = window_neighbours(plan, 2, with_start=True)
     assert w2.shape == (3 * 48, 4) and start.tolist() == sorted(start.tolist())
     for row, s in zip(w2, start):
         assert np.all(np.delete(row, [s, s + 1]) == 0) and row[s:s + 2].any()
@@ -332,9 +339,9 @@ def test_window_neighbours_exact_sets():
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_evaluating_from_a_shared_prefix_equals_full_evaluation(backend):
     ev = _evaluator(sc_index=0, dv_levels_kms=(0.35,))
-    ev = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend=backend)
-    base = ga.random_population(1, 30, np.random.default_rng(5))[0]
-    neigh, start = ga.window_neighbours(base, 2, with_start=True)
+    ev = PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend=backend)
+    base = random_population(1, 30, np.random.default_rng(5))[0]
+    neigh, start = window_neighbours(base, 2, with_start=True)
     r, v, ok = ev.prefix_states(base)
     part = ev.evaluate_from(neigh, start, r[start], v[start], ok[start])
     full = ev.evaluate(neigh)
@@ -344,10 +351,10 @@ def test_evaluating_from_a_shared_prefix_equals_full_evaluation(backend):
 
 def test_polish_never_worsens_and_is_deterministic():
     ev = _evaluator(sc_index=2)
-    plan = ga.random_population(1, 30, np.random.default_rng(8))[0]
+    plan = random_population(1, 30, np.random.default_rng(8))[0]
     f0 = ev.evaluate(plan[None]).fitness[0]
-    p1, f1, _, n1 = ga.polish(ev, plan, f0, 6)
-    p2, f2, _, _ = ga.polish(ev, plan, f0, 6)
+    p1, f1, _, n1 = polish(ev, plan, f0, 6)
+    p2, f2, _, _ = polish(ev, plan, f0, 6)
     assert f1 < f0 and n1 >= 1 and p1.tobytes() == p2.tobytes() and f1 == f2
     assert ev.evaluate(p1[None]).fitness[0] == pytest.approx(f1, rel=1e-12)
 
@@ -356,14 +363,14 @@ def test_polish_never_worsens_and_is_deterministic():
 def test_numba_kernel_is_safe_from_concurrent_threads():
     """Four planners in one process evaluate at once (the demo's layout)."""
     import threading
-    plans = ga.random_population(400, 30, np.random.default_rng(3))
+    plans = random_population(400, 30, np.random.default_rng(3))
     ev = _evaluator(sc_index=3)
     want = ev.evaluate(plans).fitness
     got, errors = [None] * 4, []
 
     def work(k):
         try:
-            e = ga.PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend='numba')
+            e = PlanEvaluator(ev.r0, ev.v0, ev.goal, ev.config, backend='numba')
             for _ in range(20):
                 got[k] = e.evaluate(plans).fitness
         except Exception as exc:  # pragma: no cover - shown by the assert

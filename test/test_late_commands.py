@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from orbit_planner.autonomy import Command, CycleConfig, Level, OnboardCycle, Report, SlotGrid
-from orbit_planner.closed_loop import cycles_for, fly_closed_loop
-from orbit_planner.params import planner_specs, settings_from
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import Command, CycleConfig, Level, Report, SlotGrid
+from orbit_planner.onboard.closed_loop import cycles_for, fly_closed_loop
+from orbit_planner.node.params import planner_specs, settings_from
 from orbit_sim import burns
 from orbit_sim import dynamics as dyn
 from orbit_sim.mission import MissionSim

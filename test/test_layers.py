@@ -39,7 +39,7 @@ def _imported(module, roots):
 
 def test_the_tree_has_both_layers():
     """The walk finds the modules (a typo in PACKAGES would make every test below vacuous)."""
-    assert {'orbit_sim.dynamics', 'orbit_planner.ga', 'orbit_autonomy.cli'} <= set(CORES)
+    assert {'orbit_sim.dynamics', 'orbit_planner.search.ga', 'orbit_autonomy.cli'} <= set(CORES)
     assert {'orbit_sim.ros.sim_node', 'orbit_planner.ros.planner_node',
             'orbit_autonomy.ros.recorder_node'} <= set(ADAPTERS)
     assert len(CORES) >= 30 and len(ADAPTERS) >= 10, (len(CORES), len(ADAPTERS))

@@ -69,14 +69,15 @@ def _warm_kernels() -> None:
 
     import numpy as np
 
-    from orbit_planner import ga
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.evaluator import PlanEvaluator
+    from orbit_planner.search.ga import run_ga
+    from orbit_planner.search.profiles import ga_config
     from orbit_sim.goals import goal_from_name
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     r, v = DEFAULT_SPACECRAFT[0].state_km()
     cfg = dataclasses.replace(ga_config('fuel'), generations=2, pop_size=8, elite=2,
                               restarts=1, polish_rounds=1)
-    ga.run_ga(ga.PlanEvaluator(r, v, goal_from_name('polar_circular'), cfg),
+    run_ga(PlanEvaluator(r, v, goal_from_name('polar_circular'), cfg),
               np.random.default_rng(0))
 
 

@@ -40,7 +40,7 @@ def test_planner_learns_the_slot_grid_from_the_simulators_mission_description():
         planner = PlannerNode(context=ctx, namespace='/sat2', parameter_overrides=FAST_GA)
         with executor_with(ctx, sim, planner) as ex:
             assert spin_until(ex, lambda: sim.finished, 60), sim.sim.next_slot
-    from orbit_planner.autonomy import SlotGrid
+    from orbit_planner.types import SlotGrid
     assert planner.grid == SlotGrid(600.0, 900.0, 6) and not planner.grid_errors
     assert planner.mission.lockstep and planner.mission.spacecraft == ('sat2',)
     sc = sim.sim.craft['sat2']
@@ -67,7 +67,7 @@ def test_planner_grid_parameters_that_disagree_with_the_simulator_are_an_error()
 
 def test_planner_custom_goal_and_plan_deadline_through_parameters():
     """A custom goal reaches the GA; a deadline stops a huge plan early, reported WARN."""
-    from orbit_planner.goals import Goal
+    from orbit_sim.goals import Goal
     from orbit_sim.dynamics import elements_from_state, propagate_kepler
     custom = [P('goal', 'custom'), P('target_a_km', 20000.0), P('target_i_deg', 80.0),
               P('weight_a_km', 2.0), P('generations', 100000), P('plan_deadline_s', 0.5),
@@ -109,8 +109,9 @@ def test_planner_custom_goal_and_plan_deadline_through_parameters():
 
 def test_ros_closed_loop_and_ros_free_loop_agree():
     """Same seeds, lockstep: the same commands and the same true final states."""
-    from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
-    from orbit_planner.closed_loop import fly_closed_loop
+    from orbit_planner.onboard.cycle import OnboardCycle
+    from orbit_planner.types import CycleConfig, SlotGrid
+    from orbit_planner.onboard.closed_loop import fly_closed_loop
     from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = ['sat4']

@@ -6,10 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from orbit_planner import ga
-from orbit_planner.params import goal_from_values
-from orbit_planner.profiles import ga_config
-from orbit_planner.refine import RefineProblem
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import run_ga
+from orbit_planner.search.operators import random_population
+from orbit_planner.types import GAConfig
+from orbit_planner.node.params import goal_from_values
+from orbit_planner.search.profiles import ga_config
+from orbit_planner.refine.problem import RefineProblem
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.dynamics import elements_from_state, kepler_step_soa, state_from_elements
 from orbit_sim.goals import (Goal, PRESETS, argument_of_latitude_rad, dv_reference_kms, fitness,
@@ -65,11 +68,11 @@ def test_the_planner_scores_a_u_goal_at_the_end_of_the_horizon():
     """The evaluator's fitness of a u goal is the fitness of the state one slot after the
     last impulse (the horizon's end), both backends; an element goal is unchanged."""
     r0, v0 = _circle(7000.0, u_deg=0.0)
-    cfg = ga.GAConfig(n_slots=6, dv_levels_kms=(0.02,))
-    plans = ga.random_population(40, 6, np.random.default_rng(3), cfg.n_values)
+    cfg = GAConfig(n_slots=6, dv_levels_kms=(0.02,))
+    plans = random_population(40, 6, np.random.default_rng(3), cfg.n_values)
     goal = Goal('phase', {'u_deg': 100.0})
     for backend in ('numpy', 'numba'):
-        ev = ga.PlanEvaluator(r0, v0, goal, cfg, backend=backend)
+        ev = PlanEvaluator(r0, v0, goal, cfg, backend=backend)
         got = ev.evaluate(plans).fitness
         want = []
         for plan in plans:
@@ -89,7 +92,7 @@ def test_the_refinement_scores_a_u_goal_at_the_end_of_the_horizon():
     dv = np.zeros((6, 3))
     dv[2] = [0.0, 0.01, 0.0]
     fit, ok, _ = p.check(dv)
-    ev = ga.PlanEvaluator(r0, v0, goal, ga.GAConfig(n_slots=6))
+    ev = PlanEvaluator(r0, v0, goal, GAConfig(n_slots=6))
     r_k, v_k = r0.copy(), v0.copy()
     for k in range(6):
         r3, v3, _, _ = kepler_step_soa(r_k[:, None], (v_k + dv[k])[:, None], 1200.0, MU)
@@ -116,8 +119,8 @@ def test_the_fuel_planner_flies_a_phasing_change():
     free_u_deg = math.degrees(n_star * 30 * 1200.0) % 360.0
     goal = Goal('phase', {'a_km': 7000.0, 'e': 0.0, 'u_deg': free_u_deg + 90.0}, {'a_km': 10.0})
     ref = dv_reference_kms(goal, r0, v0, time_s=30 * 1200.0)
-    ev = ga.PlanEvaluator(r0, v0, goal, cfg)
-    res = ga.run_ga(ev, np.random.default_rng(1))
+    ev = PlanEvaluator(r0, v0, goal, cfg)
+    res = run_ga(ev, np.random.default_rng(1))
     assert res.fitness <= 0.01
     assert 0.85 < res.dv_kms / ref < 1.3, (res.dv_kms, ref)
     # The flown plan (refined burns), flown independently to the horizon's end.

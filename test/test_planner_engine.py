@@ -1,15 +1,21 @@
-"""The planner's engine (orbit_planner/engine.py): level caps, the finite-burn prediction
-against the truth, the weak-engine WARN, and the parameters."""
+"""The planner's engine (orbit_planner/flight/thrust.py, onboard/weak_engine.py, search/primer.py,
+flight/reference.py): level caps, the finite-burn prediction against the truth, the
+weak-engine WARN, and the parameters."""
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from orbit_planner import engine
-from orbit_planner.autonomy import Level, SlotGrid
-from orbit_planner.closed_loop import cycles_for, fly_closed_loop
-from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
+from orbit_planner.flight.reference import predict_plan
+from orbit_planner.flight.thrust import (ARC_EFFICIENCY, engine_of, one_slot_dv_kms,
+                                         useful_dv_kms, useful_slots_needed)
+from orbit_planner.node.decisions import engine_mismatch
+from orbit_planner.onboard.weak_engine import engine_shortfall
+from orbit_planner.search.primer import primer_plan
+from orbit_planner.types import Level, SlotGrid
+from orbit_planner.onboard.closed_loop import cycles_for, fly_closed_loop
+from orbit_planner.node.params import PLANNER_PARAMS, planner_specs, settings_from
 from orbit_sim.mission import MissionSim
 from orbit_sim.parameters import check
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
@@ -27,7 +33,7 @@ def _values(**over):
 def test_levels_are_capped_to_what_one_slot_delivers_at_the_start_mass():
     """100 N from 440 kg burns 39.5 kg in a 1200 s window: 285.7 m/s; the 400 m/s level
     becomes 0.98 of that, and every gene's burn then fits its window at any later mass."""
-    assert engine.one_slot_dv_kms(440.0, 100.0, 310.0, 1200.0) == pytest.approx(
+    assert one_slot_dv_kms(440.0, 100.0, 310.0, 1200.0) == pytest.approx(
         310 * G0_MPS2 / 1000 * math.log(440 / (440 - 100 * 1200 / (310 * G0_MPS2))), rel=1e-14)
     cfg = settings_from(_values(thrust_n=100.0)).ga_config
     assert cfg.engine == (100.0, 310.0, 440.0)
@@ -64,7 +70,7 @@ def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model, steering):
         sim.apply_slot()
     sim.advance_to(sim.end_time_s)
     assert sc.refused_burns == 0 and sc.burn_s_max == pytest.approx(1015.4, abs=0.1)
-    r, v, m = engine.predict_plan(r0, v0, dv, mass_kg=440.0, thrust_n=100.0, isp_s=310.0,
+    r, v, m = predict_plan(r0, v0, dv, mass_kg=440.0, thrust_n=100.0, isp_s=310.0,
                                   slot_s=1200.0, model=model, steering=steering)
     assert np.linalg.norm(r[-1] - sc.r_km) < 1e-6
     assert np.linalg.norm(v[-1] - sc.v_kms) < 1e-9
@@ -74,11 +80,11 @@ def test_the_finite_burn_prediction_of_a_plan_is_the_truths(model, steering):
 def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
     """22 N from 440 kg: the largest level is 0.98 of one 1200 s burn, 59.4 m/s, of which 1/2
     is useful; over 10 slots 297 m/s; 2040 m/s need 69 such slots, 4098 m/s of burns."""
-    level = 0.98 * engine.one_slot_dv_kms(440.0, 22.0, 310.0, 1200.0)
+    level = 0.98 * one_slot_dv_kms(440.0, 22.0, 310.0, 1200.0)
     assert level * 1000 == pytest.approx(59.39, abs=0.005)
-    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 10) == pytest.approx(
+    assert useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 10) == pytest.approx(
         0.5 * level * 10, rel=1e-12)
-    text, values = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 3.272)
+    text, values = engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 3.272)
     assert text == ('the engine is too weak for the goal: its textbook 2040 m/s need 69 slots '
                     'of 59 m/s burns (22 N from 440 kg, of which 1/2 turns the plane and '
                     'circularises when spread over the orbit), and those burns take 4098 m/s, '
@@ -87,13 +93,13 @@ def test_a_weak_engine_is_one_warn_with_needed_deliverable_and_slots():
     assert values['slots_needed'] == 69 and values['dv_deliverable_mps'] == pytest.approx(
         0.5 * level * 10 * 1000) and values['dv_burnt_mps'] == pytest.approx(69 * level * 1000)
     # 69 is the first count whose useful Δv reaches 2040 m/s.
-    assert engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 68) < 2.04 <= \
-        engine.useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 69)
-    assert engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 69) is None
-    text, _ = engine.engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 5.0)
+    assert useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 68) < 2.04 <= \
+        useful_dv_kms(440.0, 22.0, 310.0, 1200.0, 69)
+    assert engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 69) is None
+    text, _ = engine_shortfall(2.04, 440.0, 22.0, 310.0, 1200.0, 10, 5.0)
     assert 'the tank holds' not in text                      # a tank large enough: not said
-    assert engine.engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
-    assert engine.engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
+    assert engine_shortfall(2.04, 440.0, 400.0, 310.0, 1200.0, 10) is None
+    assert engine_shortfall(2.04, 440.0, math.inf, 310.0, 1200.0, 1) is None
 
 
 @pytest.mark.parametrize('thrust_n, warned', [
@@ -108,7 +114,7 @@ def test_the_rule_warns_for_the_22_n_demo_and_not_for_100_or_400_n(thrust_n, war
     for sc in DEFAULT_SPACECRAFT:
         need = dv_reference_kms(goal, *sc.state_km())
         p = sc.propulsion
-        short = engine.engine_shortfall(need, p.wet_mass_kg, thrust_n, p.isp_s, 1200.0, 30)
+        short = engine_shortfall(need, p.wet_mass_kg, thrust_n, p.isp_s, 1200.0, 30)
         if short is not None:
             got[sc.name] = short[1]['slots_needed']
     assert got == warned
@@ -148,7 +154,7 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     burn, and every plan's recorded finite-burn fitness is what the truth gives flying that
     plan from the plan's state and mass. The planner's mass is its measured tank's (the
     simulator reports it to the gram), the oracle's the rocket equation of the commands."""
-    from orbit_planner import autonomy
+    from orbit_planner.onboard import cycle as autonomy
     plans = {}
     real = autonomy.engine_outputs
 
@@ -195,11 +201,11 @@ def test_bad_engine_parameters_are_one_sentence():
 def test_a_planner_and_a_simulator_that_disagree_on_the_engine_get_one_sentence():
     p = settings_from(_values(thrust_n=100.0)).propulsion
     same = (('sat1', 100.0, 310.0, 440.0),)
-    assert engine.engine_mismatch(same, 'sat1', p) is None
-    assert engine.engine_mismatch((), 'sat1', p) is None                # unknown: no WARN
-    assert engine.engine_mismatch((('sat1', math.inf, 310.0, 440.0),), 'sat1',
+    assert engine_mismatch(same, 'sat1', p) is None
+    assert engine_mismatch((), 'sat1', p) is None                # unknown: no WARN
+    assert engine_mismatch((('sat1', math.inf, 310.0, 440.0),), 'sat1',
                                   replace(p, thrust_n=math.inf)) is None
-    text = engine.engine_mismatch((('sat1', 400.0, 310.0, 440.0),), 'sat1', p)
+    text = engine_mismatch((('sat1', 400.0, 310.0, 440.0),), 'sat1', p)
     assert text == ('sat1: the simulator flies thrust 400 N, Isp 310 s, 440 kg, but the '
                     'planner assumes 100 N, 310 s, 440 kg: set thrust_n, isp_s, dry_mass_kg '
                     'and propellant_kg to match')
@@ -219,10 +225,10 @@ def test_the_22_n_scenario_has_the_slots_and_tanks_its_warn_asks_for():
     slots = {}
     for sc in fleet:
         p, need = sc.propulsion, dv_reference_kms(goal, *sc.state_km())
-        slots[sc.name] = engine.useful_slots_needed(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+        slots[sc.name] = useful_slots_needed(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
                                                     mission['slot_s'])
-        assert p.dv_capacity_kms() > need / engine.ARC_EFFICIENCY, sc.name
-        assert engine.engine_shortfall(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
+        assert p.dv_capacity_kms() > need / ARC_EFFICIENCY, sc.name
+        assert engine_shortfall(need, p.wet_mass_kg, p.thrust_n, p.isp_s,
                                        mission['slot_s'], mission['n_slots'],
                                        p.dv_capacity_kms()) is None
     assert slots == {'sat1': 94, 'sat2': 66, 'sat3': 82, 'sat4': 65}
@@ -233,24 +239,24 @@ def test_a_weak_engine_gets_a_greedy_primer_and_a_strong_one_none():
     """sat1 at 22 N over 94 slots with a 450 kg tank: the primer burns its one level in most
     slots and its two-body plan ends far closer to the goal than idling (from 0.469); at
     100 N (the bundled tank) and for impulses the GA plans as before (no primer)."""
-    from orbit_planner.evaluator import PlanEvaluator
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.evaluator import PlanEvaluator
+    from orbit_planner.search.profiles import ga_config
     from orbit_sim.goals import goal_from_name
     goal = goal_from_name('polar_circular')
     r0, v0 = SAT1.state_km()
     p = replace(SAT1.propulsion, thrust_n=22.0, propellant_kg=450.0)
 
     def evaluator(prop, n_slots):
-        cfg = replace(ga_config('fuel'), n_slots=n_slots, engine=engine.engine_of(prop),
+        cfg = replace(ga_config('fuel'), n_slots=n_slots, engine=engine_of(prop),
                       dv_budget_kms=prop.dv_capacity_kms())
         return PlanEvaluator(r0, v0, goal, cfg, backend='numpy')
     ev = evaluator(p, 94)
-    genes = engine.primer_plan(ev)
+    genes = primer_plan(ev)
     out = ev.evaluate(np.stack([genes, np.zeros_like(genes)]))
     assert out.feasible[0] and 60 <= np.count_nonzero(genes) <= 94
     assert out.fitness[1] == pytest.approx(0.469, abs=0.001)
     assert out.fitness[0] == pytest.approx(0.0048, abs=0.001)        # measured, 3.74 km/s
     assert out.dv_kms[0] <= p.dv_capacity_kms()
     # The bundled tank at 100 N: 0.5 x 280 m/s x 30 slots, 4200 m/s, above 1.5 x 2040.
-    assert engine.primer_plan(evaluator(replace(SAT1.propulsion, thrust_n=100.0), 30)) is None
-    assert engine.primer_plan(evaluator(replace(p, thrust_n=math.inf), 30)) is None
+    assert primer_plan(evaluator(replace(SAT1.propulsion, thrust_n=100.0), 30)) is None
+    assert primer_plan(evaluator(replace(p, thrust_n=math.inf), 30)) is None

@@ -11,10 +11,10 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from orbit_autonomy.fleet_mission import planner_parameters
-from orbit_planner.constellation import BUNDLED_CONSTELLATION, CONSTELLATION_FLEET
-from orbit_planner.fleet import Agreement
-from orbit_planner.planner_core import (dv_used_kms, max_burn_kms, max_dv_warning,
-                                        sim_tank_report)
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION, CONSTELLATION_FLEET
+from orbit_planner.fleet.negotiation import Agreement
+from orbit_planner.flight.thrust import dv_used_kms
+from orbit_planner.node.decisions import max_burn_kms, max_dv_warning, sim_tank_report
 from orbit_planner.ros.planner_node import PlannerNode
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
@@ -206,9 +206,9 @@ def test_refined_burns_within_the_simulators_max_dv_are_flown_not_rejected():
     and it ends at 0.0033."""
     from dataclasses import replace
 
-    from orbit_planner.autonomy import SlotGrid
-    from orbit_planner.closed_loop import cycles_for, fly_closed_loop
-    from orbit_planner.params import planner_specs, settings_from
+    from orbit_planner.types import SlotGrid
+    from orbit_planner.onboard.closed_loop import cycles_for, fly_closed_loop
+    from orbit_planner.node.params import planner_specs, settings_from
     from orbit_sim.goals import fitness
     from orbit_sim.mission import MissionSim
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
@@ -271,7 +271,7 @@ def test_a_reconfigure_during_a_slow_warm_up_leaves_one_worker_driving_the_cycle
     every slot of the new configuration is flown by the new thread alone."""
     import threading
 
-    from orbit_planner.autonomy import OnboardCycle
+    from orbit_planner.onboard.cycle import OnboardCycle
     release, warm_ups, drivers = threading.Event(), [], []
     real_warm_up, real_handle = PlannerNode.warm_up, OnboardCycle.handle_slot
     real_stop = PlannerNode._stop_worker

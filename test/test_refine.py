@@ -1,4 +1,4 @@
-"""Continuous refinement (orbit_planner.refine): never worse, never infeasible, textbook
+"""Continuous refinement (orbit_planner.refine.search): never worse, never infeasible, textbook
 optimum on a pure plane change, vanishing burns dropped, the limit path, `refine: none`,
 bad values, and the refined plan through the onboard cycle."""
 from __future__ import annotations
@@ -9,13 +9,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from orbit_planner.autonomy import CycleConfig, Level, OnboardCycle, PlanOut, Report, SlotGrid
-from orbit_planner.ga import GAResult, PlanEvaluator, run_ga
-from orbit_planner.goals import Goal, fitness, goal_from_name
-from orbit_planner.params import PLANNER_PARAMS, settings_from
-from orbit_planner.profiles import ga_config
-from orbit_planner.refine import (RefineProblem, RefineSettings, plan_states,
-                                  refine_plan, steepest_burn)
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import CycleConfig, Level, PlanOut, Report, SlotGrid
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import GAResult, run_ga
+from orbit_sim.goals import Goal, fitness, goal_from_name
+from orbit_planner.node.params import PLANNER_PARAMS, settings_from
+from orbit_planner.search.profiles import ga_config
+from orbit_planner.refine.problem import RefineProblem, plan_states
+from orbit_planner.refine.search import refine_plan, steepest_burn
+from orbit_planner.refine.solve import RefineSettings
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.dynamics import elements_from_state, propagate_kepler
 from orbit_sim.parameters import check
@@ -295,8 +298,8 @@ def test_a_solve_that_ends_in_a_failing_slsqp_mode_is_named_not_taken_for_conver
     """Issue #33: SLSQP's modes 3-8 are failures of the search, not convergence. One solve
     made to end in mode 8: the result records every solve's mode, the message names it, and
     /diagnostics gets them all; the plan is still one that verifies (or the start)."""
-    from orbit_planner import refine_solve
-    from orbit_planner.refine import refine_values
+    from orbit_planner.refine import solve as refine_solve
+    from orbit_planner.refine.search import refine_values
     real, calls = refine_solve.slsqp, []
 
     def eighth_mode(*args, **kwargs):
@@ -329,7 +332,7 @@ def test_a_margin_holds_for_every_plan_returned_even_at_the_iteration_limit():
 def test_a_burn_solved_onto_the_command_limit_still_verifies():
     """sat4 → polar from the GA's plan (seed 3): the optimum puts one burn on the 1 km/s limit;
     solved exactly onto it, SLSQP's 1.0000001 km/s failed the check and the start was kept."""
-    from orbit_planner.refine import refine_evaluated_plan
+    from orbit_planner.refine.search import refine_evaluated_plan
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     sc = next(s for s in DEFAULT_SPACECRAFT if s.name == 'sat4')
     genes = np.zeros(30, np.int8)

@@ -1,6 +1,6 @@
-"""The refinement's compiled constraint values and Jacobian (orbit_planner.refine_kernel)
+"""The refinement's compiled constraint values and Jacobian (orbit_planner.refine.kernel)
 against the numpy batch, the e term's smoothing, and the primer vector that tells the
-refinement where a burn pays (orbit_planner.refine_problem.primer_kms)."""
+refinement where a burn pays (orbit_planner.refine.problem.primer_kms)."""
 from __future__ import annotations
 
 import math
@@ -8,10 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from orbit_planner import refine_kernel
-from orbit_planner.goals import PRESETS, goal_from_name
-from orbit_planner.refine import RefineProblem, RefineSettings, plan_states, refine_plan
-from orbit_planner.refine_problem import primer_kms
+from orbit_planner.refine import kernel as refine_kernel
+from orbit_sim.goals import PRESETS, goal_from_name
+from orbit_planner.refine.problem import RefineProblem, plan_states
+from orbit_planner.refine.search import refine_plan
+from orbit_planner.refine.solve import RefineSettings
+from orbit_planner.refine.problem import primer_kms
 from orbit_sim.goals import Goal
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.frames import vnb_basis
@@ -146,7 +148,7 @@ def test_no_plan_is_returned_as_feasible_when_the_start_orbit_is_below_the_minim
 def test_compiled_plan_positions_equal_the_numpy_plan_states():
     """The kept plan's published positions (compiled) are ``plan_states``' (numpy) to 1 mm
     over a 72-slot plan with burns (measured ~1e-9 km)."""
-    from orbit_planner.refine_problem import plan_positions_km
+    from orbit_planner.refine.problem import plan_positions_km
     p = _problem(n_slots=72)
     dv = np.zeros((72, 3))
     dv[[3, 20, 51]] = [[0.05, 0.0, 0.01], [0.0, -0.03, 0.02], [0.01, 0.01, -0.04]]
@@ -177,7 +179,7 @@ def test_the_compiled_slsqp_rows_equal_the_numpy_assembly(goal):
     """SLSQP's rows, their Jacobian, the cost and its gradient in one compiled call
     (``refine_kernel.SlsqpRows``) against ``_Objective``'s numpy assembly of the same
     flight, with a budget and caps on some burns (measured: equal to ~2e-16)."""
-    from orbit_planner.refine_solve import _Objective
+    from orbit_planner.refine.solve import _Objective
     p = _rows_problem(goal)
     slots = np.array([0, 2, 5, 9, 20, 21])         # caps on 2, 5, 20 only
     compiled = _Objective(p, slots, RefineSettings())
@@ -205,7 +207,7 @@ def test_the_compiled_watch_notes_the_iterates_the_numpy_one_notes():
     numpy one, at the same Σ|Δv|: a refined plan with 1 % more Δv (inside the goal with the
     e term smoothed) is noted; the same plan over a cap of 0.99 of its burn, over a budget
     of 0.99 of its Δv, or with every burn at half its size (off the goal) is not."""
-    from orbit_planner.refine_solve import _Objective
+    from orbit_planner.refine.solve import _Objective
     goal = Goal('tilt', {'e': 0.0, 'i_deg': 62.0})
     p = _rows_problem(goal)
     normal = np.cross(p.r0, p.v0) / np.linalg.norm(np.cross(p.r0, p.v0))

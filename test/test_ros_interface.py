@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from orbit_planner.profiles import ga_config
+from orbit_planner.search.profiles import ga_config
 from orbit_planner.ros.planner_node import PlannerNode
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface

@@ -1,13 +1,15 @@
-"""The lean SLSQP loop (orbit_planner.slsqp_loop) against ``scipy.optimize.minimize``: the
+"""The lean SLSQP loop (orbit_planner.refine.slsqp_loop) against ``scipy.optimize.minimize``: the
 same iterates to the bit, on a textbook problem and on a refinement solve."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from orbit_planner import refine_solve, slsqp_loop
-from orbit_planner.refine import RefineSettings, solve_slots
-from orbit_planner.slsqp_loop import slsqp
+from orbit_planner.refine import solve as refine_solve
+
+from orbit_planner.refine import slsqp_loop
+from orbit_planner.refine.solve import RefineSettings, solve_slots
+from orbit_planner.refine.slsqp_loop import slsqp
 from test_refine_kernel import _problem
 
 needs_lean = pytest.mark.skipif(not slsqp_loop.LEAN, reason='this scipy has no compiled '
@@ -126,7 +128,7 @@ def test_bounds_or_a_gradient_of_the_wrong_size_are_one_clear_error(lean):
 # the rest of the session has set it); argv[1] 'process': the demo's process-wide limit.
 _OVERLAP = """
 import sys, threading, threadpoolctl, scipy.linalg
-from orbit_planner.refine_solve import one_blas_thread, one_blas_thread_for_process
+from orbit_planner.refine.solve import one_blas_thread, one_blas_thread_for_process
 def blas():
     return sorted({p['num_threads'] for p in threadpoolctl.threadpool_info()
                    if p['user_api'] == 'blas'})

@@ -6,16 +6,19 @@ import numpy as np
 import pytest
 
 from orbit_autonomy.campaign.args import planner_timelines
-from orbit_planner.autonomy import CycleConfig, Level, OnboardCycle, SlotGrid
-from orbit_planner.closed_loop import fly_closed_loop
-from orbit_planner.engine import engine_of
-from orbit_planner.ga import GAConfig, PlanEvaluator, run_ga
-from orbit_planner.params import PLANNER_PARAMS, settings_from
-from orbit_planner.phase_scoring import phase_fitness
-from orbit_planner.profiles import ga_config
-from orbit_planner.refine_problem import RefineProblem, plan_states
-from orbit_planner.timeline import (Phase, Timeline, dv_reference_timeline_kms, ideal_end_elements,
-                                    parse_timeline)
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import CycleConfig, Level, SlotGrid
+from orbit_planner.onboard.closed_loop import fly_closed_loop
+from orbit_planner.flight.thrust import engine_of
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import run_ga
+from orbit_planner.types import GAConfig
+from orbit_planner.node.params import PLANNER_PARAMS, settings_from
+from orbit_planner.search.phase_scoring import phase_fitness
+from orbit_planner.search.profiles import ga_config
+from orbit_planner.refine.problem import RefineProblem, plan_states
+from orbit_planner.onboard.timeline import Phase, Timeline, parse_timeline
+from orbit_sim.goals import dv_reference_timeline_kms, ideal_end_elements
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import PRESETS, Goal, dv_reference_kms, fitness
 from orbit_sim.mission import MissionSim
@@ -232,11 +235,11 @@ def _fly(sc, cycle_for, n_slots=30):
 
 def test_the_timeline_meets_each_phase_at_its_deadline_within_the_reference():
     """sat2 with a tank for both changes: each phase met at its deadline's true state, Δv
-    within 1.3x the sequence's textbook Δv. Measured (GA alone, two-body, 400 N): 0.0034
-    and 0.0075, 2.05 km/s against dv_ref 2.00 km/s. Phase 1 is asserted below 0.005: the
-    loop is deterministic here, but another machine's last bits can turn a near tie among
-    the GA's plans, so 1.5x the measured value, and still below the 0.0062 it reaches when
-    the phase is scored without its last slot's burn."""
+    within 1.3x the sequence's textbook Δv. Measured (GA alone, two-body, 400 N, slot 0
+    idle: a finite burn there would ignite before the start): 0.0081 and 0.0075 (0.0034
+    for phase 1 when slot 0 could burn), against dv_ref 2.00 km/s. Phase 1 is asserted
+    below 0.0095: the loop is deterministic here, but another machine's last bits can turn
+    a near tie among the GA's plans."""
     sc = _fleet('sat2', 600.0)
     tl = parse_timeline(SPEC, n_slots=30)
     sim, cyc, reports = _fly(sc, lambda ga, grid: OnboardCycle(
@@ -244,7 +247,7 @@ def test_the_timeline_meets_each_phase_at_its_deadline_within_the_reference():
     res = cyc.phase_results
     assert [(p['goal'], p['deadline_slot'], p['met']) for p in res] == [
         ('sma_circular', 15, True), ('polar_circular', 30, True)]
-    assert res[0]['fitness'] <= 0.005 and res[1]['fitness'] <= 0.01      # 0.0034, 0.0075
+    assert res[0]['fitness'] <= 0.0095 and res[1]['fitness'] <= 0.01     # 0.0081, 0.0075
     phase_reports = [r for r in reports if 'phase_index' in r.values]
     assert [(r.slot, r.level) for r in phase_reports] == [(15, Level.OK), (30, Level.OK)]
     # The phase's fitness is that of the true state at its deadline (the sim's at the end).

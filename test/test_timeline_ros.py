@@ -5,7 +5,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from orbit_autonomy import cli
 from orbit_planner.ros.planner_node import PlannerNode
-from orbit_planner.timeline import Timeline, parse_timeline
+from orbit_planner.onboard.timeline import Timeline, parse_timeline
 from orbit_sim.goals import PRESETS
 from orbit_sim.ros.sim_node import STATE_QOS, SimNode
 
@@ -94,7 +94,7 @@ def test_a_phase_the_planner_never_reported_is_null_unless_due_at_the_end():
     from types import SimpleNamespace
 
     from orbit_autonomy.ros.demo_timeline import _unreported
-    from orbit_planner.timeline import Phase
+    from orbit_planner.onboard.timeline import Phase
     from orbit_sim.dynamics import state_from_elements
     polar = PRESETS['polar_circular']
     r_km, v_kms = state_from_elements(7000.0, 0.0, 1.5707963, 0.0, 0.0, 0.0)   # polar circle

@@ -1,5 +1,5 @@
 """The burns nobody corrects: the last two slots' burns are sized for the engine's execution
-errors (orbit_planner.uncorrected_burns, used by orbit_planner.refine.refine_evaluated_plan),
+errors (orbit_planner.refine.uncorrected_burns, used by orbit_planner.refine.search.refine_evaluated_plan),
 and a kept refined plan is replanned halfway into its margin (keep_tolerance)."""
 from __future__ import annotations
 
@@ -8,13 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
-from orbit_planner.ga import PlanEvaluator
-from orbit_planner.params import PLANNER_PARAMS, settings_from
-from orbit_planner.profiles import ga_config
-from orbit_planner.refine import (RefineProblem, RefineSettings, accept_tolerance,
-                                  plan_states, refine_evaluated_plan)
-from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, cut_to_caps,
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import CycleConfig, SlotGrid
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.node.params import PLANNER_PARAMS, settings_from
+from orbit_planner.search.profiles import ga_config
+from orbit_planner.refine.problem import RefineProblem, plan_states
+from orbit_planner.refine.search import refine_evaluated_plan
+from orbit_planner.refine.solve import RefineSettings, accept_tolerance
+from orbit_planner.refine.uncorrected_burns import (FINAL_BURN_SIGMAS, cut_to_caps,
                                              exec_error_sigma, keep_tolerance,
                                              uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
@@ -154,7 +156,7 @@ def test_when_the_first_capped_guess_fails_the_gas_plan_cut_to_the_caps_is_tried
     the caps. A second guess of None (a GA plan within its caps is solved from as it is) is
     solved once; here that plan's one burn sits at a capped slot, so nothing within the caps
     verifies and the least-Δv plan is flown, said so."""
-    import orbit_planner.refine as refine
+    import orbit_planner.refine.search as refine
     robust = _evaluator((0.02, 1.0))
     genes = _genes_for(robust, 3, _tilt_at(_problem(), 3)[3])
     tries = []

@@ -7,9 +7,9 @@ import pytest
 
 from orbit_autonomy import cli
 from orbit_autonomy.campaign.args import load_scenario, planner_section
-from orbit_planner.constellation import (BUNDLED_CONSTELLATION, Constellation, cost_row_kms)
-from orbit_planner.fleet import UNASSIGNED, solve_assignment
-from orbit_planner.params import constellation_from_values
+from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, Constellation, cost_row_kms)
+from orbit_planner.fleet.negotiation import UNASSIGNED, solve_assignment
+from orbit_planner.node.params import constellation_from_values
 
 WALKER12 = 'config/walker12.yaml'
 
@@ -128,7 +128,7 @@ def test_two_spacecraft_phase_into_the_two_slots_of_one_plane_without_ros():
     bundled scenario, over 36 slots (12 h), two-body: each ends in its slot, the agreed
     assignment is the centralised optimum of the same matrix."""
     from orbit_autonomy.fleet_mission import fly_constellation
-    from orbit_planner.profiles import ga_config
+    from orbit_planner.search.profiles import ga_config
     fleet = load_scenario(WALKER12)[:2]
     design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
     res = fly_constellation(fleet, design, ga=ga_config('fuel', n_slots=36))

@@ -1,7 +1,7 @@
 """``orbit_autonomy campaign``: Monte Carlo campaigns of dispersed closed-loop missions.
 
 Each run flies the whole fleet through the ROS-free closed loop
-(``orbit_planner.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``,
+(``orbit_planner.onboard.closed_loop.fly_closed_loop`` over ``orbit_sim.mission.MissionSim``,
 lockstep: every slot's command exists before the slot is applied). Run i
 draws everything random from ``numpy.random.SeedSequence([campaign seed, i])``:
 the initial-orbit dispersions, the execution errors and the planners' seeds.

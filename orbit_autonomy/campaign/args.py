@@ -14,7 +14,7 @@ if TYPE_CHECKING:
     from orbit_sim.scenario import Spacecraft
 
 #: The goal under which the fleet negotiates the planes of the bundled constellation first
-#: (orbit_planner.fleet, issue #11); the default scenario is then its fleet.
+#: (orbit_planner.fleet.negotiation, issue #11); the default scenario is then its fleet.
 CONSTELLATION = 'constellation'
 #: A spacecraft's initial classical elements (km, -, degrees), as orbit_sim's parameters.
 ELEMENTS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
@@ -139,7 +139,7 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
     if spec == 'paper':
         fleet = DEFAULT_SPACECRAFT
     elif spec == CONSTELLATION:
-        from orbit_planner.constellation import CONSTELLATION_FLEET
+        from orbit_planner.fleet.constellation import CONSTELLATION_FLEET
         fleet = CONSTELLATION_FLEET
     else:
         fleet = _fleet_from_file(spec)
@@ -278,8 +278,8 @@ def spacecraft_from_section(name: str, section) -> Spacecraft:
 def config_from_args(args, runs: int):
     """The ``CampaignConfig`` the parsed options describe (one sentence on bad input)."""
     from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
-    from orbit_planner.autonomy import CycleConfig
-    from orbit_planner.profiles import ga_config, parse_levels_mps
+    from orbit_planner.types import CycleConfig
+    from orbit_planner.search.profiles import ga_config, parse_levels_mps
     fleet, mission = load_mission_file(args.scenario or (CONSTELLATION if args.goal ==
                                                          CONSTELLATION else 'paper'),
                                        args.spacecraft)
@@ -353,7 +353,7 @@ def constellation_from_args(args):
     """The design for ``--goal constellation``: the bundled one, or the planner section of a
     ``--scenario`` parameters file (``constellation_*``), then the ``--constellation-*``
     options; None for another goal (one sentence if design options come with one)."""
-    from orbit_planner.params import constellation_from_values
+    from orbit_planner.node.params import constellation_from_values
     given = constellation_overrides(args)
     if args.goal != CONSTELLATION:
         if given:

@@ -7,10 +7,10 @@ import typing
 from dataclasses import asdict, dataclass, field, fields
 
 from orbit_autonomy.campaign.args import CONSTELLATION, SIGMA_DEFAULTS
-from orbit_planner.autonomy import CycleConfig
-from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation
-from orbit_planner.ga import GAConfig
-from orbit_planner.profiles import ga_config
+from orbit_planner.types import CycleConfig
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION, Constellation
+from orbit_planner.types import GAConfig
+from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import PRESETS
 from orbit_sim.mission import ExecutionError
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
@@ -94,7 +94,7 @@ class CampaignConfig:
     tolerance: float = 0.01
     # goal constellation: the design the fleet negotiates (None: the bundled polar star).
     constellation: Constellation | None = None
-    # Timelines (orbit_planner.timeline): (spacecraft, 'goal@slot, ...') pairs; a spacecraft
+    # Timelines (orbit_planner.onboard.timeline): (spacecraft, 'goal@slot, ...') pairs; a spacecraft
     # named here flies its phases instead of ``goal``; success: every phase met.
     timelines: tuple[tuple[str, str], ...] = ()
 
@@ -138,8 +138,8 @@ class CampaignConfig:
             self.timeline_of(spec)
 
     def timeline_of(self, spec: str):
-        """The ``orbit_planner.timeline.Timeline`` of a spec, within ``ga.n_slots``."""
-        from orbit_planner.timeline import parse_timeline
+        """The ``orbit_planner.onboard.timeline.Timeline`` of a spec, within ``ga.n_slots``."""
+        from orbit_planner.onboard.timeline import parse_timeline
         return parse_timeline(spec, n_slots=self.ga.n_slots)
 
     def timeline_for(self, name: str):

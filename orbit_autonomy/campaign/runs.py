@@ -21,9 +21,10 @@ import numpy as np
 from orbit_autonomy.campaign.args import CONSTELLATION, ELEMENTS
 from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
 from orbit_sim.goals import dv_ratio
-from orbit_planner.autonomy import CycleConfig, OnboardCycle, SlotGrid
-from orbit_planner.closed_loop import fly_closed_loop
-from orbit_planner.constellation import Constellation
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import CycleConfig, SlotGrid
+from orbit_planner.onboard.closed_loop import fly_closed_loop
+from orbit_planner.fleet.constellation import Constellation
 from orbit_sim.dynamics import R_EARTH_KM
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.mission import ExecutionError, MissionSim
@@ -68,7 +69,7 @@ def _planner_ga(cfg: CampaignConfig, propulsion):
     finite thrust its engine (levels capped, plans predicted with finite burns), and the
     engine's execution errors (its accuracy, as its thrust, is known on board), as the
     planner node builds them from its parameters."""
-    from orbit_planner.engine import engine_of
+    from orbit_planner.flight.thrust import engine_of
     return replace(cfg.ga, dv_budget_kms=float(propulsion.dv_capacity_kms()),
                    engine=engine_of(propulsion), exec_error_magnitude=cfg.exec_error_magnitude,
                    exec_error_pointing_deg=cfg.exec_error_pointing_deg)
@@ -148,7 +149,7 @@ def _dv_ref_kms(goal, timeline, r_km, v_kms, grid: SlotGrid) -> float:
         return 0.0
     if timeline is None:
         return dv_reference_kms(goal, r_km, v_kms, time_s=grid.n_slots * grid.slot_s)
-    from orbit_planner.timeline import dv_reference_timeline_kms
+    from orbit_sim.goals import dv_reference_timeline_kms
     return dv_reference_timeline_kms([p.goal for p in timeline.phases], r_km, v_kms,
                                      deadlines_s=[p.deadline_slot * grid.slot_s
                                                   for p in timeline.phases])
@@ -202,8 +203,8 @@ def _negotiated_goals(fleet: Sequence[Spacecraft], design: Constellation,
     plane, the plane's RAAN, the slot, and whether the agreed total is the centralised
     optimum. ``horizon_s``: the time to the mission's end (a phased pattern's epoch).
     """
-    from orbit_planner.constellation import cost_row_kms
-    from orbit_planner.fleet import UNASSIGNED, negotiate_offline, solve_assignment
+    from orbit_planner.fleet.constellation import cost_row_kms
+    from orbit_planner.fleet.negotiation import UNASSIGNED, negotiate_offline, solve_assignment
     rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms(),
                                   time_s=horizon_s) for sc in fleet}
     agreements, _ = negotiate_offline(rows, design.key())

@@ -26,8 +26,8 @@ from orbit_autonomy.ros.demo_parameters import (craft_planner_parameters, engine
                                                 sim_node_parameters, with_thrust)
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
-from orbit_planner.profiles import describe
-from orbit_planner.refine_solve import one_blas_thread_for_process
+from orbit_planner.search.profiles import describe
+from orbit_planner.refine.solve import one_blas_thread_for_process
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
 
@@ -373,7 +373,7 @@ def planner_parameters(args) -> dict:
     if args.frame:
         out['frame'] = args.frame
     if args.dv_levels is not None:
-        from orbit_planner.profiles import parse_levels_mps
+        from orbit_planner.search.profiles import parse_levels_mps
         out['dv_levels_mps'] = [x * 1000.0 for x in parse_levels_mps(args.dv_levels)]
     if args.directions:
         out['directions'] = args.directions

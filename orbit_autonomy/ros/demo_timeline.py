@@ -17,8 +17,8 @@ from typing import Mapping
 import numpy as np
 
 from orbit_autonomy.ros.plots import read_recording
-from orbit_planner.timeline import (Timeline, dv_reference_timeline_kms, parse_timeline,
-                                    phase_result)
+from orbit_planner.onboard.timeline import Timeline, parse_timeline, phase_result
+from orbit_sim.goals import dv_reference_timeline_kms
 from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import dv_ratio, fitness
 from orbit_sim.scenario import DEFAULT_SPACECRAFT

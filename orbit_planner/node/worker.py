@@ -21,8 +21,9 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from orbit_planner.autonomy import Command, OnboardCycle, SlotGrid
-from orbit_planner.planner_core import replan_answer
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import Command, SlotGrid
+from orbit_planner.node.decisions import replan_answer
 from orbit_sim.mission import slot_index_at
 
 __all__ = ['WorkerHost', 'PlannerWorker']

@@ -2,7 +2,7 @@
 
 ``FleetLink`` is handed a node. It makes the publisher and subscription on
 ``/fleet`` (``orbit_sim.ros.interface.FLEET_TOPIC``), converts messages, and ticks
-the protocol (``orbit_planner.fleet.FleetMember``) from a steady-clock timer:
+the protocol (``orbit_planner.fleet.negotiation.FleetMember``) from a steady-clock timer:
 callbacks are short and never wait. The planner's worker thread calls
 ``negotiate``, which starts the member and waits (on an Event, in the worker
 only) until it has closed.
@@ -35,8 +35,8 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
-from orbit_planner.constellation import Constellation, cost_row_kms
-from orbit_planner.fleet import UNASSIGNED, Agreement, FleetMember, FleetMessage
+from orbit_planner.fleet.constellation import Constellation, cost_row_kms
+from orbit_planner.fleet.negotiation import UNASSIGNED, Agreement, FleetMember, FleetMessage
 from orbit_sim.ros import interface as iface
 
 __all__ = ['FleetLink', 'fleet_to_msg', 'msg_to_fleet']

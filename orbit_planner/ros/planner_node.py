@@ -1,6 +1,6 @@
 """``orbit_planner``: the onboard GA planner for one spacecraft, run in its namespace.
 
-A thin adapter over ``orbit_planner.autonomy.OnboardCycle`` (the cycle itself:
+A thin adapter over ``orbit_planner.onboard.cycle.OnboardCycle`` (the cycle itself:
 predict, replan, command one slot ahead, skip stale slots, never command an
 infeasible plan). This node declares the parameters, learns the slot grid
 from the simulator's latched ``/mission``, converts messages, runs the cycle
@@ -17,12 +17,12 @@ the executor go on, single-threaded as it is: rclpy runs one callback of a mutua
 exclusive group at a time, and an awaiting coroutine still counts, so in the node's
 default group it would hold the state subscription and the fleet timer until the answer
 (test_planner_ros's replan-during-the-negotiation test fails without it). Parameters come
-from ``orbit_planner.params``: bad or inconsistent sets are refused with the
+from ``orbit_planner.node.params``: bad or inconsistent sets are refused with the
 reason, and those that may change take effect at the next plan (a new goal
 retargets the spacecraft from the next slot). The simulator's ``/diagnostics``
 (its tank) is the Δv budget once it reports; ``/mission``'s ``max_dv_mps`` is
 checked against the largest impulse level (one WARN). The ROS-free decisions
-are in ``orbit_planner.planner_core``.
+are in ``orbit_planner.node.decisions``.
 """
 from __future__ import annotations
 
@@ -43,23 +43,19 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from orbit_planner.autonomy import Command, Level, OnboardCycle, PlanOut, Report, SlotGrid
-from orbit_planner.fleet import UNASSIGNED
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import Command, Level, PlanOut, Report, SlotGrid
+from orbit_planner.fleet.negotiation import UNASSIGNED
 from orbit_planner.ros.fleet_link import FleetLink
-from orbit_planner.ga import GAConfig, PlanEvaluator
-from orbit_planner.goals import Goal
-from orbit_planner.engine import engine_mismatch
-from orbit_planner.params import PLANNER_PARAMS, planner_specs, settings_from
-from orbit_planner.planner_core import (
-    dv_used_kms,
-    grid_from,
-    grid_mismatch,
-    max_burn_kms,
-    max_dv_warning,
-    sim_tank_report,
-)
-from orbit_planner.profiles import describe
-from orbit_planner.refine_solve import one_blas_thread_for_process
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import Goal
+from orbit_planner.node.decisions import engine_mismatch
+from orbit_planner.node.params import PLANNER_PARAMS, planner_specs, settings_from
+from orbit_planner.flight.thrust import dv_used_kms
+from orbit_planner.node.decisions import grid_from, grid_mismatch, max_burn_kms, max_dv_warning, sim_tank_report
+from orbit_planner.search.profiles import describe
+from orbit_planner.refine.solve import one_blas_thread_for_process
 from orbit_planner.node.worker import PlannerWorker
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
@@ -82,7 +78,7 @@ def _next_wake():
 class PlannerNode(LifecycleNode):
     """Plans and commands one spacecraft's slots: a managed (lifecycle) node.
 
-    Parameters are declared in ``__init__`` (from ``orbit_planner.params``); with
+    Parameters are declared in ``__init__`` (from ``orbit_planner.node.params``); with
     ``autostart`` (default) the node configures and activates itself, so
     ``ros2 run`` just works. Configure creates the topics, ``~/replan`` and the GA
     worker; deactivate is the operator's autonomy-off switch (no commands, the
@@ -102,7 +98,7 @@ class PlannerNode(LifecycleNode):
         values = {**first, **declare(self, self.specs[1:])}
         settings = settings_from(values)
         self.goal = settings.goal
-        self.timeline = settings.timeline          # None: the goal alone (orbit_planner.timeline)
+        self.timeline = settings.timeline          # None: the goal alone (orbit_planner.onboard.timeline)
         self.base_config = settings.ga_config
         self.propulsion = settings.propulsion
         self.cycle_config = settings.cycle_config
@@ -288,7 +284,7 @@ class PlannerNode(LifecycleNode):
         """A ``timeline`` set: the new phases from the next slot (empty: the goal alone)."""
         self.timeline = s.timeline
         if self.cycle is not None:
-            from orbit_planner.timeline import Timeline
+            from orbit_planner.onboard.timeline import Timeline
             self.cycle.retarget(timeline=s.timeline or Timeline.single(s.goal,
                                                                         self.grid.n_slots))
 
@@ -340,7 +336,7 @@ class PlannerNode(LifecycleNode):
                                       f'(it flies {", ".join(info.spacecraft)})')
         engine_warn = engine_mismatch(info.engines, self.craft, self.propulsion,
                                       info.steerings)
-        if engine_warn and engine_warn not in self.config_warnings:   # orbit_planner.engine
+        if engine_warn and engine_warn not in self.config_warnings:   # node.decisions
             self.config_warnings.append(engine_warn)
             self.get_logger().warning(engine_warn)
             self._publish_diag(Report(-1, Level.WARN, engine_warn))

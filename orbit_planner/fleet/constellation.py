@@ -2,7 +2,7 @@
 
 Pure numpy, no rclpy. The operator designs the constellation (pattern, P
 planes, S slots per plane, phasing F, Ω₀, inclination, a*, u₀); the
-spacecraft decide who flies to which (plane, slot) (``orbit_planner.fleet``).
+spacecraft decide who flies to which (plane, slot) (``orbit_planner.fleet.negotiation``).
 Plane k's RAAN is
 
 * ``star``:  Ω₀ + k·180°/P  (planes spread over half a turn: polar "star" patterns);

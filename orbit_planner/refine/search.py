@@ -10,12 +10,12 @@ GA's best plan, make each burn a free 3-vector (ECI, km/s) at its slot, and solv
                 Σ|Δv| ≤ the propellant's Δv budget,
                 |Δv_b| ≤ max_dv_kms[slot_b]   (the engine's thrust window; inf = none)
 
-with scipy's SLSQP (one solve: ``orbit_planner.refine_solve``; this module is the search
+with scipy's SLSQP (one solve: ``orbit_planner.refine.solve``; this module is the search
 around it). The fitness is a weighted sum of |term|: each term gets a slack
 s_k ≥ ±t_k with Σ w_k s_k ≤ tolerance (the usual smooth form of an L1 bound). Orbits
-are predicted with the GA's model (two-body Kepler steps: ``orbit_planner.refine_problem``).
+are predicted with the GA's model (two-body Kepler steps: ``orbit_planner.refine.problem``).
 Gradients are central differences, all of one iterate's in ONE compiled call
-(``orbit_planner.refine_kernel``; a numpy batch without numba); the solver's variables
+(``orbit_planner.refine.kernel``; a numpy batch without numba); the solver's variables
 are scaled (Δv in ``dv_unit_kms``, slacks in tolerances).
 
 After a solve, burns below ``drop_kms`` are dropped (the rest re-solved if that
@@ -27,7 +27,7 @@ only if it is feasible, within the tolerance and cheaper than its start (or reac
 the tolerance where its start did not); otherwise the start is kept. A solve that
 hits its iteration or time limit keeps the best feasible iterate seen and says so
 (``RefineResult.limited``). With the engine's execution errors, the last slots' burns are
-sized for them (``orbit_planner.uncorrected_burns``). A GA plan without burns that misses
+sized for them (``orbit_planner.refine.uncorrected_burns``). A GA plan without burns that misses
 the goal starts from one burn where the fitness falls fastest (``steepest_burn``), every
 slot free if that does not verify. ROS-free: numpy and scipy.
 """
@@ -42,19 +42,16 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.evaluator import REFINE_MODES
-from orbit_planner.refine_problem import (RefineProblem, plan_positions_km, plan_states,
+from orbit_planner.refine.problem import (RefineProblem, plan_positions_km, plan_states,
                                           primer_kms)
-from orbit_planner.refine_solve import (RefineSettings, accept_tolerance, modes_note,
+from orbit_planner.refine.solve import (RefineSettings, accept_tolerance, modes_note,
                                         one_blas_thread, solve_slots)
-from orbit_planner.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
+from orbit_planner.refine.uncorrected_burns import (FINAL_BURN_SIGMAS, exec_error_sigma,
                                              uncorrected_burn_caps_kms, within_caps)
 from orbit_sim.frames import vnb_basis
 
-__all__ = ['REFINE_MODES', 'RefineSettings', 'RefineResult', 'RefineProblem', 'refine_plan',
-           'refine_evaluated_plan', 'check_refined_tail', 'refine_values', 'solve_slots',
-           'accept_tolerance', 'plan_states', 'plan_positions_km', 'one_blas_thread',
-           'steepest_burn']
+__all__ = ['RefineResult', 'refine_plan', 'refine_evaluated_plan', 'check_refined_tail',
+           'refine_values', 'steepest_burn']
 
 
 #: What a message says of a refinement that stopped at a limit.
@@ -271,7 +268,7 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
 
     With the config's execution errors and a ``refine_margin`` (the room they may use), the
     least-Δv plan's burns at the last slots are bounded by
-    ``orbit_planner.uncorrected_burns.uncorrected_burn_caps_kms``, measured at that
+    ``orbit_planner.refine.uncorrected_burns.uncorrected_burn_caps_kms``, measured at that
     plan: when it breaks a cap, the problem is solved again with the
     caps, from the plan with those burns cut to them (``within_caps``), and, if nothing
     within the caps verifies from there, again from the GA's plan (cut the same way where it

@@ -1,4 +1,5 @@
-"""The planner node's ROS-free decisions: the slot grid, the measured tank, the Δv limit.
+"""The planner node's ROS-free decisions: the slot grid, the measured tank, the Δv limit,
+the engine the simulator flies.
 
 ``orbit_planner.ros.planner_node`` converts messages and calls these; they take
 plain values (a ``MissionInfo``-like object with ``start_time_s``, ``slot_s``,
@@ -8,14 +9,14 @@ they are tested without ROS. No rclpy here.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Mapping, Sequence
 
-from orbit_planner.autonomy import SlotGrid
-from orbit_sim.spacecraft import Propulsion
+from orbit_planner.flight.thrust import dv_used_kms
+from orbit_planner.types import SlotGrid
 
 __all__ = ['DEFAULT_GRID', 'SIM_STATUS_PREFIX', 'grid_mismatch', 'grid_from',
-           'dv_used_kms', 'sim_tank_report', 'max_burn_kms', 'max_dv_warning', 'replan_answer']
+           'dv_used_kms', 'sim_tank_report', 'max_burn_kms', 'max_dv_warning', 'replan_answer',
+           'engine_mismatch']
 
 #: The grid used when neither /mission nor a parameter gives it (the bundled mission).
 DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
@@ -37,14 +38,6 @@ def grid_from(override: Mapping[str, float], info=None) -> SlotGrid:
     return SlotGrid(override.get('mission_start_s', base.start_time_s),
                     override.get('slot_s', base.slot_s),
                     int(override.get('n_slots', base.n_slots)))
-
-
-def dv_used_kms(propulsion: Propulsion, propellant_left_kg: float) -> float:
-    """Δv (km/s) the tank has given when ``propellant_left_kg`` is left: its full
-    capacity less what is left gives (the rocket equation, its dry mass and Isp); below
-    0 when more is left than it started with."""
-    left = replace(propulsion, propellant_kg=float(propellant_left_kg)).dv_capacity_kms()
-    return propulsion.dv_capacity_kms() - left
 
 
 def sim_tank_report(craft: str, name: str, values: Mapping[str, str]) -> tuple[int, float] | None:
@@ -108,3 +101,33 @@ def replan_answer(history: list[dict], n_before: int, n_slots: int, t_s: float
         f'replanned slots {h["slot"]}..{n_slots - 1} from the state at t = {t_s:g} s: '
         f'fitness {h["fitness"]:.6g}, dv {h["dv_kms"] * 1000:.1f} m/s'
         + ('' if h['feasible'] else ' (infeasible: not flown)'))
+
+
+def engine_mismatch(engines, craft: str, propulsion, steerings=()) -> str | None:
+    """One sentence when the simulator's engine for ``craft`` (``/mission`` ``engines``:
+    (name, thrust N, Isp s, mass kg); ``steerings``: (name, steering)) differs from the
+    planner's ``propulsion``; None when they agree or the simulator does not say."""
+    theirs = next((e for e in engines if e[0] == craft), None)
+    steer = next((st for n, st in steerings if n == craft), None)
+    if theirs is None and steer is None:
+        return None
+    ours = (propulsion.thrust_n, propulsion.isp_s, propulsion.wet_mass_kg)
+    same = theirs is None or all(
+        a == b or (math.isfinite(a) and math.isfinite(b)
+                   and abs(a - b) <= 1e-9 * max(abs(a), abs(b)))
+        for a, b in zip(ours, theirs[1:]))
+    steer_same = steer is None or steer == propulsion.steering or propulsion.impulsive
+    if same and steer_same:
+        return None
+    parts_sim, parts_ours, keys = [], [], []
+    if not same:
+        parts_sim.append(f'thrust {theirs[1]:g} N, Isp {theirs[2]:g} s, {theirs[3]:g} kg')
+        parts_ours.append(f'{ours[0]:g} N, {ours[1]:g} s, {ours[2]:g} kg')
+        keys += ['thrust_n', 'isp_s', 'dry_mass_kg', 'propellant_kg']
+    if not steer_same:
+        parts_sim.append(f'steering {steer}')
+        parts_ours.append(f'steering {propulsion.steering}')
+        keys.append('steering')
+    return (f'{craft}: the simulator flies {", ".join(parts_sim)}, but the planner assumes '
+            f'{", ".join(parts_ours)}: set {", ".join(keys[:-1])}{" and " if len(keys) > 1 else ""}'
+            f'{keys[-1]} to match')

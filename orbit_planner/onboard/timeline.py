@@ -15,19 +15,16 @@ from goal 1's ideal end orbit (``ideal_end_elements``), and so on. Pure numpy.
 """
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
-from orbit_sim.dynamics import MU_EARTH_KM3_S2, Elements, elements_from_state
-from orbit_sim.goals import (RAD_PER_DEG, Goal, dv_reference_from_elements, fitness,
-                             goal_from_name)
+from orbit_sim.dynamics import MU_EARTH_KM3_S2, elements_from_state
+from orbit_sim.goals import Goal, fitness, goal_from_name
 
-__all__ = ['Phase', 'Timeline', 'parse_timeline', 'ideal_end_elements',
-           'dv_reference_timeline_kms', 'phase_result', 'PHASE_RE']
+__all__ = ['Phase', 'Timeline', 'parse_timeline', 'phase_result', 'PHASE_RE']
 
 #: One phase of a spec: a goal name, '@', a deadline slot (an integer).
 PHASE_RE = re.compile(r'^\s*([A-Za-z_][A-Za-z0-9_]*)\s*@\s*([0-9]+)\s*$')
@@ -125,63 +122,6 @@ def parse_timeline(spec: str, *, goal_of: Callable[[str], Goal] = goal_from_name
     if n_slots is not None:
         timeline.check_slots(n_slots)
     return timeline
-
-
-def ideal_end_elements(goal: Goal, el: Elements, time_s: float | None = None,
-                       mu: float = MU_EARTH_KM3_S2) -> Elements:
-    """The orbit a goal's textbook maneuver ends on, from elements ``el`` ``(N,)``, and
-    where along it the spacecraft is at the goal's deadline ``time_s`` seconds later.
-
-    Each targeted element takes its target; a goal that circularises (an ``e`` or
-    ``a_km`` target) ends circular at a* or, without a*, at the apoapsis (where
-    ``dv_reference_from_elements`` circularises); the other elements are kept. The
-    argument of latitude is the target's with a u target; without one it moves on by the
-    end orbit's mean motion times ``time_s`` (the phasing reference's own assumption:
-    on the end orbit from the start), so a later phasing phase starts from where the
-    spacecraft then is. ``time_s`` None keeps it.
-    """
-    t = goal.targets
-    a, e = np.atleast_1d(np.asarray(el.a_km, float)), np.atleast_1d(np.asarray(el.e, float))
-    circularise = 'e' in t or 'a_km' in t
-    a_end = np.full_like(a, t['a_km']) if 'a_km' in t else (a * (1 + e) if circularise else a)
-    e_end = np.full_like(e, t.get('e', 0.0)) if circularise else e
-
-    def angle(key: str, now) -> np.ndarray:
-        now = np.atleast_1d(np.asarray(now, float))
-        return np.full_like(now, t[key] * RAD_PER_DEG) if key in t else now
-
-    argp = angle('argp_deg', el.argp_rad)
-    nu = np.atleast_1d(np.asarray(el.nu_rad, float))
-    if 'u_deg' in t:                        # at the target argument of latitude u = ω + ν
-        nu = np.mod(t['u_deg'] * RAD_PER_DEG - argp, 2.0 * np.pi)
-    elif time_s is not None:                # u = ω + ν carried on, ω as the end orbit's
-        u_then = np.atleast_1d(np.asarray(el.argp_rad, float)) + nu + \
-            np.sqrt(mu / a_end**3) * float(time_s)
-        nu = np.mod(u_then - argp, 2.0 * np.pi)
-    return Elements(a_end, e_end, angle('i_deg', el.i_rad), angle('raan_deg', el.raan_rad),
-                    argp, nu)
-
-
-def dv_reference_timeline_kms(goals: Sequence[Goal], r_km, v_kms,
-                              mu: float = MU_EARTH_KM3_S2, *,
-                              deadlines_s: Sequence[float] | None = None) -> float:
-    """The textbook Δv of a timeline's changes in sequence (km/s): goal 1's reference
-    (``orbit_sim.goals.dv_reference_kms``) from the initial state, plus goal 2's from goal
-    1's ideal end orbit (``ideal_end_elements``), and so on. One goal: its reference.
-
-    ``deadlines_s``: each goal's deadline in seconds from the start; a time-dependent
-    goal's phasing is counted over the time from the previous deadline to its own.
-    """
-    el = elements_from_state(np.asarray(r_km, float), np.asarray(v_kms, float), mu)
-    el = Elements(*(np.atleast_1d(np.asarray(x, float)) for x in el))
-    total, before_s = 0.0, 0.0
-    for j, goal in enumerate(goals):
-        time_s = None if deadlines_s is None else float(deadlines_s[j]) - before_s
-        total += float(np.asarray(dv_reference_from_elements(goal, el, mu, time_s=time_s)
-                                  ).reshape(-1)[0])
-        before_s += 0.0 if time_s is None else time_s
-        el = ideal_end_elements(goal, el, time_s, mu)
-    return total if math.isfinite(total) else math.nan
 
 
 def phase_result(phase: Phase, r_km, v_kms, tolerance: float,

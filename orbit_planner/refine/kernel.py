@@ -1,6 +1,6 @@
 """The refinement's constraint values and their Jacobian in one compiled call.
 
-``orbit_planner.refine`` solves for burns ``(n_burns, 3)`` ECI km/s at fixed slots.
+``orbit_planner.refine.search`` solves for burns ``(n_burns, 3)`` ECI km/s at fixed slots.
 Each SLSQP iteration needs the goal's signed terms of the final orbit and the perigee
 after every burn (the constraints' raw values), and their derivatives. Flown as a
 numpy batch that is ~20 array calls of a few µs each per iterate, which outweighs the
@@ -11,7 +11,7 @@ slot (the arcs before it are not flown again). A time-dependent goal (``u_deg``)
 scored after a coast from the last burn to the end of the horizon (``tail_s``), as
 ``RefineProblem.fly`` scores it. ``TERM_CODES`` names the goal terms.
 
-``SlsqpRows`` goes one step further for the solve (``orbit_planner.refine_solve``): the
+``SlsqpRows`` goes one step further for the solve (``orbit_planner.refine.solve``): the
 flight, SLSQP's inequality rows and their Jacobian, the cost and its gradient, and the
 check that an iterate likely verifies, each one compiled call per iterate. Assembled in
 numpy those cost ~0.3 ms an iteration against the flight's ~0.05 ms (measured on the
@@ -173,7 +173,7 @@ if AVAILABLE:
                     h, tol, margin, inside, bad, term_group, term_weight, n_groups, budget,
                     eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
         """SLSQP's inequality rows (≥ 0) at x, and with ``with_jac`` their Jacobian, as
-        ``orbit_planner.refine_solve._Objective`` lays them out: one bound per phase
+        ``orbit_planner.refine.solve._Objective`` lays them out: one bound per phase
         1 − margin − Σ w s, then s − t/tol, s + t/tol, perigee ratio − inside, the budget
         row (when ``budget`` is finite) and one row per capped burn. x = [burns in
         ``unit`` km/s, slacks in tolerances]; ``vals``/``jac`` are the flight's buffers."""

@@ -4,36 +4,32 @@
 spacecraft (the onboard two-body model, compiled kernel when numba is there) and
 scores them for the objective: ``paper`` (goal fitness alone) or ``fuel`` (reach
 ``goal_tolerance`` with the least Δv; lexicographic in the local search).
-The operators are in ``orbit_planner.operators``, the local search in
-``orbit_planner.local_search`` and the loop in ``orbit_planner.ga``.
+The operators are in ``orbit_planner.search.operators``, the local search in
+``orbit_planner.search.local_search`` and the loop in ``orbit_planner.search.ga``.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner import _kernel
-from orbit_planner.encoding import PlanEncoding, validate_genes
-from orbit_planner.engine import capped_levels_kms
-from orbit_planner.goals import Goal, dv_reference_from_elements, dv_reference_kms, fitness
-from orbit_planner.phase_scoring import timeline_scores
-from orbit_planner.timeline import dv_reference_timeline_kms
+from orbit_planner.search import kernel as _kernel
+from orbit_planner.search.encoding import validate_genes
+from orbit_sim.goals import Goal, dv_reference_from_elements, dv_reference_kms, fitness
+from orbit_planner.search.phase_scoring import timeline_scores
+from orbit_planner.types import Evaluation, GAConfig
+from orbit_sim.goals import dv_reference_timeline_kms
 from orbit_sim.dynamics import (
-    MU_EARTH_KM3_S2,
     R_EARTH_KM,
     Elements,
     elements_from_state,
     kepler_step_soa,
 )
 from orbit_sim.frames import vnb_basis
-from orbit_sim.spacecraft import STEERINGS
 
-__all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
-           'PlanEvaluator', 'Evaluation', 'lex_best', 'lex_better']
+__all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'PlanEvaluator', 'lex_best',
+           'lex_better']
 
 #: Gene values of the paper's encoding (idle and six inertial directions).
 N_GENE_VALUES = 7
@@ -52,146 +48,8 @@ _LEX_SAME = 1e-9
 #: A local-search move must gain at least this much score (fitness or km/s): smaller gains
 #: are noise-level and cost a whole neighbourhood evaluation each.
 _MIN_GAIN = 1e-4
-OBJECTIVES = ('paper', 'fuel')
-#: Values of ``GAConfig.refine`` (``orbit_planner.refine``).
-REFINE_MODES = ('none', 'continuous')
 
 Genes = NDArray[np.int8]
-
-
-@dataclass(frozen=True)
-class GAConfig:
-    """GA and plan settings; defaults are the paper's values or documented choices."""
-
-    n_slots: int = 30                 # the paper: thirty impulses
-    slot_s: float = 1200.0            # the paper: one every 20 minutes
-    frame: str = 'eci'                # 'eci' (the paper) or 'vnb' (local orbital frame)
-    dv_levels_kms: tuple[float, ...] = (0.2,)   # impulse sizes (the paper: one, see README)
-    directions: str = 'axes'          # 'axes' (±1, ±2, ±3: the paper) or 'diagonal' (+12)
-    objective: str = 'paper'          # 'paper' (goal fitness) or 'fuel' (tolerance, least Δv)
-    goal_tolerance: float = 0.01      # fuel: the fitness a plan must reach
-    fuel_weight: float = 0.01         # fuel: evolution penalty per Δv_ref of Δv
-    idle_prob: float | None = None    # P(idle) of a random gene; None: uniform (the paper)
-    dv_budget_kms: float = math.inf   # Δv the propellant on board can give (rocket equation)
-    pop_size: int = 100               # per population (two populations)
-    generations: int = 200            # the paper: 200 generations
-    elite: int = 20                   # best plans kept unchanged per population (see README)
-    mutation_rate: float = 0.02       # per gene, even where the parents agree
-    interbreed_every: int = 5         # the paper: every five generations
-    stagnation_generations: int = 12  # no improvement this long in both → immigrants
-    stagnation_tol: float = 1e-6      # an improvement smaller than this is none
-    immigrant_keep_prob: float = 0.8  # immigrant genes copied from the best plan
-    polish_rounds: int = 20           # final window local search (0 = the paper's GA)
-    polish_width: int = 0             # widest window of the local search (0: ~700 plans)
-    restarts: int = 1                 # independent evolutions + polish; the best one wins
-    transfer_tries: int = 4           # fuel polish: samples of transfer moves in a row that
-                                      # may bring nothing before it stops
-    #: fuel polish: rounds it may take once the plan is within goal_tolerance (None: no
-    #: such stop). With the continuous refinement 2: the refinement trims the Δv.
-    polish_past_goal: int | None = None
-    min_perigee_alt_km: float = 200.0
-    mu: float = MU_EARTH_KM3_S2
-    #: Finite burns (orbit_planner.engine): (thrust N, Isp s, mass kg at the start); the
-    #: levels are then capped to what one slot's burn delivers. None: impulses.
-    engine: tuple[float, float, float] | None = None
-    #: How a finite burn points (``orbit_sim.spacecraft.STEERINGS``), as the simulator's
-    #: ``<sc>.steering``: the finite-burn prediction flies it so.
-    steering: str = 'inertial'
-    refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
-    #: The largest |Δv| of one command (km/s): levels and refined burns are capped to it.
-    #: The simulator's max_dv_mps default (1000 m/s); a planner node takes its /mission's.
-    max_burn_kms: float = 1.0
-    refine_margin: float = 0.0        # refinement: fraction of goal_tolerance left free
-    #: refinement: the engine's 1-σ execution errors (as the simulator's parameters of the
-    #: same names) the last two slots' burns are sized for, since their errors are never
-    #: measured (``orbit_planner.uncorrected_burns``, within refine_margin); 0 and 0, or
-    #: refine_margin 0: no such bound.
-    exec_error_magnitude: float = 0.0
-    exec_error_pointing_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        # Sorted, as the encoding keeps them (smallest first), so both say the same.
-        object.__setattr__(self, 'dv_levels_kms',
-                           tuple(sorted(float(x) for x in self.dv_levels_kms)))
-        checks = [
-            (self.n_slots >= 1, 'n_slots must be >= 1'),
-            (self.slot_s > 0, 'slot_s must be > 0'),
-            (self.objective in OBJECTIVES,
-             f'objective must be one of {", ".join(OBJECTIVES)}, not {self.objective!r}'),
-            (np.isfinite(self.goal_tolerance) and self.goal_tolerance > 0,
-             f'goal_tolerance must be finite and > 0, got {self.goal_tolerance}'),
-            (np.isfinite(self.fuel_weight) and self.fuel_weight >= 0,
-             f'fuel_weight must be finite and >= 0, got {self.fuel_weight}'),
-            (not np.isnan(self.dv_budget_kms) and self.dv_budget_kms >= 0,
-             f'dv_budget_kms must be >= 0, got {self.dv_budget_kms}'),
-            (self.idle_prob is None or 0.0 <= self.idle_prob < 1.0,
-             f'idle_prob must be in [0, 1) or None, got {self.idle_prob}'),
-            (self.pop_size >= 4, 'pop_size must be >= 4'),
-            (self.generations >= 0, 'generations must be >= 0'),
-            (0 <= self.elite < self.pop_size, 'elite must be in [0, pop_size)'),
-            (0.0 <= self.mutation_rate <= 1.0, 'mutation_rate must be in [0, 1]'),
-            (self.interbreed_every >= 1, 'interbreed_every must be >= 1'),
-            (self.stagnation_generations >= 1, 'stagnation_generations must be >= 1'),
-            (0.0 <= self.immigrant_keep_prob <= 1.0, 'immigrant_keep_prob must be in [0, 1]'),
-            (self.polish_rounds >= 0, 'polish_rounds must be >= 0'),
-            (self.polish_width >= 0, 'polish_width must be >= 0'),
-            (self.restarts >= 1, 'restarts must be >= 1'),
-            (self.transfer_tries >= 1, 'transfer_tries must be >= 1'),
-            (self.polish_past_goal is None or self.polish_past_goal >= 0,
-             f'polish_past_goal must be >= 0 or None, not {self.polish_past_goal}'),
-            (self.min_perigee_alt_km > -R_EARTH_KM, 'min_perigee_alt_km is below the centre'),
-            (self.steering in STEERINGS,
-             f'steering must be one of {", ".join(STEERINGS)}, not {self.steering!r}'),
-        ]
-        checks += _refine_checks(self)
-        for ok, msg in checks:
-            if not ok:
-                raise ValueError(msg)
-        self.encoding  # validates frame and levels  # noqa: B018
-
-    @property
-    def encoding(self) -> PlanEncoding:
-        """The plan encoding: the levels capped to one slot's burn (``engine``) and to the
-        largest command the simulator accepts (``max_burn_kms``), equal ones merged."""
-        levels = self.dv_levels_kms if self.engine is None else \
-            capped_levels_kms(self.dv_levels_kms, self.engine, self.slot_s)
-        if max(levels) > self.max_burn_kms:
-            levels = tuple(dict.fromkeys(min(x, self.max_burn_kms) for x in levels))
-        return PlanEncoding(self.frame, levels, self.directions)
-
-    @property
-    def n_values(self) -> int:
-        return self.encoding.n_values
-
-
-def _refine_checks(cfg: GAConfig) -> list[tuple[bool, str]]:
-    """The ``refine`` setting's checks: a known mode, and continuous only for the fuel
-    objective (the paper's objective has no Δv to lower)."""
-    return [(cfg.refine in REFINE_MODES,
-             f'refine must be one of {", ".join(REFINE_MODES)}, not {cfg.refine!r}'),
-            (cfg.refine == 'none' or cfg.objective == 'fuel',
-             f'refine {cfg.refine!r} needs the fuel objective, not {cfg.objective!r}'),
-            (cfg.max_burn_kms > 0, f'max_burn_kms must be > 0, not {cfg.max_burn_kms}'),
-            (0.0 <= cfg.refine_margin < 1.0,
-             f'refine_margin must be in [0, 1), not {cfg.refine_margin}'),
-            (math.isfinite(cfg.exec_error_magnitude) and 0.0 <= cfg.exec_error_magnitude < 1.0,
-             f'exec_error_magnitude must be in [0, 1), not {cfg.exec_error_magnitude}'),
-            (math.isfinite(cfg.exec_error_pointing_deg)
-             and 0.0 <= cfg.exec_error_pointing_deg < 90.0,
-             f'exec_error_pointing_deg must be in [0, 90), not {cfg.exec_error_pointing_deg}')]
-
-
-class Evaluation(NamedTuple):
-    """A batch of plans, ``(M,)`` each: goal fitness (``INFEASIBLE`` when infeasible),
-    feasibility, total Δv (km/s), the score the evolution ranks by, the lexicographic
-    score of the final search, and the elements of each final orbit."""
-
-    fitness: NDArray[np.float64]
-    feasible: NDArray[np.bool_]
-    elements: Elements
-    dv_kms: NDArray[np.float64]
-    score: NDArray[np.float64]
-    lex: NDArray[np.float64]
 
 
 class PlanEvaluator:
@@ -199,7 +57,7 @@ class PlanEvaluator:
 
     The planner's onboard model is ``orbit_sim.dynamics`` (two-body). ``backend``
     is ``'numpy'`` (one batched Kepler call per slot), ``'numba'`` (the same
-    equations fused into one compiled loop, ``orbit_planner._kernel``) or
+    equations fused into one compiled loop, ``orbit_planner.search.kernel``) or
     ``'auto'`` (numba when it is installed and not disabled). The evaluator's
     ``config`` is the one source of the plan and GA settings.
     """
@@ -228,7 +86,7 @@ class PlanEvaluator:
         #: same orbit in two-body motion, so today's results stay to the bit).
         self.end_coast_s = config.slot_s if goal.time_dependent else 0.0
         #: A timeline's phases before the end goal: (goal, deadline slot relative to slot 0,
-        #: in 1..n_slots-1), scored at their deadline states (``orbit_planner.phase_scoring``).
+        #: in 1..n_slots-1), scored at their deadline states (``orbit_planner.search.phase_scoring``).
         self.phases = _checked_phases(phases, config.n_slots)
         if not self.phases:
             ref = dv_reference_kms(goal, r0, v0, config.mu,

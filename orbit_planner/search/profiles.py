@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any, Mapping, Sequence
 
-from orbit_planner.evaluator import REFINE_MODES
-from orbit_planner.ga import GAConfig
+from orbit_planner.types import REFINE_MODES
+from orbit_planner.types import GAConfig
 
 __all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'REFINE_SETTINGS', 'ga_config', 'parse_levels_mps',
            'describe', 'settings_of']
@@ -26,7 +26,7 @@ __all__ = ['PROFILES', 'OBJECTIVE_SETTINGS', 'REFINE_SETTINGS', 'ga_config', 'pa
 PROFILES: dict[str, dict[str, Any]] = {
     'paper': {'frame': 'eci', 'dv_levels_kms': (0.2,), 'directions': 'axes',
               'objective': 'paper', 'refine': 'none'},
-    # refine: the best plan's burns made continuous (orbit_planner.refine).
+    # refine: the best plan's burns made continuous (orbit_planner.refine.search).
     'fuel': {'frame': 'vnb', 'dv_levels_kms': (0.05, 0.1, 0.2, 0.4), 'directions': 'diagonal',
              'objective': 'fuel', 'refine': 'continuous'},
 }

@@ -1,4 +1,4 @@
-"""The continuous problem of ``orbit_planner.refine``: Δv plans flown with the GA's model.
+"""The continuous problem of ``orbit_planner.refine.search``: Δv plans flown with the GA's model.
 
 ``RefineProblem`` flies batches of burns ``(M, n_burns, 3)`` (ECI, km/s) at given
 slots from one state with two-body Kepler steps (``orbit_sim._jit._kepler`` in a
@@ -14,8 +14,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner import refine_kernel
-from orbit_planner.refine_kernel import TERM_CODES
+from orbit_planner.flight.thrust import slot_cap_kms
+from orbit_planner.refine import kernel as refine_kernel
+from orbit_planner.refine.kernel import TERM_CODES
 from orbit_sim import _jit
 from orbit_sim.dynamics import elements_from_state, kepler_step_soa
 from orbit_sim.goals import Goal, fitness
@@ -98,7 +99,7 @@ class RefineProblem:
         self.terms = tuple(goal.targets)
         self.weights = np.array([goal.weight(k) for k in self.terms])
         #: A timeline's phases before the end goal: (goal, deadline slot), each met at the
-        #: state after the burns of slots < deadline (``orbit_planner.phase_scoring``).
+        #: state after the burns of slots < deadline (``orbit_planner.search.phase_scoring``).
         self.phases = tuple((g, int(d)) for g, d in phases)
         #: One fitness bound per phase, the end goal's last: (its terms' slice of
         #: ``timeline_terms``, their weights).
@@ -108,7 +109,7 @@ class RefineProblem:
             groups.append((slice(start, start + w.size), w))
             start += w.size
         self.groups, self.n_terms = tuple(groups), start
-        # The compiled flights' goal (orbit_planner.refine_kernel): codes, targets in km/rad;
+        # The compiled flights' goal (orbit_planner.refine.kernel): codes, targets in km/rad;
         # a timeline (phases scored at their deadlines) flies the numpy batch.
         self.compiled = refine_kernel.AVAILABLE and not self.phases and \
             all(k in TERM_CODES for k in self.terms)
@@ -125,12 +126,9 @@ class RefineProblem:
         cfg = ev.config
         bound = np.full(cfg.n_slots, float(cfg.max_burn_kms))
         if cfg.engine is not None:
-            # The engine's window (orbit_planner.engine): no burn longer than its slot, the
-            # same cap as the GA's levels.
-            from orbit_planner.engine import CAP_MARGIN, one_slot_dv_kms
-            thrust_n, isp_s, mass_kg = cfg.engine
-            bound = np.minimum(bound, CAP_MARGIN * one_slot_dv_kms(mass_kg, thrust_n, isp_s,
-                                                                   cfg.slot_s))
+            # The engine's window (orbit_planner.flight.thrust): no burn longer than its slot,
+            # the same cap as the GA's levels.
+            bound = np.minimum(bound, slot_cap_kms(cfg.engine, cfg.slot_s))
         if max_dv_kms is not None:
             bound = np.minimum(bound, np.asarray(max_dv_kms, dtype=np.float64).reshape(-1))
         return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
@@ -191,7 +189,7 @@ class RefineProblem:
         """[signed goal terms (``timeline_terms``), perigee / minimum − 1 after each burn] of
         burns ``dv_kms`` ``(n_burns, 3)`` at ``slots``, and with ``fd_step_kms`` their
         central-difference Jacobian ``(n_values, 3·n_burns)`` (else None): one compiled call
-        (``orbit_planner.refine_kernel``), or one numpy batch of every perturbation.
+        (``orbit_planner.refine.kernel``), or one numpy batch of every perturbation.
         ``e_smooth`` > 0: a goal of e = 0 scores sqrt(e² + e_smooth²) (smooth at e = 0, where
         least-Δv plans tend to end, and never below e)."""
         if self.compiled and refine_kernel.AVAILABLE:

@@ -25,7 +25,7 @@ Safety (issue #9): a plan the GA reports infeasible is never commanded; that
 slot flies idle (a zero Δv is still sent so a lockstep simulator does not
 wait), the report is ERROR, and the next slot plans again from scratch.
 
-``orbit_planner.closed_loop.fly_closed_loop`` drives a ``orbit_sim.mission.MissionSim``
+``orbit_planner.onboard.closed_loop.fly_closed_loop`` drives a ``orbit_sim.mission.MissionSim``
 with one cycle per spacecraft in lockstep: every slot's command exists before the slot
 is applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 """
@@ -40,24 +40,18 @@ from typing import Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.engine import engine_outputs, primer_plan
-from orbit_planner.ga import GAConfig, GAResult, Generation, PlanEvaluator, plan_report, run_ga
-from orbit_planner.cycle_types import (REPLAN_WHEN, Command, CycleConfig, Level,  # noqa: F401
-                                       Output, PlanOut, Report, SlotGrid)
-from orbit_planner.goals import Goal
-from orbit_planner.timeline import Timeline, phase_result
-from orbit_sim._moved import moved_names
+from orbit_planner.onboard.weak_engine import engine_outputs
+from orbit_planner.search.primer import primer_plan
+from orbit_planner.search.evaluator import PlanEvaluator
+from orbit_planner.search.ga import GAResult, Generation, plan_report, run_ga
+from orbit_planner.types import (Command, CycleConfig, GAConfig, Level, Output, PlanOut,
+                                 Report, SlotGrid)
+from orbit_sim.goals import Goal
+from orbit_planner.onboard.timeline import Timeline, phase_result
 from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.spacecraft import G0_MPS2, burn_duration_s
 
-__all__ = ['Level', 'SlotGrid', 'CycleConfig', 'Command', 'PlanOut', 'Report', 'OnboardCycle']
-
-# The ROS-free closed loop, here in 0.1.0, moved out in 0.2.0 (closed_loop imports this
-# module): deprecated aliases until 0.4.0, importing closed_loop when read.
-__getattr__ = moved_names(__name__, dict.fromkeys(
-    ['fly_closed_loop', 'ClosedLoopResult', 'cycles_for'], 'orbit_planner.closed_loop'),
-    moved_in='0.2.0', removed_in='0.4.0')
-
+__all__ = ['OnboardCycle']
 
 class OnboardCycle:
     """One spacecraft's onboard cycle over a slot grid (see the module docstring).
@@ -77,7 +71,7 @@ class OnboardCycle:
                  on_progress: Callable[[Report], None] | None = None,
                  plan_cache: dict | None = None, timeline: Timeline | None = None) -> None:
         self.goal, self.config = goal, config
-        #: The mission's phases (``orbit_planner.timeline``): ``goal`` alone is the one phase
+        #: The mission's phases (``orbit_planner.onboard.timeline``): ``goal`` alone is the one phase
         #: due at the last slot. With a timeline each phase's result is reported at its
         #: deadline (``phase_results``); ``goal`` is then the phase in force.
         self.report_phases = timeline is not None
@@ -301,7 +295,7 @@ class OnboardCycle:
         With ``replan_when='needed'`` the rest of the plan is flown once with the
         onboard model from the predicted state at slot k: if it stays feasible
         and within the goal tolerance (a refined plan: within
-        ``orbit_planner.uncorrected_burns.keep_tolerance``, halfway into the margin it
+        ``orbit_planner.refine.uncorrected_burns.keep_tolerance``, halfway into the margin it
         was aimed with, so the rest is left for the errors to come), it is kept (its VNB
         impulses resolved at the new state) and no GA runs. Returns the kept plan
         from slot k (its Δv and the positions predicted from this state: what is
@@ -341,8 +335,8 @@ class OnboardCycle:
 
     def _keep_refined(self, k: int, r_km, v_kms, cfg: GAConfig):
         """``keep_plan`` for a refined plan: its ECI burns from slot k flown from this state."""
-        from orbit_planner.refine import check_refined_tail
-        from orbit_planner.uncorrected_burns import keep_tolerance
+        from orbit_planner.refine.search import check_refined_tail
+        from orbit_planner.refine.uncorrected_burns import keep_tolerance
         dv = self.plan_dv_kms[k - self.plan_start:]
         ok, fit, total, positions = check_refined_tail(
             self._evaluator(k, r_km, v_kms, cfg), dv,
@@ -415,7 +409,7 @@ class OnboardCycle:
         if seeds:
             cfg = replace(cfg, restarts=1, transfer_tries=1)
         ev = self._evaluator(k, r_km, v_kms, cfg)
-        primer = primer_plan(ev)                   # a weak engine's seed (orbit_planner.engine)
+        primer = primer_plan(ev)                   # a weak engine's seed (search.primer)
         if primer is not None:
             seeds = [*seeds, primer]
         # A command must arrive before its burn ignites: half the longest burn before t_k.
@@ -470,7 +464,7 @@ class OnboardCycle:
         res, ev = planned
         self.history[-1]['dv_ref_kms'] = plan_report(ev, res.plan)['dv_ref_kms']
         if res.dv_eci_kms is not None:
-            from orbit_planner.refine import check_refined_tail
+            from orbit_planner.refine.search import check_refined_tail
             return check_refined_tail(ev, res.dv_eci_kms)[3]
         return ev.trajectory(res.plan)[0][:-1]
 
@@ -532,7 +526,7 @@ class OnboardCycle:
                          f'than the textbook {need * 1000:.0f} m/s of goal {self.goal.name}',
                          {'dv_budget_mps': have * 1000, 'dv_ref_mps': need * 1000})
         r_pred, engine_reports = engine_outputs(self, k, ev, self.plan_dv_kms, need, r_pred)
-        yield from engine_reports                  # finite burns (orbit_planner.engine)
+        yield from engine_reports                  # finite burns (onboard.weak_engine)
         if res.feasible:
             yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
                           r_pred)
@@ -541,5 +535,5 @@ class OnboardCycle:
 
 def _refine_values(res: GAResult) -> dict:
     """Diagnostics values of the plan's continuous refinement, if it had one."""
-    from orbit_planner.refine import refine_values
+    from orbit_planner.refine.search import refine_values
     return refine_values(res.refined)

@@ -1,7 +1,7 @@
 """One SLSQP solve of the refinement: free burns at fixed slots, least Σ|Δv| (scipy's SLSQP,
-driven by ``orbit_planner.slsqp_loop``).
+driven by ``orbit_planner.refine.slsqp_loop``).
 
-``solve_slots`` solves the problem of ``orbit_planner.refine`` for the burns at a given
+``solve_slots`` solves the problem of ``orbit_planner.refine.search`` for the burns at a given
 set of slots from a start: the cost Σ sqrt(|Δv|² + ε²), one L1 fitness bound per phase
 (slacks s_k ≥ ±t_k, Σ w_k s_k ≤ tolerance·(1 − margin)), the perigee after every burn, the
 Δv budget and per-slot |Δv| bounds. ``_Objective`` gives SLSQP the constraints and their
@@ -26,9 +26,9 @@ try:
 except ImportError:  # pragma: no cover - depends on the install
     threadpool_limits = None
 
-from orbit_planner import refine_kernel
-from orbit_planner.refine_problem import RefineProblem
-from orbit_planner.slsqp_loop import EXIT_MODES, slsqp
+from orbit_planner.refine import kernel as refine_kernel
+from orbit_planner.refine.problem import RefineProblem
+from orbit_planner.refine.slsqp_loop import EXIT_MODES, slsqp
 
 __all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'Solve', 'modes_note',
            'one_blas_thread', 'one_blas_thread_for_process']

@@ -17,15 +17,16 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from orbit_planner.autonomy import REPLAN_WHEN, CycleConfig
-from orbit_planner.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
-from orbit_planner.engine import BURN_MODELS, engine_of
-from orbit_planner.fleet import FleetMember
-from orbit_planner.evaluator import REFINE_MODES
-from orbit_planner.ga import GAConfig
-from orbit_planner.goals import PRESETS, Goal, goal_from_name
-from orbit_planner.profiles import PROFILES, ga_config, parse_levels_mps
-from orbit_planner.timeline import Timeline, parse_timeline
+from orbit_planner.types import REPLAN_WHEN, CycleConfig
+from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION, PATTERNS, Constellation
+from orbit_planner.flight.thrust import engine_of
+from orbit_planner.types import BURN_MODELS
+from orbit_planner.fleet.negotiation import FleetMember
+from orbit_planner.types import REFINE_MODES
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import PRESETS, Goal, goal_from_name
+from orbit_planner.search.profiles import PROFILES, ga_config, parse_levels_mps
+from orbit_planner.onboard.timeline import Timeline, parse_timeline
 from orbit_sim.parameters import ParamSpec, with_default
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 from orbit_sim.spacecraft import DEFAULT_PROPULSION, STEERINGS, Propulsion

@@ -12,10 +12,11 @@ from typing import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.autonomy import Command, CycleConfig, OnboardCycle, Report, SlotGrid
-from orbit_planner.ga import GAConfig
-from orbit_planner.goals import Goal
-from orbit_planner.planner_core import dv_used_kms
+from orbit_planner.onboard.cycle import OnboardCycle
+from orbit_planner.types import Command, CycleConfig, Report, SlotGrid
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import Goal
+from orbit_planner.flight.thrust import dv_used_kms
 
 __all__ = ['ClosedLoopResult', 'fly_closed_loop', 'cycles_for', 'reported_dv_used_kms']
 
@@ -98,6 +99,6 @@ def _end_of_mission(sim, cycles: Mapping[str, OnboardCycle], reports: dict) -> N
 def cycles_for(names: Sequence[str], goal: Goal, ga_config: GAConfig, grid: SlotGrid,
                config: CycleConfig, *, timeline=None) -> dict[str, OnboardCycle]:
     """One cycle per spacecraft with the same settings (lockstep, no sim-time stops);
-    ``timeline``: the same ``orbit_planner.timeline.Timeline`` for each, if given."""
+    ``timeline``: the same ``orbit_planner.onboard.timeline.Timeline`` for each, if given."""
     return {n: OnboardCycle(goal, ga_config, grid, config, timeline=timeline) for n in names}
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.goals import dv_reference_from_elements, fitness
+from orbit_sim.goals import dv_reference_from_elements, fitness
 
 __all__ = ['timeline_scores', 'phase_fitness']
 
@@ -33,7 +33,7 @@ __all__ = ['timeline_scores', 'phase_fitness']
 def timeline_scores(ev, genes: NDArray[np.int8], final, infeasible: float, cap: float,
                     lex_offset: float):
     """``final`` (the end goal's ``Evaluation`` of ``genes``) with ``ev.phases`` scored too."""
-    from orbit_planner.evaluator import Evaluation
+    from orbit_planner.types import Evaluation
     cfg = ev.config
     tol = cfg.goal_tolerance
     ok = final.feasible.copy()

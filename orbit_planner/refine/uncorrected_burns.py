@@ -6,7 +6,7 @@ ends, and a least-Δv plan tends to put its largest burn there. Given the engine
 errors, ``uncorrected_burn_caps_kms`` bounds those burns so that a 2-σ error fits in the
 margin the refinement leaves free, and ``within_caps`` turns a plan that breaks the bounds
 into a solve's first guess; ``keep_tolerance`` is where a kept refined plan is replanned.
-Used by ``orbit_planner.refine.refine_evaluated_plan``. Pure numpy.
+Used by ``orbit_planner.refine.search.refine_evaluated_plan``. Pure numpy.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.refine_problem import RefineProblem, primer_kms
+from orbit_planner.refine.problem import RefineProblem, primer_kms
 
 __all__ = ['FINAL_BURN_SIGMAS', 'UNCORRECTED_SLOTS', 'exec_error_sigma',
            'uncorrected_burn_caps_kms', 'keep_tolerance', 'within_caps', 'cut_to_caps']

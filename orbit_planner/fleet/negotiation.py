@@ -9,7 +9,7 @@ The ROS adapter (``orbit_planner.ros.fleet_link``) only moves them over a topic.
 
 1. Every member broadcasts, every ``period_s``, a heartbeat carrying its own
    cost row (Δv to each target: each plane, or each (plane, slot) of a phased
-   pattern, ``orbit_planner.constellation``), the member set
+   pattern, ``orbit_planner.fleet.constellation``), the member set
    it currently sees, and ``proposal``: a hash of (design, members, their rows).
 2. A member's view is itself plus every sender heard within
    ``heartbeat_timeout_s`` (judged at the last message it heard when it has heard no

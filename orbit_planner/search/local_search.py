@@ -11,8 +11,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.encoding import PlanEncoding
-from orbit_planner.evaluator import (
+from orbit_planner.search.encoding import PlanEncoding
+from orbit_planner.search.evaluator import (
     _MIN_GAIN,
     N_GENE_VALUES,
     Genes,

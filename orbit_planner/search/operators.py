@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.evaluator import N_GENE_VALUES, Genes
+from orbit_planner.search.evaluator import N_GENE_VALUES, Genes
 
 __all__ = ['random_genes', 'random_population', 'rank_probabilities', 'select_parents',
            'mate', 'immigrants']

@@ -1,11 +1,11 @@
 """The paper's genetic algorithm for impulse strings, batched in pure numpy: the loop.
 
-The evaluator (``orbit_planner.evaluator``), the operators (``orbit_planner.operators``)
-and the local search (``orbit_planner.local_search``) are re-exported here.
+The evaluator (``orbit_planner.search.evaluator``), the operators (``orbit_planner.search.operators``)
+and the local search (``orbit_planner.search.local_search``) are re-exported here.
 
 A plan is ``n_slots`` genes (int8). With the paper's encoding a gene is 0 idle
 or 1..6, an impulse of 0.2 km/s along +x, +y, +z, −x, −y, −z of the inertial
-frame; ``orbit_planner.encoding`` generalises that to several impulse levels
+frame; ``orbit_planner.search.encoding`` generalises that to several impulse levels
 and to the local VNB frame. Slot k's impulse is applied at t0 + k·slot_s, then
 the state is propagated one slot.
 
@@ -34,38 +34,14 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
-from orbit_planner.evaluator import (  # noqa: F401
-    DIRECTIONS,
-    INFEASIBLE,
-    N_GENE_VALUES,
-    OBJECTIVES,
-    Evaluation,
-    GAConfig,
-    Genes,
-    PlanEvaluator,
-    lex_best,
-    lex_better,
-)
-from orbit_planner.goals import goal_terms
-from orbit_planner.local_search import (  # noqa: F401
-    polish,
-    transfer_count,
-    transfer_neighbours,
-    window_neighbours,
-)
-from orbit_planner.operators import (  # noqa: F401
-    immigrants,
-    mate,
-    random_genes,
-    random_population,
-    rank_probabilities,
-    select_parents,
-)
+from orbit_planner.search.evaluator import Genes, PlanEvaluator, lex_best, lex_better
+from orbit_planner.search.local_search import polish
+from orbit_planner.search.operators import (immigrants, mate, random_population,
+                                            rank_probabilities, select_parents)
+from orbit_planner.types import GAConfig
+from orbit_sim.goals import goal_terms
 
-__all__ = ['N_GENE_VALUES', 'DIRECTIONS', 'INFEASIBLE', 'OBJECTIVES', 'GAConfig',
-           'PlanEvaluator', 'Evaluation', 'GAResult', 'Generation', 'rank_probabilities',
-           'select_parents', 'mate', 'immigrants', 'random_genes', 'random_population', 'run_ga', 'plan_report',
-           'window_neighbours', 'transfer_neighbours', 'transfer_count', 'polish']
+__all__ = ['GAResult', 'Generation', 'run_ga', 'plan_report']
 
 
 class Generation(NamedTuple):
@@ -105,7 +81,7 @@ class GAResult:
     interbreed_generations: int = 0
     #: With ``refine: continuous``: the plan to fly, ECI Δv per slot ``(n_slots, 3)`` km/s
     #: (``plan`` stays the GA's genes, the warm start of the next replan), and how the
-    #: refinement went (``orbit_planner.refine.RefineResult``). ``fitness``, ``dv_kms``
+    #: refinement went (``orbit_planner.refine.search.RefineResult``). ``fitness``, ``dv_kms``
     #: and ``score`` are the refined plan's.
     dv_eci_kms: np.ndarray | None = None
     refined: object | None = None
@@ -245,7 +221,7 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
     the generations or earlier when ``should_stop()`` is true or
     ``time.monotonic()`` passes ``deadline``: it is anytime, always returning
     the best plan so far. With ``refine: continuous`` the best plan's burns are then
-    refined as free ECI vectors (``orbit_planner.refine``; ``max_dv_kms``: optional
+    refined as free ECI vectors (``orbit_planner.refine.search``; ``max_dv_kms``: optional
     per-slot bound on |Δv|, km/s, the engine's thrust window).
     """
     cfg = evaluator.config
@@ -287,7 +263,7 @@ def run_ga(evaluator: PlanEvaluator, rng: np.random.Generator, *,
 def _refine(evaluator: PlanEvaluator, result: GAResult, stop: Callable[[], bool],
             max_dv_kms, t_start: float) -> GAResult:
     """``result`` with its plan refined as continuous burns (kept when none verifies)."""
-    from orbit_planner.refine import refine_evaluated_plan
+    from orbit_planner.refine.search import refine_evaluated_plan
     ref = refine_evaluated_plan(evaluator, result.plan, should_stop=stop, max_dv_kms=max_dv_kms)
     fields = dict(refined=ref, wall_s=time.perf_counter() - t_start)
     if ref.improved:
