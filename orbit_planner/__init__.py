@@ -13,7 +13,7 @@ alias_modules({_P + old: tuple(h if h.startswith('orbit_sim') else _P + h for h 
     'closed_loop': ('onboard.closed_loop',),
     'constellation': ('fleet.constellation',),
     'cycle_types': ('types',),
-    'encoding': ('search.encoding',),
+    'encoding': ('flight.encoding',),
     'engine': ('flight.thrust', 'onboard.weak_engine', 'search.primer', 'flight.reference',
                'node.decisions', 'types'),
     'evaluator': ('search.evaluator', 'types'),

@@ -3,7 +3,7 @@ and what the onboard cycle yields.
 
 The leaf of ``orbit_planner``: the search, the refinement, the cycle, the node and the ROS
 adapter all take these, and this module imports from the package only the two formula
-modules a ``GAConfig`` validates its encoding with (``orbit_planner.search.encoding``,
+modules a ``GAConfig`` validates its encoding with (``orbit_planner.flight.encoding``,
 ``orbit_planner.flight.thrust``), which import nothing of the package. The modes
 (``OBJECTIVES``, ``REFINE_MODES``, ``REPLAN_WHEN``, ``BURN_MODELS``) are here too.
 ``orbit_planner.onboard.cycle.OnboardCycle`` yields ``Command``, ``PlanOut`` and ``Report``
@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from orbit_planner.flight.thrust import capped_levels_kms
-from orbit_planner.search.encoding import PlanEncoding
+from orbit_planner.flight.encoding import PlanEncoding
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, R_EARTH_KM, Elements
 from orbit_sim.spacecraft import STEERINGS
 
@@ -172,6 +172,9 @@ class GAConfig:
     #: How a finite burn points (``orbit_sim.spacecraft.STEERINGS``), as the simulator's
     #: ``<sc>.steering``: the finite-burn prediction flies it so.
     steering: str = 'inertial'
+    #: The mass at the plan's first slot (kg), which its finite burns are flown from (the
+    #: refinement's); None: the engine's start mass (``engine``).
+    mass_kg: float | None = None
     refine: str = 'none'              # 'continuous': refine the best plan's burns (fuel only)
     #: The largest |Δv| of one command (km/s): levels and refined burns are capped to it.
     #: The simulator's max_dv_mps default (1000 m/s); a planner node takes its /mission's.

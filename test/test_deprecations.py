@@ -26,7 +26,7 @@ OLD_MODULES = {
                       'cost_row_kms BUNDLED_CONSTELLATION CONSTELLATION_FLEET'),
     'cycle_types': ('types', 'Level SlotGrid CycleConfig Command PlanOut Report REPLAN_WHEN '
                     'Output'),
-    'encoding': ('search.encoding', 'AXES DIAGONALS DIRECTION_SETS PlanEncoding '
+    'encoding': ('flight.encoding', 'AXES DIAGONALS DIRECTION_SETS PlanEncoding '
                  'validate_genes'),
     'engine': ('flight.thrust', 'BURN_MODELS CAP_MARGIN ARC_EFFICIENCY PRIMER_MARGIN '
                'engine_of one_slot_dv_kms capped_levels_kms useful_dv_kms '

@@ -11,7 +11,7 @@ from orbit_planner.search.ga import run_ga
 from orbit_planner.search.local_search import polish, transfer_count, transfer_neighbours
 from orbit_planner.search.operators import mate, random_genes, random_population
 from orbit_planner.types import GAConfig
-from orbit_planner.search.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
+from orbit_planner.flight.encoding import AXES, DIAGONALS, PlanEncoding, validate_genes
 from orbit_sim.goals import PRESETS, Goal, dv_reference_from_elements, dv_reference_kms
 from orbit_planner.search.profiles import ga_config, parse_levels_mps
 from orbit_sim import dynamics as dyn

@@ -42,14 +42,15 @@ def test_closed_loop_four_spacecraft_two_body_lockstep(goal):
 
 
 def test_closed_loop_j2_and_execution_errors_with_replanning():
+    errors = [P('exec_error_magnitude', 0.02), P('exec_error_pointing_deg', 1.0)]
     sim, planners = fly('polar_circular',
-                        sim_params=[P('truth_model', 'j2'), P('exec_error_magnitude', 0.02),
-                                    P('exec_error_pointing_deg', 1.0), P('seed', 3)],
-                        planner_params=[P('replan', True)])
+                        sim_params=[P('truth_model', 'j2'), *errors, P('seed', 3)],
+                        planner_params=[P('replan', True), *errors])
     g = goal_from_name('polar_circular')
-    # Measured (fuel profile, seed 3, replan when needed): fitness 0.0075 0.0043 0.0075
-    # 0.0049 (every-slot replanning gave 0.0069 0.0078 0.0040 0.0078); the closed-loop goal is < 0.02 and <= 1.6 x: bounds 1.5x the
-    # worst fitness and the goal's 1.6.
+    # Measured (fuel profile, seed 3, replan when needed, the planners told the engine's
+    # errors as the demo's --exec-error does): fitness 0.0099 0.0029 0.0023 0.0069. Not told
+    # them, sat1 flew a 1000 m/s burn at the last slot and ended at 0.0128. The issue's
+    # closed-loop goal is < 0.02 and <= 1.6 x: bounds 1.2x the worst fitness and 1.6.
     for name in sim.names:
         sc = sim.craft[name]
         assert float(fitness(g, sim.elements(name))) < 0.012

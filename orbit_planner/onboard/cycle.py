@@ -40,6 +40,7 @@ from typing import Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_planner.flight.reference import predict_plan
 from orbit_planner.onboard.weak_engine import engine_outputs
 from orbit_planner.search.primer import primer_plan
 from orbit_planner.search.evaluator import PlanEvaluator
@@ -104,6 +105,8 @@ class OnboardCycle:
         self._pending_lock = threading.Lock()
         #: (next slot, Δv used in km/s before it) from the last tank report (``measure_used``).
         self.measured: tuple[int, float] | None = None
+        self._tank: dict[int, float] = {}             # next slot -> Δv used before it (km/s)
+        self._known_upto: int | None = None           # the slot whose state is handled
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -178,13 +181,16 @@ class OnboardCycle:
         The simulator reports the propellant left after each slot; as Δv (the start
         tank's capacity less the capacity left) it replaces the sum of the commands
         before ``next_slot`` in the budget, so refused burns, rejected commands and
-        execution errors count as they were flown. An older report than the one held
-        is ignored.
+        execution errors count as they were flown. ``measured`` is the newest report;
+        each slot's planning takes the newest report before it (``used_before_kms``): a
+        report that arrives while slot k is planned, of the burn at slot k itself, is not
+        yet known there (the ROS and ROS-free hosts then plan from the same numbers).
         """
         used = float(dv_used_kms)
         if not math.isfinite(used):
             raise ValueError(f'a measured Δv used must be finite, not {used}')
         with self._pending_lock:
+            self._tank[int(next_slot)] = used
             if self.measured is None or next_slot >= self.measured[0]:
                 self.measured = (int(next_slot), used)
 
@@ -194,11 +200,18 @@ class OnboardCycle:
 
     # ------------------------------------------------------------------ the cycle
     def handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
-        """Outputs for the measured state at slot k, yielded as soon as each is ready."""
-        n = self.grid.n_slots
-        if not 0 <= k < n:
+        """Outputs for the measured state at slot k, yielded as soon as each is ready. While
+        it plans, the tank reports of slot k's own burn and later are not known yet."""
+        if not 0 <= k < self.grid.n_slots:
             return
-        r_km, v_kms = np.asarray(r_km, float), np.asarray(v_kms, float)
+        self._known_upto = k
+        try:
+            yield from self._handle_slot(k, np.asarray(r_km, float), np.asarray(v_kms, float))
+        finally:
+            self._known_upto = None
+
+    def _handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
+        n = self.grid.n_slots
         retargeted = self._take_pending()
         yield from self.phase_reports(k, r_km, v_kms)
         self.goal = self.timeline.current(k).goal
@@ -236,7 +249,7 @@ class OnboardCycle:
         if k + 1 >= n:
             return
         if fresh or self.config.replan:
-            r1, v1 = self.predict(r_km, v_kms, self.commanded[k])
+            r1, v1 = self.predict(r_km, v_kms, self.commanded[k], k)
             if np.all(np.isfinite(r1)) and np.all(np.isfinite(v1)):
                 kept = None if fresh else self.keep_plan(k + 1, r1, v1)
                 if kept is not None:
@@ -268,14 +281,24 @@ class OnboardCycle:
         if k >= n:
             yield Report(-1, Level.WARN, 'no slot is left to plan')
             return
+        self._known_upto = k0                 # the reports of slots flown before t_s
+        try:
+            yield from self._replan_from(k0, k, t_s, r_km, v_kms, retargeted)
+        finally:
+            self._known_upto = None
+
+    def _replan_from(self, k0: int, k: int, t_s: float, r_km, v_kms, retargeted: bool
+                     ) -> Iterator[Output]:
+        """``replan_now``'s plan of slots k.. from the state at ``t_s`` (before slot k0)."""
         r, v, t = np.asarray(r_km, float), np.asarray(v_kms, float), float(t_s)
         for j in range(k0, k + 1):
             tj = self.grid.time_s(j)
             if tj > t:
                 r, v = propagate_kepler(r, v, tj - t, self.ga_config.mu)
                 t = tj
-            if j < k:
-                v = v + self.commanded.get(j, np.zeros(3))
+            if j < k:                      # slot j's command as flown, to slot j + 1
+                r, v = self.predict(r, v, self.commanded.get(j, np.zeros(3)), j)
+                t = self.grid.time_s(j + 1)
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(v))):
             yield Report(k, Level.ERROR, f'cannot predict the state at slot {k}')
             return
@@ -284,10 +307,22 @@ class OnboardCycle:
         yield from self._plan_outputs(k, planned)
 
     # ------------------------------------------------------------------ steps
-    def predict(self, r_km, v_kms, dv_kms) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """State one slot later after applying ``dv_kms`` now (onboard two-body model)."""
-        return propagate_kepler(np.asarray(r_km, float), np.asarray(v_kms, float) + dv_kms,
-                                self.grid.slot_s, self.ga_config.mu)
+    def predict(self, r_km, v_kms, dv_kms, k: int | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State one slot later after slot k's burn ``dv_kms`` from this state at its slot
+        time (the onboard two-body model): an impulse, or with a finite engine the burn the
+        truth flies (``flight.reference.predict_plan``) from the mass before slot k (None:
+        the mass the commands so far leave)."""
+        r, v, dv = np.asarray(r_km, float), np.asarray(v_kms, float), np.asarray(dv_kms, float)
+        engine = self.ga_config.engine
+        if engine is None or not np.any(dv):
+            return propagate_kepler(r, v + dv, self.grid.slot_s, self.ga_config.mu)
+        thrust_n, isp_s, _ = engine
+        mass = self.mass_at_kg(max(self.commanded, default=-1) + 1 if k is None else k)
+        rs, vs, _ = predict_plan(r, v, dv[None], mass_kg=mass, thrust_n=thrust_n,
+                                 isp_s=isp_s, slot_s=self.grid.slot_s,
+                                 steering=self.ga_config.steering, mu=self.ga_config.mu)
+        return rs[1], vs[1]
 
     def keep_plan(self, k: int, r_km, v_kms) -> tuple[PlanOut, Report] | None:
         """Keep the current plan from slot k if it still meets the goal from this state.
@@ -314,7 +349,7 @@ class OnboardCycle:
         if when != 'needed' or not tail:
             return None
         cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k,
-                      dv_budget_kms=self.dv_budget_kms(k))
+                      dv_budget_kms=self.dv_budget_kms(k), mass_kg=self.mass_at_kg(k))
         if self.plan_refined:
             return self._keep_refined(k, r_km, v_kms, cfg)
         ev = self._evaluator(k, r_km, v_kms, cfg)
@@ -368,17 +403,22 @@ class OnboardCycle:
         return max(self.ga_config.dv_budget_kms - self.used_before_kms(k), 0.0)
 
     def used_before_kms(self, k: int) -> float:
-        """Δv the tank has given before slot k: measured, plus the commands since (km/s)."""
-        measured = self.measured
-        first, used = (0, 0.0) if measured is None or measured[0] > k else measured
+        """Δv the tank has given before slot k: the newest report before slot n ≤ k (and
+        not after the slot whose state is being handled: its own burn's report is not known
+        there), plus the commands n..k-1 (km/s)."""
+        known = k if self._known_upto is None else min(k, self._known_upto)
+        with self._pending_lock:
+            first = max((n for n in self._tank if n <= known), default=None)
+            used = 0.0 if first is None else self._tank[first]
+        first = 0 if first is None else first
         return used + sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items()
                           if first <= j < k)
 
-    def mass_at_kg(self, k: int) -> float:
+    def mass_at_kg(self, k: int) -> float | None:
         """The spacecraft's mass before slot k (kg): the start mass less the propellant of
-        ``used_before_kms`` (the rocket equation); NaN without a finite engine."""
+        ``used_before_kms`` (the rocket equation); None without a finite engine."""
         if self.ga_config.engine is None:
-            return math.nan
+            return None
         _, isp_s, m0 = self.ga_config.engine
         return m0 * math.exp(-self.used_before_kms(k) * 1000.0 / (isp_s * G0_MPS2))
 
@@ -404,7 +444,7 @@ class OnboardCycle:
         # A warm-started replan evolves once and stops its search at the first empty sample
         # of transfer moves: the plan it starts from was searched already.
         cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations,
-                      dv_budget_kms=self.dv_budget_kms(k),
+                      dv_budget_kms=self.dv_budget_kms(k), mass_kg=self.mass_at_kg(k),
                       refine_margin=self.config.refine_margin)
         if seeds:
             cfg = replace(cfg, restarts=1, transfer_tries=1)

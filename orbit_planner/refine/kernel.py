@@ -25,78 +25,73 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_sim import _jit
+from orbit_planner.flight import compiled
+from orbit_planner.flight.compiled import TERM_CODES
 
 __all__ = ['AVAILABLE', 'TERM_CODES', 'arcs_s', 'flight_values', 'SlsqpRows']
 
-#: The code of each goal target in the kernel (``orbit_sim.goals.TERM_NAMES``).
-TERM_CODES = {'a_km': 0, 'e': 1, 'i_deg': 2, 'raan_deg': 3, 'argp_deg': 4, 'u_deg': 5}
-AVAILABLE = _jit.AVAILABLE
+AVAILABLE = compiled.AVAILABLE
 
 if AVAILABLE:
     import numba
 
-    _kepler, _elements = _jit._kepler, _jit._elements
-
-    @numba.njit(cache=True, inline='always')
-    def _perigee_ratio(x, y, z, vx, vy, vz, mu, rp_min_km):
-        """Perigee radius / minimum − 1 of one state (NaN unless elliptic)."""
-        hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
-        h2 = hx * hx + hy * hy + hz * hz
-        energy = 0.5 * (vx * vx + vy * vy + vz * vz) - mu / math.sqrt(x * x + y * y + z * z)
-        if not energy < 0.0:
-            return math.nan
-        e = math.sqrt(max(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
-        return h2 / mu / (1.0 + e) / rp_min_km - 1.0
+    _kepler, _elements = compiled.kepler, compiled.elements
+    _perigee_ratio, _signed_term = compiled.perigee_ratio, compiled.signed_term
 
     @numba.njit(cache=True, nogil=True, error_model='numpy')
     def _terms(x, y, z, vx, vy, vz, mu, codes, targets, e_smooth, rbuf, vbuf, ebuf, out):
-        """Signed goal terms of one state into ``out[:n_terms]`` (as
-        ``RefineProblem.signed_terms``: relative a, e, angles in rad, nodes wrapped; a
-        target e of 0 scores sqrt(e² + e_smooth²), smooth at 0 and never below e)."""
+        """Signed goal terms of one state into ``out[:n_terms]`` (``flight.compiled.
+        signed_term``: relative a, e, angles in rad, nodes wrapped), but a target e of 0
+        scores sqrt(e² + e_smooth²), smooth at 0 and never below e."""
         rbuf[0, 0], rbuf[0, 1], rbuf[0, 2] = x, y, z
         vbuf[0, 0], vbuf[0, 1], vbuf[0, 2] = vx, vy, vz
         _elements(rbuf, vbuf, mu, ebuf)
         for k in range(codes.shape[0]):
             c, t = codes[k], targets[k]
-            if c == 0:
-                out[k] = (ebuf[0, 0] - t) / t
-            elif c == 1:
+            if c == 1 and t == 0.0:
                 e = ebuf[0, 1]
-                out[k] = math.sqrt(e * e + e_smooth * e_smooth) if t == 0.0 else e - t
-            elif c == 2:
-                out[k] = ebuf[0, 2] - t
-            elif c == 5:                                # u = ω + ν, wrapped
-                out[k] = (ebuf[0, 4] + ebuf[0, 5] - t + math.pi) % (2.0 * math.pi) - math.pi
+                out[k] = math.sqrt(e * e + e_smooth * e_smooth)
             else:
-                ang = ebuf[0, 3] if c == 3 else ebuf[0, 4]
-                out[k] = (ang - t + math.pi) % (2.0 * math.pi) - math.pi
+                out[k] = _signed_term(c, ebuf[0, 0], ebuf[0, 1], ebuf[0, 2], ebuf[0, 3],
+                                      ebuf[0, 4], ebuf[0, 5], t)
+
+    @numba.njit(cache=True, inline='always')
+    def _after_burn(x, y, z, vx, vy, vz, d0, d1, d2, off, b):
+        """The state after burn b: the impulse (d0, d1, d2), then its finite-burn defect
+        ``off[b]`` (position and velocity at the slot time; none when ``off`` is empty)."""
+        vx, vy, vz = vx + d0, vy + d1, vz + d2
+        if off.shape[0]:
+            x, y, z = x + off[b, 0], y + off[b, 1], z + off[b, 2]
+            vx, vy, vz = vx + off[b, 3], vy + off[b, 4], vz + off[b, 5]
+        return x, y, z, vx, vy, vz
 
     @numba.njit(cache=True, nogil=True, error_model='numpy')
-    def _fly_from(b0, s, dv, d0, gaps_s, tail_s, mu, codes, targets, e_smooth, rp_min_km, bufs,
-                  out):
+    def _fly_from(b0, s, dv, d0, off, gaps_s, tail_s, mu, codes, targets, e_smooth, rp_min_km,
+                  bufs, out):
         """Burns b0.. of ``dv`` from state ``s`` (before burn b0; burn b0 is ``d0``):
         the terms ``tail_s`` after the last burn into ``out[:n_terms]``, perigee ratios
         after burns b0.. behind them."""
         nt = codes.shape[0]
-        x, y, z, vx, vy, vz = s[0], s[1], s[2], s[3] + d0[0], s[4] + d0[1], s[5] + d0[2]
+        x, y, z, vx, vy, vz = _after_burn(s[0], s[1], s[2], s[3], s[4], s[5], d0[0], d0[1],
+                                          d0[2], off, b0)
         out[nt + b0] = _perigee_ratio(x, y, z, vx, vy, vz, mu, rp_min_km)
         for b in range(b0 + 1, dv.shape[0]):
             if gaps_s[b] > 0.0:
                 x, y, z, vx, vy, vz, _, _ = _kepler(x, y, z, vx, vy, vz, gaps_s[b], mu)
-            vx += dv[b, 0]
-            vy += dv[b, 1]
-            vz += dv[b, 2]
+            x, y, z, vx, vy, vz = _after_burn(x, y, z, vx, vy, vz, dv[b, 0], dv[b, 1],
+                                              dv[b, 2], off, b)
             out[nt + b] = _perigee_ratio(x, y, z, vx, vy, vz, mu, rp_min_km)
         if tail_s > 0.0:
             x, y, z, vx, vy, vz, _, _ = _kepler(x, y, z, vx, vy, vz, tail_s, mu)
         _terms(x, y, z, vx, vy, vz, mu, codes, targets, e_smooth, bufs[0], bufs[1], bufs[2], out)
 
     @numba.njit(cache=True, nogil=True, error_model='numpy')
-    def _flight(r0, v0, gaps_s, tail_s, dv, mu, codes, targets, e_smooth, rp_min_km, h,
+    def _flight(r0, v0, gaps_s, tail_s, dv, off, mu, codes, targets, e_smooth, rp_min_km, h,
                 with_jac, out_vals, out_jac):
-        """Values (terms, then perigee ratios) of burns ``dv`` ``(n_burns, 3)``, and with
-        ``with_jac`` their central differences ``out_jac`` ``(n_values, 3·n_burns)``."""
+        """Values (terms, then perigee ratios) of burns ``dv`` ``(n_burns, 3)`` with their
+        defects ``off`` (``(n_burns, 6)``, or empty for impulses), and with ``with_jac``
+        their central differences ``out_jac`` ``(n_values, 3·n_burns)`` (the defects held
+        fixed)."""
         nb, nt = dv.shape[0], codes.shape[0]
         bufs = (np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 6)))
         pre = np.empty((nb, 6))                      # the state before each burn
@@ -106,11 +101,10 @@ if AVAILABLE:
                 x, y, z, vx, vy, vz, _, _ = _kepler(x, y, z, vx, vy, vz, gaps_s[b], mu)
             pre[b, 0], pre[b, 1], pre[b, 2], pre[b, 3], pre[b, 4], pre[b, 5] = \
                 x, y, z, vx, vy, vz
-            vx += dv[b, 0]
-            vy += dv[b, 1]
-            vz += dv[b, 2]
+            x, y, z, vx, vy, vz = _after_burn(x, y, z, vx, vy, vz, dv[b, 0], dv[b, 1],
+                                              dv[b, 2], off, b)
         if nb:
-            _fly_from(0, pre[0], dv, dv[0], gaps_s, tail_s, mu, codes, targets, e_smooth,
+            _fly_from(0, pre[0], dv, dv[0], off, gaps_s, tail_s, mu, codes, targets, e_smooth,
                       rp_min_km, bufs, out_vals)
         else:
             if tail_s > 0.0:
@@ -125,11 +119,11 @@ if AVAILABLE:
             for c in range(3):
                 d[0], d[1], d[2] = dv[b, 0], dv[b, 1], dv[b, 2]
                 d[c] += h
-                _fly_from(b, pre[b], dv, d, gaps_s, tail_s, mu, codes, targets, e_smooth,
-                          rp_min_km, bufs, plus)
+                _fly_from(b, pre[b], dv, d, off, gaps_s, tail_s, mu, codes, targets,
+                          e_smooth, rp_min_km, bufs, plus)
                 d[c] -= 2.0 * h
-                _fly_from(b, pre[b], dv, d, gaps_s, tail_s, mu, codes, targets, e_smooth,
-                          rp_min_km, bufs, minus)
+                _fly_from(b, pre[b], dv, d, off, gaps_s, tail_s, mu, codes, targets,
+                          e_smooth, rp_min_km, bufs, minus)
                 col = 3 * b + c
                 for k in range(nt):
                     out_jac[k, col] = (plus[k] - minus[k]) / (2.0 * h)
@@ -149,6 +143,17 @@ def arcs_s(problem, slots: NDArray[np.int64]) -> tuple[NDArray[np.float64], floa
     return gaps, float(tail_s)
 
 
+_NO_DEFECTS = np.zeros((0, 6))
+
+
+def defects_at(problem, slots: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The finite-burn defects of the burns at ``slots`` ``(n_burns, 6)`` (the problem's,
+    ``RefineProblem.set_defects``), or an empty array for impulses."""
+    if not problem.finite:
+        return _NO_DEFECTS
+    return np.ascontiguousarray(problem.defects[np.asarray(slots, dtype=np.int64)])
+
+
 def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64],
                   fd_step_kms: float | None = None, e_smooth: float = 0.0):
     """[signed goal terms, perigee / minimum − 1 after each burn] ``(n_terms + n_burns,)``
@@ -161,7 +166,8 @@ def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64]
     vals = np.empty(nt + nb)
     with_jac = fd_step_kms is not None
     jac = np.empty((nt + nb, 3 * nb) if with_jac else (0, 0))
-    _flight(problem.r0, problem.v0, gaps, float(tail_s), dv, float(problem.mu), problem.term_codes,
+    _flight(problem.r0, problem.v0, gaps, float(tail_s), dv, defects_at(problem, slots),
+            float(problem.mu), problem.term_codes,
             problem.term_targets, float(e_smooth), float(problem.rp_min_km),
             float(fd_step_kms) if with_jac else 0.0, with_jac, vals, jac)
     return vals, (jac if with_jac else None)
@@ -169,9 +175,9 @@ def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64]
 
 if AVAILABLE:
     @numba.njit(cache=True, nogil=True, error_model='numpy')
-    def _slsqp_rows(x, unit, r0, v0, gaps_s, tail_s, mu, codes, targets, e_smooth, rp_min_km,
-                    h, tol, margin, inside, bad, term_group, term_weight, n_groups, budget,
-                    eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
+    def _slsqp_rows(x, unit, r0, v0, gaps_s, tail_s, off, mu, codes, targets, e_smooth,
+                    rp_min_km, h, tol, margin, inside, bad, term_group, term_weight, n_groups,
+                    budget, eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
         """SLSQP's inequality rows (≥ 0) at x, and with ``with_jac`` their Jacobian, as
         ``orbit_planner.refine.solve._Objective`` lays them out: one bound per phase
         1 − margin − Σ w s, then s − t/tol, s + t/tol, perigee ratio − inside, the budget
@@ -184,7 +190,7 @@ if AVAILABLE:
         for b in range(nb):
             for c in range(3):
                 dv[b, c] = x[3 * b + c] * unit
-        _flight(r0, v0, gaps_s, tail_s, dv, mu, codes, targets, e_smooth, rp_min_km, h,
+        _flight(r0, v0, gaps_s, tail_s, dv, off, mu, codes, targets, e_smooth, rp_min_km, h,
                 with_jac, vals, jac)
         if with_jac:
             out_j[:, :] = 0.0
@@ -288,7 +294,7 @@ class SlsqpRows:
                  capped: NDArray[np.int64], cap2: NDArray[np.float64]) -> None:
         slots = np.asarray(slots, dtype=np.int64)
         nb, nt = slots.size, problem.n_terms
-        self.p = problem
+        self.p, self.slots = problem, slots
         self.gaps, self.tail_s = arcs_s(problem, slots)
         self.term_group = np.empty(nt, dtype=np.int64)
         self.term_weight = np.empty(nt)
@@ -329,7 +335,8 @@ class SlsqpRows:
         p = self.p
         unit, h, e_smooth, margin, inside, bad, eps = self.numbers
         _slsqp_rows(np.ascontiguousarray(x, dtype=np.float64), unit, p.r0, p.v0, self.gaps,
-                    self.tail_s, float(p.mu), p.term_codes, p.term_targets, e_smooth,
+                    self.tail_s, defects_at(p, self.slots), float(p.mu), p.term_codes,
+                    p.term_targets, e_smooth,
                     float(p.rp_min_km), h, float(p.tol), margin, inside, bad,
                     self.term_group, self.term_weight, self.n_groups, float(p.budget), eps,
                     self.capped, self.cap2, with_jac, self.vals, self._jac, self.c, self.j)

@@ -1,10 +1,18 @@
-"""The continuous problem of ``orbit_planner.refine.search``: Δv plans flown with the GA's model.
+"""The continuous problem of ``orbit_planner.refine.search``: Δv plans flown with the flight model.
 
-``RefineProblem`` flies batches of burns ``(M, n_burns, 3)`` (ECI, km/s) at given
-slots from one state with two-body Kepler steps (``orbit_sim._jit._kepler`` in a
-serial compiled loop when numba is there, ``orbit_sim.dynamics.kepler_step_soa``
-otherwise) and checks one plan ``(n_slots, 3)`` as the GA scores plans: fitness of
-the final orbit, perigee after every burn, the Δv budget and per-slot |Δv| bounds.
+``RefineProblem`` flies batches of burns ``(M, n_burns, 3)`` (ECI, km/s) at given slots
+from one state with the flight model (``orbit_planner.flight``: two-body Kepler steps,
+compiled when numba is there) and checks one plan ``(n_slots, 3)`` as the GA scores plans:
+fitness of the final orbit, perigee after every burn, the Δv budget and per-slot |Δv|
+bounds.
+
+**Finite burns.** With an engine (``engine``: thrust, Isp and the mass at the first slot;
+``steering``) the truth flies each burn as a constant-thrust arc centred on its slot. The
+solves fly impulses plus each burn's *defect* (``flight.reference.finite_defects``: what
+the finite arc changes of the impulse, in position and velocity at the slot time), held
+fixed during a solve at the plan it starts from (``set_defects``) and taken again at the
+plan it ends on; ``check`` and ``meets`` fly the finite burns themselves (the defects of
+the plan checked), so a verified plan is the finite flight's, the one the truth flies.
 Pure numpy (and numba); no rclpy, no scipy.
 """
 from __future__ import annotations
@@ -14,78 +22,31 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_planner.flight import compiled
+from orbit_planner.flight.compiled import TERM_CODES
+from orbit_planner.flight.reference import (coast, finite_defects, fly_burns, predict_plan,
+                                            slot_states)
 from orbit_planner.flight.thrust import slot_cap_kms
 from orbit_planner.refine import kernel as refine_kernel
-from orbit_planner.refine.kernel import TERM_CODES
 from orbit_sim import _jit
-from orbit_sim.dynamics import elements_from_state, kepler_step_soa
-from orbit_sim.goals import Goal, fitness
+from orbit_sim.dynamics import elements_from_state
+from orbit_sim.goals import TERM_KEYS, Goal, fitness, signed_goal_terms
 
 __all__ = ['RefineProblem', 'plan_states', 'plan_positions_km', 'primer_kms']
 
-_TWO_PI = 2.0 * math.pi
-
-if _jit.AVAILABLE:
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def _fly_burns_jit(r0, v0, gaps_s, dv, mu, out_r, out_v, out_rp):
-        """Serial twin of ``RefineProblem.fly`` (the GA's Kepler step, ``_jit._kepler``):
-        small batches, where a parallel launch costs more than the work."""
-        for j in range(dv.shape[0]):
-            x, y, z, vx, vy, vz = r0[0], r0[1], r0[2], v0[0], v0[1], v0[2]
-            for b in range(dv.shape[1]):
-                if gaps_s[b] > 0.0:
-                    x, y, z, vx, vy, vz, _, _ = _jit._kepler(x, y, z, vx, vy, vz, gaps_s[b], mu)
-                vx += dv[j, b, 0]
-                vy += dv[j, b, 1]
-                vz += dv[j, b, 2]
-                hx, hy, hz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
-                h2 = hx * hx + hy * hy + hz * hz
-                energy = 0.5 * (vx * vx + vy * vy + vz * vz) - mu / math.sqrt(x * x + y * y
-                                                                              + z * z)
-                e = math.sqrt(max(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
-                out_rp[j, b] = h2 / mu / (1.0 + e) if energy < 0.0 else math.nan
-            out_r[j, 0], out_r[j, 1], out_r[j, 2] = x, y, z
-            out_v[j, 0], out_v[j, 1], out_v[j, 2] = vx, vy, vz
-
-
-if _jit.AVAILABLE:
-    @numba.njit(cache=True, nogil=True)
-    def _slot_states_jit(r0, v0, dv, slot_s, mu, out_r, out_v):
-        """Compiled twin of ``plan_states``: the state at every slot boundary of one plan."""
-        x, y, z, vx, vy, vz = r0[0], r0[1], r0[2], v0[0], v0[1], v0[2]
-        for k in range(dv.shape[0]):
-            out_r[k, 0], out_r[k, 1], out_r[k, 2] = x, y, z
-            out_v[k, 0], out_v[k, 1], out_v[k, 2] = vx, vy, vz
-            x, y, z, vx, vy, vz, _, _ = _jit._kepler(x, y, z, vx + dv[k, 0], vy + dv[k, 1],
-                                                     vz + dv[k, 2], slot_s, mu)
-        n = dv.shape[0]
-        out_r[n, 0], out_r[n, 1], out_r[n, 2] = x, y, z
-        out_v[n, 0], out_v[n, 1], out_v[n, 2] = vx, vy, vz
-
-
-def _perigee_km(r: NDArray, v: NDArray, mu: float) -> NDArray[np.float64]:
-    """Perigee radius h²/(μ(1 + e)) of ``(M, 3)`` states, km; NaN unless elliptic."""
-    h = np.cross(r, v)
-    h2 = np.sum(h * h, axis=1)
-    rn = np.sqrt(np.sum(r * r, axis=1))
-    energy = 0.5 * np.sum(v * v, axis=1) - mu / rn
-    e = np.sqrt(np.maximum(1.0 + 2.0 * energy * h2 / (mu * mu), 0.0))
-    return np.where(energy < 0, h2 / mu / (1.0 + e), np.nan)
-
-
 class RefineProblem:
-    """The continuous problem from one state: Kepler flights of Δv plans and their checks.
+    """The continuous problem from one state: flights of Δv plans and their checks.
 
     ``max_dv_kms``: optional per-slot bound on |Δv| ``(n_slots,)`` km/s (the engine's
-    thrust window; inf where there is none).
+    thrust window; inf where there is none). ``engine`` (thrust N, Isp s, mass kg at the
+    first slot) and ``steering``: burns are finite (the module docstring); None: impulses.
     """
 
     def __init__(self, r0_km, v0_kms, goal: Goal, *, n_slots: int, slot_s: float, mu: float,
                  goal_tolerance: float, rp_min_km: float, dv_budget_kms: float = math.inf,
                  max_dv_kms: NDArray[np.float64] | None = None,
-                 phases: tuple = ()) -> None:
+                 phases: tuple = (), engine: tuple[float, float, float] | None = None,
+                 steering: str = 'inertial') -> None:
         self.r0 = np.asarray(r0_km, dtype=np.float64).reshape(3)
         self.v0 = np.asarray(v0_kms, dtype=np.float64).reshape(3)
         self.goal, self.n_slots, self.slot_s, self.mu = goal, int(n_slots), float(slot_s), mu
@@ -116,6 +77,31 @@ class RefineProblem:
         self.term_codes = np.array([TERM_CODES.get(k, -1) for k in self.terms], dtype=np.int64)
         self.term_targets = np.array([goal.targets[k] if k in ('a_km', 'e') else
                                       math.radians(goal.targets[k]) for k in self.terms])
+        self.engine, self.steering = engine, steering
+        #: Each slot's finite-burn defect ``(n_slots, 6)`` km, km/s, added after its impulse
+        #: in the solves' flights (``set_defects``); zero for impulses.
+        self.defects = np.zeros((self.n_slots, 6))
+
+    @property
+    def finite(self) -> bool:
+        """Burns are finite arcs (an engine with a finite thrust)."""
+        return self.engine is not None
+
+    def defects_of(self, dv_kms: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The finite-burn defects ``(n_slots, 6)`` of plan ``dv_kms`` ``(n_slots, 3)`` flown
+        from this problem's start (zeros for impulses)."""
+        if not self.finite:
+            return np.zeros((self.n_slots, 6))
+        thrust_n, isp_s, mass_kg = self.engine
+        return finite_defects(self.r0, self.v0, np.asarray(dv_kms, float).reshape(-1, 3),
+                              mass_kg=mass_kg, thrust_n=thrust_n, isp_s=isp_s,
+                              slot_s=self.slot_s, steering=self.steering, mu=self.mu)
+
+    def set_defects(self, dv_kms: NDArray[np.float64]) -> None:
+        """Fly the solves with the finite-burn defects of plan ``dv_kms`` (no-op for
+        impulses)."""
+        if self.finite:
+            self.defects = self.defects_of(dv_kms)
 
     @classmethod
     def from_evaluator(cls, ev, max_dv_kms=None) -> 'RefineProblem':
@@ -131,58 +117,47 @@ class RefineProblem:
             bound = np.minimum(bound, slot_cap_kms(cfg.engine, cfg.slot_s))
         if max_dv_kms is not None:
             bound = np.minimum(bound, np.asarray(max_dv_kms, dtype=np.float64).reshape(-1))
+        engine = None
+        if cfg.engine is not None:
+            thrust_n, isp_s, m0 = cfg.engine
+            engine = (thrust_n, isp_s, m0 if cfg.mass_kg is None else cfg.mass_kg)
         return cls(ev.r0, ev.v0, ev.goal, n_slots=cfg.n_slots, slot_s=cfg.slot_s, mu=cfg.mu,
                    goal_tolerance=cfg.goal_tolerance, rp_min_km=ev.rp_min_km,
-                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=bound,
+                   dv_budget_kms=cfg.dv_budget_kms, max_dv_kms=bound, engine=engine,
+                   steering=cfg.steering,
                    phases=getattr(ev, 'phases', ()))
 
     # ------------------------------------------------------------------ flights
     def _coast(self, r: NDArray, v: NDArray, dt_s: float):
-        """``(M, 3)`` states after ``dt_s`` of two-body motion (NaN if not elliptic): the
-        GA's Kepler step in numpy."""
-        if dt_s <= 0:
-            return r, v
-        r3, v3, _, _ = kepler_step_soa(np.ascontiguousarray(r.T), np.ascontiguousarray(v.T),
-                                       dt_s, self.mu)
-        return r3.T, v3.T
+        """``(M, 3)`` states after ``dt_s`` of two-body motion (``flight.reference.coast``)."""
+        return coast(r, v, dt_s, self.mu)
 
     def _elements(self, r: NDArray, v: NDArray):
         if _jit.AVAILABLE:
             return _jit.elements_from_state(r, v, self.mu)
         return elements_from_state(r, v, self.mu)
 
-    def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+    def fly(self, slots: NDArray[np.int64], dv: NDArray[np.float64], defects=None):
         """States where the goal is scored ``(M, 3)`` and the perigee radius after each
         burn ``(M, n_burns)`` km, for burns ``dv`` ``(M, n_burns, 3)`` at ``slots``: right
         after the last burn, or at the end of the horizon for a time-dependent goal (as
-        ``PlanEvaluator`` scores plans)."""
-        r, v, rp = self._fly_burns(slots, dv)
+        ``PlanEvaluator`` scores plans). ``defects`` ``(n_slots, 6)``: the finite-burn
+        defects to fly with (default the problem's, ``set_defects``)."""
+        r, v, rp = self._fly_burns(slots, dv, defects)
         if self.goal.time_dependent:
             last = int(slots[-1]) if len(slots) else 0
             with np.errstate(all='ignore'):
                 r, v = self._coast(r, v, (self.n_slots - last) * self.slot_s)
         return r, v, rp
 
-    def _fly_burns(self, slots: NDArray[np.int64], dv: NDArray[np.float64]):
+    def _fly_burns(self, slots: NDArray[np.int64], dv: NDArray[np.float64], defects=None):
         """States right after the last burn, and the perigee radius after each burn."""
-        m = dv.shape[0]
-        if _jit.AVAILABLE:
-            gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
-            out = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, len(slots)))
-            _fly_burns_jit(self.r0, self.v0, gaps, np.ascontiguousarray(dv, np.float64),
-                           float(self.mu), *out)
-            return out
-        r = np.repeat(self.r0[None], m, axis=0)
-        v = np.repeat(self.v0[None], m, axis=0)
-        rp = np.empty((m, len(slots)))
-        prev = 0
-        with np.errstate(all='ignore'):
-            for b, slot in enumerate(slots):
-                r, v = self._coast(r, v, (slot - prev) * self.slot_s)
-                v = v + dv[:, b]
-                prev = slot
-                rp[:, b] = _perigee_km(r, v, self.mu)
-        return r, v, rp
+        slots = np.asarray(slots, dtype=np.int64)
+        gaps = np.diff(np.concatenate([[0], slots])).astype(np.float64) * self.slot_s
+        off = (self.defects if defects is None else defects)[slots] if self.finite else None
+        if compiled.AVAILABLE:
+            return compiled.fly_burns(self.r0, self.v0, gaps, dv, self.mu, off)
+        return fly_burns(self.r0, self.v0, gaps, dv, self.mu, off)
 
     def values(self, slots: NDArray[np.int64], dv_kms: NDArray[np.float64],
                fd_step_kms: float | None = None, e_smooth: float = 0.0):
@@ -231,11 +206,11 @@ class RefineProblem:
         return np.concatenate(cols + [self.signed_terms(r, v)], axis=1)
 
     def phase_states(self, slots: NDArray[np.int64], dv: NDArray[np.float64], goal: Goal,
-                     deadline: int):
+                     deadline: int, defects=None):
         """Where a phase is scored ``(M, 3)``: after the burns of slots < ``deadline``, at
         the deadline for a time-dependent goal (as ``PlanEvaluator`` scores its phases)."""
         before = slots < deadline
-        r, v, _ = self._fly_burns(slots[before], np.ascontiguousarray(dv[:, before]))
+        r, v, _ = self._fly_burns(slots[before], np.ascontiguousarray(dv[:, before]), defects)
         if goal.time_dependent:
             last = int(slots[before][-1]) if np.any(before) else 0
             with np.errstate(all='ignore'):
@@ -247,41 +222,29 @@ class RefineProblem:
         return self._signed(self.goal, r, v)
 
     def _signed(self, goal: Goal, r: NDArray, v: NDArray) -> NDArray[np.float64]:
-        """``goal``'s terms before their absolute value at states ``r``, ``v``."""
-        el = self._elements(r, v)
-        t = goal.targets
-        cols = []
+        """``goal``'s terms before their absolute value at states ``r``, ``v``, in the order
+        of its targets (``orbit_sim.goals.signed_goal_terms``)."""
         with np.errstate(all='ignore'):
-            for k in t:
-                if k == 'a_km':
-                    cols.append((el.a_km - t[k]) / t[k])
-                elif k == 'e':
-                    cols.append(el.e - t[k])
-                elif k == 'i_deg':
-                    cols.append(el.i_rad - math.radians(t[k]))
-                elif k == 'u_deg':
-                    cols.append(np.mod(el.argp_rad + el.nu_rad - math.radians(t[k]) + math.pi,
-                                       _TWO_PI) - math.pi)
-                else:
-                    ang = el.raan_rad if k == 'raan_deg' else el.argp_rad
-                    cols.append(np.mod(ang - math.radians(t[k]) + math.pi, _TWO_PI) - math.pi)
-        return np.stack(cols, axis=1)
+            terms = signed_goal_terms(goal, self._elements(r, v))
+        return np.stack([terms[TERM_KEYS[k]] for k in goal.targets], axis=1)
 
     def check(self, dv_kms: NDArray[np.float64]) -> tuple[float, bool, float]:
         """(fitness, feasible, Σ|Δv| km/s) of one plan ``(n_slots, 3)``, as the GA scores it:
         infeasible if some orbit's perigee is low or not elliptic, over the budget or a
-        slot bound, or not finite."""
+        slot bound, or not finite. Finite burns are flown as such: with the plan's own
+        defects (``defects_of``), not the solves'."""
         dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(self.n_slots, 3)
         mags = np.linalg.norm(dv_kms, axis=1)
         slots = np.flatnonzero(mags > 0)
         total = float(mags.sum())
-        rp0 = self.fly(np.array([0]), np.zeros((1, 1, 3)))[2][0, 0]
-        r, v, rp = self.fly(slots, dv_kms[slots][None])
+        own = self.defects_of(dv_kms) if self.finite else None
+        rp0 = self.fly(np.array([0]), np.zeros((1, 1, 3)), own)[2][0, 0]
+        r, v, rp = self.fly(slots, dv_kms[slots][None], own)
         with np.errstate(all='ignore'):
             el = elements_from_state(r, v, self.mu)
             fit = float(fitness(self.goal, el)[0])
             for goal, deadline in self.phases:          # a timeline: its worst phase
-                rb, vb = self.phase_states(slots, dv_kms[slots][None], goal, deadline)
+                rb, vb = self.phase_states(slots, dv_kms[slots][None], goal, deadline, own)
                 fit = max(fit, float(fitness(goal, elements_from_state(rb, vb, self.mu))[0]))
         ok = (rp0 >= self.rp_min_km and bool(np.all(rp[0] >= self.rp_min_km))
               and bool(el.e[0] < 1.0) and math.isfinite(fit)
@@ -298,27 +261,26 @@ class RefineProblem:
 
 def plan_states(problem: RefineProblem, dv_kms: NDArray[np.float64]):
     """Predicted states at every slot boundary, ``(n_slots + 1, 3)`` km and km/s (row k
-    before slot k's burn), of a Δv plan ``(n_slots, 3)`` ECI km/s."""
-    r, v = problem.r0[None].copy(), problem.v0[None].copy()
-    out_r, out_v = np.empty((problem.n_slots + 1, 3)), np.empty((problem.n_slots + 1, 3))
-    with np.errstate(all='ignore'):
-        for k in range(problem.n_slots):
-            out_r[k], out_v[k] = r[0], v[0]
-            r, v = problem._coast(r, v + dv_kms[k], problem.slot_s)
-    out_r[-1], out_v[-1] = r[0], v[0]
-    return out_r, out_v
+    before slot k's burn), of a Δv plan ``(n_slots, 3)`` ECI km/s: impulses, or the finite
+    burns themselves (``flight.reference.predict_plan``)."""
+    dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    if problem.finite:
+        thrust_n, isp_s, mass_kg = problem.engine
+        r, v, _ = predict_plan(problem.r0, problem.v0, dv, mass_kg=mass_kg, thrust_n=thrust_n,
+                               isp_s=isp_s, slot_s=problem.slot_s, steering=problem.steering,
+                               mu=problem.mu)
+        return r, v
+    return slot_states(problem.r0, problem.v0, dv, problem.slot_s, problem.mu)
 
 
 def plan_positions_km(problem: RefineProblem, dv_kms: NDArray[np.float64]) -> NDArray:
     """Predicted positions at every slot boundary ``(n_slots + 1, 3)`` km of a Δv plan (the
-    published prediction of a kept plan, every slot: compiled when numba is there, where
-    the numpy loop of one-state Kepler steps took 40 % of a twelve-spacecraft mission)."""
-    if not _jit.AVAILABLE:
+    published prediction of a kept plan, every slot: an impulse plan's compiled when numba
+    is there, where the numpy loop of one-state Kepler steps took 40 % of a
+    twelve-spacecraft mission)."""
+    if problem.finite or not compiled.AVAILABLE:
         return plan_states(problem, dv_kms)[0]
-    dv = np.ascontiguousarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
-    out_r, out_v = np.empty((problem.n_slots + 1, 3)), np.empty((problem.n_slots + 1, 3))
-    _slot_states_jit(problem.r0, problem.v0, dv, problem.slot_s, float(problem.mu), out_r, out_v)
-    return out_r
+    return compiled.fly_eci(problem.r0, problem.v0, dv_kms, problem.slot_s, problem.mu)[0]
 
 
 def primer_kms(problem: RefineProblem, dv_kms: NDArray[np.float64], *, e_smooth: float = 0.0,
@@ -336,6 +298,7 @@ def primer_kms(problem: RefineProblem, dv_kms: NDArray[np.float64], *, e_smooth:
     free burn: zeros (no advice).
     """
     dv_kms = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    problem.set_defects(dv_kms)            # finite burns: the sensitivities at this plan's
     mags = np.linalg.norm(dv_kms, axis=1)
     free = (mags > 0) & (mags < problem.max_dv_kms * (1 - 1e-3))
     nt = problem.n_terms

@@ -54,6 +54,9 @@ __all__ = ['RefineResult', 'refine_plan', 'refine_evaluated_plan', 'check_refine
            'refine_values', 'steepest_burn']
 
 
+#: With finite burns, the solves a ``_Search.solve`` may take, each from the last one's end
+#: with the defects there (measured: a second one verifies where the first misses).
+DEFECT_ROUNDS = 3
 #: What a message says of a refinement that stopped at a limit.
 _LIMITED = ' (stopped at the iteration or time limit: best feasible plan so far)'
 
@@ -94,6 +97,7 @@ class _Search:
         # kernels, which is not search time (measured: a first refinement in a fresh
         # process spent its 2 s compiling and kept its start).
         ok, self.start_fit, self.start_dv = problem.meets(start)
+        problem.set_defects(start)
         problem.values(np.array([0]), np.zeros((1, 3)), settings.fd_step_kms)
         self.deadline = time.monotonic() + settings.time_limit_s
         self.best, self.best_dv = start, (self.start_dv if ok else math.inf)
@@ -105,13 +109,24 @@ class _Search:
 
     def solve(self, slots, x0: NDArray, *, main: bool = False) -> NDArray | None:
         """One solve; the main one's iteration limit and any time limit count as limits
-        (a burn-shift try that runs out of iterations is only a try that failed)."""
-        plan, it, lim, mode = solve_slots(self.p, np.sort(np.asarray(slots)), x0, self.s,
-                                          deadline=self.deadline, should_stop=self.should_stop)
-        self.iterations += it
-        self.limited |= (lim and main) or self.out_of_time()
-        self.modes.append(mode)
-        return plan
+        (a burn-shift try that runs out of iterations is only a try that failed). With
+        finite burns the solve flies the defects of the plan it starts from; when none of
+        its iterates verifies with its own (the defects moved with the plan), it solves
+        again from where it ended, at most ``DEFECT_ROUNDS`` times."""
+        slots = np.sort(np.asarray(slots))
+        start = np.zeros((self.p.n_slots, 3))
+        start[slots] = np.asarray(x0, dtype=np.float64).reshape(-1, 3)
+        for _ in range(DEFECT_ROUNDS if self.p.finite else 1):
+            self.p.set_defects(start)
+            out = solve_slots(self.p, slots, start[slots], self.s, deadline=self.deadline,
+                              should_stop=self.should_stop)
+            self.iterations += out.iterations
+            self.limited |= (out.limited and main) or self.out_of_time()
+            self.modes.append(out.mode)
+            if out.plan is not None or out.last is None or self.out_of_time():
+                break
+            start = out.last
+        return out.plan
 
     def offer(self, plan: NDArray | None) -> bool:
         """Take ``plan`` if it verifies and is cheaper than the best so far."""
@@ -184,6 +199,7 @@ def steepest_burn(problem: RefineProblem, settings: RefineSettings) -> NDArray[n
     the fitness fastest, along that descent (the central differences of every phase's
     weighted |terms| at no burns, one flight call); no burn where no burn changes it."""
     n = problem.n_slots
+    problem.set_defects(np.zeros((n, 3)))          # no burn, no defect
     vals, jac = problem.values(np.arange(n), np.zeros((n, 3)), settings.fd_step_kms,
                                e_smooth=settings.e_smooth * problem.tol)
     weights = np.zeros(problem.n_terms)

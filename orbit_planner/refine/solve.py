@@ -34,6 +34,8 @@ __all__ = ['RefineSettings', 'accept_tolerance', 'solve_slots', 'Solve', 'modes_
            'one_blas_thread', 'one_blas_thread_for_process']
 
 _BAD = -10.0        # constraint value standing in for a non-finite one (escape, NaN)
+#: With finite burns: the cheapest iterates a solve checks exactly (each check flies them).
+FINITE_CHECKS = 3
 #: The solve aims this far (relative) inside the perigee, budget and burn bounds: SLSQP meets
 #: its constraints to ~1e-7, and the final check takes them exactly (a 1 km/s burn solved to
 #: 1.0000001 km/s failed it).
@@ -262,8 +264,12 @@ class _Objective:
             self.noted.append((total, self.full_plan(x)))
 
     def best_verified(self) -> NDArray | None:
-        """The cheapest noted iterate that verifies exactly (the limit path returns it)."""
-        for _, plan in sorted(self.noted, key=lambda item: item[0]):
+        """The cheapest noted iterate that verifies exactly (the limit path returns it). With
+        finite burns an exact check flies every burn (~1 ms each), so only the
+        ``FINITE_CHECKS`` cheapest are tried: one that fails is off by its defects' change,
+        which the next solve (from the last iterate, ``refine.search``) takes in."""
+        tries = FINITE_CHECKS if self.p.finite else len(self.noted)
+        for _, plan in sorted(self.noted, key=lambda item: item[0])[:tries]:
             if self.p.meets(plan, self.accept_tol)[0]:
                 return plan
         return None
@@ -271,13 +277,15 @@ class _Objective:
 
 class Solve(NamedTuple):
     """One solve's outcome: the best verified plan ``(n_slots, 3)`` km/s or None, its
-    iterations, whether it hit a limit, and SLSQP's exit mode (``slsqp_loop.EXIT_MODES``;
-    None when the deadline or the stop flag ended it)."""
+    iterations, whether it hit a limit, SLSQP's exit mode (``slsqp_loop.EXIT_MODES``;
+    None when the deadline or the stop flag ended it), and the plan it ended on (its last
+    iterate, verified or not; None if it stopped before one)."""
 
     plan: NDArray[np.float64] | None
     iterations: int
     limited: bool
     mode: int | None
+    last: NDArray[np.float64] | None = None
 
 
 def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
@@ -299,18 +307,18 @@ def solve_slots(problem: RefineProblem, slots, x0_kms: NDArray[np.float64],
             raise _Stop
 
     lower = np.concatenate([np.full(obj.nx, -np.inf), np.zeros(obj.nt)])
-    limited, mode = False, None
+    limited, mode, last = False, None, None
     try:
         res = slsqp(obj.cost, obj.cost_grad, obj.cons, obj.cons_jac, x0, lower,
                     np.full(lower.size, np.inf), maxiter=settings.max_iter,
                     ftol=settings.ftol / obj.unit, on_iterate=callback)
         obj.watch(res.x)
-        mode = res.status
+        mode, last = res.status, obj.full_plan(res.x)
         limited = mode == 9                            # iteration limit
         iters[0] = max(iters[0], res.nit)
     except _Stop:
         limited = True
-    return Solve(obj.best_verified(), iters[0], limited, mode)
+    return Solve(obj.best_verified(), iters[0], limited, mode, last)
 
 
 def modes_note(modes) -> str:

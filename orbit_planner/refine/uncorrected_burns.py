@@ -57,6 +57,7 @@ def uncorrected_burn_caps_kms(problem: RefineProblem, dv_kms: NDArray[np.float64
     if not sigma > 0:
         return caps
     dv = np.asarray(dv_kms, dtype=np.float64).reshape(problem.n_slots, 3)
+    problem.set_defects(dv)                 # finite burns: the probes fly this plan's defects
     used = np.flatnonzero(np.linalg.norm(dv, axis=1) > 0)
     room = fitness_room / math.sqrt(UNCORRECTED_SLOTS)
     for j, slot in enumerate(range(problem.n_slots - n_last, problem.n_slots)):

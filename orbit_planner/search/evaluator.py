@@ -14,8 +14,9 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_planner.flight import compiled
 from orbit_planner.search import kernel as _kernel
-from orbit_planner.search.encoding import validate_genes
+from orbit_planner.flight.encoding import validate_genes
 from orbit_sim.goals import Goal, dv_reference_from_elements, dv_reference_kms, fitness
 from orbit_planner.search.phase_scoring import timeline_scores
 from orbit_planner.types import Evaluation, GAConfig
@@ -100,7 +101,7 @@ class PlanEvaluator:
         self.dv_ref_kms = ref
         #: Scale of the fuel penalty: the textbook Δv, or 1 km/s when that is 0 or undefined.
         self.dv_scale_kms = ref if np.isfinite(ref) and ref > 1e-3 else 1.0
-        self._goal_arrays = _kernel.goal_arrays(goal)
+        self._goal_arrays = compiled.goal_arrays(goal)
         self.evaluations = 0
 
     # ------------------------------------------------------------------ plans → Δv
@@ -135,7 +136,7 @@ class PlanEvaluator:
         """(states at every slot boundary, velocities, inertial Δv per slot) of one plan."""
         cfg = self.config
         if self.backend == 'numba':
-            return _kernel.fly_plan(self.r0, self.v0, self._dv_table, plan, cfg.slot_s, cfg.mu,
+            return compiled.fly_slots(self.r0, self.v0, self._dv_table, plan, cfg.slot_s, cfg.mu,
                                     vnb=self.vnb)
         dv = self.impulses_kms(plan[None])[0]
         r = np.empty((plan.size + 1, 3))

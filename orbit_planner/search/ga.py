@@ -5,7 +5,7 @@ and the local search (``orbit_planner.search.local_search``) are re-exported her
 
 A plan is ``n_slots`` genes (int8). With the paper's encoding a gene is 0 idle
 or 1..6, an impulse of 0.2 km/s along +x, +y, +z, −x, −y, −z of the inertial
-frame; ``orbit_planner.search.encoding`` generalises that to several impulse levels
+frame; ``orbit_planner.flight.encoding`` generalises that to several impulse levels
 and to the local VNB frame. Slot k's impulse is applied at t0 + k·slot_s, then
 the state is propagated one slot.
 

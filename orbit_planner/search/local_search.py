@@ -11,7 +11,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from orbit_planner.search.encoding import PlanEncoding
+from orbit_planner.flight.encoding import PlanEncoding
 from orbit_planner.search.evaluator import (
     _MIN_GAIN,
     N_GENE_VALUES,

@@ -29,6 +29,7 @@ from std_srvs.srv import Trigger
 
 from orbit_sim.ros import conversions as conv
 from orbit_sim.commanders import CommanderWatch
+from orbit_sim.dynamics import elements_from_state
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 # Topic names and QoS live in orbit_sim.ros.interface; re-exported here for older imports.
 from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNOSTICS_TOPIC,
@@ -310,6 +311,8 @@ class SimNode(Node):
                 for name, (r, v) in states.items():
                     if not self.sim.craft[name].lost:
                         self.state_pubs[name].publish(conv.state_to_odometry(r, v, t_b, name))
+                        self.elem_pubs[name].publish(conv.elements_to_msg(
+                            elements_from_state(r, v, self.sim.mu), t_b))
             return False
         self._released = self.sim.next_slot
         return True
