@@ -25,7 +25,8 @@ from orbit_planner.types import CycleConfig, SlotGrid
 from orbit_planner.onboard.closed_loop import fly_closed_loop
 from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
                                          Constellation, cost_row_kms)
-from orbit_planner.fleet.negotiation import UNASSIGNED, negotiate_offline, solve_assignment
+from orbit_planner.fleet.assignment import UNASSIGNED, solve_assignment
+from orbit_planner.fleet.offline import negotiate_offline
 from orbit_planner.types import GAConfig
 from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import fitness

@@ -7,8 +7,9 @@ from scipy.optimize import linear_sum_assignment
 
 from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, CONSTELLATION_FLEET,
                                          Constellation, cost_row_kms)
-from orbit_planner.fleet.negotiation import (CLOSED, UNASSIGNED, FleetMember, FleetMessage, SimulatedBus,
-                                 negotiate_offline, proposal_hash, solve_assignment)
+from orbit_planner.fleet.assignment import UNASSIGNED, proposal_hash, solve_assignment
+from orbit_planner.fleet.negotiation import CLOSED, FleetMember, FleetMessage
+from orbit_planner.fleet.offline import SimulatedBus, negotiate_offline
 
 CFG = BUNDLED_CONSTELLATION.key()
 

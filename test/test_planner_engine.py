@@ -154,14 +154,14 @@ def test_the_closed_loop_with_a_weak_engine_warns_once_and_flies_its_best_partia
     burn, and every plan's recorded finite-burn fitness is what the truth gives flying that
     plan from the plan's state and mass. The planner's mass is its measured tank's (the
     simulator reports it to the gram), the oracle's the rocket equation of the commands."""
-    from orbit_planner.onboard import cycle as autonomy
+    from orbit_planner.onboard import reports
     plans = {}
-    real = autonomy.engine_outputs
+    real = reports.engine_outputs
 
     def spy(cycle, k, ev, plan_dv_kms, *args):
         plans[k] = (ev.r0.copy(), ev.v0.copy(), np.array(plan_dv_kms, dtype=float))
         return real(cycle, k, ev, plan_dv_kms, *args)
-    monkeypatch.setattr(autonomy, 'engine_outputs', spy)
+    monkeypatch.setattr(reports, 'engine_outputs', spy)
     v = _values(thrust_n=22.0, generations=8, pop_size=16, elite=4, polish_rounds=1)
     st = settings_from(v)
     spec = replace(SAT1, propulsion=replace(SAT1.propulsion, thrust_n=22.0))

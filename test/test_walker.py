@@ -8,7 +8,7 @@ import pytest
 from orbit_autonomy import cli
 from orbit_autonomy.campaign.args import load_scenario, planner_section
 from orbit_planner.fleet.constellation import (BUNDLED_CONSTELLATION, Constellation, cost_row_kms)
-from orbit_planner.fleet.negotiation import UNASSIGNED, solve_assignment
+from orbit_planner.fleet.assignment import UNASSIGNED, solve_assignment
 from orbit_planner.node.params import constellation_from_values
 
 WALKER12 = 'config/walker12.yaml'

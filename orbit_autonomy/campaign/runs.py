@@ -204,7 +204,8 @@ def _negotiated_goals(fleet: Sequence[Spacecraft], design: Constellation,
     optimum. ``horizon_s``: the time to the mission's end (a phased pattern's epoch).
     """
     from orbit_planner.fleet.constellation import cost_row_kms
-    from orbit_planner.fleet.negotiation import UNASSIGNED, negotiate_offline, solve_assignment
+    from orbit_planner.fleet.assignment import UNASSIGNED, solve_assignment
+    from orbit_planner.fleet.offline import negotiate_offline
     rows = {sc.name: cost_row_kms(design, *sc.state_km(), sc.propulsion.dv_capacity_kms(),
                                   time_s=horizon_s) for sc in fleet}
     agreements, _ = negotiate_offline(rows, design.key())

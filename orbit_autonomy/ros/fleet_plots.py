@@ -15,7 +15,7 @@ import numpy as np
 
 from orbit_autonomy.ros.plots import _orbit_track, read_recording
 from orbit_planner.fleet.constellation import Constellation
-from orbit_planner.fleet.negotiation import UNASSIGNED
+from orbit_planner.fleet.assignment import UNASSIGNED
 from orbit_sim.dynamics import R_EARTH_KM
 
 __all__ = ['FIGURE', 'SLOTS_FIGURE', 'constellation_figure', 'slots_figure', 'final_raan_u_deg']

@@ -49,7 +49,6 @@ every other after the views settled.
 """
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
@@ -57,91 +56,15 @@ from typing import Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['FleetMessage', 'Agreement', 'FleetMember', 'solve_assignment', 'proposal_hash',
-           'COLLECT', 'CLOSED', 'UNASSIGNED']
+from orbit_planner.fleet.assignment import UNASSIGNED, proposal_hash, solve_assignment
+
+__all__ = ['FleetMessage', 'Agreement', 'FleetMember', 'COLLECT', 'CLOSED']
 
 COLLECT = 'collect'
 CLOSED = 'closed'
-#: The target of a member that has none (unreachable, a spare, or a late joiner).
-UNASSIGNED = -1
 
 
 # --------------------------------------------------------------------------- assignment
-
-def solve_assignment(costs_kms) -> tuple[tuple[int, ...], float]:
-    """Optimal assignment of rows (spacecraft) to columns (targets); deterministic.
-
-    ``costs_kms`` is ``(M, N)``, inf for an unreachable pair. Returns the target
-    of each row (``UNASSIGNED`` for none) and the total cost of the assigned
-    pairs. First the number of reachable pairs is maximised, then the total
-    cost minimised: an infinite entry is replaced by a cost larger than the sum
-    of every finite entry, and a pair that still lands on one is unassigned.
-    Rectangular matrices are padded with zero-cost dummy columns or rows.
-    The Hungarian method with potentials (Kuhn–Munkres, O(n³)) in plain Python:
-    the fleet's matrices are at most a few dozen wide.
-    """
-    c = np.asarray(costs_kms, dtype=np.float64)
-    if c.ndim != 2 or c.shape[0] == 0 or c.shape[1] == 0:
-        raise ValueError(f'the cost matrix must be (spacecraft, targets), not {c.shape}')
-    if np.any(np.isnan(c)) or np.any(c < 0):
-        raise ValueError('costs must be >= 0 (inf for unreachable), not NaN or negative')
-    m, n = c.shape
-    finite = np.isfinite(c)
-    big = 1.0 + float(c[finite].sum()) if finite.any() else 1.0
-    size = max(m, n)
-    a = np.zeros((size, size))
-    a[:m, :n] = np.where(finite, c, big)
-    col_of_row = _hungarian(a.tolist())
-    plan = tuple(int(col_of_row[i]) if col_of_row[i] < n and finite[i, col_of_row[i]]
-                 else UNASSIGNED for i in range(m))
-    total = float(sum(c[i, k] for i, k in enumerate(plan) if k != UNASSIGNED))
-    return plan, total
-
-
-def _hungarian(a: list[list[float]]) -> list[int]:
-    """Column of each row in a minimum-cost perfect matching of the square matrix ``a``."""
-    n = len(a)
-    inf = math.inf
-    u, v = [0.0] * (n + 1), [0.0] * (n + 1)
-    p, way = [0] * (n + 1), [0] * (n + 1)      # p[j]: row matched to column j (1-based)
-    for i in range(1, n + 1):
-        p[0], j0 = i, 0
-        minv, used = [inf] * (n + 1), [False] * (n + 1)
-        while True:
-            used[j0] = True
-            i0, delta, j1 = p[j0], inf, 0
-            for j in range(1, n + 1):
-                if not used[j]:
-                    cur = a[i0 - 1][j - 1] - u[i0] - v[j]
-                    if cur < minv[j]:
-                        minv[j], way[j] = cur, j0
-                    if minv[j] < delta:
-                        delta, j1 = minv[j], j
-            for j in range(n + 1):
-                if used[j]:
-                    u[p[j]] += delta
-                    v[j] -= delta
-                else:
-                    minv[j] -= delta
-            j0 = j1
-            if p[j0] == 0:
-                break
-        while j0:
-            j1 = way[j0]
-            p[j0] = p[j1]
-            j0 = j1
-    out = [0] * n
-    for j in range(1, n + 1):
-        out[p[j] - 1] = j - 1
-    return out
-
-
-def proposal_hash(config: str, members: Sequence[str], rows: Sequence[Sequence[float]]) -> str:
-    """Hash of what an assignment is computed from: design, sorted members, exact rows."""
-    text = config + ';' + ';'.join(
-        f'{name}:' + ','.join(float(x).hex() for x in row) for name, row in zip(members, rows))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
 
 # --------------------------------------------------------------------------- messages
 
@@ -380,92 +303,3 @@ class FleetMember:
         self._last_proposal = self.proposal(now_s)
         return FleetMessage(self.name, now_s, self.sent, self.config, COLLECT, self.costs_kms,
                             self.members(now_s), self._last_proposal)
-
-
-# --------------------------------------------------------------------------- a simulated bus
-
-class SimulatedBus:
-    """Members exchanging messages in simulated time, with seeded loss: the test hook.
-
-    Every ``step`` ticks each live member and delivers what was sent one step
-    earlier to every other live member, dropping each (message, receiver) pair
-    with probability ``loss``. A killed member stops sending and receiving (it
-    dies); a member added later is a late joiner. The ROS-free mission uses it
-    without loss, so the same protocol decides the assignment there as on ROS.
-    """
-
-    def __init__(self, *, loss: float = 0.0, rng: np.random.Generator | None = None,
-                 dt_s: float = 0.05) -> None:
-        if not 0.0 <= loss < 1.0:
-            raise ValueError(f'loss must be in [0, 1), not {loss}')
-        if loss > 0 and rng is None:
-            raise ValueError('a lossy bus needs a numpy Generator (seeded)')
-        self.loss, self.rng, self.dt_s = loss, rng, dt_s
-        self.members: dict[str, FleetMember] = {}
-        self.dead: set[str] = set()
-        self.in_flight: list[FleetMessage] = []
-        self.log: list[FleetMessage] = []
-        self.dropped = 0
-
-    def add(self, member: FleetMember) -> None:
-        self.members[member.name] = member
-
-    def kill(self, name: str) -> None:
-        self.dead.add(name)
-
-    def live(self) -> list[FleetMember]:
-        return [m for n, m in self.members.items() if n not in self.dead]
-
-    def step(self, now_s: float) -> None:
-        arriving, self.in_flight = self.in_flight, []
-        for msg in arriving:
-            for m in self.live():
-                if m.name == msg.sender:
-                    continue
-                if self.loss and self.rng.random() < self.loss:
-                    self.dropped += 1
-                    continue
-                self._send(m.receive(msg, now_s))
-        for m in self.live():
-            self._send(m.tick(now_s))
-
-    def _send(self, msgs: list[FleetMessage]) -> None:
-        self.in_flight += msgs
-        self.log += msgs
-
-    def run(self, start_s: float, end_s: float, until=None) -> float:
-        """Step from ``start_s`` until ``until()`` (default: every live member closed) or
-        ``end_s``; returns the time reached."""
-        until = until or (lambda: all(m.closed for m in self.live()))
-        k = 0
-        now = start_s
-        while now <= end_s + 1e-9:
-            self.step(now)
-            if until():
-                return now
-            k += 1
-            now = start_s + k * self.dt_s
-        return now
-
-
-def negotiate_offline(rows: dict[str, Sequence[float]], config: str, *, start_s: float = 0.0,
-                      timeout_s: float = 30.0, **member_kw) -> tuple[dict[str, Agreement], dict]:
-    """Run the protocol for ``rows`` (name → cost row) on a lossless simulated bus.
-
-    Returns each member's agreement and the exchange's figures (simulated
-    seconds, messages, the largest round). For the ROS-free mission.
-    """
-    bus = SimulatedBus()
-    for name, row in rows.items():
-        bus.add(FleetMember(name, config, row, rows, start_s, **member_kw))
-    end = bus.run(start_s, start_s + timeout_s)
-    open_ = [m.name for m in bus.live() if not m.closed]
-    if open_:
-        raise RuntimeError(f'the negotiation did not close within {timeout_s:g} s: '
-                           f'{", ".join(open_)} still open')
-    ags = {n: m.agreement for n, m in bus.members.items()}
-    return ags, {'sim_s': end - start_s, 'messages': len(bus.log),
-                 'rounds': max(a.rounds for a in ags.values())}
-
-
-__all__ += ['SimulatedBus', 'negotiate_offline']

@@ -31,9 +31,7 @@ is applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 """
 from __future__ import annotations
 
-import math
 import threading
-import time
 from dataclasses import replace
 from typing import Callable, Iterator
 
@@ -41,16 +39,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from orbit_planner.flight.reference import predict_plan
-from orbit_planner.onboard.weak_engine import engine_outputs
-from orbit_planner.search.primer import primer_plan
+from orbit_planner.onboard.keep import keep_plan
+from orbit_planner.onboard.planning import plan_slots
+from orbit_planner.onboard.reports import plan_outputs, slot_report
+from orbit_planner.onboard.tank import Tank
 from orbit_planner.search.evaluator import PlanEvaluator
-from orbit_planner.search.ga import GAResult, Generation, plan_report, run_ga
+from orbit_planner.search.ga import GAResult
 from orbit_planner.types import (Command, CycleConfig, GAConfig, Level, Output, PlanOut,
                                  Report, SlotGrid)
 from orbit_sim.goals import Goal
 from orbit_planner.onboard.timeline import Timeline, phase_result
 from orbit_sim.dynamics import propagate_kepler
-from orbit_sim.spacecraft import G0_MPS2, burn_duration_s
+from orbit_sim.spacecraft import burn_duration_s
 
 __all__ = ['OnboardCycle']
 
@@ -103,10 +103,8 @@ class OnboardCycle:
         self._warned_engine = False                  # the weak-engine WARN, once per goal
         self._pending: dict = {}                      # retarget(): applied at the next plan
         self._pending_lock = threading.Lock()
-        #: (next slot, Δv used in km/s before it) from the last tank report (``measure_used``).
-        self.measured: tuple[int, float] | None = None
-        self._tank: dict[int, float] = {}             # next slot -> Δv used before it (km/s)
-        self._known_upto: int | None = None           # the slot whose state is handled
+        #: The tank reports and the commands sent (``orbit_planner.onboard.tank``).
+        self.tank = Tank(self.commanded)
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -176,23 +174,14 @@ class OnboardCycle:
                 'phase_fitness': res['fitness'], 'phase_met': res['met']})
 
     def measure_used(self, next_slot: int, dv_used_kms: float) -> None:
-        """The Δv the tank has given before slot ``next_slot``, measured (thread-safe).
+        """The Δv the tank has given before slot ``next_slot``, measured (thread-safe;
+        ``orbit_planner.onboard.tank``)."""
+        self.tank.report(next_slot, dv_used_kms)
 
-        The simulator reports the propellant left after each slot; as Δv (the start
-        tank's capacity less the capacity left) it replaces the sum of the commands
-        before ``next_slot`` in the budget, so refused burns, rejected commands and
-        execution errors count as they were flown. ``measured`` is the newest report;
-        each slot's planning takes the newest report before it (``used_before_kms``): a
-        report that arrives while slot k is planned, of the burn at slot k itself, is not
-        yet known there (the ROS and ROS-free hosts then plan from the same numbers).
-        """
-        used = float(dv_used_kms)
-        if not math.isfinite(used):
-            raise ValueError(f'a measured Δv used must be finite, not {used}')
-        with self._pending_lock:
-            self._tank[int(next_slot)] = used
-            if self.measured is None or next_slot >= self.measured[0]:
-                self.measured = (int(next_slot), used)
+    @property
+    def measured(self) -> tuple[int, float] | None:
+        """The newest tank report: (next slot, Δv used before it in km/s)."""
+        return self.tank.measured
 
     def discard_command(self, k: int) -> None:
         """Forget slot k's command: it was never sent (the node was deactivated)."""
@@ -204,11 +193,11 @@ class OnboardCycle:
         it plans, the tank reports of slot k's own burn and later are not known yet."""
         if not 0 <= k < self.grid.n_slots:
             return
-        self._known_upto = k
+        self.tank.known_upto = k
         try:
             yield from self._handle_slot(k, np.asarray(r_km, float), np.asarray(v_kms, float))
         finally:
-            self._known_upto = None
+            self.tank.known_upto = None
 
     def _handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
         n = self.grid.n_slots
@@ -281,11 +270,11 @@ class OnboardCycle:
         if k >= n:
             yield Report(-1, Level.WARN, 'no slot is left to plan')
             return
-        self._known_upto = k0                 # the reports of slots flown before t_s
+        self.tank.known_upto = k0                 # the reports of slots flown before t_s
         try:
             yield from self._replan_from(k0, k, t_s, r_km, v_kms, retargeted)
         finally:
-            self._known_upto = None
+            self.tank.known_upto = None
 
     def _replan_from(self, k0: int, k: int, t_s: float, r_km, v_kms, retargeted: bool
                      ) -> Iterator[Output]:
@@ -325,65 +314,10 @@ class OnboardCycle:
         return rs[1], vs[1]
 
     def keep_plan(self, k: int, r_km, v_kms) -> tuple[PlanOut, Report] | None:
-        """Keep the current plan from slot k if it still meets the goal from this state.
+        """Keep the current plan from slot k if it still meets the goal from this state
+        (``orbit_planner.onboard.keep``): the kept plan and its report, or None to replan."""
+        return keep_plan(self, k, r_km, v_kms)
 
-        With ``replan_when='needed'`` the rest of the plan is flown once with the
-        onboard model from the predicted state at slot k: if it stays feasible
-        and within the goal tolerance (a refined plan: within
-        ``orbit_planner.refine.uncorrected_burns.keep_tolerance``, halfway into the margin it
-        was aimed with, so the rest is left for the errors to come), it is kept (its VNB
-        impulses resolved at the new state) and no GA runs. Returns the kept plan
-        from slot k (its Δv and the positions predicted from this state: what is
-        flown now, for the latched plan topic) and its report, or None to replan.
-
-        ``auto`` keeps plans for the fuel objective only. Its contract is "within
-        the tolerance at the least Δv": a plan that still meets the tolerance is
-        the cheapest one known, and a replan would spend ~0.3 s of CPU to find
-        the same. The paper's objective is "as low as possible", so every new
-        state is used to lower it (kept paper plans drift up to the tolerance).
-        """
-        tail = self.tail(k)
-        when = self.config.replan_when
-        if when == 'auto':
-            when = 'needed' if self.ga_config.objective == 'fuel' else 'every_slot'
-        if when != 'needed' or not tail:
-            return None
-        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k,
-                      dv_budget_kms=self.dv_budget_kms(k), mass_kg=self.mass_at_kg(k))
-        if self.plan_refined:
-            return self._keep_refined(k, r_km, v_kms, cfg)
-        ev = self._evaluator(k, r_km, v_kms, cfg)
-        out = ev.evaluate(tail[0][None])
-        fit = float(out.fitness[0])
-        if not (out.feasible[0] and fit <= cfg.goal_tolerance):
-            return None
-        self.plan, self.plan_start = tail[0].copy(), k
-        # One flight resolves the VNB impulses (the command needs them) and gives the
-        # positions: the published plan costs nothing more than the command.
-        positions, _, self.plan_dv_kms = ev.fly(tail[0])
-        self.kept_slots += 1
-        return (PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
-                        positions[:-1]),
-                Report(k, Level.OK, f'kept the plan for slot {k}: predicted fitness {fit:.4g}',
-                       {'best_fitness': fit, 'feasible': True, 'kept': True,
-                        'dv_kms': float(out.dv_kms[0]), 'kept_slots': self.kept_slots}))
-
-    def _keep_refined(self, k: int, r_km, v_kms, cfg: GAConfig):
-        """``keep_plan`` for a refined plan: its ECI burns from slot k flown from this state."""
-        from orbit_planner.refine.search import check_refined_tail
-        from orbit_planner.refine.uncorrected_burns import keep_tolerance
-        dv = self.plan_dv_kms[k - self.plan_start:]
-        ok, fit, total, positions = check_refined_tail(
-            self._evaluator(k, r_km, v_kms, cfg), dv,
-            keep_tolerance(cfg.goal_tolerance, self.config.refine_margin))
-        if not ok:
-            return None
-        self.plan, self.plan_dv_kms = self.plan[k - self.plan_start:].copy(), dv.copy()
-        self.plan_start, self.kept_slots = k, self.kept_slots + 1
-        return (PlanOut(k, self.grid.time_s(k), self.grid.slot_s, dv.copy(), positions),
-                Report(k, Level.OK, f'kept the refined plan for slot {k}: predicted fitness '
-                       f'{fit:.4g}', {'best_fitness': fit, 'feasible': True, 'kept': True,
-                                      'dv_kms': total, 'kept_slots': self.kept_slots}))
 
     def tail(self, k: int) -> list[NDArray[np.int8]]:
         """The current plan's genes from slot k on (the warm start), if any."""
@@ -393,34 +327,13 @@ class OnboardCycle:
         return [tail] if tail.size == self.grid.n_slots - k else []
 
     def dv_budget_kms(self, k: int) -> float:
-        """Δv the tank still holds for slots k..: the start budget less what was used before k.
+        """Δv the tank still holds for slots k.. (``Tank.budget_kms``)."""
+        return self.tank.budget_kms(self.ga_config.dv_budget_kms, k)
 
-        Used (``used_before_kms``): the last measurement (``measure_used``, before slot
-        n ≤ k) plus the commands n..k-1, or without one every command before k. Impulsive
-        burns add up in Δv (the rocket equation), so the commands add exactly; the
-        measurement brings in what the truth consumed instead.
-        """
-        return max(self.ga_config.dv_budget_kms - self.used_before_kms(k), 0.0)
-
-    def used_before_kms(self, k: int) -> float:
-        """Δv the tank has given before slot k: the newest report before slot n ≤ k (and
-        not after the slot whose state is being handled: its own burn's report is not known
-        there), plus the commands n..k-1 (km/s)."""
-        known = k if self._known_upto is None else min(k, self._known_upto)
-        with self._pending_lock:
-            first = max((n for n in self._tank if n <= known), default=None)
-            used = 0.0 if first is None else self._tank[first]
-        first = 0 if first is None else first
-        return used + sum(float(np.linalg.norm(dv)) for j, dv in self.commanded.items()
-                          if first <= j < k)
 
     def mass_at_kg(self, k: int) -> float | None:
-        """The spacecraft's mass before slot k (kg): the start mass less the propellant of
-        ``used_before_kms`` (the rocket equation); None without a finite engine."""
-        if self.ga_config.engine is None:
-            return None
-        _, isp_s, m0 = self.ga_config.engine
-        return m0 * math.exp(-self.used_before_kms(k) * 1000.0 / (isp_s * G0_MPS2))
+        """The spacecraft's mass before slot k (kg; ``Tank.mass_kg``), None for impulses."""
+        return self.tank.mass_kg(self.ga_config.engine, k)
 
     def burn_lead_s(self, k: int | None = None, dv_kms=None) -> float:
         """Seconds from ignition to the slot time of slot k's burn ``dv_kms`` (half its
@@ -440,73 +353,10 @@ class OnboardCycle:
         return 0.5 * float(burn_duration_s(mass, largest, isp_s, thrust_n))
 
     def plan_from(self, k: int, r_km, v_kms, generations: int, seeds) -> tuple:
-        """Run the GA for slots k.. from the predicted state at slot k; keeps the result."""
-        # A warm-started replan evolves once and stops its search at the first empty sample
-        # of transfer moves: the plan it starts from was searched already.
-        cfg = replace(self.ga_config, n_slots=self.grid.n_slots - k, generations=generations,
-                      dv_budget_kms=self.dv_budget_kms(k), mass_kg=self.mass_at_kg(k),
-                      refine_margin=self.config.refine_margin)
-        if seeds:
-            cfg = replace(cfg, restarts=1, transfer_tries=1)
-        ev = self._evaluator(k, r_km, v_kms, cfg)
-        primer = primer_plan(ev)                   # a weak engine's seed (search.primer)
-        if primer is not None:
-            seeds = [*seeds, primer]
-        # A command must arrive before its burn ignites: half the longest burn before t_k.
-        t_slot = self.grid.time_s(k) - self.burn_lead_s(k)
-        wall_start = time.monotonic()
-        wall_deadline = wall_start + self.config.plan_deadline_s
-        margin = self.config.command_margin_s
+        """Run the GA for slots k.. from the predicted state at slot k; keeps the result
+        (``orbit_planner.onboard.planning``). Returns (the GA's result, its evaluator)."""
+        return plan_slots(self, k, r_km, v_kms, generations, seeds)
 
-        def should_stop() -> bool:
-            if self.should_stop() or time.monotonic() > wall_deadline:
-                return True
-            if self.sim_now is None or self.clock_holds():
-                return False
-            now = self.sim_now()
-            return now > t_slot - margin + 1e-6 and now > 0
-
-        def progress(g: Generation) -> None:
-            if self.on_progress is not None:
-                self.on_progress(Report(k, Level.OK, f'planning slot {k}', {
-                    'generation': g.generation, 'best_fitness': g.best_fitness,
-                    'evaluations': g.evaluations, 'wall_s': time.monotonic() - wall_start}))
-
-        key = None
-        if self.plan_cache is not None:
-            # The GA is deterministic for these inputs unless a stop cuts it short.
-            key = (repr(self.timeline.plan_phases(k, self.grid.n_slots)), repr(cfg),
-                   self.config.seed, self.config.backend, k,
-                   np.asarray(r_km, float).tobytes(), np.asarray(v_kms, float).tobytes(),
-                   tuple(np.asarray(x, np.int8).tobytes() for x in seeds))
-        if key is not None and key in self.plan_cache:
-            res = self.plan_cache[key]
-        else:
-            rng = np.random.default_rng([self.config.seed, k])
-            res = run_ga(ev, rng, seeds=seeds, callback=progress, should_stop=should_stop)
-            if key is not None and not res.stopped_early:
-                self.plan_cache[key] = res
-        self.plan, self.plan_start = res.plan.copy(), k
-        self.plan_refined = res.dv_eci_kms is not None
-        self.plan_dv_kms = res.dv_eci_kms.copy() if self.plan_refined else \
-            ev.impulses_kms(res.plan[None])[0]
-        self.plan_feasible = bool(res.feasible)
-        self.history.append({'slot': k, 'fitness': res.fitness, 'feasible': res.feasible,
-                             'dv_kms': res.dv_kms, 'dv_budget_kms': cfg.dv_budget_kms,
-                             'generations': res.generations, 'evaluations': res.evaluations,
-                             'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
-                             'logbook': [(g.generation, g.best_fitness) for g in res.logbook],
-                             **_refine_values(res)})
-        return res, ev
-
-    def describe(self, planned: tuple) -> NDArray[np.float64]:
-        """After the command is out: the plan's predicted positions and its Δv reference."""
-        res, ev = planned
-        self.history[-1]['dv_ref_kms'] = plan_report(ev, res.plan)['dv_ref_kms']
-        if res.dv_eci_kms is not None:
-            from orbit_planner.refine.search import check_refined_tail
-            return check_refined_tail(ev, res.dv_eci_kms)[3]
-        return ev.trajectory(res.plan)[0][:-1]
 
     def choose_command(self, k: int) -> Command:
         """Slot k's Δv from the current plan; zero (idle) if that plan is infeasible."""
@@ -534,46 +384,8 @@ class OnboardCycle:
         yield cmd
 
     def report(self, k: int, res: GAResult, *, missed: bool = False) -> Report:
-        """The plan's diagnostics: ERROR infeasible, WARN stopped early or slot missed, else OK."""
-        if not res.feasible:
-            level, msg = Level.ERROR, (f'no feasible plan for slot {k}: flying idle and '
-                                       'planning again at the next slot')
-        elif res.stopped_early or missed:
-            level = Level.WARN
-            msg = (f'planned slot {k}: ' + ('stopped early after '
-                   f'{res.generations} generations, using the best so far' if res.stopped_early
-                   else 'a slot was missed before it'))
-        else:
-            level, msg = Level.OK, f'planned slot {k}'
-        if res.feasible and res.refined is not None and res.refined.limited:
-            level = max(level, Level.WARN)
-            msg += f'; {res.refined.message}'
-        curve = ','.join(f'{g.best_fitness:.6g}' for g in res.logbook)
-        return Report(k, level, msg, {
-            'generation': res.generations, 'best_fitness': res.fitness,
-            'feasible': bool(res.feasible), 'evaluations': res.evaluations,
-            'wall_s': res.wall_s, 'stopped_early': res.stopped_early,
-            'missed_slots': self.missed_slots, 'fitness_by_generation': curve,
-            **_refine_values(res)})
+        """The plan's diagnostics (``orbit_planner.onboard.reports.slot_report``)."""
+        return slot_report(self, k, res, missed=missed)
 
     def _plan_outputs(self, k: int, planned: tuple, *, missed: bool = False) -> Iterator[Output]:
-        res, ev = planned
-        r_pred = self.describe(planned)
-        need, have = self.history[-1]['dv_ref_kms'], ev.config.dv_budget_kms
-        if need > have and not self._warned_budget:
-            self._warned_budget = True
-            yield Report(k, Level.WARN, f'the propellant left gives {have * 1000:.0f} m/s, less '
-                         f'than the textbook {need * 1000:.0f} m/s of goal {self.goal.name}',
-                         {'dv_budget_mps': have * 1000, 'dv_ref_mps': need * 1000})
-        r_pred, engine_reports = engine_outputs(self, k, ev, self.plan_dv_kms, need, r_pred)
-        yield from engine_reports                  # finite burns (onboard.weak_engine)
-        if res.feasible:
-            yield PlanOut(k, self.grid.time_s(k), self.grid.slot_s, self.plan_dv_kms.copy(),
-                          r_pred)
-        yield self.report(k, res, missed=missed)
-
-
-def _refine_values(res: GAResult) -> dict:
-    """Diagnostics values of the plan's continuous refinement, if it had one."""
-    from orbit_planner.refine.search import refine_values
-    return refine_values(res.refined)
+        return plan_outputs(self, k, planned, missed=missed)

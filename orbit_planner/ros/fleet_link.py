@@ -36,7 +36,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
 from orbit_planner.fleet.constellation import Constellation, cost_row_kms
-from orbit_planner.fleet.negotiation import UNASSIGNED, Agreement, FleetMember, FleetMessage
+from orbit_planner.fleet.assignment import UNASSIGNED
+from orbit_planner.fleet.negotiation import Agreement, FleetMember, FleetMessage
 from orbit_sim.ros import interface as iface
 
 __all__ = ['FleetLink', 'fleet_to_msg', 'msg_to_fleet']

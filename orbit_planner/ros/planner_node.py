@@ -45,7 +45,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from orbit_planner.onboard.cycle import OnboardCycle
 from orbit_planner.types import Command, Level, PlanOut, Report, SlotGrid
-from orbit_planner.fleet.negotiation import UNASSIGNED
+from orbit_planner.fleet.assignment import UNASSIGNED
 from orbit_planner.ros.fleet_link import FleetLink
 from orbit_planner.search.evaluator import PlanEvaluator
 from orbit_planner.types import GAConfig
