@@ -90,15 +90,10 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``timeline``: every planner's phases ``'goal@slot, ...'`` or ``{name: spec}``
     (``orbit_autonomy.ros.demo_timeline``): rows get ``phases``, a figure is drawn.
     """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     fleet = _check_arguments(goal, constellation, generations, pop_size)
     mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
     tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
     goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
-    g = None if fleet else goal_from_name(goal)
     if spacecraft is not None and thrust_n is not None:
         spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))
@@ -107,18 +102,39 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     # The planners refine in threads at once: BLAS on one thread for all of them, so a
     # plan does not depend on which other planner is solving (refine_solve).
     one_blas_thread_for_process()
+    m, rows, negotiation, wall_s = _fly_demo(
+        dict(goal=goal, fleet=fleet, mission=mission, exec_error=exec_error, seed=seed,
+             planner=planner, constellation=constellation, replan=replan,
+             generations=generations, pop_size=pop_size, mcap_path=mcap_path,
+             thrust_n=None if spacecraft is not None else thrust_n,
+             spacecraft=spacecraft, timelines=tls),
+        None if foxglove_port is None else (foxglove_port, foxglove_host, on_foxglove),
+        timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
+    settings = _settings(m, goal, tls, exec_error=exec_error, replan=replan, seed=seed,
+                         planner=planner)
+    return _result(m, rows, negotiation, wall_s, settings, run_dir=run_dir,
+                   mcap_path=mcap_path, plots=plots, fleet=fleet, tls=tls)
+
+
+def _fly_demo(node_options: dict, foxglove: tuple | None, *, timeout_s: float, progress,
+              t_wall0: float) -> tuple[_Mission, list[dict], dict | None, float]:
+    """Build the nodes (``_make_nodes(**node_options)``; ``foxglove``: the bridge's port,
+    host and callback) in a private context, fly the mission, tabulate it, close the
+    recording and destroy the nodes: (the mission, its rows, the fleet's negotiation or
+    None, the wall seconds from ``t_wall0`` to the mission's end)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    fleet, tls = node_options['fleet'], node_options['timelines']
+    g = None if fleet else goal_from_name(node_options['goal'])
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     nodes = []
     try:
-        m = _make_nodes(ctx, nodes, goal=goal, fleet=fleet, mission=mission,
-                        exec_error=exec_error, seed=seed, planner=planner,
-                        constellation=constellation, replan=replan, generations=generations,
-                        pop_size=pop_size, mcap_path=mcap_path,
-                        thrust_n=None if spacecraft is not None else thrust_n,
-                        spacecraft=spacecraft, timelines=tls)
-        if foxglove_port is not None:
-            _add_foxglove_bridge(ctx, m, foxglove_port, foxglove_host, on_foxglove)
+        m = _make_nodes(ctx, nodes, **node_options)
+        if foxglove is not None:
+            _add_foxglove_bridge(ctx, m, *foxglove)
         ex = SingleThreadedExecutor(context=ctx)
         for n in nodes:
             ex.add_node(n)
@@ -127,27 +143,46 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
         rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
         add_phases(rows, m, tls)            # orbit_autonomy.ros.demo_timeline
         negotiation = fm.negotiation_of(m.planners) if fleet else None
-        m.recorder.destroy_node()
-        nodes.remove(m.recorder)
-        ex.shutdown(timeout_sec=1.0)
+        _close_recording(ex, m, nodes)
     finally:
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    planners_constellation = m.planners[0].constellation
-    figures = _figures(mcap_path, run_dir, rows, planners_constellation, fleet) if plots else []
+    return m, rows, negotiation, wall_s
+
+
+def _close_recording(ex, m: _Mission, nodes: list) -> None:
+    """Destroy the recorder first (it closes the MCAP file for the figures), then stop the
+    executor; the other nodes are the caller's to destroy."""
+    m.recorder.destroy_node()
+    nodes.remove(m.recorder)
+    ex.shutdown(timeout_sec=1.0)
+
+
+def _settings(m: _Mission, goal: str, tls: dict, *, exec_error: bool, replan: bool,
+              seed: int, planner: dict | None) -> dict:
+    """The result's ``settings``: what was flown, as the simulator and the planners had it."""
+    sim = m.sim.sim
+    return {'goal': goal, **timeline_settings(tls), 'j2': sim.truth_model == 'j2',
+            'truth_model': sim.truth_model, 'slot_s': sim.slot_s, 'n_slots': sim.n_slots,
+            'exec_error': exec_error, 'replan': replan, 'seed': seed,
+            'planner': describe(m.planners[0].base_config),
+            'planner_parameters': dict(planner or {})}
+
+
+def _result(m: _Mission, rows: list[dict], negotiation: dict | None, wall_s: float,
+            settings: dict, *, run_dir: Path, mcap_path: Path, plots: bool, fleet: bool,
+            tls: dict) -> dict:
+    """The result table (``--json``): the rows, the recording, the figures drawn from it
+    (``plots``) and the settings; the constellation and negotiation for the fleet."""
+    constellation = m.planners[0].constellation
+    figures = _figures(mcap_path, run_dir, rows, constellation, fleet) if plots else []
     if plots and tls:
         figures.append(demo_timeline_figure(mcap_path, run_dir, m, tls))
-    extra = {'negotiation': negotiation,
-             'constellation': planners_constellation.describe()} if fleet else {}
+    extra = {'negotiation': negotiation, 'constellation': constellation.describe()} \
+        if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
-            'run_dir': str(run_dir), 'wall_s': wall_s,
-            'settings': {'goal': goal, **timeline_settings(tls),
-                         'j2': m.sim.sim.truth_model == 'j2',
-                         'truth_model': m.sim.sim.truth_model, 'slot_s': m.sim.sim.slot_s,
-                         'n_slots': m.sim.sim.n_slots, 'exec_error': exec_error,
-                         'replan': replan, 'seed': seed, 'planner': describe(m.planners[0].base_config),
-                         'planner_parameters': dict(planner or {})}}
+            'run_dir': str(run_dir), 'wall_s': wall_s, 'settings': settings}
 
 
 def _check_arguments(goal: str, constellation, generations: int | None,
