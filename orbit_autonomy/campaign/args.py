@@ -153,35 +153,56 @@ def load_scenario(spec: str, names: Sequence[str] | None = None) -> tuple:
     return fleet
 
 
-#: The mission settings of a parameters file's orbit_sim section flown with its spacecraft
-#: (``load_mission_file``): the demo takes all three, campaigns the slot grid (their truth
-#: model is J2 unless ``--no-j2``).
-MISSION_KEYS = ('slot_s', 'n_slots', 'truth_model')
-
-
 def load_mission_file(spec: str, names: Sequence[str] | None = None) -> tuple[tuple, dict]:
-    """``load_scenario``'s fleet and the file's ``MISSION_KEYS`` that are set, checked as the
-    simulator checks them (``{}`` for ``paper`` and ``constellation``); ValueError, one
-    sentence, for a bad file or value."""
+    """``load_scenario``'s fleet and the file's simulator settings (``sim_settings``; ``{}``
+    for ``paper`` and ``constellation``); ValueError, one sentence, for a bad file or value."""
     fleet = load_scenario(spec, names)
-    if spec in ('paper', CONSTELLATION):
-        return fleet, {}
-    from orbit_sim.parameters import SIM_PARAMS, check
-    params = _sim_section(spec)
-    specs = {s.name: s for s in SIM_PARAMS}
-    mission = {}
-    for key in MISSION_KEYS:
-        if key not in params:
+    return fleet, ({} if spec in ('paper', CONSTELLATION) else sim_settings(spec))
+
+
+def sim_settings(spec: str) -> dict:
+    """Every setting of a parameters file's orbit_sim section (all but ``spacecraft`` and the
+    spacecraft's own sections, which ``load_scenario`` reads), checked as the simulator
+    checks them (``orbit_sim.parameters.SIM_PARAMS`` and ``check``, and the type its
+    parameter has: a number for a double, given as a float; a whole number for an integer;
+    true or false for a bool). An unknown key, a bad value: ValueError, one sentence naming
+    the key."""
+    from orbit_sim.parameters import SIM_PARAMS, check, type_name
+    params, crafts = _sim_sections(spec)
+    specs = {s.name: s for s in SIM_PARAMS if s.name != 'spacecraft'}
+    out = {}
+    for key, value in params.items():
+        if key == 'spacecraft' or key in crafts:
             continue
-        value = params[key]
-        why = check(specs[key], value)
-        if why is None and key == 'n_slots' and (isinstance(value, bool)
-                                                 or not isinstance(value, int)):
-            why = f'n_slots must be a whole number of slots, not {value!r}'
+        if key == 'use_sim_time':           # rclpy's own; the simulator owns /clock
+            if value is not False:
+                raise ValueError(f'scenario file {spec}: orbit_sim owns /clock, so its '
+                                 f'use_sim_time must be false, not {value!r}')
+            continue
+        s = specs.get(key)
+        if s is None:
+            raise ValueError(f'scenario file {spec}: {key} is not a parameter of orbit_sim '
+                             f'(it has spacecraft, {", ".join(specs)} and a section per '
+                             'spacecraft)')
+        why = check(s, value) or _type_error(key, type_name(s), value)
         if why:
             raise ValueError(f'scenario file {spec}: {why}')
-        mission[key] = float(value) if key == 'slot_s' else value
-    return fleet, mission
+        out[key] = float(value) if type_name(s) == 'double' else value
+    return out
+
+
+def _type_error(key: str, kind: str, value) -> str | None:
+    """Why ``value`` is not of the parameter type ``kind`` (``check`` tests ranges and
+    choices, not every type), or None."""
+    if kind == 'bool' and not isinstance(value, bool):
+        return f'{key} must be true or false, not {value!r}'
+    if kind == 'integer' and (isinstance(value, bool) or not isinstance(value, int)):
+        return f'{key} must be a whole number, not {value!r}'
+    if kind == 'double' and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        return f'{key} must be a number, not {value!r}'
+    if kind == 'string' and not isinstance(value, str):
+        return f'{key} must be a string, not {value!r}'
+    return None
 
 
 def _sim_section(spec: str) -> dict:
@@ -205,17 +226,34 @@ def _sim_section(spec: str) -> dict:
     return params
 
 
-def _fleet_from_file(spec: str) -> tuple:
-    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
-    params = _sim_section(spec)
-    # As the simulator: without a list, the bundled four.
+def _sim_sections(spec: str) -> tuple[dict, list[str]]:
+    """A parameters file's orbit_sim section and its ``spacecraft`` names (as the simulator:
+    without a list, the bundled four), a spacecraft's dotted keys (``sat1.a_km: ...``, which
+    ROS reads as the nested ones) folded into its section; one sentence for a bad list."""
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    params = _sim_section(spec)
     names = params.get('spacecraft', [s.name for s in DEFAULT_SPACECRAFT])
     if not isinstance(names, list) or not names:
         raise ValueError(f'scenario file {spec}: orbit_sim.ros__parameters.spacecraft must be '
                          'a non-empty list of spacecraft names')
+    names = [str(n) for n in names]
+    folded: dict = {}
+    for key, value in params.items():
+        key = str(key)
+        head, dot, tail = key.partition('.')
+        if dot and head in names:
+            key, value = head, {tail: value}
+        if isinstance(value, dict) and isinstance(folded.get(key), dict):
+            value = {**folded[key], **value}
+        folded[key] = value
+    return folded, names
+
+
+def _fleet_from_file(spec: str) -> tuple:
+    """The ``spacecraft`` of a parameters file's orbit_sim section, each with its own values."""
+    params, names = _sim_sections(spec)
     try:
-        return tuple(spacecraft_from_section(str(n), params.get(n)) for n in names)
+        return tuple(spacecraft_from_section(n, params.get(n)) for n in names)
     except ValueError as exc:
         raise ValueError(f'scenario file {spec}: {exc}') from None
 
