@@ -67,8 +67,9 @@ def _add_demo(sub) -> None:
     """The ``demo`` verb's options."""
     d = sub.add_parser('demo', help='fly the four-spacecraft mission in one process, '
                                     'record it to MCAP and draw the figures')
-    d.add_argument('--goal', default='polar_circular',
-                   help='polar_circular (default), sma_circular, raan_circular, or '
+    d.add_argument('--goal', default=None,
+                   help="polar_circular (default, or the --scenario file's orbit_sim goal), "
+                        'sma_circular, raan_circular, or '
                         'constellation (the bundled fleet of four negotiates the planes of a '
                         'Walker constellation, the bundled polar star unless designed with the '
                         '--constellation-* options, then flies them)')
@@ -76,19 +77,27 @@ def _add_demo(sub) -> None:
                    help="the mission as phases 'goal@slot, goal@slot' (for example "
                         "'sma_circular@15, polar_circular@30'): each goal met at its deadline "
                         'slot; replaces --goal')
-    d.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
+    truth = d.add_mutually_exclusive_group()
+    truth.add_argument('--j2', action='store_true', help='simulate J2 as the truth model')
+    truth.add_argument('--no-j2', action='store_true',
+                       help="two-body truth (the default unless the --scenario file's "
+                            'truth_model says j2)')
     d.add_argument('--exec-error', action='store_true',
-                   help='Δv execution errors (2%% magnitude, 1° pointing, 1σ, seeded)')
+                   help='Δv execution errors (2%% magnitude, 1° pointing, 1σ, seeded), over '
+                        "the --scenario file's")
     d.add_argument('--no-replan', action='store_true', help='fly the first plan open loop')
-    d.add_argument('--seed', type=int, default=0)
+    d.add_argument('--seed', type=int, default=None,
+                   help="the simulator's and the planners' seed (default: the --scenario "
+                        "file's orbit_sim seed, else 0)")
     d.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
                    help="every spacecraft's engine thrust in N (inf = impulses; default: the "
                         'bundled 400 N)')
     d.add_argument('--scenario', default=None, metavar='FILE',
                    help="a parameters file like config/mission.yaml (as campaign's "
                         "--scenario): its orbit_sim section's spacecraft (elements, tank, "
-                        'engine), slot_s, n_slots and truth_model (default: the bundled '
-                        'mission)')
+                        'engine) and every simulator setting (slot grid, truth model, '
+                        'execution errors, max_dv_mps, ...; an option given wins over the '
+                        'file; default: the bundled mission)')
     d.add_argument('--n-slots', type=n_slots_arg, default=None, metavar='N',
                    help="number of slots (default: the scenario's, bundled 30)")
     d.add_argument('--out', default='runs', help='parent folder of the fresh run folder')

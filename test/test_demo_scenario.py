@@ -114,6 +114,171 @@ def test_a_demo_flies_the_file_with_its_engine_and_the_slot_count(probe_file, ca
     assert row['name'] == 'probe' and row['initial']['a_km'] == pytest.approx(9000.0)
     assert row['thrust_n'] == 50.0 and row['burn_s_max'] > 0
     assert '(50 N from 150 kg' in err and 'slot  3/3' in err
+    # What the simulator flew, as it held it: the file's settings, the bundled defaults.
+    assert s['sim']['slot_s'] == 900.0 and s['sim']['max_dv_mps'] == 1000.0
+    assert s['exec_error'] is False and s['sim']['exec_error_magnitude'] == 0.0
+
+
+def demo_call(monkeypatch, argv: list[str]) -> dict:
+    """The keyword arguments ``orbit_autonomy demo ARGV`` calls ``run_demo`` with (nothing
+    flies: run_demo is replaced)."""
+    from orbit_autonomy.ros import demo
+    calls = []
+    monkeypatch.setattr(demo, 'run_demo', lambda **kw: calls.append(kw) or
+                        {'spacecraft': [], 'settings': {}})
+    assert cli.main(['demo', *argv, '--json']) == 0
+    (kw,) = calls
+    return kw
+
+
+def sim_values(kw: dict) -> dict:
+    """The simulator's parameters ``run_demo(**kw)`` starts it with (``sim_node_parameters``)."""
+    from orbit_autonomy.ros.demo_parameters import flown_mission, sim_node_parameters
+    mission = flown_mission(kw['mission'], j2=kw['j2'], exec_error=kw['exec_error'])
+    return {p.name: p.value for p in sim_node_parameters(kw['goal'], False, kw['seed'],
+                                                         mission, kw['spacecraft'])}
+
+
+def built_nodes(ctx, nodes: list, kw: dict, tmp_path):
+    """The demo's nodes for ``run_demo(**kw)``, as run_demo builds them, unflown."""
+    from orbit_autonomy.ros import demo
+    from orbit_autonomy.ros.demo_parameters import flown_mission
+    return demo._make_nodes(
+        ctx, nodes, goal=kw['goal'], fleet=False, seed=kw['seed'],
+        mission=flown_mission(kw['mission'], j2=kw['j2'], exec_error=kw['exec_error']),
+        planner=kw['planner'], constellation=None, replan=True, generations=None,
+        pop_size=None, mcap_path=tmp_path / 'unflown.mcap', spacecraft=kw['spacecraft'],
+        timelines={})
+
+
+def mission_message(ctx):
+    """The latched /mission the simulator in ``ctx`` published, as planners read it."""
+    from rclpy.node import Node
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from orbit_sim.ros.interface import MISSION_QOS, MISSION_TOPIC, msg_to_mission
+    from rosutil import executor_with, spin_until
+    got = []
+    listener = Node('mission_listener', context=ctx)
+    listener.create_subscription(DiagnosticStatus, MISSION_TOPIC, got.append, MISSION_QOS)
+    with executor_with(ctx, listener) as ex:
+        assert spin_until(ex, lambda: got, 10.0), 'no /mission within 10 s'
+    return msg_to_mission(got[0])
+
+
+def test_every_setting_of_the_file_reaches_the_simulator_the_demo_builds(monkeypatch,
+                                                                         tmp_path):
+    """Issue #33: max_dv_mps: 250 in the file flew 1000 m/s, and so for every setting but
+    slot_s, n_slots and truth_model. Now each is a parameter of the demo's SimNode, its core
+    flies it, /mission says it, the execution errors reach every planner, and the result's
+    settings record it. autostart stays the demo's (it starts the mission itself)."""
+    from orbit_sim.mission import ExecutionError
+    from rosutil import ros_context
+    path = every_setting_file(tmp_path / 'every.yaml')
+    kw = demo_call(monkeypatch, ['--scenario', str(path)])
+    # No --goal, --seed: the file's; 600 s per 30 slots and 3600 s of sim time at 50x.
+    assert (kw['goal'], kw['seed']) == ('sma_circular', 7)
+    assert kw['timeout_s'] == pytest.approx(600.0 + 4 * 900.0 / 50.0)
+    values = sim_values(kw)
+    assert {k: values[k] for k in EVERY_SETTING} == {**EVERY_SETTING, 'autostart': False}
+    with ros_context() as ctx:
+        nodes = []
+        try:
+            m = built_nodes(ctx, nodes, kw, tmp_path)
+            info = mission_message(ctx)
+        finally:
+            for n in nodes:
+                n.destroy_node()
+    sim, core = m.sim, m.sim.sim
+    assert core.max_dv_kms == 0.25 and info.max_dv_mps == 250.0
+    assert (core.start_time_s, info.start_time_s) == (3600.0, 3600.0)
+    assert (core.slot_s, core.n_slots, info.slot_s, info.n_slots) == (900.0, 4, 900.0, 4)
+    assert (info.lockstep, info.real_time_factor) == (False, 50.0)
+    assert core.truth_model == 'j2' and core.execution_error == ExecutionError(0.03, 2.0)
+    assert (core.min_altitude_km, core.warn_perigee_alt_km) == (150.0, 250.0)
+    assert (sim.state_period_s, sim.real_time_factor, sim.lockstep) == (30.0, 50.0, False)
+    assert (sim.lockstep_timeout_s, sim.tick_s, sim.goal.name) == (12.5, 0.02, 'sma_circular')
+    assert sim.get_parameter('seed').value == 7 and not sim.running
+    (planner,) = m.planners
+    assert [planner.get_parameter(k).value for k in ('exec_error_magnitude',
+                                                      'exec_error_pointing_deg', 'seed')] \
+        == [0.03, 2.0, 7]
+    assert m.sim_settings == {k: v for k, v in EVERY_SETTING.items() if k != 'autostart'}
+
+
+def test_an_option_given_wins_over_the_file_and_the_file_over_the_demos_defaults(
+        monkeypatch, tmp_path):
+    """--seed, --n-slots, --no-j2/--j2 and --exec-error over the file (the errors for the
+    planners too); without a file the demo's defaults as before: polar_circular, seed 0,
+    two-body, no errors."""
+    from rosutil import ros_context
+    path = every_setting_file(tmp_path / 'every.yaml')
+    kw = demo_call(monkeypatch, ['--scenario', str(path), '--seed', '3', '--n-slots', '2',
+                                 '--no-j2', '--exec-error', '--goal', 'sma_circular'])
+    values = sim_values(kw)
+    assert (values['seed'], values['n_slots'], values['truth_model']) == (3, 2, 'two_body')
+    assert (values['exec_error_magnitude'], values['exec_error_pointing_deg']) == (0.02, 1.0)
+    assert values['max_dv_mps'] == 250.0 and kw['seed'] == 3      # the rest: the file's
+    with ros_context() as ctx:
+        nodes = []
+        try:
+            m = built_nodes(ctx, nodes, kw, tmp_path)
+            (planner,) = m.planners
+            assert [planner.get_parameter(k).value for k in (
+                'exec_error_magnitude', 'exec_error_pointing_deg', 'seed')] == [0.02, 1.0, 3]
+            assert m.sim.sim.execution_error.magnitude_sigma == 0.02
+        finally:
+            for n in nodes:
+                n.destroy_node()
+    two_body = every_setting_file(tmp_path / 'two_body.yaml', truth_model='two_body')
+    assert sim_values(demo_call(monkeypatch, ['--scenario', str(two_body), '--j2'])
+                      )['truth_model'] == 'j2'
+    kw = demo_call(monkeypatch, [])
+    assert (kw['goal'], kw['seed'], kw['mission'], kw['j2'], kw['exec_error']) == \
+        ('polar_circular', 0, {}, False, False)
+    values = sim_values(kw)
+    assert (values['goal'], values['truth_model'], values['seed']) == \
+        ('polar_circular', 'two_body', 0)
+    assert 'exec_error_magnitude' not in values and 'max_dv_mps' not in values
+
+
+@pytest.mark.parametrize('changes, options, message', [
+    ({'autostart': False}, [], 'the demo cannot fly autostart false: it starts the mission '
+                               'itself once its recorder listens'),
+    ({}, ['--goal', 'polar_circular'], "the scenario's orbit_sim goal sma_circular disagrees "
+                                       "with the demo's goal polar_circular"),
+    ({'max_dv': 250}, [], 'max_dv is not a parameter of orbit_sim (it has spacecraft, '),
+])
+def test_a_setting_the_demo_cannot_fly_is_one_sentence_and_exit_2_from_the_cli(
+        tmp_path, changes, options, message):
+    """Through the real command line, before any node starts."""
+    import subprocess
+    import sys
+    path = every_setting_file(tmp_path / 'bad.yaml', **changes)
+    run = subprocess.run([sys.executable, '-m', 'orbit_autonomy.cli', 'demo', '--scenario',
+                          str(path), '--no-plots', '--out', str(tmp_path / 'runs'), *options],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    err = run.stderr.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert err.startswith('orbit_autonomy demo: ') and not (tmp_path / 'runs').exists()
+
+
+@pytest.mark.parametrize('changes, options, message', [
+    ({'goal': 'polar_circular'}, ['--timeline', 'polar_circular@2, sma_circular@4'],
+     "orbit_sim goal polar_circular disagrees with the demo's goal sma_circular"),
+    ({'spacecraft': None, 'probe': None, 'goal': 'polar_circular'},
+     ['--goal', 'constellation'],
+     "orbit_sim goal polar_circular disagrees with the demo's goal constellation"),
+])
+def test_the_file_goal_must_be_the_goal_the_simulator_scores(tmp_path, capsys, changes,
+                                                             options, message):
+    """A timeline's last phase is the simulator's goal; the fleet's goal has none."""
+    path = every_setting_file(tmp_path / 'bad.yaml', **changes)
+    assert cli.main(['demo', '--scenario', str(path), '--no-plots', '--out',
+                     str(tmp_path / 'runs'), *options]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
 
 
 @pytest.mark.parametrize('text, message', [

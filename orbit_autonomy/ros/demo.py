@@ -12,6 +12,7 @@ import json
 import math
 import sys
 import time
+from copy import copy
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -21,8 +22,9 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 from orbit_autonomy import fleet_mission as fm
-from orbit_autonomy.ros.demo_parameters import (craft_planner_parameters, engine_parameters,
-                                                exec_error_parameters, planner_node_parameters,
+from orbit_autonomy.ros.demo_parameters import (check_flown_mission, craft_planner_parameters,
+                                                engine_parameters, exec_error_parameters,
+                                                flown_mission, planner_node_parameters,
                                                 sim_node_parameters, with_thrust)
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
@@ -30,6 +32,7 @@ from orbit_planner.profiles import describe
 from orbit_planner.refine_solve import one_blas_thread_for_process
 from orbit_sim.ros.interface import FLEET_TOPIC
 from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
+from orbit_sim.parameters import SIM_PARAMS
 
 
 
@@ -59,6 +62,7 @@ class _Mission:
     wanted: set
     initial: dict = field(default_factory=dict)        # name -> initial elements
     initial_state: dict = field(default_factory=dict)  # name -> (r_km, v_kms) at the start
+    sim_settings: dict = field(default_factory=dict)   # the simulator's parameters as set
 
     @property
     def names(self) -> list[str]:
@@ -85,15 +89,20 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ``thrust_n``: every spacecraft's engine thrust (N; inf = impulses; None = bundled).
     ``spacecraft``: the ``Spacecraft`` to fly (elements, tank and engine; None = the bundled
     four, or the constellation fleet), each planner given its own tank and engine.
-    ``mission``: simulator settings over the bundled ones (``slot_s``, ``n_slots``,
-    ``truth_model``; ``j2`` True still flies J2), as ``--scenario`` and ``--n-slots`` give.
+    ``mission``: simulator settings over the bundled ones, any orbit_sim parameter but
+    ``spacecraft`` (as ``--scenario`` gives them, ``campaign.args.sim_settings``; its
+    ``seed`` seeds the simulator, ``seed`` the planners); ``j2`` and ``exec_error`` win over
+    it, and its execution errors go to every planner too. ``autostart`` false, or a
+    ``goal`` other than the one the simulator scores (``goal``, or the timeline's last):
+    ValueError, one sentence, before any node starts.
     ``timeline``: every planner's phases ``'goal@slot, ...'`` or ``{name: spec}``
     (``orbit_autonomy.ros.demo_timeline``): rows get ``phases``, a figure is drawn.
     """
     fleet = _check_arguments(goal, constellation, generations, pop_size)
-    mission = {**(mission or {}), **({'truth_model': 'j2'} if j2 else {})}
+    mission = flown_mission(mission, j2=j2, exec_error=exec_error)
     tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
     goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
+    check_flown_mission(mission, goal, fleet)
     if spacecraft is not None and thrust_n is not None:
         spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))
@@ -103,15 +112,14 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     # plan does not depend on which other planner is solving (refine_solve).
     one_blas_thread_for_process()
     m, rows, negotiation, wall_s = _fly_demo(
-        dict(goal=goal, fleet=fleet, mission=mission, exec_error=exec_error, seed=seed,
-             planner=planner, constellation=constellation, replan=replan,
-             generations=generations, pop_size=pop_size, mcap_path=mcap_path,
+        dict(goal=goal, fleet=fleet, mission=mission, seed=seed, planner=planner,
+             constellation=constellation, replan=replan, generations=generations,
+             pop_size=pop_size, mcap_path=mcap_path,
              thrust_n=None if spacecraft is not None else thrust_n,
              spacecraft=spacecraft, timelines=tls),
         None if foxglove_port is None else (foxglove_port, foxglove_host, on_foxglove),
         timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
-    settings = _settings(m, goal, tls, exec_error=exec_error, replan=replan, seed=seed,
-                         planner=planner)
+    settings = _settings(m, goal, tls, replan=replan, seed=seed, planner=planner)
     return _result(m, rows, negotiation, wall_s, settings, run_dir=run_dir,
                    mcap_path=mcap_path, plots=plots, fleet=fleet, tls=tls)
 
@@ -159,15 +167,16 @@ def _close_recording(ex, m: _Mission, nodes: list) -> None:
     ex.shutdown(timeout_sec=1.0)
 
 
-def _settings(m: _Mission, goal: str, tls: dict, *, exec_error: bool, replan: bool,
-              seed: int, planner: dict | None) -> dict:
-    """The result's ``settings``: what was flown, as the simulator and the planners had it."""
+def _settings(m: _Mission, goal: str, tls: dict, *, replan: bool, seed: int,
+              planner: dict | None) -> dict:
+    """The result's ``settings``: what was flown, as the simulator and the planners had it
+    (``sim``: every simulator parameter but the spacecraft and autostart)."""
     sim = m.sim.sim
     return {'goal': goal, **timeline_settings(tls), 'j2': sim.truth_model == 'j2',
             'truth_model': sim.truth_model, 'slot_s': sim.slot_s, 'n_slots': sim.n_slots,
-            'exec_error': exec_error, 'replan': replan, 'seed': seed,
+            'exec_error': sim.execution_error.active, 'replan': replan, 'seed': seed,
             'planner': describe(m.planners[0].base_config),
-            'planner_parameters': dict(planner or {})}
+            'planner_parameters': dict(planner or {}), 'sim': dict(m.sim_settings)}
 
 
 def _result(m: _Mission, rows: list[dict], negotiation: dict | None, wall_s: float,
@@ -201,21 +210,25 @@ def _check_arguments(goal: str, constellation, generations: int | None,
     return fleet
 
 
-def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec_error: bool,
+def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
                 thrust_n: float | None = None, spacecraft: tuple | None = None,
                 timelines: dict | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
-    ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller)."""
+    ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller).
+    ``mission``: the simulator's settings (``flown_mission``); its execution errors go to
+    every planner too."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
     from orbit_planner.ros.planner_node import PlannerNode
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
-    sim_params = sim_node_parameters(goal, fleet, seed, mission, exec_error, spacecraft)
+    sim_params = sim_node_parameters(goal, fleet, seed, mission, spacecraft)
     sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
     sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
+    sim_settings = {s.name: sim.get_parameter(s.name).value for s in SIM_PARAMS
+                    if s.name not in ('spacecraft', 'autostart')}
     names = sim.sim.names
     initial = {n: sim.sim.elements(n) for n in names}
     initial_state = {n: (sim.sim.craft[n].r_km.copy(), sim.sim.craft[n].v_kms.copy())
@@ -223,8 +236,7 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec
     ga = planner_node_parameters(goal, fleet, planner=planner, constellation=constellation,
                                  seed=seed, replan=replan, generations=generations,
                                  pop_size=pop_size) + planner_engine
-    if exec_error:
-        ga += exec_error_parameters()
+    ga += exec_error_parameters(mission)
     own = craft_planner_parameters(spacecraft)
     planners = [PlannerNode(context=ctx, namespace=f'/{n}',
                             parameter_overrides=ga + own.get(n, [])
@@ -237,7 +249,8 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict, exec
     markers = MarkersNode(context=ctx, parameter_overrides=[
         Parameter('spacecraft', value=names)])
     nodes.extend([sim, *planners, markers, recorder])
-    return _Mission(sim, planners, recorder, nodes, wanted, initial, initial_state)
+    return _Mission(sim, planners, recorder, nodes, wanted, initial, initial_state,
+                    sim_settings)
 
 
 def _add_foxglove_bridge(ctx, m: _Mission, port: int, host: str, on_foxglove) -> None:
@@ -422,15 +435,36 @@ def planner_parameters(args) -> dict:
 
 
 def scenario_of(args) -> tuple[tuple | None, dict]:
-    """The spacecraft and simulator settings ``--scenario FILE`` and ``--n-slots N`` give
-    (``orbit_autonomy.campaign.args.load_mission_file``; one sentence on a bad file)."""
+    """The spacecraft and simulator settings ``--scenario FILE`` gives (every orbit_sim
+    setting of its file, ``orbit_autonomy.campaign.args.sim_settings``; one sentence on a
+    bad file), with the options given over them: ``--n-slots``, ``--seed`` (the
+    simulator's and the planners'), ``--no-j2``; ``--j2`` and ``--exec-error`` win in
+    ``run_demo``."""
     spacecraft, mission = None, {}
     if getattr(args, 'scenario', None) is not None:
         from orbit_autonomy.campaign.args import load_mission_file
         spacecraft, mission = load_mission_file(args.scenario)
     if getattr(args, 'n_slots', None) is not None:
         mission['n_slots'] = int(args.n_slots)
+    if getattr(args, 'seed', None) is not None:
+        mission['seed'] = int(args.seed)
+    if getattr(args, 'no_j2', False):
+        mission['truth_model'] = 'two_body'
     return spacecraft, mission
+
+
+def demo_goal(args, mission: dict) -> str:
+    """``--goal``, else the scenario file's orbit_sim goal, else polar_circular."""
+    return args.goal or mission.get('goal') or 'polar_circular'
+
+
+def demo_timeout_s(mission: dict) -> float:
+    """Wall seconds the demo gives its mission: 600 per 30 slots, and with a real-time
+    factor the mission's sim time at that pace on top."""
+    n_slots = mission.get('n_slots', 30)
+    factor = mission.get('real_time_factor', 0.0)
+    paced_s = n_slots * mission.get('slot_s', 1200.0) / factor if factor > 0 else 0.0
+    return 600.0 * max(1.0, n_slots / 30) + paced_s
 
 
 def timelines_of_demo(args, spacecraft) -> dict | str | None:
@@ -453,13 +487,15 @@ def main_demo(args) -> int:
 
     from orbit_autonomy.campaign import constellation_from_args
     spacecraft, mission = scenario_of(args)
+    args = copy(args)
+    args.goal = demo_goal(args, mission)
     res = run_demo(goal=args.goal, j2=args.j2, exec_error=args.exec_error,
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
                    timeline=timelines_of_demo(args, spacecraft),
                    spacecraft=spacecraft, mission=mission,
-                   timeout_s=600.0 * max(1.0, mission.get('n_slots', 30) / 30),
-                   replan=not args.no_replan, seed=args.seed, out=args.out,
+                   timeout_s=demo_timeout_s(mission),
+                   replan=not args.no_replan, seed=mission.get('seed', 0), out=args.out,
                    generations=args.generations, pop_size=args.pop_size,
                    planner=planner_parameters(args), plots=not args.no_plots,
                    progress=progress,

@@ -1,8 +1,9 @@
 """The demo's node parameters: what the simulator and each planner are started with.
 
 ``orbit_autonomy demo`` composes the same node classes users run separately; these build
-their ``parameter_overrides`` from the command line: the simulator's mission, seed and
-errors, every planner's encoding, goal and budget, and each spacecraft's tank and engine.
+their ``parameter_overrides`` from the command line and a ``--scenario`` file: the
+simulator's settings (every orbit_sim parameter of the file), seed and errors, every
+planner's encoding, goal, budget and execution errors, and each spacecraft's tank and engine.
 """
 from __future__ import annotations
 
@@ -11,33 +12,61 @@ from rclpy.parameter import Parameter
 from orbit_autonomy import fleet_mission as fm
 from orbit_sim.parameters import SIM_PARAMS
 
-__all__ = ['sim_node_parameters', 'exec_error_parameters', 'planner_node_parameters',
-           'engine_parameters', 'with_thrust', 'craft_planner_parameters']
+__all__ = ['EXEC_ERROR', 'flown_mission', 'check_flown_mission', 'sim_node_parameters',
+           'exec_error_parameters', 'planner_node_parameters', 'engine_parameters',
+           'with_thrust', 'craft_planner_parameters']
 
 
-def sim_node_parameters(goal: str, fleet: bool, seed: int, mission: dict, exec_error: bool,
+#: ``--exec-error``: 2 % of |Δv| and 1° of pointing (1σ).
+EXEC_ERROR = {'exec_error_magnitude': 0.02, 'exec_error_pointing_deg': 1.0}
+
+
+def flown_mission(mission: dict | None, *, j2: bool = False, exec_error: bool = False) -> dict:
+    """The simulator settings the demo flies: ``mission`` (a scenario file's orbit_sim
+    settings, ``orbit_autonomy.campaign.args.sim_settings``), ``--j2`` and ``--exec-error``
+    over them."""
+    return {**(mission or {}), **({'truth_model': 'j2'} if j2 else {}),
+            **(EXEC_ERROR if exec_error else {})}
+
+
+def check_flown_mission(mission: dict, goal: str, fleet: bool) -> None:
+    """One sentence (ValueError) for a simulator setting the demo cannot fly: ``autostart``
+    false (the demo starts the mission once its recorder listens), or a ``goal`` other than
+    the one the demo gives the simulator to score (``goal``; none for the fleet's)."""
+    if mission.get('autostart') is False:
+        raise ValueError('the demo cannot fly autostart false: it starts the mission itself '
+                         'once its recorder listens (autostart true is what it does)')
+    own = mission.get('goal') or ''
+    if own and own != ('' if fleet else goal):
+        raise ValueError(f"the scenario's orbit_sim goal {own} disagrees with the demo's goal "
+                         f'{goal} (--goal, or the last phase of the timeline), which its '
+                         'simulator scores')
+
+
+def sim_node_parameters(goal: str, fleet: bool, seed: int, mission: dict,
                         spacecraft: tuple | None = None) -> list[Parameter]:
-    """The simulator's parameters: started by the demo (autostart false), seeded, flying
-    ``spacecraft`` (None: the bundled four, or the constellation fleet) and ``mission``'s
-    settings (``slot_s``, ``n_slots``, ``truth_model``; the bundled ones otherwise)."""
+    """The simulator's parameters: started by the demo (autostart false), scoring ``goal``
+    (none for the fleet), flying ``spacecraft`` (None: the bundled four, or the
+    constellation fleet) and every setting of ``mission`` (``flown_mission``: a key of
+    ``orbit_sim.parameters.SIM_PARAMS`` each; its ``seed`` over ``seed``; the bundled
+    ones otherwise)."""
     params = [] if fleet else [Parameter('goal', value=goal)]
     if fleet or spacecraft is not None:
         params += [Parameter(k, value=v) for k, v in
                    (fm.sim_parameters(spacecraft) if spacecraft is not None
                     else fm.sim_parameters()).items()]
-    params += [Parameter('seed', value=seed), Parameter('autostart', value=False),
-               Parameter('truth_model', value=mission.get('truth_model', 'two_body'))]
-    params += [Parameter(k, value=mission[k]) for k in ('slot_s', 'n_slots') if k in mission]
-    if exec_error:
-        params += exec_error_parameters()
-    return params
+    values = {'seed': seed, 'truth_model': 'two_body',
+              **{k: v for k, v in mission.items() if k not in ('goal', 'autostart')},
+              'autostart': False}
+    return params + [Parameter(k, value=v) for k, v in values.items()]
 
 
-def exec_error_parameters() -> list[Parameter]:
-    """``--exec-error``: 2 % and 1° (1σ), given to the simulator (the truth) and to every
-    planner (its engine's accuracy, for which it sizes the last two slots' burns)."""
-    return [Parameter('exec_error_magnitude', value=0.02),
-            Parameter('exec_error_pointing_deg', value=1.0)]
+def exec_error_parameters(mission: dict | None = None) -> list[Parameter]:
+    """The simulator's execution errors for every planner (its engine's accuracy, for which
+    it sizes the last two slots' burns): ``mission``'s (``flown_mission``), or
+    ``--exec-error``'s 2 % and 1° (1σ) for None."""
+    values = EXEC_ERROR if mission is None else mission
+    return [Parameter(k, value=float(values[k])) for k in EXEC_ERROR if k in values]
 
 
 def planner_node_parameters(goal: str, fleet: bool, *, planner: dict | None, constellation,
