@@ -257,8 +257,9 @@ WALKER12 = str(Path(__file__).resolve().parents[1] / 'config' / 'walker12.yaml')
 
 
 def load_constellation_scenario(path: str = WALKER12) -> tuple[tuple, Constellation, dict]:
-    """A parameters file's fleet, constellation design (its planner section) and mission
-    settings (``slot_s``, ``n_slots``, ``truth_model`` when set); one sentence if bad."""
+    """A parameters file's fleet, constellation design (its planner section) and simulator
+    settings (every orbit_sim setting it gives, ``campaign.args.sim_settings``); one
+    sentence if bad."""
     from orbit_autonomy.campaign.args import load_mission_file, planner_section
     from orbit_planner.params import constellation_from_values
     fleet, mission = load_mission_file(path)

@@ -7,6 +7,7 @@ takes them, so the help text and the code cannot disagree.
 """
 from __future__ import annotations
 
+from copy import copy
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -64,7 +65,9 @@ def add_arguments(c) -> None:
     """The ``campaign`` verb's options (wired in ``orbit_autonomy.cli``)."""
     c.add_argument('--runs', type=int, default=None,
                    help='missions to fly (default 100; with --resume, the file\'s count)')
-    c.add_argument('--seed', type=int, default=0, help='campaign seed: run i uses (seed, i)')
+    c.add_argument('--seed', type=int, default=None,
+                   help="campaign seed: run i uses (seed, i) (default: the --scenario file's "
+                        'seed, else 0)')
     from orbit_autonomy.cli import n_slots_arg, thrust_arg
     c.add_argument('--refine', default=None, metavar='MODE',
                    help="continuous (the fuel profile's) or none: the GA's discrete plans")
@@ -82,13 +85,17 @@ def add_arguments(c) -> None:
     c.add_argument('--scenario', default=None,
                    help="'paper' (the four bundled orbits; the default), 'constellation' (the "
                         "bundled constellation fleet; the default with --goal constellation) "
-                        'or a parameters file like config/mission.yaml')
+                        'or a parameters file like config/mission.yaml: its spacecraft and '
+                        'every orbit_sim setting a campaign flies (slot grid, truth model, '
+                        'execution errors, max_dv_mps, start_time_s, ...; an option given '
+                        'wins over the file)')
     c.add_argument('--n-slots', type=n_slots_arg, default=None, metavar='N',
                    help="slots of every mission (default: the --scenario file's n_slots, "
                         'else 30); the slot length is the file\'s slot_s, else 1200 s')
     c.add_argument('--spacecraft', nargs='+', default=None, help='subset of the scenario')
-    c.add_argument('--goal', default='polar_circular',
-                   help='a goal preset, or constellation: the fleet negotiates the planes of '
+    c.add_argument('--goal', default=None,
+                   help="a goal preset (default: the --scenario file's orbit_sim goal, else "
+                        'polar_circular), or constellation: the fleet negotiates the planes of '
                         'a Walker constellation (the bundled polar star unless designed with '
                         'the --constellation-* options), then each flies its own')
     add_constellation_arguments(c)
@@ -97,9 +104,17 @@ def add_arguments(c) -> None:
                         "example 'sma_circular@15, polar_circular@30'); a --scenario file's "
                         'planner sections may give one per spacecraft (timeline); success is '
                         'then every phase met')
-    c.add_argument('--no-j2', action='store_true', help='two-body truth (J2 is the default)')
-    c.add_argument('--exec-error-magnitude', type=float, default=0.02, help='1-σ fraction')
-    c.add_argument('--exec-error-pointing-deg', type=float, default=1.0, help='1-σ degrees')
+    truth = c.add_mutually_exclusive_group()
+    truth.add_argument('--j2', action='store_true',
+                       help="J2 truth (the default unless the --scenario file's truth_model "
+                            'says two_body)')
+    truth.add_argument('--no-j2', action='store_true', help='two-body truth')
+    c.add_argument('--exec-error-magnitude', type=float, default=None,
+                   help="1-σ fraction of |Δv| (default: the --scenario file's "
+                        'exec_error_magnitude, else 0.02)')
+    c.add_argument('--exec-error-pointing-deg', type=float, default=None,
+                   help="1-σ degrees (default: the --scenario file's exec_error_pointing_deg, "
+                        'else 1)')
     for k, sigma in SIGMA_DEFAULTS.items():
         c.add_argument(f'--sigma-{k.replace("_", "-")}', dest=f'sigma_{k}', type=float,
                        default=sigma, help=f'1-σ dispersion of {k} (default {sigma:g})')
@@ -313,15 +328,97 @@ def spacecraft_from_section(name: str, section) -> Spacecraft:
 
 # --------------------------------------------------------------------------- options → config
 
+#: The campaign's own defaults, where neither an option nor a ``--scenario`` file's orbit_sim
+#: section gives a value (the options of the same names; ``truth_model``: ``--j2``/``--no-j2``).
+CAMPAIGN_DEFAULTS = {'goal': 'polar_circular', 'seed': 0, 'truth_model': 'j2',
+                     'exec_error_magnitude': 0.02, 'exec_error_pointing_deg': 1.0}
+#: The orbit_sim settings a campaign's truth flies as the simulator does (``CampaignConfig``
+#: fields of the same names; ``slot_s`` and ``n_slots`` are its planners' grid).
+SIM_KEYS = ('start_time_s', 'max_dv_mps', 'min_altitude_km', 'min_perigee_alt_km',
+            'state_period_s')
+#: orbit_sim settings that pace only a node's wall clock or its start: a campaign, lockstep
+#: and as fast as it can, accepts them (lockstep only true, real_time_factor only 0) and has
+#: no use for them.
+WALL_CLOCK_KEYS = ('lockstep', 'real_time_factor', 'lockstep_timeout_s', 'tick_period_s',
+                   'autostart')
+#: Every orbit_sim setting a campaign flies or accepts; a file's other one is refused.
+CAMPAIGN_KEYS = frozenset({*CAMPAIGN_DEFAULTS, *SIM_KEYS, *WALL_CLOCK_KEYS, 'slot_s',
+                           'n_slots'})
+
+
 def config_from_args(args, runs: int):
     """The ``CampaignConfig`` the parsed options describe (one sentence on bad input)."""
     from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
     from orbit_planner.autonomy import CycleConfig
+    scenario = args.scenario or (CONSTELLATION if args.goal == CONSTELLATION else 'paper')
+    fleet, settings = load_mission_file(scenario, args.spacecraft)
+    flown = campaign_settings(args, settings, scenario)
+    args = copy(args)
+    args.goal = flown['goal']
+    if getattr(args, 'thrust_n', None) is not None:
+        from dataclasses import replace
+        fleet = tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=args.thrust_n))
+                      for sc in fleet)
+    disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in ELEMENTS})
+    cfg = CampaignConfig(
+        runs=runs, fleet=fleet, constellation=constellation_from_args(args), **flown,
+        dispersions=disp, ga=_ga_from_args(args, settings),
+        replan_generations=(args.replan_generations if args.replan_generations is not None
+                            else CycleConfig.replan_generations),
+        replan=not args.no_replan, replan_when=args.replan_when,
+        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance,
+        timelines=timelines_of(args, [sc.name for sc in fleet]))
+    _check_file_goal(cfg, settings.get('goal') or '', scenario)
+    return cfg
+
+
+def campaign_settings(args, settings: dict, scenario: str) -> dict:
+    """The ``CampaignConfig`` fields a scenario file's orbit_sim ``settings``
+    (``sim_settings``) and the options give: an option given wins over the file, the file
+    over ``CAMPAIGN_DEFAULTS``; ``SIM_KEYS`` from the file. A setting a campaign cannot
+    fly (lockstep false, a real-time factor, one not in ``CAMPAIGN_KEYS``): ValueError,
+    one sentence naming it."""
+    other = sorted(set(settings) - CAMPAIGN_KEYS)
+    if other:
+        raise ValueError(f"scenario file {scenario}: a campaign cannot fly orbit_sim's "
+                         f'{other[0]}')
+    if settings.get('lockstep') is False:
+        raise ValueError(f'scenario file {scenario}: lockstep false cannot be flown by a '
+                         "campaign, whose closed loop is lockstep (every slot's commands are "
+                         'in before the slot flies)')
+    if settings.get('real_time_factor', 0.0) != 0.0:
+        raise ValueError(f'scenario file {scenario}: real_time_factor '
+                         f'{settings["real_time_factor"]:g} cannot be flown by a campaign, '
+                         'which runs as fast as it can (real_time_factor 0)')
+    truth = 'j2' if getattr(args, 'j2', False) else 'two_body' if args.no_j2 else None
+    given = {'goal': args.goal, 'seed': args.seed, 'truth_model': truth,
+             'exec_error_magnitude': args.exec_error_magnitude,
+             'exec_error_pointing_deg': args.exec_error_pointing_deg}
+    in_file = {k: v for k, v in settings.items() if k in CAMPAIGN_DEFAULTS and v != ''}
+    out = {k: given[k] if given[k] is not None else in_file.get(k, default)
+           for k, default in CAMPAIGN_DEFAULTS.items()}
+    return {**out, **{k: settings[k] for k in SIM_KEYS if k in settings}}
+
+
+def _check_file_goal(cfg, file_goal: str, scenario: str) -> None:
+    """One sentence if a scenario file's orbit_sim ``goal`` is not the goal every spacecraft
+    flies in the end (the campaign's, or its timeline's last phase)."""
+    if not file_goal:
+        return
+    for sc in cfg.fleet:
+        tl = cfg.timeline_for(sc.name)
+        final = tl.phases[-1].goal.name if tl is not None else cfg.goal
+        if final != file_goal:
+            raise ValueError(f'scenario file {scenario}: its orbit_sim goal {file_goal} '
+                             f'disagrees with the goal {sc.name} flies, {final} (--goal, or '
+                             'the last phase of its timeline)')
+
+
+def _ga_from_args(args, settings: dict):
+    """The planners' GA settings: the demo's fuel profile unless told otherwise, on the
+    file's slot grid (``--n-slots`` over its count)."""
     from orbit_planner.profiles import ga_config, parse_levels_mps
-    fleet, mission = load_mission_file(args.scenario or (CONSTELLATION if args.goal ==
-                                                         CONSTELLATION else 'paper'),
-                                       args.spacecraft)
-    grid = {k: mission[k] for k in ('slot_s', 'n_slots') if k in mission}
+    grid = {k: settings[k] for k in ('slot_s', 'n_slots') if k in settings}
     if getattr(args, 'n_slots', None) is not None:
         grid['n_slots'] = int(args.n_slots)
     levels = parse_levels_mps(args.dv_levels) if args.dv_levels is not None else None
@@ -329,27 +426,10 @@ def config_from_args(args, runs: int):
             if getattr(args, k) is not None}
     if 'pop_size' in over:
         over['elite'] = max(1, over['pop_size'] // 5)
-    # The demo's planner: the fuel profile unless told otherwise.
-    ga = ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
-                   directions=args.directions, objective=args.objective,
-                   goal_tolerance=args.goal_tolerance, refine=getattr(args, 'refine', None),
-                   **grid, **over)
-    if getattr(args, 'thrust_n', None) is not None:
-        from dataclasses import replace
-        fleet = tuple(replace(sc, propulsion=replace(sc.propulsion, thrust_n=args.thrust_n))
-                      for sc in fleet)
-    disp = Dispersions(**{k: getattr(args, f'sigma_{k}') for k in ELEMENTS})
-    return CampaignConfig(
-        runs=runs, seed=args.seed, fleet=fleet, goal=args.goal,
-        constellation=constellation_from_args(args),
-        truth_model='two_body' if args.no_j2 else 'j2',
-        exec_error_magnitude=args.exec_error_magnitude,
-        exec_error_pointing_deg=args.exec_error_pointing_deg, dispersions=disp, ga=ga,
-        replan_generations=(args.replan_generations if args.replan_generations is not None
-                            else CycleConfig.replan_generations),
-        replan=not args.no_replan, replan_when=args.replan_when,
-        compare_open_loop=args.compare_open_loop, tolerance=args.tolerance,
-        timelines=timelines_of(args, [sc.name for sc in fleet]))
+    return ga_config(args.profile or 'fuel', frame=args.frame, dv_levels_kms=levels,
+                     directions=args.directions, objective=args.objective,
+                     goal_tolerance=args.goal_tolerance, refine=getattr(args, 'refine', None),
+                     **grid, **over)
 
 
 def timelines_of(args, names: Sequence[str]) -> tuple[tuple[str, str], ...]:

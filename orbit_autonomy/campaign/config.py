@@ -7,7 +7,7 @@ import typing
 from dataclasses import asdict, dataclass, field, fields
 
 from orbit_autonomy.campaign.args import CONSTELLATION, SIGMA_DEFAULTS
-from orbit_planner.autonomy import CycleConfig
+from orbit_planner.autonomy import CycleConfig, SlotGrid
 from orbit_planner.constellation import BUNDLED_CONSTELLATION, Constellation
 from orbit_planner.ga import GAConfig
 from orbit_planner.profiles import ga_config
@@ -15,7 +15,8 @@ from orbit_sim.goals import PRESETS
 from orbit_sim.mission import ExecutionError
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
-__all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS', 'build_info']
+__all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS', 'build_info',
+           'UNRECORDED_TRUTH', 'with_unrecorded']
 
 #: Row fields that measure time, not outcome: they differ between identical runs.
 TIMING_FIELDS = ('plan_wall_s', 'run_wall_s')
@@ -97,6 +98,17 @@ class CampaignConfig:
     # Timelines (orbit_planner.timeline): (spacecraft, 'goal@slot, ...') pairs; a spacecraft
     # named here flies its phases instead of ``goal``; success: every phase met.
     timelines: tuple[tuple[str, str], ...] = ()
+    # The truth's settings, as the simulator parameters of the same names (a --scenario
+    # file's orbit_sim section): slot 0's sim time (s), the largest |Δv| one command may ask
+    # for (m/s; the planners' refined burns are capped to it too), the altitude where a
+    # spacecraft is lost and the perigee altitude of the low-perigee warning (km; the
+    # planners' own floor is ga.min_perigee_alt_km), the truth's step between slots
+    # (s; None: one step per slot).
+    start_time_s: float = 0.0
+    max_dv_mps: float = 1000.0
+    min_altitude_km: float = 100.0
+    min_perigee_alt_km: float = 200.0
+    state_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -114,6 +126,7 @@ class CampaignConfig:
         if self.truth_model not in ('two_body', 'j2'):
             raise ValueError(f"truth model must be 'two_body' or 'j2', not {self.truth_model!r}")
         ExecutionError(self.exec_error_magnitude, self.exec_error_pointing_deg)
+        self._check_truth()
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'--tolerance must be a positive number, not {self.tolerance}')
         CycleConfig(replan_generations=self.replan_generations, replan_when=self.replan_when)
@@ -122,6 +135,18 @@ class CampaignConfig:
         if self.goal != CONSTELLATION and self.constellation is not None:
             raise ValueError('a constellation design is for --goal constellation only')
         self._check_timelines()
+
+    def _check_truth(self) -> None:
+        """The truth's settings as the simulator takes them (one sentence otherwise)."""
+        SlotGrid(self.start_time_s, self.ga.slot_s, self.ga.n_slots)
+        for name, value in (('max_dv_mps', self.max_dv_mps),
+                            ('state_period_s', self.state_period_s)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be a positive number, not {value}')
+        for name, value in (('min_altitude_km', self.min_altitude_km),
+                            ('min_perigee_alt_km', self.min_perigee_alt_km)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f'{name} must be a finite altitude >= 0 km, not {value}')
 
     def _check_timelines(self) -> None:
         """Timelines as (name, spec) string pairs, each of a spacecraft of the fleet and
@@ -185,9 +210,20 @@ def _from_json(cls, d: dict):
     return cls(**kw)
 
 
+#: The truth's settings results files did not record before they were settings (issue #33),
+#: as those campaigns flew them: such a file's header reads as if it held these.
+UNRECORDED_TRUTH = {'start_time_s': 0.0, 'max_dv_mps': 1000.0, 'min_altitude_km': 100.0,
+                    'min_perigee_alt_km': 200.0, 'state_period_s': None}
+
+
+def with_unrecorded(header: dict) -> dict:
+    """A results file's ``campaign`` header with ``UNRECORDED_TRUTH`` where it has none."""
+    return {**UNRECORDED_TRUTH, **header}
+
+
 def config_from_header(header: dict, runs: int) -> CampaignConfig:
     """The campaign a results file was written with (its header), for ``--resume``."""
-    h = dict(header)
+    h = with_unrecorded(header)
     try:
         h['fleet'] = tuple(_from_json(Spacecraft, s) for s in h['fleet'])
         h['dispersions'] = _from_json(Dispersions, h['dispersions'])

@@ -12,7 +12,8 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from orbit_autonomy.campaign.config import CampaignConfig, build_difference, build_info
+from orbit_autonomy.campaign.config import (CampaignConfig, build_difference, build_info,
+                                            with_unrecorded)
 
 __all__ = ['RESULTS_NAME', 'FORMAT_VERSION', 'read_header', 'read_results', 'ResultsFile',
            'kept_runs']
@@ -112,8 +113,9 @@ def kept_runs(cfg: CampaignConfig, path: Path, resume: bool) -> dict[int, list[d
         raise ValueError(f'{path} cannot be resumed here: {why}, and rows of different '
                          'builds are not bit-identical (ORBIT_AUTONOMY_NO_JIT selects numpy)')
     want = json.loads(json.dumps(cfg.header()))
-    if header['campaign'] != want:
-        diff = sorted(k for k in want if want[k] != header['campaign'].get(k))
+    written = with_unrecorded(header['campaign'])
+    if written != want:
+        diff = sorted(k for k in want if want[k] != written.get(k))
         raise ValueError(f'{path} was written with other settings ({", ".join(diff)}); '
                          'resume with the same options')
     return complete_runs(cfg, rows)

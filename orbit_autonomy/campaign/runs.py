@@ -29,7 +29,7 @@ from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.mission import ExecutionError, MissionSim
 from orbit_sim.scenario import Spacecraft
 
-__all__ = ['run_one']
+__all__ = ['run_one', 'mission_sim']
 
 RAD_PER_DEG = math.pi / 180.0
 
@@ -71,7 +71,22 @@ def _planner_ga(cfg: CampaignConfig, propulsion):
     from orbit_planner.engine import engine_of
     return replace(cfg.ga, dv_budget_kms=float(propulsion.dv_capacity_kms()),
                    engine=engine_of(propulsion), exec_error_magnitude=cfg.exec_error_magnitude,
-                   exec_error_pointing_deg=cfg.exec_error_pointing_deg)
+                   exec_error_pointing_deg=cfg.exec_error_pointing_deg,
+                   max_burn_kms=min(cfg.ga.max_burn_kms, cfg.max_dv_mps / 1000.0))
+
+
+def mission_sim(cfg: CampaignConfig, fleet: Sequence[Spacecraft],
+                streams: dict[str, np.random.SeedSequence]) -> MissionSim:
+    """The truth of one mode: ``fleet`` on the campaign's slot grid with its truth settings
+    (as the simulator's parameters), each spacecraft on its own exec-error stream."""
+    return MissionSim(fleet, slot_s=cfg.ga.slot_s, n_slots=cfg.ga.n_slots,
+                      start_time_s=cfg.start_time_s, truth_model=cfg.truth_model,
+                      max_dv_kms=cfg.max_dv_mps / 1000.0,
+                      execution_error=ExecutionError(cfg.exec_error_magnitude,
+                                                     cfg.exec_error_pointing_deg),
+                      rng={n: np.random.default_rng(s) for n, s in streams.items()},
+                      min_altitude_km=cfg.min_altitude_km,
+                      warn_perigee_alt_km=cfg.min_perigee_alt_km)
 
 
 def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
@@ -115,13 +130,9 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
     ``streams``: each spacecraft's execution-error seed sequence; ``seeds``: its planner's.
     """
     t0 = time.perf_counter()
-    grid = SlotGrid(0.0, cfg.ga.slot_s, cfg.ga.n_slots)
+    grid = SlotGrid(cfg.start_time_s, cfg.ga.slot_s, cfg.ga.n_slots)
     # Each spacecraft's own exec-error stream, the same in every mode (paired comparison).
-    sim = MissionSim(fleet, slot_s=grid.slot_s, n_slots=grid.n_slots,
-                     truth_model=cfg.truth_model,
-                     execution_error=ExecutionError(cfg.exec_error_magnitude,
-                                                    cfg.exec_error_pointing_deg),
-                     rng={n: np.random.default_rng(s) for n, s in streams.items()})
+    sim = mission_sim(cfg, fleet, streams)
     initial = {n: sim.elements(n) for n in sim.names}
     timelines = {n: cfg.timeline_for(n) for n in sim.names}
     dv_ref = {n: _dv_ref_kms(goals[n], timelines[n], sim.craft[n].r_km, sim.craft[n].v_kms,
@@ -133,9 +144,9 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
                               replan_when=cfg.replan_when, seed=seeds[n]),
                   plan_cache=caches[n], timeline=timelines[n])
               for n in sim.names if goals[n] is not None}
-    # One truth step per slot (the node steps 60 s to publish states; same physics,
-    # J2 then differs at the integrator's tolerance, see README "Campaigns").
-    fly_closed_loop(sim, cycles, state_period_s=grid.slot_s)
+    # By default one truth step per slot (the node steps 60 s to publish states; same
+    # physics, J2 then differs at the integrator's tolerance, see docs/howto/campaign-dask.md).
+    fly_closed_loop(sim, cycles, state_period_s=cfg.state_period_s or grid.slot_s)
     run_wall = time.perf_counter() - t0
     return [_row(cfg, i, mode, n, sim, cycles.get(n), goals[n], initial[n], dv_ref[n],
                  extra[n], run_wall) for n in sim.names]
