@@ -104,20 +104,7 @@ def add_arguments(c) -> None:
                         "example 'sma_circular@15, polar_circular@30'); a --scenario file's "
                         'planner sections may give one per spacecraft (timeline); success is '
                         'then every phase met')
-    truth = c.add_mutually_exclusive_group()
-    truth.add_argument('--j2', action='store_true',
-                       help="J2 truth (the default unless the --scenario file's truth_model "
-                            'says two_body)')
-    truth.add_argument('--no-j2', action='store_true', help='two-body truth')
-    c.add_argument('--exec-error-magnitude', type=float, default=None,
-                   help="1-σ fraction of |Δv| (default: the --scenario file's "
-                        'exec_error_magnitude, else 0.02)')
-    c.add_argument('--exec-error-pointing-deg', type=float, default=None,
-                   help="1-σ degrees (default: the --scenario file's exec_error_pointing_deg, "
-                        'else 1)')
-    for k, sigma in SIGMA_DEFAULTS.items():
-        c.add_argument(f'--sigma-{k.replace("_", "-")}', dest=f'sigma_{k}', type=float,
-                       default=sigma, help=f'1-σ dispersion of {k} (default {sigma:g})')
+    add_truth_arguments(c)
     c.add_argument('--no-replan', action='store_true', help='fly every first plan open loop')
     c.add_argument('--replan-when', choices=('auto', 'needed', 'every_slot'), default='auto',
                    help="replan only when the plan's prediction leaves the goal tolerance "
@@ -142,6 +129,25 @@ def add_arguments(c) -> None:
     c.add_argument('--no-plots', action='store_true')
     c.add_argument('--no-progress', action='store_true')
     c.add_argument('--json', action='store_true', help='print the summary as JSON')
+
+
+def add_truth_arguments(c) -> None:
+    """The campaign's truth: its model, execution errors and initial-orbit dispersions (the
+    first two default to a ``--scenario`` file's, then to ``CAMPAIGN_DEFAULTS``)."""
+    truth = c.add_mutually_exclusive_group()
+    truth.add_argument('--j2', action='store_true',
+                       help="J2 truth (the default unless the --scenario file's truth_model "
+                            'says two_body)')
+    truth.add_argument('--no-j2', action='store_true', help='two-body truth')
+    c.add_argument('--exec-error-magnitude', type=float, default=None,
+                   help="1-σ fraction of |Δv| (default: the --scenario file's "
+                        'exec_error_magnitude, else 0.02)')
+    c.add_argument('--exec-error-pointing-deg', type=float, default=None,
+                   help="1-σ degrees (default: the --scenario file's exec_error_pointing_deg, "
+                        'else 1)')
+    for k, sigma in SIGMA_DEFAULTS.items():
+        c.add_argument(f'--sigma-{k.replace("_", "-")}', dest=f'sigma_{k}', type=float,
+                       default=sigma, help=f'1-σ dispersion of {k} (default {sigma:g})')
 
 
 # --------------------------------------------------------------------------- scenario
