@@ -78,21 +78,25 @@ def test_the_campaign_flies_the_files_simulator_settings(tmp_path, monkeypatch):
             plain.state_period_s) == ('polar_circular', 0, 'j2', 0.02, 1.0, 1000.0, 0.0, None)
 
 
-def test_the_truth_refuses_a_burn_above_the_files_max_dv(tmp_path):
-    """Every burn of 400 m/s (--dv-levels 400, unrefined) is refused by a 250 m/s truth and
-    flown by the default 1000 m/s one: the truth flies the file's max_dv."""
-    rows = {}
+def test_the_files_max_dv_caps_the_truth_and_the_planners_levels(tmp_path):
+    """--dv-levels 400, unrefined: the default 1000 m/s truth flies 400 m/s burns; a file's
+    250 m/s reaches the truth and the planners (their levels capped at it, as a planner node
+    takes /mission's), so no command is rejected and no burn is above 250 m/s."""
+    rows, burns = {}, {}
     for max_dv in (250.0, 1000.0):
         path = scenario_file(tmp_path / f'{max_dv:g}.yaml', max_dv_mps=max_dv,
                              exec_error_magnitude=0.0, exec_error_pointing_deg=0.0)
         cfg = config_of('--scenario', str(path), '--dv-levels', '400', '--refine', 'none',
                         '--profile', 'fuel', *SMALL)
+        assert cfg.max_dv_mps == max_dv
         rows[max_dv], = run_one(cfg, 0)
-    # Measured: 2 burns of 400 m/s flown (0.8 km/s); at 250 m/s both refused, none flown.
+    # Measured: two 400 m/s burns flown at 1000 m/s; at 250 m/s burns of 250 m/s.
     flown = rows[1000.0]['dv_used_kms']
     assert rows[1000.0]['rejected_commands'] == 0 and flown >= 0.4
     assert flown == pytest.approx(0.4 * round(flown / 0.4), abs=1e-12)
-    assert rows[250.0]['rejected_commands'] >= 1 and rows[250.0]['dv_used_kms'] == 0.0
+    capped = rows[250.0]['dv_used_kms']
+    assert rows[250.0]['rejected_commands'] == 0 and capped >= 0.25
+    assert capped == pytest.approx(0.25 * round(capped / 0.25), abs=1e-12)
 
 
 def test_every_simulator_setting_is_flown_or_accepted_by_a_campaign():

@@ -163,7 +163,7 @@ class CampaignConfig:
             self.timeline_of(spec)
 
     def timeline_of(self, spec: str):
-        """The ``orbit_planner.timeline.Timeline`` of a spec, within ``ga.n_slots``."""
+        """The ``orbit_planner.onboard.timeline.Timeline`` of a spec, within ``ga.n_slots``."""
         from orbit_planner.onboard.timeline import parse_timeline
         return parse_timeline(spec, n_slots=self.ga.n_slots)
 
