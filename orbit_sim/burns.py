@@ -48,7 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 from orbit_sim.dynamics import MU_EARTH_KM3_S2, propagate_kepler
 from orbit_sim.frames import eci_to_vnb
 from orbit_sim.propagators import integrate_burn
-from orbit_sim.spacecraft import burn_duration_s, propellant_for_dv_kg
+from orbit_sim.spacecraft import burn_duration_s, dv_capacity_kms, propellant_for_dv_kg
 
 __all__ = ['BurnRecord', 'fly_centred', 'coast', 'execute_command', 'slots_needed',
            'burn_values', 'engines', 'steerings']
@@ -174,13 +174,23 @@ def execute_command(sim, sc, k: int, cmd_kms: np.ndarray,
                        f'time {t_k:g} s)')
     rng = sim.rng[sc.spec.name] if isinstance(sim.rng, dict) else sim.rng  # its own stream
     dv = sim.execution_error.apply(cmd_kms, rng)
-    dv_norm = float(np.linalg.norm(dv))
     # The engine burns for the commanded time; a magnitude error is a thrust-level error
     # (thrust and mass flow scale together at the same Isp), so a burn never outgrows the
-    # window its command fits in. A tank the error empties ends the burn early.
+    # window its command fits in. The engine's true thrust over its datasheet's
+    # (``thrust_scale``) is one more such factor: the propellant, and so the Δv, follow from
+    # the thrust it really has over the commanded burn time. A tank the errors empty ends
+    # the burn early.
     need_cmd = need
-    need = float(propellant_for_dv_kg(sc.mass_kg, dv_norm, prop.isp_s))
+    need = float(propellant_for_dv_kg(sc.mass_kg, float(np.linalg.norm(dv)), prop.isp_s))
+    if sc.thrust_scale != 1.0:             # the thrust it really has (an impulse: its size)
+        need = need * sc.thrust_scale if not prop.impulsive else float(
+            propellant_for_dv_kg(sc.mass_kg, float(np.linalg.norm(dv)) * sc.thrust_scale,
+                                 prop.isp_s))
+        dv = dv * (float(dv_capacity_kms(sc.mass_kg, sc.mass_kg - min(need, sc.propellant_left_kg),
+                                          prop.isp_s))
+                   / float(np.linalg.norm(dv)))
     thrust_scale = 1.0 if prop.impulsive else need / need_cmd
+    dv_norm = float(np.linalg.norm(dv))
     depleted = need > sc.propellant_left_kg
     if depleted:
         need = sc.propellant_left_kg

@@ -46,6 +46,8 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from orbit_sim.burns import BurnRecord, execute_command
+from orbit_sim.earth import gmst_rad, parse_epoch
+from orbit_sim.gnss import GnssFix, GnssReceiver
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
                                 orbit_energy, perigee_radius_km, propagate_kepler)
 from orbit_sim.propagators import propagate
@@ -58,6 +60,8 @@ __all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
 
 #: A stamp within this of a slot time is for that slot.
 SLOT_TIME_TOL_S = 1e-3
+#: The mission epoch when none is given (UTC; the sidereal angle of ECEF at the start).
+DEFAULT_EPOCH = '2026-03-20T12:00:00Z'
 
 
 def slot_index_at(t_s: float, start_time_s: float, slot_s: float) -> int | None:
@@ -165,6 +169,12 @@ class SpacecraftState:
     burn_s_total: float = 0.0
     burn_s_max: float = 0.0
     burn_loss_kms: float = 0.0                     # Σ delivered |Δv| − |equivalent impulse|
+    #: The engine's true thrust over its datasheet's (1: as specified); nobody tells the
+    #: planner (the navigation filter estimates it). Scales every burn like a magnitude
+    #: execution error: the thrust and the mass flow over the commanded burn time.
+    thrust_scale: float = 1.0
+    gnss: GnssReceiver | None = None               # its receiver, when it has one
+    next_fix_s: float = math.inf                   # when its next fix is due
 
     @property
     def dry_mass_kg(self) -> float:
@@ -194,7 +204,8 @@ class MissionSim:
                  max_dv_kms: float = 1.0, execution_error: ExecutionError | None = None,
                  rng: np.random.Generator | dict | None = None, mu: float = MU_EARTH_KM3_S2,
                  min_altitude_km: float = 100.0, warn_perigee_alt_km: float = 200.0,
-                 j2_check_step_s: float = 60.0) -> None:
+                 j2_check_step_s: float = 60.0, thrust_scale: dict | None = None,
+                 gnss: dict | None = None, gnss_seed=0, epoch: str = DEFAULT_EPOCH) -> None:
         if not spacecraft:
             raise ValueError('at least one spacecraft is needed')
         names = [s.name for s in spacecraft]
@@ -237,12 +248,52 @@ class MissionSim:
             r, v = s.state_km()
             self.craft[s.name] = SpacecraftState(s, np.asarray(r, float), np.asarray(v, float),
                                                  propellant_left_kg=s.propulsion.propellant_kg)
+        self._set_engines_and_receivers(thrust_scale or {}, gnss or {}, gnss_seed, epoch)
         for name, sc in self.craft.items():
             if float(np.linalg.norm(sc.r_km)) <= self.r_min_km:
                 self._mark_lost(sc, self.t_s, sc.r_km, sc.v_kms,
                                 f'it starts at or below the minimum altitude of '
                                 f'{self.min_altitude_km:g} km')
             self._update_perigee(sc)
+
+    def _set_engines_and_receivers(self, thrust_scale: dict, gnss: dict, gnss_seed,
+                                   epoch: str) -> None:
+        """Each spacecraft's true thrust scale, and a GNSS receiver for those ``gnss``
+        names (its ``GnssConfig``), each drawing from its own stream of ``gnss_seed``."""
+        unknown = sorted((set(thrust_scale) | set(gnss)) - set(self.craft))
+        if unknown:
+            raise ValueError(f'thrust_scale or gnss names unknown spacecraft {unknown[0]!r}')
+        for name, scale in thrust_scale.items():
+            if not (math.isfinite(scale) and 0.0 < scale <= 10.0):
+                raise ValueError(f'{name}.thrust_scale={scale} must be in (0, 10]')
+            self.craft[name].thrust_scale = float(scale)
+        self.epoch = parse_epoch(epoch)
+        self.theta0_rad = gmst_rad(self.epoch)
+        # Their own streams: never the execution errors' (seeded from the same number).
+        streams = execution_streams([int(gnss_seed), 7007], self.names)
+        for name, config in gnss.items():
+            sc = self.craft[name]
+            sc.gnss = GnssReceiver(config, streams[name], theta0_rad=self.theta0_rad,
+                                   t0_s=self.start_time_s)
+            sc.next_fix_s = self.start_time_s
+
+    @property
+    def next_fix_time(self) -> float:
+        """When the next GNSS fix of a spacecraft still flying is due (inf: none)."""
+        return min((sc.next_fix_s for sc in self._active()), default=math.inf)
+
+    def fixes_now(self) -> list[tuple[str, GnssFix]]:
+        """The fixes due at the current time, (name, fix) in fleet order (an outage gives
+        none); their next ones are scheduled a period on."""
+        out = []
+        for name, sc in self.craft.items():
+            if sc.lost or sc.gnss is None or abs(sc.next_fix_s - self.t_s) > 1e-9:
+                continue
+            fix = sc.gnss.fix(self.t_s, sc.r_km, sc.v_kms)
+            sc.next_fix_s = self.t_s + sc.gnss.config.period_s
+            if fix is not None:
+                out.append((name, fix))
+        return out
 
     # ------------------------------------------------------------------ schedule
     @property

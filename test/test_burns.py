@@ -248,6 +248,27 @@ def test_an_execution_error_changes_the_thrust_not_the_burn_time():
     assert sc2.burn_s_max <= 1200.0
 
 
+@pytest.mark.parametrize('thrust_n', [100.0, math.inf])
+def test_a_weak_engine_burns_the_commanded_time_at_its_true_thrust(thrust_n):
+    """``thrust_scale`` 0.95 (issue #32): the 280 m/s command burns its commanded t_b at
+    95 % of the datasheet thrust and mass flow, so 95 % of the propellant goes and the Δv is
+    the rocket equation's for it (265.4 m/s of 280 at 100 N); an impulse is 95 % of its
+    size."""
+    sim = _one(thrust_n, thrust_scale={'sat1': 0.95})
+    m0 = sim.craft['sat1'].mass_kg
+    sc, events = _fly(sim, [[0.28, 0, 0]])
+    need = float(propellant_for_dv_kg(m0, 0.28, 310.0))
+    if math.isinf(thrust_n):
+        assert sc.last_burn.dv_kms == pytest.approx(0.266, rel=1e-12)
+        return
+    assert events == [] and sc.last_burn.duration_s == pytest.approx(
+        float(burn_duration_s(m0, 0.28, 310.0, thrust_n)), rel=1e-12)
+    assert m0 - sc.mass_kg == pytest.approx(0.95 * need, rel=1e-12)
+    dv = 310.0 * G0_MPS2 / 1000.0 * math.log(m0 / (m0 - 0.95 * need))
+    assert sc.last_burn.dv_kms == pytest.approx(dv, rel=1e-12)
+    assert dv / 0.28 == pytest.approx(0.9478, abs=1e-4)    # not 0.95: the rocket equation
+
+
 def test_a_burn_that_needs_more_propellant_than_is_left_is_refused():
     sc, events = _fly(_one(400.0, propellant_kg=5.0), [[0.3, 0, 0], [0.01, 0, 0]])
     assert sc.refused_burns == 1 and 'kg of propellant' in events[0]

@@ -31,6 +31,7 @@ is applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 """
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import replace
 from typing import Callable, Iterator
@@ -105,6 +106,14 @@ class OnboardCycle:
         self._pending_lock = threading.Lock()
         #: The tank reports and the commands sent (``orbit_planner.onboard.tank``).
         self.tank = Tank(self.commanded)
+        #: The covariance of the state being handled (a navigation estimate's), or None.
+        self.nav_cov: NDArray[np.float64] | None = None
+        #: The engine's thrust over its datasheet's, as the navigation filter estimates it
+        #: (``calibrate``): the plans fly that thrust, and each command asks for
+        #: Δv / scale so that the engine delivers the planned Δv. ``commanded`` holds the
+        #: planned (delivered) Δv.
+        self.thrust_scale = 1.0
+        self._nominal = (self.ga_config.engine, self.ga_config.max_burn_kms)
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -137,6 +146,8 @@ class OnboardCycle:
             self.ga_config = replace(pending['ga_config'], n_slots=self.grid.n_slots,
                                      slot_s=self.grid.slot_s,
                                      dv_budget_kms=self.ga_config.dv_budget_kms)
+            self._nominal = (self.ga_config.engine, self.ga_config.max_burn_kms)
+            self.calibrate(self.thrust_scale)        # the estimate outlives a new setting
         if 'config' in pending:
             self.config = replace(pending['config'], backend=self.config.backend)
         goal, timeline = pending.get('goal'), pending.get('timeline')
@@ -188,11 +199,15 @@ class OnboardCycle:
         self.commanded.pop(k, None)
 
     # ------------------------------------------------------------------ the cycle
-    def handle_slot(self, k: int, r_km, v_kms) -> Iterator[Output]:
+    def handle_slot(self, k: int, r_km, v_kms, cov=None) -> Iterator[Output]:
         """Outputs for the measured state at slot k, yielded as soon as each is ready. While
-        it plans, the tank reports of slot k's own burn and later are not known yet."""
+        it plans, the tank reports of slot k's own burn and later are not known yet. ``cov``
+        ``(6, 6)`` (km², km²/s²): the state's covariance when it is a navigation estimate; a
+        plan is then kept only if it meets the goal within that uncertainty
+        (``orbit_planner.onboard.keep``)."""
         if not 0 <= k < self.grid.n_slots:
             return
+        self.nav_cov = None if cov is None else np.asarray(cov, dtype=np.float64)
         self.tank.known_upto = k
         try:
             yield from self._handle_slot(k, np.asarray(r_km, float), np.asarray(v_kms, float))
@@ -358,6 +373,12 @@ class OnboardCycle:
         return plan_slots(self, k, r_km, v_kms, generations, seeds)
 
 
+    def _scaled(self, cmd: Command) -> Command:
+        """``cmd`` as the engine must be asked: the planned Δv over the thrust scale."""
+        if self.thrust_scale == 1.0:
+            return cmd
+        return Command(cmd.slot, cmd.t_s, cmd.dv_kms / self.thrust_scale)
+
     def choose_command(self, k: int) -> Command:
         """Slot k's Δv from the current plan; zero (idle) if that plan is infeasible."""
         if self.plan is None or not self.plan_feasible or k < self.plan_start:
@@ -367,9 +388,27 @@ class OnboardCycle:
         self.commanded[k] = dv
         return Command(k, self.grid.time_s(k), dv)
 
+    def calibrate(self, thrust_scale: float) -> None:
+        """Take the engine's estimated thrust scale (the navigation filter's) from the next
+        plan and command on: plans fly the calibrated thrust and burns of at most the
+        largest command times the scale, commands ask for Δv / scale.
+        ValueError, one sentence, outside (0.1, 10)."""
+        scale = float(thrust_scale)
+        if not (math.isfinite(scale) and 0.1 < scale < 10.0):
+            raise ValueError(f'a thrust scale must be in (0.1, 10), not {scale}')
+        self.thrust_scale = scale
+        engine, max_burn_kms = self._nominal
+        if engine is not None:
+            thrust_n, isp_s, m0 = engine
+            engine = (thrust_n * scale, isp_s, m0)
+        # The largest command the simulator takes delivers max_burn × scale.
+        self.ga_config = replace(self.ga_config, engine=engine,
+                                 max_burn_kms=max_burn_kms * scale)
+
     def send_command(self, k: int) -> Iterator[Output]:
         """Slot k's command (``choose_command``); never a burn whose ignition has passed on
-        the sim clock (free-running: that slot flies idle, with a WARN)."""
+        the sim clock (free-running: that slot flies idle, with a WARN). The message asks
+        for the planned Δv over the calibrated thrust scale."""
         cmd = self.choose_command(k)
         if self.sim_now is not None and np.any(cmd.dv_kms):
             ignition = cmd.t_s - self.burn_lead_s(k, cmd.dv_kms)
@@ -381,7 +420,7 @@ class OnboardCycle:
                              f'{ignition:.1f} s, before now (t = {now:.1f} s); flying it idle',
                              {'late_burns': 1})
                 return
-        yield cmd
+        yield self._scaled(cmd)
 
     def report(self, k: int, res: GAResult, *, missed: bool = False) -> Report:
         """The plan's diagnostics (``orbit_planner.onboard.reports.slot_report``)."""
