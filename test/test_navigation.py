@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from orbit_nav.filter import FilterConfig, OrbitFilter, chi2_gate
-from orbit_nav.navigator import Navigator, navigators_for
+from orbit_nav.navigator import navigators_for
 from orbit_planner.node.params import planner_specs, settings_from
 from orbit_planner.onboard.closed_loop import cycles_for, fly_closed_loop
 from orbit_planner.types import SlotGrid
