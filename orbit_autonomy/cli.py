@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from orbit_autonomy.arg_types import n_slots_arg, thrust_arg
+
 
 class UserError(Exception):
     """A problem with the user's input: printed as one sentence, exit code 2."""
@@ -34,33 +36,6 @@ def add_plan_options(p: argparse.ArgumentParser, default_profile: str) -> None:
                         "default); none: the GA's discrete plan")
     p.add_argument('--generations', type=int, default=None, help='GA generations per plan')
     p.add_argument('--pop-size', type=int, default=None, help='plans per GA population')
-
-
-def thrust_arg(text: str) -> float:
-    """``--thrust-n``: a positive number of newtons or inf (one sentence otherwise)."""
-    from orbit_sim.spacecraft import check_thrust
-    try:
-        value = float(text)
-    except ValueError:
-        value = text
-    reason = check_thrust(value, '--thrust-n')
-    if reason:
-        raise argparse.ArgumentTypeError(reason)
-    return value
-
-
-def n_slots_arg(text: str) -> int:
-    """``--n-slots``: a whole number of slots in the simulator's range (one sentence otherwise)."""
-    from orbit_sim.parameters import SIM_PARAMS, check
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'--n-slots must be a whole number of slots, not '
-                                         f'{text!r}') from None
-    reason = check(next(s for s in SIM_PARAMS if s.name == 'n_slots'), value)
-    if reason:
-        raise argparse.ArgumentTypeError(reason.replace('n_slots', '--n-slots', 1))
-    return value
 
 
 def _add_demo(sub) -> None:

@@ -12,22 +12,13 @@ import re
 import sys
 from pathlib import Path
 
-__all__ = ['ROOT', 'PAGES', 'cli_reference', 'markdown_escape', 'generated_block',
-           'replace_block', 'main']
+from orbit_autonomy.markdown import markdown_escape
+
+__all__ = ['ROOT', 'PAGES', 'cli_reference', 'generated_block', 'replace_block', 'main']
 
 ROOT = Path(__file__).resolve().parent.parent
 BEGIN = '<!-- generated:begin (python -m orbit_autonomy.docgen) -->\n'
 END = '<!-- generated:end -->\n'
-
-
-def markdown_escape(text: str, chars: str = '|*<>') -> str:
-    """Text for a Markdown table cell: ``chars`` (pipes, emphasis, tag brackets) escaped
-    outside `code` spans, where a backslash would show."""
-    parts = text.split('`')
-    pattern = r'(?<!\\)([' + re.escape(chars) + '])'
-    for k in range(0, len(parts), 2):              # even parts are outside `code`
-        parts[k] = re.sub(pattern, r'\\\1', parts[k])
-    return '`'.join(parts)
 
 
 def _value(action: argparse.Action) -> str:

@@ -7,7 +7,7 @@ checks that the page holds exactly this text).
 """
 from __future__ import annotations
 
-from orbit_autonomy.docgen import markdown_escape
+from orbit_autonomy.markdown import markdown_escape
 from orbit_sim.parameters import (SIM_CRAFT_PARAMS, SIM_PARAMS, MARKERS_PARAMS, ParamSpec,
                                   markdown_table)
 

@@ -21,6 +21,8 @@ finished run, and ``resume`` continues from the file.
 
 One module per job:
 
+* ``constants``: the names and defaults the others share (the constellation goal, the
+  element names, the dispersions);
 * ``args``: the verb's options and the scenario/YAML parsing (argparse only at import,
   so building the CLI loads no numba);
 * ``config``: the settings (``CampaignConfig``, ``Dispersions``) and the header they make;
@@ -40,9 +42,9 @@ import importlib
 
 _EXPORTS = {
     'Dispersions': 'config', 'CampaignConfig': 'config', 'config_from_header': 'config',
-    'TIMING_FIELDS': 'config', 'CONSTELLATION': 'args',
+    'TIMING_FIELDS': 'config', 'CONSTELLATION': 'constants',
     'load_scenario': 'args', 'config_from_args': 'args', 'constellation_from_args': 'args',
-    'planner_section': 'args', 'SIGMA_DEFAULTS': 'args', 'add_arguments': 'args',
+    'planner_section': 'args', 'SIGMA_DEFAULTS': 'constants', 'add_arguments': 'args',
     'add_constellation_arguments': 'args', 'constellation_overrides': 'args',
     'run_one': 'runs', 'RESULTS_NAME': 'results', 'FORMAT_VERSION': 'results',
     'read_results': 'results', 'dask_client': 'cluster', 'summarize': 'stats',

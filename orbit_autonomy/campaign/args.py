@@ -2,8 +2,8 @@
 
 Light at import (the standard library only), so building the CLI loads no numba;
 what turns options into a ``CampaignConfig`` imports the rest when called.
-The dispersion defaults live here and ``orbit_autonomy.campaign.config.Dispersions``
-takes them, so the help text and the code cannot disagree.
+The dispersion defaults (``orbit_autonomy.campaign.constants``) are the help text's
+and ``orbit_autonomy.campaign.config.Dispersions``'s, so the two cannot disagree.
 """
 from __future__ import annotations
 
@@ -11,18 +11,11 @@ from copy import copy
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
+from orbit_autonomy.arg_types import n_slots_arg, thrust_arg
+from orbit_autonomy.campaign.constants import CONSTELLATION, ELEMENTS, SIGMA_DEFAULTS
+
 if TYPE_CHECKING:
     from orbit_sim.scenario import Spacecraft
-
-#: The goal under which the fleet negotiates the planes of the bundled constellation first
-#: (orbit_planner.fleet.negotiation, issue #11); the default scenario is then its fleet.
-CONSTELLATION = 'constellation'
-#: A spacecraft's initial classical elements (km, -, degrees), as orbit_sim's parameters.
-ELEMENTS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
-
-#: 1-σ dispersions of the initial orbit (km, -, degrees, degrees, degrees, degrees).
-SIGMA_DEFAULTS = {'a_km': 100.0, 'e': 0.01, 'i_deg': 1.0, 'raan_deg': 1.0, 'argp_deg': 5.0,
-                  'nu_deg': 5.0}
 
 
 #: The constellation design's options: the orbit_planner parameters of the same names.
@@ -68,7 +61,6 @@ def add_arguments(c) -> None:
     c.add_argument('--seed', type=int, default=None,
                    help="campaign seed: run i uses (seed, i) (default: the --scenario file's "
                         'seed, else 0)')
-    from orbit_autonomy.cli import n_slots_arg, thrust_arg
     c.add_argument('--refine', default=None, metavar='MODE',
                    help="continuous (the fuel profile's) or none: the GA's discrete plans")
     c.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',

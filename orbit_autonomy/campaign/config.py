@@ -6,7 +6,7 @@ import math
 import typing
 from dataclasses import asdict, dataclass, field, fields
 
-from orbit_autonomy.campaign.args import CONSTELLATION, SIGMA_DEFAULTS
+from orbit_autonomy.campaign.constants import CONSTELLATION, SIGMA_DEFAULTS
 from orbit_planner.types import CycleConfig, SlotGrid
 from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION, Constellation
 from orbit_planner.types import GAConfig
@@ -56,7 +56,7 @@ class Dispersions:
     """1-σ Gaussian dispersions of the initial orbit (km, -, degrees).
 
     Injection-like errors, large enough that every run needs its own plan
-    (defaults in ``orbit_autonomy.campaign.args``: 100 km, 0.01, 1°, 1°, 5°, 5°).
+    (defaults in ``orbit_autonomy.campaign.constants``: 100 km, 0.01, 1°, 1°, 5°, 5°).
     e is folded at 0 (|e0 + σN|), so it stays a valid eccentricity.
     """
 

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from orbit_autonomy.campaign.args import CONSTELLATION, ELEMENTS
+from orbit_autonomy.campaign.constants import CONSTELLATION, ELEMENTS
 from orbit_autonomy.campaign.config import CampaignConfig, Dispersions
 from orbit_sim.goals import dv_ratio
 from orbit_planner.onboard.cycle import OnboardCycle
