@@ -96,3 +96,121 @@ def test_no_import_cycle_between_the_propagators():
         for name in forbidden:
             assert f'orbit_sim.{name}' not in imported, (module, name)
             assert f'orbit_sim.{name}' not in loaded, (module, name, loaded)
+
+
+# --------------------------------------------------------------------------- import cycles
+
+def _source_modules() -> dict[str, tuple[pathlib.Path, bool]]:
+    """Every module of the three packages: dotted name → (path, is a package's __init__)."""
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob('*.py')):
+            rel = path.relative_to(ROOT).with_suffix('')
+            parts = rel.parts[:-1] if rel.name == '__init__' else rel.parts
+            out['.'.join(parts)] = (path, rel.name == '__init__')
+    return out
+
+
+def _imports(name: str, source: str, is_package: bool, known) -> set[str]:
+    """The modules of ``known`` that module ``name`` imports anywhere in ``source`` (at the
+    top, in a function, under TYPE_CHECKING): ``import a.b`` is an edge to a.b;
+    ``from a import b`` to a.b when that is a module, else to a; relative imports are
+    resolved against the module's package. Its own packages are left out (importing a
+    module runs its packages' __init__ first anyway); a module named in a string
+    (importlib.import_module, orbit_sim._moved's aliases) is no import statement."""
+    package = name.split('.') if is_package else name.split('.')[:-1]
+
+    def known_prefix(dotted: str) -> str | None:
+        while dotted and dotted not in known:
+            dotted = dotted.rpartition('.')[0]
+        return dotted or None
+
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found |= {known_prefix(a.name) for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ''
+            if node.level:
+                up = package[:len(package) - node.level + 1]
+                base = '.'.join(up + ([node.module] if node.module else []))
+            for a in node.names:
+                sub = f'{base}.{a.name}'
+                found.add(sub if sub in known else known_prefix(base))
+    own = {'.'.join(name.split('.')[:k]) for k in range(1, name.count('.') + 1)}
+    return found - own - {None, name}
+
+
+def _import_graph() -> dict[str, set[str]]:
+    known = _source_modules()
+    return {name: _imports(name, path.read_text(), is_package, known)
+            for name, (path, is_package) in known.items()}
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm), or
+    of one module that imports itself; each sorted, in the order Tarjan closes them."""
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1 or v in graph.get(v, ()):
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_import_graph_reads_every_kind_of_import_statement():
+    """The edges the cycle test relies on, on a made-up package: function-level and
+    TYPE_CHECKING imports, ``from pkg import module``, relative imports; not its own
+    package, not a module named in a string, not a module outside the packages."""
+    known = {'p', 'p.a', 'p.b', 'p.sub', 'p.sub.c', 'p.sub.d', 'q'}
+    source = '\n'.join([
+        'import os, p.sub.c', 'from p import b, NAME', 'from .. import a',
+        'from .d import f', 'from . import NAME', 'from q.missing import g',
+        'if TYPE_CHECKING:', '    import q',
+        'def later():', '    from p.sub import d', '    importlib.import_module("p.a")'])
+    assert _imports('p.sub.e', source, False, known) == {
+        'p.sub.c', 'p.b', 'p.sub.d', 'p.a', 'q'}       # 'p', 'p.sub' are its own packages
+    assert _imports('p.sub', 'from . import c\nfrom .. import a', True, known) == {
+        'p.sub.c', 'p.a'}
+    assert _imports('p.a', 'importlib.import_module("p.b")', False, known) == set()
+
+
+def test_cycles_are_found_and_named():
+    graph = {'a': {'b'}, 'b': {'c'}, 'c': {'a', 'd'}, 'd': set(), 'e': {'e'}, 'f': {'d'}}
+    assert _cycles(graph) == [['a', 'b', 'c'], ['e']]
+    assert _cycles({'a': {'b'}, 'b': set()}) == []
+
+
+def test_no_import_cycle_in_the_three_packages():
+    """Imports run one way (issue #29): no module of orbit_sim, orbit_planner or
+    orbit_autonomy imports, however lazily, a module that imports it back."""
+    graph = _import_graph()
+    assert {'orbit_autonomy.campaign.args', 'orbit_autonomy.arg_types'} <= \
+        graph['orbit_autonomy.cli']                   # function-level and top-level edges
+    assert 'orbit_sim._jit' in graph['orbit_sim.propagators']      # from orbit_sim import _jit
+    cycles = _cycles(graph)
+    text = '\n'.join(
+        f'{len(c)} modules: ' + '; '.join(
+            f'{m} -> {", ".join(sorted(graph[m] & set(c)))}' for m in c) for c in cycles)
+    assert not cycles, f'import cycles:\n{text}'
