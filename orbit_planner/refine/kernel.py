@@ -175,25 +175,10 @@ def flight_values(problem, slots: NDArray[np.int64], dv_kms: NDArray[np.float64]
 
 if AVAILABLE:
     @numba.njit(cache=True, nogil=True, error_model='numpy')
-    def _slsqp_rows(x, unit, r0, v0, gaps_s, tail_s, off, mu, codes, targets, e_smooth,
-                    rp_min_km, h, tol, margin, inside, bad, term_group, term_weight, n_groups,
-                    budget, eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
-        """SLSQP's inequality rows (≥ 0) at x, and with ``with_jac`` their Jacobian, as
-        ``orbit_planner.refine.solve._Objective`` lays them out: one bound per phase
-        1 − margin − Σ w s, then s − t/tol, s + t/tol, perigee ratio − inside, the budget
-        row (when ``budget`` is finite) and one row per capped burn. x = [burns in
-        ``unit`` km/s, slacks in tolerances]; ``vals``/``jac`` are the flight's buffers."""
-        nt = codes.shape[0]
-        nb = gaps_s.shape[0]
-        nx = 3 * nb
-        dv = np.empty((nb, 3))
-        for b in range(nb):
-            for c in range(3):
-                dv[b, c] = x[3 * b + c] * unit
-        _flight(r0, v0, gaps_s, tail_s, dv, off, mu, codes, targets, e_smooth, rp_min_km, h,
-                with_jac, vals, jac)
-        if with_jac:
-            out_j[:, :] = 0.0
+    def _goal_rows(x, nt, nx, unit, vals, jac, tol, margin, term_group, term_weight, n_groups,
+                   with_jac, out_c, out_j):
+        """``_slsqp_rows``' first n_groups + 2·n_terms rows: one bound per phase
+        1 − margin − Σ w s, then s − t/tol, then s + t/tol (and their Jacobian)."""
         for j in range(n_groups):
             out_c[j] = 1.0 - margin
         for k in range(nt):
@@ -210,27 +195,38 @@ if AVAILABLE:
                     g = g * unit / tol if math.isfinite(g) else 0.0
                     out_j[n_groups + k, col] = -g
                     out_j[n_groups + nt + k, col] = g
-        row = n_groups + 2 * nt
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _perigee_rows(row, nt, nb, nx, unit, vals, jac, inside, with_jac, out_c, out_j):
+        """``_slsqp_rows``' rows ``row``.. (one per burn): perigee ratio − inside."""
         for b in range(nb):
             out_c[row + b] = vals[nt + b] - inside
             if with_jac:
                 for col in range(nx):
                     g = jac[nt + b, col]
                     out_j[row + b, col] = g * unit if math.isfinite(g) else 0.0
-        row += nb
-        if math.isfinite(budget):
-            smooth = 0.0
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _budget_row(row, dv, unit, budget, inside, eps_kms, with_jac, out_c, out_j):
+        """``_slsqp_rows``' budget row ``row``: (budget·(1 − inside) − Σ sqrt(|Δv|² + ε²))
+        in ``unit``."""
+        nb = dv.shape[0]
+        smooth = 0.0
+        for b in range(nb):
+            smooth += math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
+                                + eps_kms * eps_kms)
+        out_c[row] = (budget * (1.0 - inside) - smooth) / unit
+        if with_jac:
             for b in range(nb):
-                smooth += math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
-                                    + eps_kms * eps_kms)
-            out_c[row] = (budget * (1.0 - inside) - smooth) / unit
-            if with_jac:
-                for b in range(nb):
-                    sq = math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
-                                   + eps_kms * eps_kms)
-                    for c in range(3):
-                        out_j[row, 3 * b + c] = -dv[b, c] / sq
-            row += 1
+                sq = math.sqrt(dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
+                               + eps_kms * eps_kms)
+                for c in range(3):
+                    out_j[row, 3 * b + c] = -dv[b, c] / sq
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _cap_rows(row, dv, unit, inside, capped, cap2, with_jac, out_c, out_j):
+        """``_slsqp_rows``' rows ``row``.. (one per capped burn): ((1 − 2·inside)·cap² −
+        |Δv|²) / cap²."""
         for q in range(capped.shape[0]):
             b = capped[q]
             m2 = dv[b, 0] ** 2 + dv[b, 1] ** 2 + dv[b, 2] ** 2
@@ -238,6 +234,38 @@ if AVAILABLE:
             if with_jac:
                 for c in range(3):
                     out_j[row + q, 3 * b + c] = -2.0 * unit * dv[b, c] / cap2[q]
+
+    @numba.njit(cache=True, nogil=True, error_model='numpy')
+    def _slsqp_rows(x, unit, r0, v0, gaps_s, tail_s, off, mu, codes, targets, e_smooth,
+                    rp_min_km, h, tol, margin, inside, bad, term_group, term_weight, n_groups,
+                    budget, eps_kms, capped, cap2, with_jac, vals, jac, out_c, out_j):
+        """SLSQP's inequality rows (≥ 0) at x, and with ``with_jac`` their Jacobian, as
+        ``orbit_planner.refine.solve._Objective`` lays them out: one bound per phase
+        1 − margin − Σ w s, then s − t/tol, s + t/tol (``_goal_rows``), perigee ratio −
+        inside (``_perigee_rows``), the budget row (when ``budget`` is finite,
+        ``_budget_row``) and one row per capped burn (``_cap_rows``); a non-finite row is
+        ``bad``. x = [burns in ``unit`` km/s, slacks in tolerances]; ``vals``/``jac`` are
+        the flight's buffers."""
+        nt = codes.shape[0]
+        nb = gaps_s.shape[0]
+        nx = 3 * nb
+        dv = np.empty((nb, 3))
+        for b in range(nb):
+            for c in range(3):
+                dv[b, c] = x[3 * b + c] * unit
+        _flight(r0, v0, gaps_s, tail_s, dv, off, mu, codes, targets, e_smooth, rp_min_km, h,
+                with_jac, vals, jac)
+        if with_jac:
+            out_j[:, :] = 0.0
+        _goal_rows(x, nt, nx, unit, vals, jac, tol, margin, term_group, term_weight, n_groups,
+                   with_jac, out_c, out_j)
+        row = n_groups + 2 * nt
+        _perigee_rows(row, nt, nb, nx, unit, vals, jac, inside, with_jac, out_c, out_j)
+        row += nb
+        if math.isfinite(budget):
+            _budget_row(row, dv, unit, budget, inside, eps_kms, with_jac, out_c, out_j)
+            row += 1
+        _cap_rows(row, dv, unit, inside, capped, cap2, with_jac, out_c, out_j)
         for r in range(out_c.shape[0]):
             if not math.isfinite(out_c[r]):
                 out_c[r] = bad

@@ -305,13 +305,28 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
     mags = np.linalg.norm(free.dv_kms[problem.n_slots - caps.size:], axis=1)
     if np.all(mags <= caps) or (should_stop is not None and should_stop()):
         return free
-    note = ('the last slots\' burns at most '
-            f'{"/".join("-" if math.isinf(c) else f"{c * 1000:.0f}" for c in caps)} m/s for '
-            f'their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
-    capped = copy.copy(problem)                      # the same problem with the caps
+    capped = _capped_problem(problem, caps)
+    out, within, totals, capped_limited = _solve_within_caps(
+        problem, capped, free, start, caps, settings, should_stop)
+    return _capped_result(free, out, within, totals, capped_limited, caps)
+
+
+def _capped_problem(problem: RefineProblem, caps: NDArray[np.float64]) -> RefineProblem:
+    """A shallow copy of ``problem`` whose last ``caps.size`` slots' burns are bounded by
+    ``caps`` (km/s) too; ``problem`` is unchanged."""
+    capped = copy.copy(problem)
     capped.max_dv_kms = problem.max_dv_kms.copy()
     last = slice(problem.n_slots - caps.size, problem.n_slots)
     capped.max_dv_kms[last] = np.minimum(capped.max_dv_kms[last], caps)
+    return capped
+
+
+def _solve_within_caps(problem: RefineProblem, capped: RefineProblem, free: RefineResult,
+                       start: NDArray[np.float64], caps: NDArray[np.float64],
+                       settings: RefineSettings, should_stop: Callable[[], bool] | None):
+    """``refine_evaluated_plan``'s capped solves: (the last solve's result, whether it is
+    within the caps, the totals of every solve with the free one's (iterations, wall_s,
+    limited, modes), whether a capped solve stopped at a limit)."""
     iterations, wall_s, capped_limited, modes = free.iterations, free.wall_s, False, free.modes
     # From the least-Δv plan with its excess moved (``within_caps``), else from the GA's
     # plan treated the same way: where the first guess failed in the campaign (the
@@ -331,18 +346,29 @@ def refine_evaluated_plan(evaluator, genes, *, should_stop: Callable[[], bool] |
         within = out.improved or capped.meets(out.dv_kms, accept_tolerance(capped, settings))[0]
         if within or (should_stop is not None and should_stop()):
             break
-    both = dict(iterations=iterations, wall_s=wall_s,
-                limited=free.limited or capped_limited, modes=modes)
-    stopped = (_LIMITED if both['limited'] else '') + modes_note(modes)
+    totals = dict(iterations=iterations, wall_s=wall_s,
+                  limited=free.limited or capped_limited, modes=modes)
+    return out, within, totals, capped_limited
+
+
+def _capped_result(free: RefineResult, out: RefineResult, within: bool, totals: dict,
+                   capped_limited: bool, caps: NDArray[np.float64]) -> RefineResult:
+    """What ``refine_evaluated_plan`` returns after its capped solves: the last one's plan
+    when it is within the caps, else the least-Δv plan ``free``; the message says which."""
+    note = ('the last slots\' burns at most '
+            f'{"/".join("-" if math.isinf(c) else f"{c * 1000:.0f}" for c in caps)} m/s for '
+            f'their {FINAL_BURN_SIGMAS:g}-sigma execution errors')
+    modes = totals['modes']
+    stopped = (_LIMITED if totals['limited'] else '') + modes_note(modes)
     if within:
         what = (f'refined: {out.start_dv_kms * 1000:.1f} -> {out.dv_total_kms * 1000:.1f} m/s'
                 if out.improved else f'kept the start plan ({out.dv_total_kms * 1000:.1f} m/s)')
-        return replace(out, message=f'{what} in {both["iterations"]} SLSQP iterations with '
+        return replace(out, message=f'{what} in {totals["iterations"]} SLSQP iterations with '
                        f'{note} (least-Δv plan {free.dv_total_kms * 1000:.1f} m/s){stopped}',
-                       **both)
+                       **totals)
     cut = ' (a capped solve stopped at its limit)' if capped_limited else ''
     return replace(free, message=f'{free.message}; no plan with {note} verified{cut}: flying '
-                   f'the least-Δv plan{modes_note(out_modes(modes, free.modes))}', **both)
+                   f'the least-Δv plan{modes_note(out_modes(modes, free.modes))}', **totals)
 
 
 def check_refined_tail(evaluator, dv_kms: NDArray[np.float64], tol: float | None = None):

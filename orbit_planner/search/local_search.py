@@ -118,6 +118,42 @@ def _max_window(n_values: int, max_batch: int = 700) -> int:
     return width
 
 
+def _polish_steps(cfg, max_width: int | None) -> list[tuple[str, int]]:
+    """``polish``'s neighbourhoods, narrowest first: (kind, window width) for each window
+    width up to ``max_width`` (default ``cfg.polish_width``, else ~700 plans a window), then
+    ``('transfer', 0)`` for the ``fuel`` objective."""
+    width_max = max_width or cfg.polish_width or _max_window(cfg.n_values)
+    steps = [('window', w) for w in range(1, width_max + 1)]
+    if cfg.objective == 'fuel':
+        steps.append(('transfer', 0))
+    return steps
+
+
+def _neighbourhood(evaluator: PlanEvaluator, best: Genes, kind: str, width: int,
+                   rng: np.random.Generator | None, transfer_sample: int):
+    """(rows, first changed slot of each) of one ``polish`` round's neighbourhood of
+    ``best``: a window of ``width`` slots, or a sample of ``transfer_sample`` transfer moves
+    drawn from ``rng`` (all of them when there are no more)."""
+    if kind == 'window':
+        return window_neighbours(best, width, n_values=evaluator.config.n_values,
+                                 with_start=True)
+    n_all, pick = transfer_count(best, evaluator.encoding), None
+    if n_all > transfer_sample:
+        pick = np.sort(rng.choice(n_all, transfer_sample, replace=False))
+    return transfer_neighbours(best, evaluator.encoding, with_start=True, pick=pick)
+
+
+def _best_neighbour(evaluator: PlanEvaluator, best: Genes, neigh: Genes,
+                    start: NDArray[np.int64]):
+    """(index, evaluation) of the lexicographically best of ``neigh``, each flown from
+    ``best``'s state at its first changed slot; (-1, None) for an empty neighbourhood."""
+    if not neigh.shape[0]:
+        return -1, None
+    r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
+    out = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start], ok_traj[start])
+    return lex_best(out.lex, out.fitness), out
+
+
 def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int, *,
            max_width: int | None = None, should_stop: Callable[[], bool] | None = None,
            rng: np.random.Generator | None = None, transfer_sample: int = 3000,
@@ -145,10 +181,8 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
     best, best_score = np.asarray(plan, dtype=np.int8).copy(), float(plan_score)
     best_fit = float(evaluator.evaluate(best[None]).fitness[0]) if plan_fitness is None \
         else float(plan_fitness)
-    width_max = max_width or cfg.polish_width or _max_window(cfg.n_values)
-    steps: list = [('window', w) for w in range(1, width_max + 1)]
+    steps = _polish_steps(cfg, max_width)
     if cfg.objective == 'fuel':
-        steps.append(('transfer', 0))
         rng = rng if rng is not None else np.random.default_rng(0)
     past_goal = cfg.polish_past_goal if cfg.objective == 'fuel' else None
     improved, step, failed_samples, rounds_past_goal = 0, 0, 0, 0
@@ -160,20 +194,8 @@ def polish(evaluator: PlanEvaluator, plan: Genes, plan_score: float, rounds: int
                 break
             rounds_past_goal += 1
         kind, width = steps[step]
-        if kind == 'window':
-            neigh, start = window_neighbours(best, width, n_values=cfg.n_values, with_start=True)
-        else:
-            n_all, pick = transfer_count(best, evaluator.encoding), None
-            if n_all > transfer_sample:
-                pick = np.sort(rng.choice(n_all, transfer_sample, replace=False))
-            neigh, start = transfer_neighbours(best, evaluator.encoding, with_start=True,
-                                               pick=pick)
-        j = -1
-        if neigh.shape[0]:
-            r_traj, v_traj, ok_traj = evaluator.prefix_states(best)
-            out = evaluator.evaluate_from(neigh, start, r_traj[start], v_traj[start],
-                                          ok_traj[start])
-            j = lex_best(out.lex, out.fitness)
+        neigh, start = _neighbourhood(evaluator, best, kind, width, rng, transfer_sample)
+        j, out = _best_neighbour(evaluator, best, neigh, start)
         if j >= 0 and lex_better(float(out.lex[j]), float(out.fitness[j]), best_score, best_fit,
                                  min_gain=_MIN_GAIN):
             best, best_score, best_fit = neigh[j].copy(), float(out.lex[j]), float(out.fitness[j])
