@@ -1,1 +1,2 @@
-"""The planner node's ROS-free parts: its worker thread and decisions on plain values."""
+"""The planner node's ROS-free parts: its core (state and decisions, ``core``), decisions on
+single values (``decisions``), its parameters (``params``) and its worker thread (``worker``)."""

@@ -1,10 +1,10 @@
-"""The planner node's ROS-free decisions: the slot grid, the measured tank, the Δv limit,
-the engine the simulator flies.
+"""The planner node's ROS-free decisions: its spacecraft, the slot grid, the measured tank,
+the Δv limit, the engine the simulator flies.
 
-``orbit_planner.ros.planner_node`` converts messages and calls these; they take
-plain values (a ``MissionInfo``-like object with ``start_time_s``, ``slot_s``,
-``n_slots``, ``max_dv_mps``; dicts of a diagnostics status's named values), so
-they are tested without ROS. No rclpy here.
+``orbit_planner.node.core`` (the node's state) and ``orbit_planner.ros.planner_node``
+(the messages) call these; they take plain values (a ``MissionInfo``-like object with
+``start_time_s``, ``slot_s``, ``n_slots``, ``max_dv_mps``; dicts of a diagnostics
+status's named values), so they are tested without ROS. No rclpy here.
 """
 from __future__ import annotations
 
@@ -12,16 +12,36 @@ import math
 from typing import Mapping, Sequence
 
 from orbit_planner.flight.thrust import dv_used_kms
-from orbit_planner.types import SlotGrid
+from orbit_planner.types import Report, SlotGrid
 
-__all__ = ['DEFAULT_GRID', 'SIM_STATUS_PREFIX', 'grid_mismatch', 'grid_from',
-           'dv_used_kms', 'sim_tank_report', 'max_burn_kms', 'max_dv_warning', 'replan_answer',
-           'engine_mismatch']
+__all__ = ['DEFAULT_GRID', 'SIM_STATUS_PREFIX', 'craft_name', 'grid_override_from',
+           'grid_mismatch', 'grid_from', 'dv_used_kms', 'sim_tank_report', 'max_burn_kms',
+           'max_dv_warning', 'replan_answer', 'engine_mismatch', 'report_values']
 
 #: The grid used when neither /mission nor a parameter gives it (the bundled mission).
 DEFAULT_GRID = SlotGrid(0.0, 1200.0, 30)
 #: The simulator's per-spacecraft /diagnostics status is named ``orbit_sim: <name>``.
 SIM_STATUS_PREFIX = 'orbit_sim: '
+
+
+def craft_name(parameter: str, namespace: str) -> str:
+    """The spacecraft a planner plans for: its ``spacecraft`` parameter, else the last part
+    of its namespace (``/sat1``: sat1). ValueError, one sentence, with neither."""
+    ns = namespace.strip('/')
+    craft = str(parameter or (ns.split('/')[-1] if ns else ''))
+    if not craft:
+        raise ValueError('orbit_planner needs a namespace (-r __ns:=/sat1) or the '
+                         'spacecraft parameter')
+    return craft
+
+
+def grid_override_from(values: Mapping[str, float]) -> dict[str, float]:
+    """The slot-grid parameters that are set (``mission_start_s``, ``slot_s``: not NaN;
+    ``n_slots``: not 0), as floats: they override the simulator's ``/mission``."""
+    grid_params = {'mission_start_s': values['mission_start_s'], 'slot_s': values['slot_s'],
+                   'n_slots': float(values['n_slots'])}
+    return {k: v for k, v in grid_params.items()
+            if not (math.isnan(v) or (k == 'n_slots' and v == 0))}
 
 
 def grid_mismatch(override: Mapping[str, float], info) -> list[str]:
@@ -101,6 +121,16 @@ def replan_answer(history: list[dict], n_before: int, n_slots: int, t_s: float
         f'replanned slots {h["slot"]}..{n_slots - 1} from the state at t = {t_s:g} s: '
         f'fitness {h["fitness"]:.6g}, dv {h["dv_kms"] * 1000:.1f} m/s'
         + ('' if h['feasible'] else ' (infeasible: not flown)'))
+
+
+def report_values(rep: Report, goal_name: str, active: bool) -> list[tuple[str, str]]:
+    """The named values of the planner's ``/diagnostics`` status for ``rep``: its slot, the
+    goal in force, whether autonomy is on, then the report's own values (floats to 6
+    significant digits)."""
+    values = [('slot_index', str(rep.slot)), ('goal', goal_name),
+              ('active', 'true' if active else 'false')]
+    return values + [(key, f'{val:.6g}' if isinstance(val, float) else str(val))
+                     for key, val in rep.values.items()]
 
 
 def engine_mismatch(engines, craft: str, propulsion, steerings=()) -> str | None:

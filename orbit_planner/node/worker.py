@@ -3,11 +3,12 @@
 ``PlannerWorker`` is what ``orbit_planner.ros.planner_node.PlannerNode`` runs its
 ``OnboardCycle`` in. The executor side routes each slot state to the worker's queue
 (``route``); one thread takes the jobs: it flies slots through the cycle, answers
-``~/replan`` and, for a constellation, waits for the fleet's agreement before the first
-slot (through its host). The thread is handed its own queue and stop event when it
-starts, so a worker left running past a teardown (a GA run or a warm-up that does not
-stop at once) reads only its own, stopped, configuration: it can never take a new
-configuration's jobs or drive its cycle. ``shutdown`` says whether the thread ended.
+``~/replan`` (``replan``: a coroutine the executor awaits meanwhile) and, for a
+constellation, waits for the fleet's agreement before the first slot (through its host).
+The thread is handed its own queue and stop event when it starts, so a worker left
+running past a teardown (a GA run or a warm-up that does not stop at once) reads only
+its own, stopped, configuration: it can never take a new configuration's jobs or drive
+its cycle. ``shutdown`` says whether the thread ended.
 
 What the worker needs of its host is ``WorkerHost``: whether autonomy is on (and the
 lock that orders that with a publication), where outputs go, a logger, the kernels'
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
+import types
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -27,6 +30,12 @@ from orbit_planner.node.decisions import replan_answer
 from orbit_sim.mission import slot_index_at
 
 __all__ = ['WorkerHost', 'PlannerWorker']
+
+
+@types.coroutine
+def _next_wake():
+    """Give the executor back until it wakes again (a timer, a message, the host's guard)."""
+    yield
 
 
 class WorkerHost(Protocol):
@@ -108,6 +117,20 @@ class PlannerWorker:
     def request_replan(self, state: tuple, done: threading.Event, result: dict) -> None:
         """``~/replan`` from ``state`` = (r, v, t): answered in ``result`` when ``done``."""
         self.jobs.put(('replan', state, done, result))
+
+    async def replan(self, state: tuple, timeout_s: float) -> tuple[bool, str]:
+        """``~/replan`` from ``state``, awaited: (success, message) once the thread has
+        answered; (False, why) after ``timeout_s`` wall seconds or a stop. It gives the
+        executor back at every wake-up (the host's ``replan_done`` wakes it at the answer),
+        so the executor serves its other callbacks while the thread plans."""
+        done, result = threading.Event(), {}
+        self.request_replan(state, done, result)
+        deadline = time.monotonic() + timeout_s
+        while not done.is_set():
+            if time.monotonic() > deadline or self.stop.is_set():
+                return False, 'the replan did not finish in time'
+            await _next_wake()
+        return bool(result.get('success')), result.get('message', '')
 
     # ------------------------------------------------------------------ the thread
     def _run(self, jobs: queue.Queue, stop: threading.Event) -> None:
