@@ -214,3 +214,40 @@ def test_no_import_cycle_in_the_three_packages():
         f'{len(c)} modules: ' + '; '.join(
             f'{m} -> {", ".join(sorted(graph[m] & set(c)))}' for m in c) for c in cycles)
     assert not cycles, f'import cycles:\n{text}'
+
+
+# --------------------------------------------------------------------------- sizes
+
+#: Issue #29's limits for orbit_planner (ros/ included): lines per module, and per function
+#: (def line to last line, docstring included; methods and nested functions each count).
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 400, 60
+
+
+def _oversized(package: str) -> tuple[dict[str, int], dict[str, int]]:
+    """(module path → lines, ``path:qualified.name`` → lines) of what exceeds the limits."""
+    modules, functions = {}, {}
+    for path in sorted((ROOT / package).rglob('*.py')):
+        rel, text = str(path.relative_to(ROOT)), path.read_text()
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            modules[rel] = len(text.splitlines())
+        stack = [(node, '') for node in ast.parse(text).body]
+        while stack:
+            node, prefix = stack.pop()
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                name = prefix + node.name
+                lines = node.end_lineno - node.lineno + 1
+                if not isinstance(node, ast.ClassDef) and lines > MAX_FUNCTION_LINES:
+                    functions[f'{rel}:{name}'] = lines
+                stack += [(child, name + '.') for child in node.body]
+            else:
+                stack += [(child, prefix) for child in ast.iter_child_nodes(node)
+                          if isinstance(child, ast.stmt)]
+    return modules, functions
+
+
+def test_no_planner_module_over_400_lines_and_no_function_over_60():
+    """Issue #29: the planner stays in pieces one can read; split what grows past these."""
+    modules, functions = _oversized('orbit_planner')
+    assert not modules and not functions, (
+        f'over {MAX_MODULE_LINES} lines: {modules}; '
+        f'functions over {MAX_FUNCTION_LINES} lines: {functions}')
