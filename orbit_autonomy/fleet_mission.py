@@ -30,7 +30,8 @@ from orbit_planner.fleet.offline import negotiate_offline
 from orbit_planner.types import GAConfig
 from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import fitness
-from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
+from orbit_sim.execution import ExecutionError, execution_streams
+from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import Spacecraft
 
 __all__ = ['fly_constellation', 'spacecraft_row', 'negotiation_table']

@@ -8,8 +8,8 @@ checks that the page holds exactly this text).
 from __future__ import annotations
 
 from orbit_autonomy.markdown import markdown_escape
-from orbit_sim.parameters import (SIM_CRAFT_PARAMS, SIM_PARAMS, MARKERS_PARAMS, ParamSpec,
-                                  markdown_table)
+from orbit_sim.parameters import (SIM_CRAFT_PARAMS, SIM_PARAMS, SIM_SENSOR_PARAMS,
+                                  MARKERS_PARAMS, ParamSpec, markdown_table)
 
 __all__ = ['RECORDER_PARAMS', 'REPLAY_PARAMS', 'BRIDGE_PARAMS', 'parameter_tables', 'main']
 
@@ -69,12 +69,19 @@ def _planner_params():
     return PLANNER_PARAMS
 
 
+def _nav_params():
+    from orbit_nav.params import NAV_PARAMS                   # the navigation node's
+    return NAV_PARAMS
+
+
 def parameter_tables() -> str:
     """Every node's parameter table under a ``##`` heading, as the reference page holds it."""
     parts = []
     for title, specs in (('orbit_sim', SIM_PARAMS), ('orbit_sim, per spacecraft',
                                                      SIM_CRAFT_PARAMS),
-                         ('orbit_planner', _planner_params()), ('orbit_markers', MARKERS_PARAMS),
+                         ('orbit_sim, per spacecraft: true engine and GNSS receiver',
+                          SIM_SENSOR_PARAMS),
+                         ('orbit_planner', _planner_params()), ('orbit_nav', _nav_params()), ('orbit_markers', MARKERS_PARAMS),
                          ('orbit_recorder', RECORDER_PARAMS), ('orbit_replay', REPLAY_PARAMS),
                          ('orbit_foxglove_bridge', BRIDGE_PARAMS)):
         table = '\n'.join(markdown_escape(line, '*<>')

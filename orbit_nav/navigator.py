@@ -186,7 +186,7 @@ def navigators_for(sim, *, magnitude_sigma: float = 0.0, pointing_sigma_deg: flo
     cfg = config or FilterConfig(truth_model=sim.truth_model)
     out = {}
     for name, sc in sim.craft.items():
-        if sc.gnss is None:
+        if name not in sim.receivers:
             continue
         p = sc.spec.propulsion
         engine = Engine(p.thrust_n, p.isp_s, p.wet_mass_kg, p.steering, magnitude_sigma,

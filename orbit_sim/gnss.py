@@ -22,10 +22,11 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from orbit_sim.execution import execution_streams
 from orbit_sim.earth import (OMEGA_EARTH_RADPS, ecef_to_eci, ecef_to_geodetic, eci_to_ecef,
                              enu_basis, geodetic_to_ecef)
 
-__all__ = ['GnssConfig', 'GnssFix', 'GnssReceiver', 'fix_to_eci', 'check_outages']
+__all__ = ['GnssConfig', 'GnssFix', 'GnssReceiver', 'Receivers', 'fix_to_eci', 'check_outages']
 
 FloatArray = NDArray[np.float64]
 
@@ -124,6 +125,44 @@ class GnssReceiver:
         self.fixes += 1
         return GnssFix(float(t_s), lat, lon, h, vel_enu, cfg.position_sigma_m,
                        cfg.velocity_sigma_mps, outlier)
+
+
+class Receivers:
+    """The GNSS receivers of a fleet (name → ``GnssConfig``), each drawing from its own
+    stream of ``seed`` (never the execution errors' streams of the same number), and when
+    each one's next fix is due: every ``period_s`` from ``t0_s``."""
+
+    def __init__(self, configs: dict, seed, names, *, theta0_rad: float, t0_s: float) -> None:
+        streams = execution_streams([int(seed), 7007], list(names))
+        self.receivers = {n: GnssReceiver(c, streams[n], theta0_rad=theta0_rad, t0_s=t0_s)
+                          for n, c in configs.items()}
+        self.next_s = {n: float(t0_s) for n in self.receivers}
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.receivers
+
+    def next_time(self, names) -> float:
+        """When the next fix of one of ``names`` is due (inf: none)."""
+        return min((self.next_s[n] for n in names if n in self.next_s), default=math.inf)
+
+    def due(self, t_s: float, states: dict) -> list[tuple[str, GnssFix]]:
+        """The fixes due at ``t_s`` of ``states`` (name → true ECI r, v), in their order (an
+        outage gives none); each one's next is a period on. A fix time a host stepped past
+        is skipped to the next on the grid, none is made up."""
+        out = []
+        for name, (r, v) in states.items():
+            rx = self.receivers.get(name)
+            if rx is None or self.next_s[name] > t_s + 1e-9:
+                continue
+            period = rx.config.period_s
+            if self.next_s[name] < t_s - 1e-9:
+                self.next_s[name] += math.ceil((t_s - 1e-9 - self.next_s[name]) / period) * period
+                continue
+            self.next_s[name] = t_s + period
+            fix = rx.fix(t_s, r, v)
+            if fix is not None:
+                out.append((name, fix))
+        return out
 
 
 def fix_to_eci(fix: GnssFix, theta_rad: float) -> tuple[FloatArray, FloatArray, FloatArray]:

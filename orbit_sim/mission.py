@@ -40,23 +40,23 @@ Events (refusals, losses, low perigee, escape) are recorded as one sentence each
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import NamedTuple, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from orbit_sim.burns import BurnRecord, execute_command
+from orbit_sim.burns import execute_command
+from orbit_sim.craft_state import SimEvent, SpacecraftState
 from orbit_sim.earth import gmst_rad, parse_epoch
-from orbit_sim.gnss import GnssFix, GnssReceiver
+from orbit_sim._moved import moved_names
+from orbit_sim.execution import ExecutionError
+from orbit_sim.gnss import GnssFix, Receivers
 from orbit_sim.dynamics import (MU_EARTH_KM3_S2, R_EARTH_KM, elements_from_state,
                                 orbit_energy, perigee_radius_km, propagate_kepler)
 from orbit_sim.propagators import propagate
 from orbit_sim.safety import first_descent_time_s, refine_crossing_j2
 from orbit_sim.scenario import Spacecraft
-from orbit_sim.spacecraft import dv_capacity_kms
 
-__all__ = ['ExecutionError', 'MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S',
-           'slot_index_at', 'SpacecraftState', 'SimEvent', 'execution_streams']
+__all__ = ['MissionSim', 'CommandRejected', 'SLOT_TIME_TOL_S', 'slot_index_at']
 
 #: A stamp within this of a slot time is for that slot.
 SLOT_TIME_TOL_S = 1e-3
@@ -72,128 +72,6 @@ def slot_index_at(t_s: float, start_time_s: float, slot_s: float) -> int | None:
 
 class CommandRejected(ValueError):
     """A Δv command that the simulator refuses; the message is one sentence."""
-
-
-def execution_streams(seed, names: Sequence[str]) -> dict[str, np.random.Generator]:
-    """One execution-error Generator per spacecraft, spawned from ``seed`` in fleet order.
-
-    ``seed`` is an int, a sequence of ints or a ``numpy.random.SeedSequence``. Each
-    spacecraft draws from its own stream, so a burn that one spacecraft flies, skips or has
-    refused never shifts another's errors (``MissionSim(rng=...)`` takes the dict).
-    """
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    return {n: np.random.default_rng(child) for n, child in zip(names, ss.spawn(len(names)))}
-
-
-@dataclass(frozen=True)
-class ExecutionError:
-    """Δv execution errors: magnitude (1-σ fraction) and pointing (1-σ degrees), seeded.
-
-    The magnitude factor is lognormal with mean 1 and standard deviation
-    ``magnitude_sigma``: always positive, so an error never reverses a burn
-    (``1 + σ·N`` goes negative for large σ, e.g. 13% of draws at σ = 0.9), and
-    close to ``1 + σ·N`` for small σ. The pointing error tilts the Δv by
-    ``pointing_sigma_deg·N`` degrees about a uniformly random axis
-    perpendicular to it (RMS tilt = σ).
-    """
-
-    magnitude_sigma: float = 0.0
-    pointing_sigma_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.magnitude_sigma) and 0 <= self.magnitude_sigma < 1):
-            raise ValueError('exec_error_magnitude must be in [0, 1)')
-        if not (math.isfinite(self.pointing_sigma_deg) and 0 <= self.pointing_sigma_deg < 90):
-            raise ValueError('exec_error_pointing_deg must be in [0, 90)')
-
-    @property
-    def active(self) -> bool:
-        return self.magnitude_sigma > 0 or self.pointing_sigma_deg > 0
-
-    def magnitude_factor(self, rng: np.random.Generator) -> float:
-        """One draw of the delivered/commanded magnitude ratio: lognormal, mean 1, sd σ_m."""
-        s2 = math.log1p(self.magnitude_sigma ** 2)       # variance of the underlying normal
-        return math.exp(math.sqrt(s2) * rng.standard_normal() - 0.5 * s2)
-
-    def apply(self, dv_kms: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The Δv actually delivered: scaled by a positive factor, tilted by σ_p·N degrees."""
-        norm = float(np.linalg.norm(dv_kms))
-        if norm == 0.0 or not self.active:
-            return np.array(dv_kms, dtype=float)
-        u = dv_kms / norm
-        # A random axis perpendicular to u, then a rotation of the tilt angle about it.
-        helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        p1 = np.cross(u, helper)
-        p1 /= np.linalg.norm(p1)
-        p2 = np.cross(u, p1)
-        phi = rng.uniform(0, 2 * np.pi)
-        axis_perp = math.cos(phi) * p1 + math.sin(phi) * p2
-        tilt = math.radians(self.pointing_sigma_deg) * rng.standard_normal()
-        u_new = math.cos(tilt) * u + math.sin(tilt) * axis_perp
-        scale = self.magnitude_factor(rng)
-        return norm * scale * u_new
-
-
-class SimEvent(NamedTuple):
-    """Something the simulator reports once: sim time, level, spacecraft, one sentence."""
-
-    t_s: float
-    level: str          # 'info' | 'warn' | 'error'
-    name: str
-    text: str
-
-
-@dataclass
-class SpacecraftState:
-    """One spacecraft's truth: state, commands, counters, mass and safety status."""
-
-    spec: Spacecraft
-    r_km: np.ndarray
-    v_kms: np.ndarray
-    commands: dict = field(default_factory=dict)   # slot index → dv_kms
-    arrivals: dict = field(default_factory=dict)   # slot index → sim time it arrived (s)
-    last_dv_kms: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    dv_total_kms: float = 0.0
-    rejected: int = 0
-    missed_slots: int = 0
-    propellant_left_kg: float = 0.0
-    refused_burns: int = 0
-    late_commands: int = 0                         # refused: arrived after their ignition
-    lost: bool = False
-    lost_time_s: float = math.nan
-    lost_reason: str = ''
-    perigee_alt_km: float = math.nan
-    perigee_low: bool = False
-    escaping: bool = False                         # unbound orbit (specific energy >= 0)
-    last_burn: BurnRecord | None = None            # the last burn flown (orbit_sim.burns)
-    burn_s_total: float = 0.0
-    burn_s_max: float = 0.0
-    burn_loss_kms: float = 0.0                     # Σ delivered |Δv| − |equivalent impulse|
-    #: The engine's true thrust over its datasheet's (1: as specified); nobody tells the
-    #: planner (the navigation filter estimates it). Scales every burn like a magnitude
-    #: execution error: the thrust and the mass flow over the commanded burn time.
-    thrust_scale: float = 1.0
-    gnss: GnssReceiver | None = None               # its receiver, when it has one
-    next_fix_s: float = math.inf                   # when its next fix is due
-
-    @property
-    def dry_mass_kg(self) -> float:
-        return self.spec.propulsion.dry_mass_kg
-
-    @property
-    def mass_kg(self) -> float:
-        """Current mass, dry plus the propellant left (kg)."""
-        return self.dry_mass_kg + self.propellant_left_kg
-
-    @property
-    def propellant_used_kg(self) -> float:
-        return self.spec.propulsion.propellant_kg - self.propellant_left_kg
-
-    @property
-    def dv_left_kms(self) -> float:
-        """Δv the propellant left can still deliver (km/s)."""
-        return float(dv_capacity_kms(self.mass_kg, self.dry_mass_kg,
-                                     self.spec.propulsion.isp_s))
 
 
 class MissionSim:
@@ -259,7 +137,7 @@ class MissionSim:
     def _set_engines_and_receivers(self, thrust_scale: dict, gnss: dict, gnss_seed,
                                    epoch: str) -> None:
         """Each spacecraft's true thrust scale, and a GNSS receiver for those ``gnss``
-        names (its ``GnssConfig``), each drawing from its own stream of ``gnss_seed``."""
+        names (its ``GnssConfig``; ``orbit_sim.gnss.Receivers``)."""
         unknown = sorted((set(thrust_scale) | set(gnss)) - set(self.craft))
         if unknown:
             raise ValueError(f'thrust_scale or gnss names unknown spacecraft {unknown[0]!r}')
@@ -269,31 +147,18 @@ class MissionSim:
             self.craft[name].thrust_scale = float(scale)
         self.epoch = parse_epoch(epoch)
         self.theta0_rad = gmst_rad(self.epoch)
-        # Their own streams: never the execution errors' (seeded from the same number).
-        streams = execution_streams([int(gnss_seed), 7007], self.names)
-        for name, config in gnss.items():
-            sc = self.craft[name]
-            sc.gnss = GnssReceiver(config, streams[name], theta0_rad=self.theta0_rad,
+        self.receivers = Receivers(gnss, gnss_seed, self.names, theta0_rad=self.theta0_rad,
                                    t0_s=self.start_time_s)
-            sc.next_fix_s = self.start_time_s
 
     @property
     def next_fix_time(self) -> float:
         """When the next GNSS fix of a spacecraft still flying is due (inf: none)."""
-        return min((sc.next_fix_s for sc in self._active()), default=math.inf)
+        return self.receivers.next_time([sc.spec.name for sc in self._active()])
 
     def fixes_now(self) -> list[tuple[str, GnssFix]]:
-        """The fixes due at the current time, (name, fix) in fleet order (an outage gives
-        none); their next ones are scheduled a period on."""
-        out = []
-        for name, sc in self.craft.items():
-            if sc.lost or sc.gnss is None or abs(sc.next_fix_s - self.t_s) > 1e-9:
-                continue
-            fix = sc.gnss.fix(self.t_s, sc.r_km, sc.v_kms)
-            sc.next_fix_s = self.t_s + sc.gnss.config.period_s
-            if fix is not None:
-                out.append((name, fix))
-        return out
+        """The fixes due now of the spacecraft still flying, (name, fix) in fleet order."""
+        return self.receivers.due(self.t_s, {sc.spec.name: (sc.r_km, sc.v_kms)
+                                             for sc in self._active()})
 
     # ------------------------------------------------------------------ schedule
     @property
@@ -570,3 +435,8 @@ class MissionSim:
     def elements(self, name: str):
         sc = self.craft[name]
         return elements_from_state(sc.r_km, sc.v_kms, self.mu)
+
+
+#: Moved to ``orbit_sim.execution`` (issue #32); the old names import with a warning.
+__getattr__ = moved_names(__name__, {'execution_streams': 'orbit_sim.execution'},
+                          moved_in='0.3.0', removed_in='0.4.0')

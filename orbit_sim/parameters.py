@@ -19,7 +19,8 @@ from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 __all__ = ['ParamSpec', 'check', 'check_all', 'markdown_table', 'type_name', 'with_default',
-           'SIM_PARAMS', 'SIM_CRAFT_PARAMS', 'MARKERS_PARAMS', 'craft_specs']
+           'SIM_PARAMS', 'SIM_CRAFT_PARAMS', 'SIM_SENSOR_PARAMS', 'MARKERS_PARAMS',
+           'craft_specs', 'sensor_specs']
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ class ParamSpec:
     integer_range: bool = False          # an int parameter (IntegerRange) when ranged
     number: bool = False                 # a float that also takes an int (dynamic typing)
     doc_default: str | None = None       # the default as the README shows it
+    array: bool = False                  # a double array (one without a default: unset)
 
     @property
     def constraints(self) -> str:
@@ -67,6 +69,8 @@ def _fmt(x: Any) -> str:
 def type_name(spec: ParamSpec) -> str:
     """The ROS parameter type the default has (bool, integer, double, string, ``*_array``)."""
     d = spec.default
+    if spec.array:
+        return 'double_array'
     if isinstance(d, bool):
         return 'bool'
     if isinstance(d, int):
@@ -195,6 +199,10 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('seed', 0, 'seed of the execution-error stream', '', (0, 2**31 - 1),
               integer_range=True, **_RO),
     ParamSpec('autostart', True, 'start the mission at once (false: wait for ~/start)', **_RO),
+    ParamSpec('epoch_utc', '2026-03-20T12:00:00Z', 'UTC of sim time start_time_s (ISO 8601): '
+              'the sidereal angle of ECEF for the GNSS fixes', **_RO),
+    ParamSpec('gnss', True, 'publish GNSS fixes (<sc>/gnss/fix, <sc>/gnss/velocity) of '
+              'every spacecraft', **_RO),
 )
 
 #: Per spacecraft ``<sc>.*``: initial osculating elements and the propulsion. Defaults are
@@ -224,6 +232,32 @@ SIM_CRAFT_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('<sc>.steering', 'inertial', 'a finite burn points fixed inertially along the '
               'command, or fixed in the local VNB frame', choices=('inertial', 'vnb'), **_RO),
 )
+
+
+#: Per spacecraft ``<sc>.*``, the same default for every one: the engine's true thrust (the
+#: planner is not told) and its GNSS receiver (``orbit_sim.gnss``). The seed is ``seed``'s.
+SIM_SENSOR_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec('<sc>.thrust_scale', 1.0, "the engine's true thrust over its datasheet's "
+              '(nobody tells the planner; the navigation estimates it)', '1', (0.1, 10.0),
+              number=True, **_RO),
+    ParamSpec('<sc>.gnss_position_sigma_m', 10.0, 'GNSS fix: 1σ position error per axis',
+              'm', (0.0, 1e6), number=True, **_RO),
+    ParamSpec('<sc>.gnss_velocity_sigma_mps', 0.05, 'GNSS fix: 1σ velocity error per axis',
+              'm/s', (0.0, 1e4), number=True, **_RO),
+    ParamSpec('<sc>.gnss_period_s', 30.0, 'sim seconds between GNSS fixes (from the start)',
+              's', (0.001, 1e6), number=True, **_RO),
+    ParamSpec('<sc>.gnss_outages_s', None, 'GNSS outage windows [start, end, start, end, …] '
+              'in sim seconds: no fix inside', 's', doc_default='(none)', array=True, **_RO),
+    ParamSpec('<sc>.gnss_outlier_prob', 0.0, 'chance that a GNSS fix is an outlier', '1',
+              (0.0, 0.999), number=True, **_RO),
+    ParamSpec('<sc>.gnss_outlier_m', 1000.0, "how far off an outlier fix's position is", 'm',
+              (0.0, 1e7), number=True, **_RO),
+)
+
+
+def sensor_specs(name: str) -> list[ParamSpec]:
+    """``SIM_SENSOR_PARAMS`` for one spacecraft."""
+    return [replace(s, name=f'{name}.' + s.name.split('.', 1)[1]) for s in SIM_SENSOR_PARAMS]
 
 
 def craft_specs(name: str, defaults: Mapping[str, Any] | None) -> list[ParamSpec]:

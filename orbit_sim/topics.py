@@ -5,7 +5,8 @@ QoS profiles and message conversions are in ``orbit_sim.ros.interface``.
 from __future__ import annotations
 
 __all__ = ['CLOCK_TOPIC', 'DIAGNOSTICS_TOPIC', 'MISSION_TOPIC', 'ORBITS_TOPIC', 'FLEET_TOPIC',
-           'state_topic', 'elements_topic', 'plan_topic', 'command_topic']
+           'state_topic', 'elements_topic', 'plan_topic', 'command_topic', 'gnss_fix_topic',
+           'gnss_velocity_topic', 'odometry_topic', 'calibration_topic']
 
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
@@ -17,6 +18,12 @@ STATE = 'state'
 ELEMENTS = 'elements'
 PLAN = 'plan'
 COMMAND = 'dv_command'
+#: The GNSS receiver's fix and velocity (the simulator), the navigation estimate and the
+#: engine calibration (orbit_nav).
+GNSS_FIX = 'gnss/fix'
+GNSS_VELOCITY = 'gnss/velocity'
+ODOMETRY = 'odometry/filtered'
+CALIBRATION = 'engine/calibration'
 
 
 def state_topic(name: str) -> str:
@@ -33,6 +40,22 @@ def plan_topic(name: str) -> str:
 
 def command_topic(name: str) -> str:
     return f'/{name}/{COMMAND}'
+
+
+def gnss_fix_topic(name: str) -> str:
+    return f'/{name}/{GNSS_FIX}'
+
+
+def gnss_velocity_topic(name: str) -> str:
+    return f'/{name}/{GNSS_VELOCITY}'
+
+
+def odometry_topic(name: str) -> str:
+    return f'/{name}/{ODOMETRY}'
+
+
+def calibration_topic(name: str) -> str:
+    return f'/{name}/{CALIBRATION}'
 
 
 #: The fleet negotiation (orbit_planner.ros.fleet_link): diagnostic_msgs/DiagnosticStatus

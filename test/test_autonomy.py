@@ -13,7 +13,8 @@ from orbit_planner.types import GAConfig
 from orbit_sim.goals import goal_from_name
 from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.goals import fitness
-from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 from orbit_sim.spacecraft import Propulsion
 

@@ -14,7 +14,8 @@ from orbit_sim import burns
 from orbit_sim import dynamics as dyn
 from orbit_sim import propagators as prop
 from orbit_sim.frames import vnb_basis
-from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 from orbit_sim.spacecraft import G0_MPS2, Propulsion, burn_duration_s, propellant_for_dv_kg
 

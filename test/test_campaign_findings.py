@@ -14,7 +14,8 @@ from orbit_autonomy.campaign import (RESULTS_NAME, TIMING_FIELDS, CampaignConfig
                                      run_campaign, run_one, summarize)
 from orbit_planner.types import GAConfig
 from orbit_sim.dynamics import R_EARTH_KM
-from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 from orbit_sim.spacecraft import Propulsion
 

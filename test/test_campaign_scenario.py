@@ -10,7 +10,7 @@ import yaml
 from orbit_autonomy import cli
 from orbit_autonomy.campaign import RESULTS_NAME, config_from_args, read_results, run_one
 from orbit_autonomy.campaign import runs as campaign_runs
-from orbit_sim.mission import ExecutionError
+from orbit_sim.execution import ExecutionError
 
 #: One spacecraft on the bundled sat2's orbit, and every orbit_sim setting at a value other
 #: than the campaign's default (the wall-clock ones too: accepted, of no use to a campaign).

@@ -172,7 +172,7 @@ def test_every_setting_of_the_file_reaches_the_simulator_the_demo_builds(monkeyp
     slot_s, n_slots and truth_model. Now each is a parameter of the demo's SimNode, its core
     flies it, /mission says it, the execution errors reach every planner, and the result's
     settings record it. autostart stays the demo's (it starts the mission itself)."""
-    from orbit_sim.mission import ExecutionError
+    from orbit_sim.execution import ExecutionError
     from rosutil import ros_context
     path = every_setting_file(tmp_path / 'every.yaml')
     kw = demo_call(monkeypatch, ['--scenario', str(path)])

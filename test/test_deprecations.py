@@ -1,7 +1,8 @@
 """Public names and modules that moved still work from their old homes until 0.4.0.
 
 0.2.0 moved the integrators out of ``orbit_sim.dynamics`` (its names warn when read);
-0.3.0 moved ``orbit_planner``'s flat modules into sub-packages by job (each old module
+0.3.0 moved ``orbit_sim.mission.execution_streams`` to ``orbit_sim.execution`` and
+``orbit_planner``'s flat modules into sub-packages by job (each old module
 imports with a warning naming its new home, and its 0.2.0 names are the new objects).
 Other missing names are still AttributeError."""
 import importlib
@@ -11,9 +12,10 @@ import warnings
 
 import pytest
 
-MOVED = [('orbit_sim.dynamics', name, 'orbit_sim.propagators')
+MOVED = [('orbit_sim.dynamics', name, 'orbit_sim.propagators', '0.2.0')
          for name in ('propagate', 'propagate_j2', 'integrate_cowell', 'two_body_acceleration',
-                      'j2_acceleration')]
+                      'j2_acceleration')] + [('orbit_sim.mission', 'execution_streams',
+                                              'orbit_sim.execution', '0.3.0')]
 
 #: 0.2.0's orbit_planner modules, the public names each had (its ``__all__``), and their
 #: first new home.
@@ -73,15 +75,15 @@ OLD_PACKAGES = {
 }
 
 
-@pytest.mark.parametrize('old, name, new', MOVED)
-def test_a_moved_name_warns_and_is_the_new_object(old, name, new):
+@pytest.mark.parametrize('old, name, new, version', MOVED)
+def test_a_moved_name_warns_and_is_the_new_object(old, name, new, version):
     module = importlib.import_module(old)
     with pytest.warns(DeprecationWarning) as record:
         got = getattr(module, name)
     assert got is getattr(importlib.import_module(new), name)
     assert len(record) == 1
-    assert str(record[0].message) == (f'{old}.{name} moved to {new}.{name} in 0.2.0; the '
-                                      'alias goes in 0.4.0.')
+    assert str(record[0].message) == (f'{old}.{name} moved to {new}.{name} in {version}; '
+                                      'the alias goes in 0.4.0.')
     assert record[0].filename == __file__          # the caller's line, not the alias's
 
 

@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 from orbit_autonomy.fleet_mission import fly_constellation, negotiation_table
 from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION
 from orbit_planner.search.profiles import ga_config
-from orbit_sim.mission import ExecutionError
+from orbit_sim.execution import ExecutionError
 
 # A smaller GA budget than the defaults (10-22 s for this mission here); measured 7-13 s.
 SMALL_GA = ga_config('fuel', generations=60, pop_size=60, elite=12, polish_rounds=60, restarts=1)

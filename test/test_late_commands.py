@@ -115,7 +115,7 @@ def test_a_burn_the_tank_cuts_short_ignites_at_the_commanded_time_and_ends_early
     """A 10 kg tank and a +32 % magnitude error (seed 0 at σ 0.5): the 190 m/s command's
     burn ignites at t_k − t_b/2 of the commanded t_b, as any other, and stops when the tank
     is empty; the state agrees with scipy's DOP853 flown from that ignition (to 1 mm)."""
-    from orbit_sim.mission import ExecutionError
+    from orbit_sim.execution import ExecutionError
     sim = _sim(propellant_kg=10.0, execution_error=ExecutionError(0.5, 0.0),
                rng=np.random.default_rng(0))
     sim.advance_to(0.0)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from orbit_sim import dynamics as dyn
-from orbit_sim.mission import (SLOT_TIME_TOL_S, CommandRejected, ExecutionError, MissionSim,
-                               slot_index_at)
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import SLOT_TIME_TOL_S, CommandRejected, MissionSim, slot_index_at
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 # Impulsive copies of the bundled sat1, sat2: these tests check the slot grid and the

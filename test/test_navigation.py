@@ -25,7 +25,8 @@ from orbit_sim.earth import (ecef_to_eci, ecef_to_geodetic, eci_to_ecef, geodeti
                              gmst_rad, parse_epoch)
 from orbit_sim.gnss import GnssConfig, GnssReceiver, fix_to_eci
 from orbit_sim.goals import fitness
-from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
+from orbit_sim.execution import ExecutionError, execution_streams
+from orbit_sim.mission import MissionSim
 from orbit_sim.propagators import propagate
 from orbit_sim.scenario import DEFAULT_SPACECRAFT
 

@@ -112,7 +112,8 @@ def test_ros_closed_loop_and_ros_free_loop_agree():
     from orbit_planner.onboard.cycle import OnboardCycle
     from orbit_planner.types import CycleConfig, SlotGrid
     from orbit_planner.onboard.closed_loop import fly_closed_loop
-    from orbit_sim.mission import ExecutionError, MissionSim, execution_streams
+    from orbit_sim.execution import ExecutionError, execution_streams
+    from orbit_sim.mission import MissionSim
     from orbit_sim.scenario import DEFAULT_SPACECRAFT
     names = ['sat4']
     ga = dict(generations=30, replan_generations=5, polish_rounds=2, pop_size=20, elite=4)

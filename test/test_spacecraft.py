@@ -10,7 +10,8 @@ from orbit_sim.dynamics import MU_EARTH_KM3_S2 as MU
 from orbit_sim.dynamics import R_EARTH_KM, propagate_kepler, state_from_elements
 from orbit_sim.propagators import j2_acceleration
 from orbit_sim.goals import PRESETS, dv_reference_kms
-from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import CommandRejected, MissionSim
 from orbit_sim.safety import first_descent_time_s
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 from orbit_sim.spacecraft import (BUNDLED_PROPULSION, G0_MPS2, Propulsion, dv_capacity_kms,

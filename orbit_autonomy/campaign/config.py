@@ -12,7 +12,7 @@ from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION, Constellati
 from orbit_planner.types import GAConfig
 from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import PRESETS
-from orbit_sim.mission import ExecutionError
+from orbit_sim.execution import ExecutionError
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 __all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS', 'build_info',

@@ -27,7 +27,8 @@ from orbit_planner.onboard.closed_loop import fly_closed_loop
 from orbit_planner.fleet.constellation import Constellation
 from orbit_sim.dynamics import R_EARTH_KM
 from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
-from orbit_sim.mission import ExecutionError, MissionSim
+from orbit_sim.execution import ExecutionError
+from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import Spacecraft
 
 __all__ = ['run_one', 'mission_sim']

@@ -34,6 +34,8 @@ from orbit_autonomy.params import RECORDER_PARAMS
 from orbit_sim.ros import interface as iface
 from orbit_sim.ros.node_main import run_node
 from orbit_sim.ros.node_params import declare, describe_builtin
+from orbit_sim.topics import (calibration_topic, gnss_fix_topic, gnss_velocity_topic,
+                              odometry_topic)
 
 DEFAULT_SPACECRAFT = ['sat1', 'sat2', 'sat3', 'sat4']
 #: The subscription to /clock: best effort matches every publisher of it (interface's
@@ -45,11 +47,12 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 def default_topics(spacecraft) -> list[str]:
     """/clock, /diagnostics, /mission, /orbits and every spacecraft's state, elements, plan
-    and command."""
+    and command, its GNSS fix and velocity, navigation estimate and engine calibration."""
     out = [iface.CLOCK_TOPIC, iface.DIAGNOSTICS_TOPIC, iface.MISSION_TOPIC, iface.ORBITS_TOPIC]
     for sc in spacecraft:
         out += [iface.state_topic(sc), iface.elements_topic(sc), iface.plan_topic(sc),
-                iface.command_topic(sc)]
+                iface.command_topic(sc), gnss_fix_topic(sc), gnss_velocity_topic(sc),
+                odometry_topic(sc), calibration_topic(sc)]
     return out
 
 

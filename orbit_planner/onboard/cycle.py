@@ -31,7 +31,6 @@ is applied, as with the ROS simulator's ``lockstep``. It is the campaigns' loop.
 """
 from __future__ import annotations
 
-import math
 import threading
 from dataclasses import replace
 from typing import Callable, Iterator
@@ -42,14 +41,15 @@ from numpy.typing import NDArray
 from orbit_planner.flight.reference import predict_plan
 from orbit_planner.onboard.keep import keep_plan
 from orbit_planner.onboard.planning import plan_slots
-from orbit_planner.onboard.reports import plan_outputs, slot_report
+from orbit_planner.onboard.reports import phase_reports, plan_outputs, slot_report
+from orbit_planner.onboard.calibration import EngineCalibration
 from orbit_planner.onboard.tank import Tank
 from orbit_planner.search.evaluator import PlanEvaluator
 from orbit_planner.search.ga import GAResult
 from orbit_planner.types import (Command, CycleConfig, GAConfig, Level, Output, PlanOut,
                                  Report, SlotGrid)
 from orbit_sim.goals import Goal
-from orbit_planner.onboard.timeline import Timeline, phase_result
+from orbit_planner.onboard.timeline import Timeline
 from orbit_sim.dynamics import propagate_kepler
 from orbit_sim.spacecraft import burn_duration_s
 
@@ -108,12 +108,8 @@ class OnboardCycle:
         self.tank = Tank(self.commanded)
         #: The covariance of the state being handled (a navigation estimate's), or None.
         self.nav_cov: NDArray[np.float64] | None = None
-        #: The engine's thrust over its datasheet's, as the navigation filter estimates it
-        #: (``calibrate``): the plans fly that thrust, and each command asks for
-        #: Δv / scale so that the engine delivers the planned Δv. ``commanded`` holds the
-        #: planned (delivered) Δv.
-        self.thrust_scale = 1.0
-        self._nominal = (self.ga_config.engine, self.ga_config.max_burn_kms)
+        #: The engine's thrust scale as the navigation estimates it (``calibrate``).
+        self.calibration = EngineCalibration(self.ga_config)
         # Fails now, with one sentence, for an unknown or unavailable backend.
         PlanEvaluator(np.array([7000.0, 0.0, 0.0]), np.array([0.0, 7.6, 0.0]), goal,
                       self.ga_config, backend=config.backend)
@@ -146,8 +142,7 @@ class OnboardCycle:
             self.ga_config = replace(pending['ga_config'], n_slots=self.grid.n_slots,
                                      slot_s=self.grid.slot_s,
                                      dv_budget_kms=self.ga_config.dv_budget_kms)
-            self._nominal = (self.ga_config.engine, self.ga_config.max_burn_kms)
-            self.calibrate(self.thrust_scale)        # the estimate outlives a new setting
+            self.ga_config = self.calibration.renominal(self.ga_config)  # the scale stays
         if 'config' in pending:
             self.config = replace(pending['config'], backend=self.config.backend)
         goal, timeline = pending.get('goal'), pending.get('timeline')
@@ -166,23 +161,8 @@ class OnboardCycle:
         return PlanEvaluator(r_km, v_kms, end, cfg, backend=self.config.backend, phases=inner)
 
     def phase_reports(self, k: int, r_km, v_kms) -> Iterator[Report]:
-        """The results of the phases due at slot k (``k = n_slots``: the mission's end) from
-        the measured state there: OK when met, ERROR with the numbers when missed (the
-        mission goes on to the next phase)."""
-        if not self.report_phases:
-            return
-        tol = self.ga_config.goal_tolerance
-        for phase in self.timeline.due_at(k):
-            res = phase_result(phase, r_km, v_kms, tol, self.ga_config.mu)
-            self.phase_results.append(res)
-            i = self.timeline.phases.index(phase) + 1
-            text = (f'phase {i} ({phase.goal.name}@{k}) ' + (
-                f'met: fitness {res["fitness"]:.4g} <= {tol:g}' if res['met'] else
-                f'missed: fitness {res["fitness"]:.4g} > tolerance {tol:g} at slot {k}'
-                + ('; going on to the next phase' if i < len(self.timeline.phases) else '')))
-            yield Report(k, Level.OK if res['met'] else Level.ERROR, text, {
-                'phase_index': i, 'phase_goal': phase.goal.name, 'phase_deadline_slot': k,
-                'phase_fitness': res['fitness'], 'phase_met': res['met']})
+        """The phases due at slot k (``orbit_planner.onboard.reports.phase_reports``)."""
+        return phase_reports(self, k, r_km, v_kms)
 
     def measure_used(self, next_slot: int, dv_used_kms: float) -> None:
         """The Δv the tank has given before slot ``next_slot``, measured (thread-safe;
@@ -373,12 +353,6 @@ class OnboardCycle:
         return plan_slots(self, k, r_km, v_kms, generations, seeds)
 
 
-    def _scaled(self, cmd: Command) -> Command:
-        """``cmd`` as the engine must be asked: the planned Δv over the thrust scale."""
-        if self.thrust_scale == 1.0:
-            return cmd
-        return Command(cmd.slot, cmd.t_s, cmd.dv_kms / self.thrust_scale)
-
     def choose_command(self, k: int) -> Command:
         """Slot k's Δv from the current plan; zero (idle) if that plan is infeasible."""
         if self.plan is None or not self.plan_feasible or k < self.plan_start:
@@ -388,22 +362,14 @@ class OnboardCycle:
         self.commanded[k] = dv
         return Command(k, self.grid.time_s(k), dv)
 
+    @property
+    def thrust_scale(self) -> float:
+        return self.calibration.scale
+
     def calibrate(self, thrust_scale: float) -> None:
-        """Take the engine's estimated thrust scale (the navigation filter's) from the next
-        plan and command on: plans fly the calibrated thrust and burns of at most the
-        largest command times the scale, commands ask for Δv / scale.
-        ValueError, one sentence, outside (0.1, 10)."""
-        scale = float(thrust_scale)
-        if not (math.isfinite(scale) and 0.1 < scale < 10.0):
-            raise ValueError(f'a thrust scale must be in (0.1, 10), not {scale}')
-        self.thrust_scale = scale
-        engine, max_burn_kms = self._nominal
-        if engine is not None:
-            thrust_n, isp_s, m0 = engine
-            engine = (thrust_n * scale, isp_s, m0)
-        # The largest command the simulator takes delivers max_burn × scale.
-        self.ga_config = replace(self.ga_config, engine=engine,
-                                 max_burn_kms=max_burn_kms * scale)
+        """Plan and command from now on with the engine's estimated thrust scale
+        (``orbit_planner.onboard.calibration``); ValueError, one sentence, outside (0.1, 10)."""
+        self.ga_config = self.calibration.calibrated(self.ga_config, thrust_scale)
 
     def send_command(self, k: int) -> Iterator[Output]:
         """Slot k's command (``choose_command``); never a burn whose ignition has passed on
@@ -420,7 +386,7 @@ class OnboardCycle:
                              f'{ignition:.1f} s, before now (t = {now:.1f} s); flying it idle',
                              {'late_burns': 1})
                 return
-        yield self._scaled(cmd)
+        yield self.calibration.command(cmd)
 
     def report(self, k: int, res: GAResult, *, missed: bool = False) -> Report:
         """The plan's diagnostics (``orbit_planner.onboard.reports.slot_report``)."""

@@ -10,9 +10,10 @@ from numpy.typing import NDArray
 from orbit_planner.onboard.weak_engine import engine_outputs
 from orbit_planner.refine.search import check_refined_tail, refine_values
 from orbit_planner.search.ga import GAResult, plan_report
+from orbit_planner.onboard.timeline import phase_result
 from orbit_planner.types import Level, Output, PlanOut, Report
 
-__all__ = ['slot_report', 'plan_outputs', 'predicted_positions']
+__all__ = ['slot_report', 'plan_outputs', 'predicted_positions', 'phase_reports']
 
 
 def slot_report(cycle, k: int, res: GAResult, *, missed: bool = False) -> Report:
@@ -63,3 +64,23 @@ def predicted_positions(cycle, planned: tuple) -> NDArray[np.float64]:
     if res.dv_eci_kms is not None:
         return check_refined_tail(ev, res.dv_eci_kms)[3]
     return ev.trajectory(res.plan)[0][:-1]
+
+
+def phase_reports(cycle, k: int, r_km, v_kms) -> Iterator[Report]:
+    """The results of the phases due at slot k (``k = n_slots``: the mission's end) from
+    the measured state there: OK when met, ERROR with the numbers when missed (the
+    mission goes on to the next phase)."""
+    if not cycle.report_phases:
+        return
+    tol = cycle.ga_config.goal_tolerance
+    for phase in cycle.timeline.due_at(k):
+        res = phase_result(phase, r_km, v_kms, tol, cycle.ga_config.mu)
+        cycle.phase_results.append(res)
+        i = cycle.timeline.phases.index(phase) + 1
+        text = (f'phase {i} ({phase.goal.name}@{k}) ' + (
+            f'met: fitness {res["fitness"]:.4g} <= {tol:g}' if res['met'] else
+            f'missed: fitness {res["fitness"]:.4g} > tolerance {tol:g} at slot {k}'
+            + ('; going on to the next phase' if i < len(cycle.timeline.phases) else '')))
+        yield Report(k, Level.OK if res['met'] else Level.ERROR, text, {
+            'phase_index': i, 'phase_goal': phase.goal.name, 'phase_deadline_slot': k,
+            'phase_fitness': res['fitness'], 'phase_met': res['met']})

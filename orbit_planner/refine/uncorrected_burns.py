@@ -33,7 +33,7 @@ _PROBE_KMS = 0.1
 
 def exec_error_sigma(magnitude: float, pointing_deg: float) -> float:
     """The RMS of a burn's execution error as a fraction of |Δv|: a 1-σ magnitude error
-    along it and a 1-σ tilt across it (``orbit_sim.mission.ExecutionError``)."""
+    along it and a 1-σ tilt across it (``orbit_sim.execution.ExecutionError``)."""
     return math.hypot(magnitude, math.radians(pointing_deg))
 
 

@@ -16,10 +16,25 @@ Message mapping (also in the README):
   of the plan's first slot, ``joint_names = ['<spacecraft>']``, one point per
   slot: ``time_from_start`` = k·slot_s, ``velocities[0].linear`` = Δv (m/s, zero
   for idle), ``transforms[0].translation`` = predicted position at the slot (m).
+* state covariance (a navigation estimate, ``/<sc>/odometry/filtered``): the position's
+  3×3 in the x, y, z block of ``pose.covariance`` (m²), the velocity's in the linear block
+  of ``twist.covariance`` (m²/s²); the orientation is exact by construction (0). Odometry
+  has no place for the position–velocity cross-covariance: it is left out (the ROS-free
+  loop plans with the same two blocks). The truth's ``/<sc>/state`` has all zeros.
+* GNSS fix, ``sensor_msgs/NavSatFix`` (``/<sc>/gnss/fix``, frame ``<sc>/gnss``): WGS-84
+  latitude and longitude (deg) and height above the ellipsoid (m), the ENU position
+  covariance (m², ``COVARIANCE_TYPE_DIAGONAL_KNOWN``); its velocity relative to the Earth,
+  ``geometry_msgs/TwistWithCovarianceStamped`` (``/<sc>/gnss/velocity``, same stamp,
+  frame ``<sc>/enu``: east, north, up m/s at the fix; angular not measured, covariance
+  −1), as ublox_gps and nmea_navsat_driver publish them.
+* engine calibration, ``std_msgs/Float64MultiArray`` (``/<sc>/engine/calibration``):
+  ``data = [t_s, thrust_scale, thrust_scale_sigma]``.
 
 Needs the message packages only, not ``rclpy.init``.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -51,9 +66,16 @@ def duration_msg(t_s: float) -> Duration:
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def state_to_odometry(r_km, v_kms, t_s: float, name: str) -> Odometry:
-    """An Odometry message (m, m/s in eci) from a state in km, km/s."""
+def state_to_odometry(r_km, v_kms, t_s: float, name: str, cov=None) -> Odometry:
+    """An Odometry message (m, m/s in eci) from a state in km, km/s, and with ``cov``
+    ``(6, 6)`` (km², km²/s²) its position and velocity blocks."""
     msg = Odometry()
+    if cov is not None:
+        c = np.asarray(cov, dtype=np.float64) * _KM ** 2
+        pose, twist = np.zeros((6, 6)), np.zeros((6, 6))
+        pose[:3, :3], twist[:3, :3] = c[:3, :3], c[3:, 3:]
+        msg.pose.covariance = pose.ravel().tolist()
+        msg.twist.covariance = twist.ravel().tolist()
     msg.header.stamp = time_msg(t_s)
     msg.header.frame_id = FRAME_ID
     msg.child_frame_id = name
@@ -72,6 +94,89 @@ def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, float]:
     p, v = msg.pose.pose.position, msg.twist.twist.linear
     return (np.array([p.x, p.y, p.z]) / _KM, np.array([v.x, v.y, v.z]) / _KM,
             time_s(msg.header.stamp))
+
+
+def odometry_covariance(msg: Odometry) -> np.ndarray | None:
+    """The state covariance ``(6, 6)`` (km², km²/s²) of an Odometry: its position and
+    velocity blocks (no cross terms); None when both are zero (the truth's state)."""
+    pose = np.asarray(msg.pose.covariance, dtype=np.float64).reshape(6, 6)[:3, :3]
+    twist = np.asarray(msg.twist.covariance, dtype=np.float64).reshape(6, 6)[:3, :3]
+    if not (np.any(pose) or np.any(twist)):
+        return None
+    out = np.zeros((6, 6))
+    out[:3, :3], out[3:, 3:] = pose, twist
+    return out / _KM ** 2
+
+
+def fix_to_msgs(fix, name: str):
+    """(NavSatFix, TwistWithCovarianceStamped) of an ``orbit_sim.gnss.GnssFix``."""
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    from sensor_msgs.msg import NavSatFix, NavSatStatus
+    nav = NavSatFix()
+    nav.header.stamp = time_msg(fix.t_s)
+    nav.header.frame_id = f'{name}/gnss'
+    nav.status.status, nav.status.service = NavSatStatus.STATUS_FIX, NavSatStatus.SERVICE_GPS
+    nav.latitude, nav.longitude = math.degrees(fix.lat_rad), math.degrees(fix.lon_rad)
+    nav.altitude = float(fix.h_km) * _KM
+    nav.position_covariance = (np.eye(3) * fix.position_sigma_m ** 2).ravel().tolist()
+    nav.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN
+    vel = TwistWithCovarianceStamped()
+    vel.header.stamp = nav.header.stamp
+    vel.header.frame_id = f'{name}/enu'
+    lin = vel.twist.twist.linear
+    lin.x, lin.y, lin.z = (float(x) for x in fix.vel_enu_mps)
+    cov = np.diag([fix.velocity_sigma_mps ** 2] * 3 + [-1.0] * 3)
+    vel.twist.covariance = cov.ravel().tolist()
+    return nav, vel
+
+
+def msgs_to_fix(nav, vel):
+    """The ``GnssFix`` of a NavSatFix and its velocity (same stamp); ValueError, one
+    sentence, for no fix, different stamps, a non-finite value or a covariance that is
+    not a positive diagonal."""
+    from sensor_msgs.msg import NavSatStatus
+    from orbit_sim.gnss import GnssFix
+    t, tv = time_s(nav.header.stamp), time_s(vel.header.stamp)
+    if nav.status.status < NavSatStatus.STATUS_FIX:
+        raise ValueError(f'the GNSS message at t = {t:.3f} s has no fix '
+                         f'(status {nav.status.status})')
+    if abs(t - tv) > 1e-9:
+        raise ValueError(f'the GNSS fix (t = {t:.3f} s) and velocity (t = {tv:.3f} s) have '
+                         'different stamps')
+    pos_var = np.asarray(nav.position_covariance, dtype=np.float64).reshape(3, 3)
+    vel_var = np.asarray(vel.twist.covariance, dtype=np.float64).reshape(6, 6)[:3, :3]
+    v = [vel.twist.twist.linear.x, vel.twist.twist.linear.y, vel.twist.twist.linear.z]
+    values = [nav.latitude, nav.longitude, nav.altitude, *v, *pos_var.ravel(), *vel_var.ravel()]
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f'the GNSS fix at t = {t:.3f} s has a non-finite value')
+    if np.min(np.diag(pos_var)) <= 0 or np.min(np.diag(vel_var)) <= 0:
+        raise ValueError(f'the GNSS fix at t = {t:.3f} s has a covariance that is not '
+                         'positive')
+    return GnssFix(t, float(np.radians(nav.latitude)), float(np.radians(nav.longitude)),
+                   nav.altitude / _KM, np.array(v, dtype=np.float64),
+                   float(np.sqrt(np.mean(np.diag(pos_var)))),
+                   float(np.sqrt(np.mean(np.diag(vel_var)))), False)
+
+
+CALIBRATION_FIELDS = ('t_s', 'thrust_scale', 'thrust_scale_sigma')
+
+
+def calibration_to_msg(t_s: float, scale: float, sigma: float) -> Float64MultiArray:
+    """The engine calibration: the estimated thrust scale and its 1σ at sim time t_s."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(CALIBRATION_FIELDS), size=3,
+                                          stride=3)]
+    msg.data = [float(t_s), float(scale), float(sigma)]
+    return msg
+
+
+def msg_to_calibration(msg: Float64MultiArray) -> tuple[float, float, float]:
+    """(t_s, thrust scale, 1σ) of a calibration message; ValueError, one sentence."""
+    if len(msg.data) != 3 or not np.all(np.isfinite(msg.data)):
+        raise ValueError(f'a calibration message has [t_s, thrust_scale, sigma], not '
+                         f'{list(msg.data)}')
+    t, scale, sigma = (float(x) for x in msg.data)
+    return t, scale, sigma
 
 
 def elements_to_msg(el: Elements, t_s: float) -> Float64MultiArray:

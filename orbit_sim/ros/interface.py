@@ -16,7 +16,8 @@ slot k at start_time_s + k·slot_s), ``spacecraft`` (comma-separated names),
 arrives) and ``real_time_factor``. Planners learn the grid from it. ``<sc>.engine``
 (optional) is ``thrust_n,isp_s,mass_kg`` of spacecraft ``<sc>`` (thrust ``inf``: impulses;
 mass at the start) and ``<sc>.steering`` (``inertial`` or ``vnb``: how its finite burns
-point); a missing one reads as unknown.
+point); a missing one reads as unknown. ``epoch_utc`` (ISO 8601) is the UTC of sim time
+``start_time_s``: the navigation turns GNSS fixes from ECEF at its sidereal angle.
 """
 from __future__ import annotations
 
@@ -82,6 +83,8 @@ class MissionInfo:
     max_dv_mps: float = math.nan
     #: (name, steering) per spacecraft; () = unknown (an older simulator).
     steerings: tuple[tuple[str, str], ...] = ()
+    #: UTC of sim time start_time_s (ISO 8601); '' = not said (an older simulator).
+    epoch_utc: str = ''
 
 
 def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
@@ -92,7 +95,8 @@ def mission_to_msg(info: MissionInfo) -> DiagnosticStatus:
               'real_time_factor': repr(float(info.real_time_factor)),
               'max_dv_mps': repr(float(info.max_dv_mps)),
               **{f'{e[0]}.engine': ','.join(repr(float(x)) for x in e[1:]) for e in info.engines},
-              **{f'{n}.steering': st for n, st in info.steerings}}
+              **{f'{n}.steering': st for n, st in info.steerings},
+              **({'epoch_utc': info.epoch_utc} if info.epoch_utc else {})}
     return DiagnosticStatus(level=DiagnosticStatus.OK, name=_MISSION_NAME, hardware_id='',
                             message=f'{info.n_slots} slots of {info.slot_s:g} s from '
                                     f'{info.start_time_s:g} s',
@@ -122,7 +126,8 @@ def msg_to_mission(msg: DiagnosticStatus) -> MissionInfo:
                            float(vals.get('real_time_factor', 'nan')), _engines(vals),
                            max_dv_mps=float(vals.get('max_dv_mps', 'nan')),
                            steerings=tuple((k[:-len('.steering')], v) for k, v in vals.items()
-                                           if k.endswith('.steering')))
+                                           if k.endswith('.steering')),
+                           epoch_utc=vals.get('epoch_utc', ''))
     except KeyError as exc:
         raise ValueError(f'mission description lacks the field {exc.args[0]}') from None
     except ValueError as exc:

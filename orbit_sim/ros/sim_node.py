@@ -2,7 +2,10 @@
 
 Per spacecraft ``<sc>`` it publishes ``/<sc>/state`` (nav_msgs/Odometry) and
 ``/<sc>/elements`` (std_msgs/Float64MultiArray) every ``state_period_s`` of sim
-time and at every slot time (before that slot's impulse), takes
+time and at every slot time (before that slot's impulse): the ground truth, for plots and
+scoring (a planner flying on navigation reads ``/<sc>/odometry/filtered`` instead); its
+GNSS receiver's fixes on ``/<sc>/gnss/fix`` and ``/<sc>/gnss/velocity``
+(``orbit_sim.ros.gnss_pub``, every ``<sc>.gnss_period_s``); takes
 ``/<sc>/dv_command`` (geometry_msgs/Vector3Stamped), and reports on
 ``/diagnostics``. In lockstep it holds its clock for a slot's commands where that
 slot's burns could ignite: at ``MissionSim.command_deadline_s`` (half a slot before the
@@ -16,7 +19,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import replace
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
@@ -36,16 +38,13 @@ from orbit_sim.ros.interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_QOS, DIAGNO
                                  MISSION_QOS, MISSION_TOPIC, STATE_QOS, MissionInfo,
                                  command_topic, elements_topic, mission_to_msg, state_topic)
 from orbit_sim.burns import burn_values, engines, steerings
-from orbit_sim.mission import CommandRejected, ExecutionError, MissionSim, execution_streams
+from orbit_sim.execution import ExecutionError, execution_streams
+from orbit_sim.mission import CommandRejected, MissionSim
 from orbit_sim.ros.node_main import run_node
-from orbit_sim.ros.node_params import declare, describe_builtin, descriptor, guard
-from orbit_sim.parameters import SIM_PARAMS, ParamSpec, craft_specs
-from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft, validate_name
-from orbit_sim.spacecraft import DEFAULT_PROPULSION, Propulsion
-
-_ELEMENT_KEYS = ('a_km', 'e', 'i_deg', 'raan_deg', 'argp_deg', 'nu_deg')
-_PROPULSION_KEYS = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
-BUNDLED = {s.name: s for s in DEFAULT_SPACECRAFT}
+from orbit_sim.ros.node_params import declare, describe_builtin, guard
+from orbit_sim.parameters import SIM_PARAMS, craft_specs, sensor_specs
+from orbit_sim.ros.gnss_pub import GnssOutput
+from orbit_sim.ros.sim_params import sensors_from_parameters, spacecraft_from_parameters
 
 
 class SimNode(Node):
@@ -57,7 +56,8 @@ class SimNode(Node):
             raise ValueError('orbit_sim owns /clock and must run with use_sim_time false')
         describe_builtin(self)
         names = declare(self, SIM_PARAMS[:1])['spacecraft']
-        specs = [self._spacecraft_from_parameters(name) for name in names]
+        specs = [spacecraft_from_parameters(self, name) for name in names]
+        sensors = {name: sensors_from_parameters(self, name) for name in names}
         v = declare(self, SIM_PARAMS[1:])
         self.state_period_s = v['state_period_s']
         self.real_time_factor = v['real_time_factor']
@@ -70,9 +70,13 @@ class SimNode(Node):
             specs, slot_s=v['slot_s'], n_slots=v['n_slots'], start_time_s=v['start_time_s'],
             truth_model=v['truth_model'], max_dv_kms=v['max_dv_mps'] / 1000.0,
             execution_error=exec_err, rng=execution_streams(v['seed'], names),
-            min_altitude_km=v['min_altitude_km'], warn_perigee_alt_km=v['min_perigee_alt_km'])
+            min_altitude_km=v['min_altitude_km'], warn_perigee_alt_km=v['min_perigee_alt_km'],
+            thrust_scale={n: scale for n, (scale, _) in sensors.items()},
+            gnss={n: g for n, (_, g) in sensors.items()} if v['gnss'] else {},
+            gnss_seed=v['seed'], epoch=v['epoch_utc'])
         # Run-time sets: lockstep_timeout_s and goal (scoring) change; the rest is read-only.
-        guard(self, [*SIM_PARAMS, *(c for n in names for c in craft_specs(n, {}))],
+        guard(self, [*SIM_PARAMS, *(c for n in names for c in
+                                    [*craft_specs(n, {}), *sensor_specs(n)])],
               applied=self._on_parameters_set)
         self._capacity_short = self._check_propellant_against_goal()
 
@@ -82,7 +86,9 @@ class SimNode(Node):
         self.mission_pub.publish(mission_to_msg(MissionInfo(
             self.sim.start_time_s, self.sim.slot_s, self.sim.n_slots, tuple(self.sim.names),
             self.lockstep, self.real_time_factor, engines=engines(self.sim),
-            max_dv_mps=self.sim.max_dv_kms * 1000.0, steerings=steerings(self.sim))))
+            max_dv_mps=self.sim.max_dv_kms * 1000.0, steerings=steerings(self.sim),
+            epoch_utc=v['epoch_utc'])))
+        self.gnss = GnssOutput(self, self.sim)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, STATE_QOS)
         self.state_pubs, self.elem_pubs = {}, {}
         for name in self.sim.names:
@@ -130,56 +136,6 @@ class SimNode(Node):
             self.goal = goal_from_name(changed['goal']) if changed['goal'] else None
             self._capacity_short = self._check_propellant_against_goal()
         self.get_logger().info('set ' + ', '.join(f'{k}={v!r}' for k, v in changed.items()))
-
-    def _float_param(self, name: str, default: float, spec: ParamSpec) -> float:
-        """A float parameter that also takes an integer (``-p sat1.propellant_kg:=200``)."""
-        value = self.declare_parameter(name, float(default), descriptor(spec)).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{name}={value!r} must be a number')
-        return float(value)
-
-    def _spacecraft_from_parameters(self, name: str) -> Spacecraft:
-        """``<name>.<element>`` and ``<name>.<propulsion>``, defaulting to the bundled values.
-
-        Every message names the parameter and the value that is wrong.
-        """
-        validate_name(name)
-        base = BUNDLED.get(name)
-        cspecs = {s.name.split('.', 1)[1]: s for s in craft_specs(name, {})}
-        vals: dict[str, float] = {}
-        missing = []
-        for key in _ELEMENT_KEYS:
-            if base is None:
-                # No default: the value stays None (not set) unless the user gives it.
-                raw = self.declare_parameter(f'{name}.{key}', None,
-                                             descriptor(cspecs[key])).value
-                if raw is None:
-                    missing.append(f'{name}.{key}')
-                    continue
-                if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-                    raise ValueError(f'{name}.{key}={raw!r} must be a number')
-                vals[key] = float(raw)
-            else:
-                vals[key] = self._float_param(f'{name}.{key}', getattr(base, key),
-                                              cspecs[key])
-        if missing:
-            raise ValueError(f'spacecraft {name!r} is not bundled, so its elements must be '
-                             f'given; {", ".join(missing)} are not set')
-        for key, value in vals.items():
-            if not math.isfinite(value):
-                raise ValueError(f'{name}.{key}={value} is not a finite number')
-        prop0 = base.propulsion if base is not None else DEFAULT_PROPULSION
-        prop_vals = {key: self._float_param(f'{name}.{key}', getattr(prop0, key), cspecs[key])
-                     for key in _PROPULSION_KEYS}
-        steering = cspecs['steering']
-        prop_vals['steering'] = declare(self, [replace(steering, name=f'{name}.steering',
-                                                       default=prop0.steering)])[
-            f'{name}.steering']
-        try:
-            propulsion = Propulsion(**prop_vals)
-        except ValueError as exc:
-            raise ValueError(f'{name}.{exc}') from None
-        return Spacecraft(name, **vals, propulsion=propulsion)
 
     def _check_propellant_against_goal(self) -> dict[str, tuple[float, float]]:
         """Warn at start-up for each spacecraft whose tank cannot fly the goal's textbook Δv."""
@@ -252,7 +208,7 @@ class SimNode(Node):
                     break            # holding for commands (lockstep)
                 continue
             t_next = min(self._next_state_t, self._next_deadline(), self.sim.next_slot_time,
-                         self.sim.end_time_s)
+                         self.sim.end_time_s, self.sim.next_fix_time)
             if t_next > horizon:
                 if horizon > self.sim.t_s:
                     self.sim.advance_to(horizon)
@@ -264,6 +220,7 @@ class SimNode(Node):
             self._publish_clock()
             if self.sim.events:
                 self._log_events()
+            self.gnss.publish_due()      # a fix at a slot time is of the state before it
             if self._at_slot():
                 self._publish_boundary()
                 continue
