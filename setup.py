@@ -47,6 +47,7 @@ setup(
         'console_scripts': [
             'orbit_sim = orbit_sim.ros.sim_node:main',
             'orbit_planner = orbit_planner.ros.planner_node:main',
+            'orbit_nav = orbit_nav.ros.nav_node:main',
             'orbit_recorder = orbit_autonomy.ros.recorder_node:main',
             'orbit_replay = orbit_autonomy.ros.replay_node:main',
             'orbit_markers = orbit_sim.ros.markers_node:main',

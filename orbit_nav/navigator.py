@@ -6,7 +6,8 @@ engine (thrust, Isp, steering, the start mass and the execution errors' 1σ) and
 commands sent. Events arrive in time order:
 
 * ``fix(fix)``: a GNSS fix (``orbit_sim.gnss.GnssFix``) is turned into an ECI state at its
-  sidereal angle and fed to the filter; slot times before it are caught up first;
+  sidereal angle and fed to the filter; slot times before it are caught up first. A fix
+  behind the estimate (or at or before a slot already flown) is counted and dropped;
 * ``clock(t_s)``: sim time reached ``t_s``: the slot times up to it are caught up;
 * ``command(k, dv_kms)``: slot k's commanded Δv (ECI km/s), to be flown at its slot time.
 
@@ -78,6 +79,7 @@ class Navigator:
         self.last_nis = math.nan
         self.last_innovation = np.full(6, np.nan)
         self.last_fix_s = math.nan
+        self.stale_fixes = 0                # fixes behind the estimate, not used
         #: Each slot's estimate, before its burn, as it was caught up (``_catch_up``).
         self.slot_estimates: dict[int, Estimate] = {}
 
@@ -95,6 +97,11 @@ class Navigator:
     def fix(self, fix: GnssFix) -> list[Estimate]:
         """Take a fix; the estimates it brings: those of the slots before it, the fix's own
         (after the update), and its slot's when it is at a slot time."""
+        last_slot_s = self.slot_time(self.next_slot - 1) if self.next_slot else -math.inf
+        if self.filter.started and (fix.t_s < self.filter.t_s - 1e-9
+                                    or fix.t_s <= last_slot_s + 1e-9):
+            self.stale_fixes += 1        # behind the estimate, or of a slot already flown
+            return []
         out = self._catch_up(fix.t_s, inclusive=False)
         r, v, cov = fix_to_eci(fix, self.theta_rad(fix.t_s))
         if not self.filter.started:
@@ -109,9 +116,11 @@ class Navigator:
         out.append(self.estimate(None))
         return out + self._catch_up(fix.t_s, inclusive=True)
 
-    def clock(self, t_s: float) -> list[Estimate]:
-        """Sim time reached ``t_s``: the estimates of the slots up to it."""
-        return self._catch_up(float(t_s), inclusive=True)
+    def clock(self, t_s: float, *, inclusive: bool = True) -> list[Estimate]:
+        """Sim time reached ``t_s``: the estimates of the slots up to it (``inclusive``) or
+        before it (a host whose fix at a slot time may still be on its way: a fix at t_k
+        is of the state before slot k's burn, so slot k waits for it or a later time)."""
+        return self._catch_up(float(t_s), inclusive=inclusive)
 
     # ------------------------------------------------------------------ slots
     def _catch_up(self, t_s: float, *, inclusive: bool) -> list[Estimate]:
@@ -171,6 +180,7 @@ class Navigator:
         return {'innovation_position_m': float(np.linalg.norm(nu[:3]) * 1000.0),
                 'innovation_velocity_mmps': float(np.linalg.norm(nu[3:]) * 1e6),
                 'nis': float(self.last_nis), 'fixes_accepted': f.accepted,
+                'stale_fixes': self.stale_fixes,
                 'fixes_rejected': f.rejected, 'filter_resets': f.resets,
                 'time_since_fix_s': float(now_s - self.last_fix_s),
                 'thrust_scale': float(f.x[6]),

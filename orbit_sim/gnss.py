@@ -145,10 +145,11 @@ class Receivers:
         """When the next fix of one of ``names`` is due (inf: none)."""
         return min((self.next_s[n] for n in names if n in self.next_s), default=math.inf)
 
-    def due(self, t_s: float, states: dict) -> list[tuple[str, GnssFix]]:
-        """The fixes due at ``t_s`` of ``states`` (name → true ECI r, v), in their order (an
-        outage gives none); each one's next is a period on. A fix time a host stepped past
-        is skipped to the next on the grid, none is made up."""
+    def due(self, t_s: float, states: dict) -> list[tuple[str, GnssFix | None]]:
+        """The fixes due at ``t_s`` of ``states`` (name → true ECI r, v), in their order: a
+        ``GnssFix``, or None in an outage (a receiver that has no fix says so, as a GNSS
+        driver publishes ``STATUS_NO_FIX``); each one's next is a period on. A fix time a
+        host stepped past is skipped to the next on the grid, none is made up."""
         out = []
         for name, (r, v) in states.items():
             rx = self.receivers.get(name)
@@ -159,9 +160,7 @@ class Receivers:
                 self.next_s[name] += math.ceil((t_s - 1e-9 - self.next_s[name]) / period) * period
                 continue
             self.next_s[name] = t_s + period
-            fix = rx.fix(t_s, r, v)
-            if fix is not None:
-                out.append((name, fix))
+            out.append((name, rx.fix(t_s, r, v)))
         return out
 
 

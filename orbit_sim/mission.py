@@ -155,8 +155,9 @@ class MissionSim:
         """When the next GNSS fix of a spacecraft still flying is due (inf: none)."""
         return self.receivers.next_time([sc.spec.name for sc in self._active()])
 
-    def fixes_now(self) -> list[tuple[str, GnssFix]]:
-        """The fixes due now of the spacecraft still flying, (name, fix) in fleet order."""
+    def fixes_now(self) -> list[tuple[str, GnssFix | None]]:
+        """The fixes due now of the spacecraft still flying, (name, fix) in fleet order; fix
+        None: the receiver has none (an outage)."""
         return self.receivers.due(self.t_s, {sc.spec.name: (sc.r_km, sc.v_kms)
                                              for sc in self._active()})
 

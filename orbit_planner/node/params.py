@@ -158,6 +158,13 @@ PLANNER_PARAMS: tuple[ParamSpec, ...] = (
               '/mission)', 's', (1.0, 1e7), unset=_NAN, **_RO),
     ParamSpec('n_slots', 0, 'slot grid override: number of slots (0 = from /mission)', '',
               (1, 100000), integer_range=True, unset=0, **_RO),
+    ParamSpec('navigation', 'truth', "what the plans start from: 'truth' (the simulator's "
+              "state) or 'gnss' (orbit_nav's estimate, its covariance in the keep/replan "
+              'rule, and its engine calibration)', choices=('truth', 'gnss'), **_RO),
+    ParamSpec('state_topic', '', "the state subscribed to ('' = state for truth, "
+              'odometry/filtered for gnss; relative names resolve in the namespace)', **_RO),
+    ParamSpec('calibrate_engine', True, "navigation gnss: plan and command with the thrust "
+              'scale orbit_nav estimates (engine/calibration)', **_RO),
     ParamSpec('mission_wait_s', 2.0, 'wall seconds to wait for /mission before the bundled '
               'grid', 's', (0.0, 3600.0), **_RO),
     ParamSpec('autostart', True, 'configure and activate at start-up (false: wait for '

@@ -98,10 +98,12 @@ class PlannerWorker:
     def alive(self) -> bool:
         return self._thread.is_alive()
 
-    def route(self, r, v, t: float, *, active: bool) -> int | None:
+    def route(self, r, v, t: float, *, active: bool, extras: tuple = (None, None)
+              ) -> int | None:
         """A measured state (executor side): its slot k queued once, if ``active``; the
-        mission's end (k = n_slots) queued for the phases due there. Returns the slot queued
-        (to start the fleet's negotiation with), or None."""
+        mission's end (k = n_slots) queued for the phases due there. ``extras``: the state's
+        covariance and the engine's thrust scale when it is a navigation estimate. Returns
+        the slot queued (to start the fleet's negotiation with), or None."""
         grid, cycle = self.grid, self.cycle
         k = slot_index_at(t, grid.start_time_s, grid.slot_s)
         if k == grid.n_slots and cycle.report_phases and k not in self.handled:
@@ -111,7 +113,7 @@ class PlannerWorker:
         if k is None or not 0 <= k < grid.n_slots or k in self.handled or not active:
             return None      # autonomy off: the slot is not handled (it may be, once active)
         self.handled.add(k)
-        self.jobs.put(('slot', k, r, v))
+        self.jobs.put(('slot', k, r, v, *extras))
         return k
 
     def request_replan(self, state: tuple, done: threading.Event, result: dict) -> None:
@@ -200,13 +202,17 @@ class PlannerWorker:
             done.set()
             self.host.replan_done()
 
-    def _fly_slot(self, k: int, r, v, *, stop: threading.Event) -> None:
-        """The cycle's outputs for slot k; stops (sending nothing more) once deactivated."""
+    def _fly_slot(self, k: int, r, v, cov=None, scale=None, *,
+                  stop: threading.Event) -> None:
+        """The cycle's outputs for slot k (from a state of covariance ``cov``, the engine at
+        thrust ``scale`` when given); stops (sending nothing more) once deactivated."""
         if not self.host.fleet_goal(k, r, v, lambda: stop.is_set() or not self.host.active):
             self._fly_idle(k)
             return
         cycle = self.cycle
-        outputs = cycle.handle_slot(k, r, v)
+        if scale is not None:
+            cycle.calibrate(scale)
+        outputs = cycle.handle_slot(k, r, v, cov)
         for out in outputs:
             with self.host.active_lock:
                 if stop.is_set() or not self.host.active:

@@ -29,6 +29,11 @@ class EngineCalibration:
         self._nominal = (ga_config.engine, ga_config.max_burn_kms)
         return self.calibrated(ga_config, self.scale)
 
+    def nominal(self, ga_config: GAConfig) -> GAConfig:
+        """``ga_config`` at the datasheet (scale 1), the scale kept as it is."""
+        engine, max_burn_kms = self._nominal
+        return replace(ga_config, engine=engine, max_burn_kms=max_burn_kms)
+
     def calibrated(self, ga_config: GAConfig, scale: float) -> GAConfig:
         """``ga_config`` at thrust scale ``scale``, which is kept; ValueError, one sentence,
         outside (0.1, 10)."""

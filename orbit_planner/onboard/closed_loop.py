@@ -102,7 +102,7 @@ def _advance(sim, next_state_t: float, state_period_s: float, navs: dict, out):
             next_state_t += state_period_s
         if navs:
             for name, fix in sim.fixes_now():
-                if name in navs:
+                if name in navs and fix is not None:     # None: no fix (an outage)
                     _record(sim, name, navs[name].fix(fix), out)
         if sim.next_slot < sim.n_slots and abs(sim.t_s - sim.next_slot_time) < 1e-9:
             return next_state_t, True
@@ -131,7 +131,8 @@ def _fly_slot(sim, name: str, cyc: OnboardCycle, k: int, nav, out, calibrate: bo
         if est is None:                # no fix yet: no state to plan from; the slot flies idle
             _no_estimate(sim, name, cyc, k, nav, out)
             return
-        r, v, cov = est.r_km, est.v_kms, est.cov
+        r, v, cov = est.r_km, est.v_kms, est.cov.copy()
+        cov[:3, 3:] = cov[3:, :3] = 0.0     # as nav_msgs/Odometry carries it to a ROS planner
         if calibrate:
             cyc.calibrate(est.thrust_scale)
     outputs = cyc.handle_slot(k, r, v) if cov is None else cyc.handle_slot(k, r, v, cov)

@@ -45,6 +45,7 @@ from orbit_planner.node.params import PLANNER_PARAMS, planner_specs
 from orbit_planner.node.worker import PlannerWorker
 from orbit_planner.refine.solve import one_blas_thread_for_process
 from orbit_planner.ros.fleet_link import FleetLink
+from orbit_planner.ros.nav_input import NavInput
 from orbit_planner.types import Command, GAConfig, Level, PlanOut, Report, SlotGrid
 from orbit_sim.goals import Goal
 from orbit_sim.ros import conversions as conv
@@ -96,6 +97,7 @@ class PlannerNode(LifecycleNode):
         self.specs = planner_specs(self.craft)
         values = {**first, **declare(self, self.specs[1:])}
         self.core = NodeCore(self.craft, values, self)   # fails now for bad parameters
+        self.nav = NavInput(self, values)        # the truth's state or orbit_nav's estimate
         guard(self, self.specs, consistent=self.core.check_set,
               applied=self._on_parameters_set)
         # goal constellation: the fleet negotiates the plane (orbit_planner.ros.fleet_link).
@@ -133,7 +135,7 @@ class PlannerNode(LifecycleNode):
             # Before the state: the tank after slot k-1 is taken before slot k's state.
             self.create_subscription(DiagnosticArray, iface.DIAGNOSTICS_TOPIC,
                                      self._on_diagnostics, iface.STATE_QOS),
-            self.create_subscription(Odometry, iface.STATE, self._on_state, iface.STATE_QOS),
+            *self.nav.subscriptions(self._on_state),
             self.create_subscription(DiagnosticStatus, iface.MISSION_TOPIC, self._on_mission,
                                      iface.MISSION_QOS),
             self.create_timer(0.1, self._check_mission_wait, clock=steady),
@@ -259,10 +261,11 @@ class PlannerNode(LifecycleNode):
         if not conv.finite(r, v, [t]):
             self.get_logger().error('ignored a non-finite state.')
             return
+        self.nav.note(msg, t)
         if self.core.grid is None:
             self.core.hold(r, v, t, time.monotonic())
             return
-        self._route(r, v, t)
+        self.nav.route(r, v, t, self._route)     # with its calibration, when it has one
 
     # ------------------------------------------------------------------ the worker's host
     @property
@@ -281,7 +284,7 @@ class PlannerNode(LifecycleNode):
         self._latest_state = (r, v, t)
         if self.worker is None:
             return
-        k = self.worker.route(r, v, t, active=self.active)
+        k = self.worker.route(r, v, t, active=self.active, extras=self.nav.extras(t))
         if k is not None and self.fleet is not None:
             self.fleet.start(r, v, self.propulsion.dv_capacity_kms(), self.core.expected_fleet(),
                              time_s=self.core.time_left_s(t))

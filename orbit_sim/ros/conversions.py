@@ -130,6 +130,19 @@ def fix_to_msgs(fix, name: str):
     return nav, vel
 
 
+def no_fix_msg(t_s: float, name: str):
+    """The NavSatFix of a receiver without a fix at ``t_s``: ``STATUS_NO_FIX``, NaN position,
+    ``COVARIANCE_TYPE_UNKNOWN``."""
+    from sensor_msgs.msg import NavSatFix, NavSatStatus
+    nav = NavSatFix()
+    nav.header.stamp = time_msg(t_s)
+    nav.header.frame_id = f'{name}/gnss'
+    nav.status.status, nav.status.service = NavSatStatus.STATUS_NO_FIX, NavSatStatus.SERVICE_GPS
+    nav.latitude = nav.longitude = nav.altitude = math.nan
+    nav.position_covariance_type = NavSatFix.COVARIANCE_TYPE_UNKNOWN
+    return nav
+
+
 def msgs_to_fix(nav, vel):
     """The ``GnssFix`` of a NavSatFix and its velocity (same stamp); ValueError, one
     sentence, for no fix, different stamps, a non-finite value or a covariance that is

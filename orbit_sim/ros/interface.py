@@ -32,7 +32,7 @@ from orbit_sim.topics import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, FLEET_TOPIC, MISSI
                               state_topic)
 from orbit_sim.topics import COMMAND, ELEMENTS, PLAN, STATE  # noqa: F401
 
-__all__ = ['STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'PLAN_QOS', 'ORBITS_QOS',
+__all__ = ['STATE_QOS', 'NAV_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'MISSION_QOS', 'PLAN_QOS', 'ORBITS_QOS',
            'MISSION_TOPIC', 'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'ORBITS_TOPIC', 'state_topic',
            'elements_topic', 'plan_topic', 'command_topic', 'MissionInfo', 'mission_to_msg',
            'msg_to_mission', 'FLEET_TOPIC', 'FLEET_QOS']
@@ -48,6 +48,10 @@ def _qos(depth: int, *, reliable: bool = True, latched: bool = False) -> QoSProf
 
 #: Reliable, deep enough that nothing is dropped at the demo's rates.
 STATE_QOS = _qos(100)
+#: The GNSS fixes and the navigation estimate: reliable and deep, so that a lockstep
+#: mission at full speed (a fix every 30 sim seconds, 1200 in a few wall seconds) loses
+#: none of them (at depth 100 a reader of the same executor missed 5 %).
+NAV_QOS = _qos(2000)
 COMMAND_QOS = _qos(50)
 #: /clock as rosgraph publishes it: best effort, latest only.
 CLOCK_QOS = _qos(1, reliable=False)

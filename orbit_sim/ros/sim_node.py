@@ -199,6 +199,7 @@ class SimNode(Node):
         else:
             horizon = math.inf
         while not self.finished and time.monotonic() < budget_end:
+            self.gnss.publish_due()       # those due now (the start, a slot it holds at)
             if self._at_deadline():
                 if not self._hold_for_commands():
                     break            # holding for commands (lockstep)
@@ -217,10 +218,12 @@ class SimNode(Node):
                         self._log_events()
                 break
             self.sim.advance_to(t_next)
+            # The fixes before the clock that passes them (a fix at a slot time is of the
+            # state before that slot's burn: orbit_nav flies the slot after it).
+            self.gnss.publish_due()
             self._publish_clock()
             if self.sim.events:
                 self._log_events()
-            self.gnss.publish_due()      # a fix at a slot time is of the state before it
             if self._at_slot():
                 self._publish_boundary()
                 continue
