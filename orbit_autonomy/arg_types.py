@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ['thrust_arg', 'n_slots_arg']
+__all__ = ['thrust_arg', 'n_slots_arg', 'thrust_scale_arg']
 
 
 def thrust_arg(text: str) -> float:
@@ -36,4 +36,19 @@ def n_slots_arg(text: str) -> int:
     reason = check(next(s for s in SIM_PARAMS if s.name == 'n_slots'), value)
     if reason:
         raise argparse.ArgumentTypeError(reason.replace('n_slots', '--n-slots', 1))
+    return value
+
+
+def thrust_scale_arg(text: str) -> float:
+    """``--thrust-scale``: every engine's true thrust over its datasheet's, in the
+    simulator's range of ``<sc>.thrust_scale`` (one sentence otherwise)."""
+    from orbit_sim.parameters import SIM_SENSOR_PARAMS, check
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--thrust-scale must be a number, not {text!r}') \
+            from None
+    reason = check(next(s for s in SIM_SENSOR_PARAMS if s.name.endswith('thrust_scale')), value)
+    if reason:
+        raise argparse.ArgumentTypeError(reason.replace('<sc>.thrust_scale', '--thrust-scale'))
     return value

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from orbit_autonomy.arg_types import n_slots_arg, thrust_arg
+from orbit_autonomy.arg_types import n_slots_arg, thrust_arg, thrust_scale_arg
 
 
 class UserError(Exception):
@@ -67,6 +67,14 @@ def _add_demo(sub) -> None:
     d.add_argument('--thrust-n', type=thrust_arg, default=None, metavar='N',
                    help="every spacecraft's engine thrust in N (inf = impulses; default: the "
                         'bundled 400 N)')
+    d.add_argument('--navigation', choices=('truth', 'gnss'), default='gnss',
+                   help="what the planners fly on: gnss (default: each spacecraft's GNSS "
+                        'fixes through its orbit_nav filter, which also calibrates the '
+                        "engine) or truth (the simulator's state)")
+    d.add_argument('--thrust-scale', type=thrust_scale_arg, default=None, metavar='X',
+                   help="every engine's true thrust over its datasheet's (default 1; the "
+                        'planners are not told: with --navigation gnss the filter estimates '
+                        'it)')
     d.add_argument('--scenario', default=None, metavar='FILE',
                    help="a parameters file like config/mission.yaml (as campaign's "
                         "--scenario): its orbit_sim section's spacecraft (elements, tank, "

@@ -61,6 +61,11 @@ class FilterConfig:
     #: 1σ of the thrust scale at the start, and its random walk (1/sqrt(s)).
     scale_sigma0: float = 0.05
     scale_walk: float = 1e-7
+    #: A floor under the burn's 1σ magnitude error (relative): what the filter's burn does
+    #: not model exactly (the mass it assumes, the integration), so that a big burn does not
+    #: leave it overconfident (without it: NEES above its band for 3 h after sat1's
+    #: 1000 m/s burn, 25 % of epochs; with it 0 %).
+    burn_sigma_floor: float = 1e-3
     #: The χ²(6) gate: a fix whose NIS is beyond this probability's quantile is rejected.
     gate_prob: float = 0.9999
     #: Fixes rejected in a row after which the filter takes the fix and restarts from it (a
@@ -74,7 +79,7 @@ class FilterConfig:
     mu: float = MU_EARTH_KM3_S2
 
     def __post_init__(self) -> None:
-        for key in ('accel_sigma_kms2', 'scale_sigma0', 'scale_walk'):
+        for key in ('accel_sigma_kms2', 'scale_sigma0', 'scale_walk', 'burn_sigma_floor'):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{key}={value} must be a finite number >= 0')
@@ -207,7 +212,7 @@ class OrbitFilter:
         p2 = np.cross(u, p1)
         t_b = float(burn_duration_s(mass_kg, size, isp_s, thrust_n))
         sig_p = math.radians(pointing_sigma_deg)
-        noise = np.diag([max(magnitude_sigma, 1e-9) ** 2, max(sig_p, 1e-9) ** 2,
+        noise = np.diag([max(magnitude_sigma, self.config.burn_sigma_floor, 1e-9) ** 2, max(sig_p, 1e-9) ** 2,
                          max(sig_p, 1e-9) ** 2])
 
         x_ve = size / (isp_s * G0_MPS2 / 1000.0)

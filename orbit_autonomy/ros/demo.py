@@ -9,7 +9,6 @@ as the planners allow (lockstep).
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from copy import copy
@@ -24,14 +23,17 @@ from rclpy.parameter import Parameter
 from orbit_autonomy import fleet_mission as fm
 from orbit_autonomy.ros.demo_parameters import (check_flown_mission, craft_planner_parameters,
                                                 engine_parameters, exec_error_parameters,
-                                                flown_mission, planner_node_parameters,
+                                                flown_mission, navigation_parameters,
+                                                planner_node_parameters,
                                                 sim_node_parameters, with_thrust)
+from orbit_autonomy.ros.demo_table import format_result, spacecraft_row
+from orbit_autonomy.ros.nav_report import add_navigation, navigation_figure
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
 from orbit_planner.search.profiles import describe
 from orbit_planner.refine.solve import one_blas_thread_for_process
 from orbit_sim.ros.interface import FLEET_TOPIC
-from orbit_sim.goals import PRESETS, dv_ratio, dv_reference_kms, fitness, goal_from_name
+from orbit_sim.goals import PRESETS, goal_from_name
 from orbit_sim.parameters import SIM_PARAMS
 
 
@@ -46,11 +48,6 @@ def _fresh_run_dir(parent: Path) -> Path:
     return path
 
 
-def _el_dict(el) -> dict:
-    return {'a_km': float(el.a_km), 'e': float(el.e), 'i_deg': math.degrees(float(el.i_rad)),
-            'raan_deg': math.degrees(float(el.raan_rad))}
-
-
 @dataclass
 class _Mission:
     """The nodes of one demo mission and what was known of the spacecraft at the start."""
@@ -63,6 +60,7 @@ class _Mission:
     initial: dict = field(default_factory=dict)        # name -> initial elements
     initial_state: dict = field(default_factory=dict)  # name -> (r_km, v_kms) at the start
     sim_settings: dict = field(default_factory=dict)   # the simulator's parameters as set
+    navs: list = field(default_factory=list)           # the orbit_nav nodes (gnss)
 
     @property
     def names(self) -> list[str]:
@@ -77,7 +75,8 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              foxglove_host: str = '127.0.0.1', on_foxglove=None,
              constellation=None, thrust_n: float | None = None,
              spacecraft: tuple | None = None, mission: dict | None = None,
-             timeline: str | dict | None = None) -> dict:
+             timeline: str | dict | None = None, navigation: str = 'gnss',
+             thrust_scale: float | None = None) -> dict:
     """Fly the mission; return the result table as a dict (see ``--json``).
 
     ``planner``: planner node parameters for the plan encoding and objective
@@ -97,8 +96,12 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     ValueError, one sentence, before any node starts.
     ``timeline``: every planner's phases ``'goal@slot, ...'`` or ``{name: spec}``
     (``orbit_autonomy.ros.demo_timeline``): rows get ``phases``, a figure is drawn.
+    ``navigation``: ``gnss`` (an ``orbit_nav`` node per spacecraft filters its GNSS fixes
+    and the planner flies on its estimate; rows get the navigation columns, a figure of its
+    errors is drawn) or ``truth`` (the planners read the simulator's state; no GNSS).
+    ``thrust_scale``: every engine's true thrust over its datasheet's (None: 1).
     """
-    fleet = _check_arguments(goal, constellation, generations, pop_size)
+    fleet = _check_arguments(goal, constellation, generations, pop_size, navigation)
     mission = flown_mission(mission, j2=j2, exec_error=exec_error)
     tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
     goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
@@ -116,10 +119,14 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
              constellation=constellation, replan=replan, generations=generations,
              pop_size=pop_size, mcap_path=mcap_path,
              thrust_n=None if spacecraft is not None else thrust_n,
-             spacecraft=spacecraft, timelines=tls),
+             spacecraft=spacecraft, timelines=tls, navigation=navigation,
+             thrust_scale=thrust_scale),
         None if foxglove_port is None else (foxglove_port, foxglove_host, on_foxglove),
         timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
     settings = _settings(m, goal, tls, replan=replan, seed=seed, planner=planner)
+    settings['navigation'] = navigation
+    if m.navs:
+        add_navigation(rows, m, mcap_path)          # orbit_autonomy.ros.nav_report
     return _result(m, rows, negotiation, wall_s, settings, run_dir=run_dir,
                    mcap_path=mcap_path, plots=plots, fleet=fleet, tls=tls)
 
@@ -148,7 +155,7 @@ def _fly_demo(node_options: dict, foxglove: tuple | None, *, timeout_s: float, p
             ex.add_node(n)
         _fly(ex, m, timeout_s=timeout_s, progress=progress, t_wall0=t_wall0)
         wall_s = time.monotonic() - t_wall0
-        rows = [_spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
+        rows = [spacecraft_row(m, n, p, g, fleet) for n, p in zip(m.names, m.planners)]
         add_phases(rows, m, tls)            # orbit_autonomy.ros.demo_timeline
         negotiation = fm.negotiation_of(m.planners) if fleet else None
         _close_recording(ex, m, nodes)
@@ -188,6 +195,8 @@ def _result(m: _Mission, rows: list[dict], negotiation: dict | None, wall_s: flo
     figures = _figures(mcap_path, run_dir, rows, constellation, fleet) if plots else []
     if plots and tls:
         figures.append(demo_timeline_figure(mcap_path, run_dir, m, tls))
+    if plots and m.navs:
+        figures.append(str(navigation_figure(mcap_path, run_dir)))
     extra = {'negotiation': negotiation, 'constellation': constellation.describe()} \
         if fleet else {}
     return {**extra, 'spacecraft': rows, 'mcap': str(mcap_path), 'figures': figures,
@@ -195,9 +204,11 @@ def _result(m: _Mission, rows: list[dict], negotiation: dict | None, wall_s: flo
 
 
 def _check_arguments(goal: str, constellation, generations: int | None,
-                     pop_size: int | None) -> bool:
+                     pop_size: int | None, navigation: str = 'gnss') -> bool:
     """One sentence (ValueError) for a bad argument; True for the fleet (constellation) goal."""
     fleet = goal == 'constellation'        # the fleet negotiates its planes (issue #11)
+    if navigation not in ('truth', 'gnss'):
+        raise ValueError(f'unknown navigation {navigation!r}; expected truth or gnss')
     if not fleet and goal not in PRESETS:
         raise ValueError(f'unknown goal {goal!r}; expected constellation or one of '
                          f'{", ".join(sorted(PRESETS))}')
@@ -214,19 +225,22 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict,
                 seed: int, planner: dict | None, constellation, replan: bool,
                 generations: int | None, pop_size: int | None, mcap_path: Path,
                 thrust_n: float | None = None, spacecraft: tuple | None = None,
-                timelines: dict | None = None) -> _Mission:
+                timelines: dict | None = None, navigation: str = 'gnss',
+                thrust_scale: float | None = None) -> _Mission:
     """The simulator, one planner per spacecraft, the markers node and the recorder, in
     ``ctx``; once all are built they are added to ``nodes`` (destroyed by the caller).
     ``mission``: the simulator's settings (``flown_mission``); its execution errors go to
     every planner too."""
     from orbit_autonomy.ros.recorder_node import RecorderNode, default_topics
+    from orbit_nav.ros.nav_node import NavNode
     from orbit_planner.ros.planner_node import PlannerNode
     from orbit_sim.ros.markers_node import MarkersNode
     from orbit_sim.ros.sim_node import SimNode
 
     sim_params = sim_node_parameters(goal, fleet, seed, mission, spacecraft)
     sim_engine, planner_engine = engine_parameters(thrust_n, sim_params)
-    sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine)
+    sim_nav = navigation_parameters(navigation, thrust_scale, sim_params, mission)
+    sim = SimNode(context=ctx, parameter_overrides=sim_params + sim_engine + sim_nav)
     sim_settings = {s.name: sim.get_parameter(s.name).value for s in SIM_PARAMS
                     if s.name not in ('spacecraft', 'autostart')}
     names = sim.sim.names
@@ -236,11 +250,15 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict,
     ga = planner_node_parameters(goal, fleet, planner=planner, constellation=constellation,
                                  seed=seed, replan=replan, generations=generations,
                                  pop_size=pop_size) + planner_engine
-    ga += exec_error_parameters(mission)
+    ga += exec_error_parameters(mission) + [Parameter('navigation', value=navigation)]
     own = craft_planner_parameters(spacecraft)
     planners = [PlannerNode(context=ctx, namespace=f'/{n}',
                             parameter_overrides=ga + own.get(n, [])
                             + timeline_parameters(timelines, n)) for n in names]
+    navs = [] if navigation == 'truth' else [
+        NavNode(context=ctx, namespace=f'/{n}', parameter_overrides=[
+            Parameter('dynamics', value=sim.sim.truth_model),
+            *exec_error_parameters(mission)]) for n in names]
     wanted = set(default_topics(names)) | ({FLEET_TOPIC} if fleet else set())
     recorder = RecorderNode(context=ctx, parameter_overrides=[
         Parameter('output', value=str(mcap_path)), Parameter('spacecraft', value=names),
@@ -248,9 +266,9 @@ def _make_nodes(ctx, nodes: list, *, goal: str, fleet: bool, mission: dict,
         Parameter('use_sim_time', value=True), Parameter('discovery_period_s', value=0.1)])
     markers = MarkersNode(context=ctx, parameter_overrides=[
         Parameter('spacecraft', value=names)])
-    nodes.extend([sim, *planners, markers, recorder])
+    nodes.extend([sim, *navs, *planners, markers, recorder])
     return _Mission(sim, planners, recorder, nodes, wanted, initial, initial_state,
-                    sim_settings)
+                    sim_settings, navs)
 
 
 def _add_foxglove_bridge(ctx, m: _Mission, port: int, host: str, on_foxglove) -> None:
@@ -302,48 +320,6 @@ def _progress_line(m: _Mission, elapsed_s: float) -> str:
             + ' | '.join(parts) + f' | {elapsed_s:5.1f} s')
 
 
-def _spacecraft_row(m: _Mission, n: str, p, g, fleet: bool) -> dict:
-    """One spacecraft's line of the result table (``g``: the goal, None for the fleet's)."""
-    sc = m.sim.sim.craft[n]
-    final = m.sim.sim.elements(n)
-    if fleet:
-        ag = p.fleet.agreement
-        plane = ag.target_of(n) if ag is not None else fm.UNASSIGNED
-        g = p.goal
-    dv_ref_kms = dv_reference_kms(g, *m.initial_state[n],
-                                  time_s=m.sim.sim.n_slots * m.sim.sim.slot_s)
-    row = {
-        'name': n,
-        'fitness': float(fitness(g, final)),
-        'dv_used_kms': sc.dv_total_kms,
-        'dv_ref_kms': dv_ref_kms,
-        'dv_ratio': dv_ratio(sc.dv_total_kms, dv_ref_kms),      # None: already on the goal
-        'plan_wall_s': float(sum(h['wall_s'] for h in p.history)),
-        'plans': len(p.history),
-        'initial': _el_dict(m.initial[n]),
-        'final': _el_dict(final),
-        'rejected_commands': sc.rejected,
-        'missed_slots': sc.missed_slots,
-        'propellant_used_kg': sc.propellant_used_kg,
-        'propellant_left_kg': sc.propellant_left_kg,
-        'refused_burns': sc.refused_burns,
-        'lost': sc.lost,
-        'lost_time_s': sc.lost_time_s if sc.lost else None,
-    }
-    if fleet:
-        row.update(fm.spacecraft_row(p.constellation, n, plane, final,
-                                     dv_used_kms=sc.dv_total_kms, dv_ref_kms=dv_ref_kms))
-    row.update(engine_columns(sc))
-    return row
-
-
-def engine_columns(sc) -> dict:
-    """A spacecraft's burn columns: longest and total burn (s) and the finite-burn loss
-    (m/s: Σ delivered |Δv| − |equivalent impulse at the slot time|, orbit_sim.burns)."""
-    return {'thrust_n': sc.spec.propulsion.thrust_n, 'burn_s_max': sc.burn_s_max,
-            'burn_s_total': sc.burn_s_total, 'finite_burn_loss_mps': sc.burn_loss_kms * 1000}
-
-
 def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
              fleet: bool) -> list[str]:
     """The figures drawn from the recording (and the constellation's, for the fleet)."""
@@ -360,56 +336,6 @@ def _figures(mcap_path: Path, run_dir: Path, rows: list[dict], constellation,
                 mcap_path, run_dir, constellation,
                 {r['name']: (r['assigned_plane'], r['assigned_slot']) for r in rows})))
     return figures
-
-
-def format_result(res: dict) -> str:
-    if res.get('negotiation') is not None:
-        return fm.format_constellation(res)
-    lines = [f'{"":5s} {"initial a [km]":>14s} {"e":>6s} {"i [deg]":>8s} {"RAAN":>7s} | '
-             f'{"final a [km]":>12s} {"e":>7s} {"i [deg]":>8s} {"RAAN":>7s} | {"fitness":>8s} '
-             f'{"dv used":>7s} {"dv ref":>6s} {"ratio":>5s} {"plan s":>6s} | {"prop kg":>7s} '
-             f'{"left kg":>7s}']
-    for r in res['spacecraft']:
-        i, f = r['initial'], r['final']
-        lines.append(f'{r["name"]:5s} {i["a_km"]:14.1f} {i["e"]:6.3f} {i["i_deg"]:8.2f} '
-                     f'{i["raan_deg"]:7.2f} | {f["a_km"]:12.1f} {f["e"]:7.4f} {f["i_deg"]:8.2f} '
-                     f'{f["raan_deg"]:7.2f} | {r["fitness"]:8.4f} {r["dv_used_kms"]:7.2f} '
-                     f'{r["dv_ref_kms"]:6.2f} {_ratio(r["dv_ratio"])} {r["plan_wall_s"]:6.2f} | '
-                     f'{r["propellant_used_kg"]:7.1f} {r["propellant_left_kg"]:7.1f}'
-                     + (f' LOST at t = {r["lost_time_s"]:.0f} s' if r['lost'] else '')
-                     + (f' ({r["refused_burns"]} burns refused)' if r['refused_burns'] else '')
-                     + (f' | burns {r["burn_s_max"]:.0f} s max, {r["burn_s_total"]:.0f} s in all,'
-                        f' loss {r["finite_burn_loss_mps"]:.2f} m/s' if r.get('burn_s_total')
-                        else ''))
-    for r in res['spacecraft']:
-        if r.get('phases'):
-            lines.append(f'{r["name"]:5s} phases: ' + '; '.join(
-                f'{ph["goal"]}@{ph["deadline_slot"]} ' + (
-                    'not reported' if ph['fitness'] is None else
-                    f'{ph["fitness"]:.4f} {"met" if ph["met"] else "MISSED"}')
-                for ph in r['phases']))
-    worst = max(r['fitness'] for r in res['spacecraft'])
-    ratio = max((r['dv_ratio'] for r in res['spacecraft'] if r['dv_ratio'] is not None),
-                default=None)
-    tl = res['settings'].get('timeline')
-    what = (f'timeline {tl}' if isinstance(tl, str) else 'timelines per spacecraft' if tl
-            else f'goal {res["settings"]["goal"]}')
-    lines.append(f'{what}: worst true final fitness {worst:.4f} '
-                 f'({"all below" if worst < 0.1 else "NOT all below"} the paper\'s 0.1); '
-                 f'worst dv/dv_ref {_ratio(ratio).strip()}; dv in km/s; whole run {res["wall_s"]:.1f} s')
-    lines.append(f'planner: {res["settings"]["planner"]}')
-    lost = [r['name'] for r in res['spacecraft'] if r['lost']]
-    if lost:
-        lines.append(f'lost (reached the minimum altitude): {", ".join(lost)}')
-    lines.append(f'recording: {res["mcap"]}')
-    for fpath in res['figures']:
-        lines.append(f'figure:    {fpath}')
-    return '\n'.join(lines)
-
-
-def _ratio(value: float | None) -> str:
-    """A Δv ratio for the table: '—' when undefined (a spacecraft already on its goal)."""
-    return f'{value:5.2f}' if value is not None else f'{"—":>5s}'
 
 
 def planner_parameters(args) -> dict:
@@ -493,7 +419,8 @@ def main_demo(args) -> int:
                    constellation=constellation_from_args(args),
                    thrust_n=getattr(args, 'thrust_n', None),
                    timeline=timelines_of_demo(args, spacecraft),
-                   spacecraft=spacecraft, mission=mission,
+                   spacecraft=spacecraft, mission=mission, navigation=args.navigation,
+                   thrust_scale=args.thrust_scale,
                    timeout_s=demo_timeout_s(mission),
                    replan=not args.no_replan, seed=mission.get('seed', 0), out=args.out,
                    generations=args.generations, pop_size=args.pop_size,

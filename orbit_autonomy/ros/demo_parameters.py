@@ -14,7 +14,7 @@ from orbit_sim.parameters import SIM_PARAMS
 
 __all__ = ['EXEC_ERROR', 'flown_mission', 'check_flown_mission', 'sim_node_parameters',
            'exec_error_parameters', 'planner_node_parameters', 'engine_parameters',
-           'with_thrust', 'craft_planner_parameters']
+           'with_thrust', 'craft_planner_parameters', 'navigation_parameters']
 
 
 #: ``--exec-error``: 2 % of |Δv| and 1° of pointing (1σ).
@@ -111,3 +111,16 @@ def craft_planner_parameters(spacecraft: tuple | None) -> dict[str, list[Paramet
     keys = ('dry_mass_kg', 'propellant_kg', 'isp_s', 'thrust_n')
     return {sc.name: [Parameter(k, value=float(getattr(sc.propulsion, k))) for k in keys]
             for sc in spacecraft or ()}
+
+
+def navigation_parameters(navigation: str, thrust_scale: float | None, sim_params: list,
+                          mission: dict) -> list[Parameter]:
+    """The simulator's navigation parameters: its GNSS receivers on for ``gnss`` (off for
+    ``truth``, today's loop, unless ``mission`` says), and every spacecraft's true
+    ``thrust_scale`` (None: the datasheet's)."""
+    out = [] if 'gnss' in mission else [Parameter('gnss', value=navigation == 'gnss')]
+    if thrust_scale is not None:
+        names = next((p.value for p in sim_params if p.name == 'spacecraft'),
+                     SIM_PARAMS[0].default)
+        out += [Parameter(f'{n}.thrust_scale', value=float(thrust_scale)) for n in names]
+    return out

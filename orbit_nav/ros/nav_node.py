@@ -77,6 +77,8 @@ class NavNode(LifecycleNode):
         self._velocities: dict[int, TwistWithCovarianceStamped] = {}
         self._early: list = []                   # messages before /mission: (kind, msg)
         self.bad_messages = 0
+        #: Every estimate published (the demo's table compares them with the truth).
+        self.estimates: list = []
         self._said: set[str] = set()
         self._next_diag_s = -math.inf
         self._entities: list = []
@@ -225,6 +227,7 @@ class NavNode(LifecycleNode):
                 self._say(f'{self.craft}: a non-finite estimate was not published.',
                           error=True)
                 continue
+            self.estimates.append(est)
             self.cal_pub.publish(conv.calibration_to_msg(est.t_s, est.thrust_scale,
                                                          est.thrust_scale_sigma))
             self.odom_pub.publish(conv.state_to_odometry(est.r_km, est.v_kms, est.t_s,
