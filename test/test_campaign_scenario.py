@@ -19,7 +19,8 @@ FILE_SETTINGS = {'slot_s': 900.0, 'n_slots': 3, 'truth_model': 'two_body',
                  'max_dv_mps': 250, 'start_time_s': 3600, 'min_altitude_km': 150.0,
                  'min_perigee_alt_km': 250.0, 'state_period_s': 300.0, 'seed': 7,
                  'goal': 'sma_circular', 'lockstep': True, 'real_time_factor': 0.0,
-                 'lockstep_timeout_s': 5.0, 'tick_period_s': 0.01, 'autostart': False}
+                 'lockstep_timeout_s': 5.0, 'tick_period_s': 0.01, 'autostart': False,
+                 'epoch_utc': '2027-01-01T00:00:00Z', 'gnss': True}
 SMALL = ['--generations', '4', '--pop-size', '8', '--polish-rounds', '1',
          '--replan-generations', '2']
 
@@ -65,7 +66,9 @@ def test_the_campaign_flies_the_files_simulator_settings(tmp_path, monkeypatch):
     assert (sim.min_altitude_km, sim.warn_perigee_alt_km) == (150.0, 250.0)
     # Flown from slot 0 at 3600 s to the end of its 3 slots of 900 s.
     assert (sim.start_time_s, sim.t_s) == (3600.0, 3600.0 + 3 * 900.0)
-    assert steps == [{'state_period_s': 300.0}] and row['seed'] == [7, 0]
+    assert steps == [{'state_period_s': 300.0, 'navigators': {}}] and row['seed'] == [7, 0]
+    assert sim.epoch.isoformat() == '2027-01-01T00:00:00+00:00'
+    assert 'nav_position_rms_m' not in row           # truth navigation: no columns
     ga = campaign_runs._planner_ga(cfg, cfg.fleet[0].propulsion)
     assert ga.max_burn_kms == 0.25 and (ga.exec_error_magnitude,
                                         ga.exec_error_pointing_deg) == (0.03, 2.0)
@@ -176,7 +179,7 @@ def test_the_results_header_records_what_was_flown_and_older_files_still_resume(
                      'exec_error_pointing_deg': 2.0, 'max_dv_mps': 250.0,
                      'start_time_s': 3600.0, 'min_altitude_km': 150.0,
                      'min_perigee_alt_km': 250.0, 'state_period_s': 300.0, 'seed': 7,
-                     'goal': 'sma_circular'}
+                     'goal': 'sma_circular', 'epoch_utc': '2027-01-01T00:00:00Z'}
     assert (header['campaign']['ga']['slot_s'], header['campaign']['ga']['n_slots']) == \
         (900.0, 3)
     # An older file flew the defaults of the truth's settings, which it did not record.
@@ -199,3 +202,42 @@ def test_the_results_header_records_what_was_flown_and_older_files_still_resume(
     cfg = config_from_header(head['campaign'], 3)
     with pytest.raises(ValueError, match=r'other settings \(max_dv_mps\)'):
         run_campaign(replace(cfg, max_dv_mps=500.0), old, workers=0, resume=True)
+
+
+def test_a_gnss_campaign_flies_each_spacecraft_on_its_filter(tmp_path):
+    """--navigation gnss (issue #32): every row carries its navigation columns; a 5 % weak
+    engine is found (measured to 1e-5 without execution errors); the header records navigation and thrust scale, and a resume flies them on."""
+    out = tmp_path / 'out'
+    path = scenario_file(tmp_path / 'f.yaml', n_slots=30, slot_s=1200.0, goal=None,
+                         exec_error_magnitude=0.0, exec_error_pointing_deg=0.0)
+    assert campaign(path, out, '--navigation', 'gnss', '--thrust-scale', '0.95') == 0
+    header, rows = read_results(out / RESULTS_NAME)
+    assert header['campaign']['navigation'] == 'gnss'
+    assert header['campaign']['thrust_scale'] == 0.95
+    (row,) = rows
+    assert 0.3 < row['nav_position_rms_m'] < 5.0 and row['nav_filter_resets'] == 0
+    assert row['thrust_scale_true'] == 0.95
+    assert row['thrust_scale_estimate'] == pytest.approx(0.95, abs=0.005)
+    assert cli.main(['campaign', '--resume', '--runs', '2', '--workers', '0', '--no-plots',
+                     '--no-progress', '--out', str(out)]) == 0
+    _, rows = read_results(out / RESULTS_NAME)
+    assert [r['run'] for r in rows] == [0, 1] and 'nav_position_rms_m' in rows[1]
+    assert rows[1]['thrust_scale_true'] == 0.95
+
+
+@pytest.mark.parametrize('extra, message', [
+    (['--gnss-sigma-m', '-1'], 'orbit_autonomy campaign: --gnss-sigma-m -1.0 must be a '
+                               'finite number >= 0'),
+    (['--gnss-outage', '500', '100'], 'orbit_autonomy campaign: --gnss-outage [500, 100] s '
+                                      'must end after it starts'),
+])
+def test_bad_navigation_options_are_one_sentence(tmp_path, capsys, extra, message):
+    assert campaign(scenario_file(tmp_path / 'f.yaml'), tmp_path / 'o', '--navigation',
+                    'gnss', *extra) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_file_without_receivers_cannot_fly_gnss_navigation(tmp_path, capsys):
+    path = scenario_file(tmp_path / 'f.yaml', gnss=False)
+    assert campaign(path, tmp_path / 'o', '--navigation', 'gnss') == 2
+    assert "the scenario file's orbit_sim gnss is false" in capsys.readouterr().err

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Sequence
 
 from orbit_autonomy.arg_types import n_slots_arg, thrust_arg
 from orbit_autonomy.campaign.constants import CONSTELLATION, ELEMENTS, SIGMA_DEFAULTS
+from orbit_autonomy.campaign.navigation import add_navigation_arguments, navigation_settings
 
 if TYPE_CHECKING:
     from orbit_sim.scenario import Spacecraft
@@ -97,6 +98,7 @@ def add_arguments(c) -> None:
                         'planner sections may give one per spacecraft (timeline); success is '
                         'then every phase met')
     add_truth_arguments(c)
+    add_navigation_arguments(c)         # orbit_autonomy.campaign.navigation
     c.add_argument('--no-replan', action='store_true', help='fly every first plan open loop')
     c.add_argument('--replan-when', choices=('auto', 'needed', 'every_slot'), default='auto',
                    help="replan only when the plan's prediction leaves the goal tolerance "
@@ -333,7 +335,7 @@ CAMPAIGN_DEFAULTS = {'goal': 'polar_circular', 'seed': 0, 'truth_model': 'j2',
 #: The orbit_sim settings a campaign's truth flies as the simulator does (``CampaignConfig``
 #: fields of the same names; ``slot_s`` and ``n_slots`` are its planners' grid).
 SIM_KEYS = ('start_time_s', 'max_dv_mps', 'min_altitude_km', 'min_perigee_alt_km',
-            'state_period_s')
+            'state_period_s', 'epoch_utc')
 #: orbit_sim settings that pace only a node's wall clock or its start: a campaign, lockstep
 #: and as fast as it can, accepts them (lockstep only true, real_time_factor only 0) and has
 #: no use for them.
@@ -341,7 +343,7 @@ WALL_CLOCK_KEYS = ('lockstep', 'real_time_factor', 'lockstep_timeout_s', 'tick_p
                    'autostart')
 #: Every orbit_sim setting a campaign flies or accepts; a file's other one is refused.
 CAMPAIGN_KEYS = frozenset({*CAMPAIGN_DEFAULTS, *SIM_KEYS, *WALL_CLOCK_KEYS, 'slot_s',
-                           'n_slots'})
+                           'n_slots', 'gnss'})      # gnss: campaign.navigation
 
 
 def config_from_args(args, runs: int):
@@ -365,6 +367,7 @@ def config_from_args(args, runs: int):
                             else CycleConfig.replan_generations),
         replan=not args.no_replan, replan_when=args.replan_when,
         compare_open_loop=args.compare_open_loop, tolerance=args.tolerance,
+        **navigation_settings(args, settings),
         timelines=timelines_of(args, [sc.name for sc in fleet]))
     _check_file_goal(cfg, settings.get('goal') or '', scenario)
     return cfg

@@ -13,6 +13,9 @@ from orbit_planner.types import GAConfig
 from orbit_planner.search.profiles import ga_config
 from orbit_sim.goals import PRESETS
 from orbit_sim.execution import ExecutionError
+from orbit_sim.gnss import GnssConfig
+from orbit_sim.earth import parse_epoch
+from orbit_sim.mission import DEFAULT_EPOCH
 from orbit_sim.scenario import DEFAULT_SPACECRAFT, Spacecraft
 
 __all__ = ['Dispersions', 'CampaignConfig', 'config_from_header', 'TIMING_FIELDS', 'build_info',
@@ -109,6 +112,13 @@ class CampaignConfig:
     min_altitude_km: float = 100.0
     min_perigee_alt_km: float = 200.0
     state_period_s: float | None = None
+    epoch_utc: str = DEFAULT_EPOCH                  # UTC of start_time_s (the GNSS fixes' ECEF)
+    # Navigation (orbit_autonomy.campaign.navigation): truth, or each spacecraft's orbit_nav
+    # filter on its GNSS fixes (``gnss``: the receivers' settings); the engines' true
+    # thrust over their datasheet's, which the planners are not told.
+    navigation: str = 'truth'
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    thrust_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -127,6 +137,11 @@ class CampaignConfig:
             raise ValueError(f"truth model must be 'two_body' or 'j2', not {self.truth_model!r}")
         ExecutionError(self.exec_error_magnitude, self.exec_error_pointing_deg)
         self._check_truth()
+        if self.navigation not in ('truth', 'gnss'):
+            raise ValueError(f'unknown navigation {self.navigation!r}; expected truth or gnss')
+        if not (math.isfinite(self.thrust_scale) and 0.1 <= self.thrust_scale <= 10.0):
+            raise ValueError(f'--thrust-scale = {self.thrust_scale:g} is out of range: 0.1 '
+                             'to 10')
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'--tolerance must be a positive number, not {self.tolerance}')
         CycleConfig(replan_generations=self.replan_generations, replan_when=self.replan_when)
@@ -139,6 +154,7 @@ class CampaignConfig:
     def _check_truth(self) -> None:
         """The truth's settings as the simulator takes them (one sentence otherwise)."""
         SlotGrid(self.start_time_s, self.ga.slot_s, self.ga.n_slots)
+        parse_epoch(self.epoch_utc)
         for name, value in (('max_dv_mps', self.max_dv_mps),
                             ('state_period_s', self.state_period_s)):
             if value is not None and not (math.isfinite(value) and value > 0):
@@ -188,6 +204,11 @@ class CampaignConfig:
             d.pop('constellation')                      # headers of other goals as before
         elif math.isnan(self.constellation.a_km):
             d['constellation']['a_km'] = None           # JSON has no NaN: None is "not given"
+        if self.navigation == 'truth' and self.gnss == GnssConfig():
+            d.pop('gnss')                               # truth navigation: as before
+        for key, default in {**UNRECORDED_NAVIGATION, 'epoch_utc': DEFAULT_EPOCH}.items():
+            if d[key] == default:
+                d.pop(key)
         return d
 
 
@@ -213,12 +234,19 @@ def _from_json(cls, d: dict):
 #: The truth's settings results files did not record before they were settings (issue #33),
 #: as those campaigns flew them: such a file's header reads as if it held these.
 UNRECORDED_TRUTH = {'start_time_s': 0.0, 'max_dv_mps': 1000.0, 'min_altitude_km': 100.0,
-                    'min_perigee_alt_km': 200.0, 'state_period_s': None}
+                    'min_perigee_alt_km': 200.0, 'state_period_s': None,
+                    'epoch_utc': DEFAULT_EPOCH}
+
+
+#: The navigation settings (issue #32) a header leaves out at their defaults, as every
+#: campaign before them flew.
+UNRECORDED_NAVIGATION = {'navigation': 'truth', 'thrust_scale': 1.0}
 
 
 def with_unrecorded(header: dict) -> dict:
-    """A results file's ``campaign`` header with ``UNRECORDED_TRUTH`` where it has none."""
-    return {**UNRECORDED_TRUTH, **header}
+    """A results file's ``campaign`` header with ``UNRECORDED_TRUTH`` (and the navigation's
+    defaults) where it has none."""
+    return {**UNRECORDED_TRUTH, **UNRECORDED_NAVIGATION, **header}
 
 
 def config_from_header(header: dict, runs: int) -> CampaignConfig:
@@ -228,6 +256,8 @@ def config_from_header(header: dict, runs: int) -> CampaignConfig:
         h['fleet'] = tuple(_from_json(Spacecraft, s) for s in h['fleet'])
         h['dispersions'] = _from_json(Dispersions, h['dispersions'])
         h['ga'] = _from_json(GAConfig, h['ga'])
+        if 'gnss' in h:
+            h['gnss'] = _from_json(GnssConfig, h['gnss'])
         if h.get('constellation') is not None:
             c = dict(h['constellation'])
             c['a_km'] = math.nan if c.get('a_km') is None else c['a_km']

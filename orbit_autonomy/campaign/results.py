@@ -112,7 +112,7 @@ def kept_runs(cfg: CampaignConfig, path: Path, resume: bool) -> dict[int, list[d
     if why:
         raise ValueError(f'{path} cannot be resumed here: {why}, and rows of different '
                          'builds are not bit-identical (ORBIT_AUTONOMY_NO_JIT selects numpy)')
-    want = json.loads(json.dumps(cfg.header()))
+    want = with_unrecorded(json.loads(json.dumps(cfg.header())))
     written = with_unrecorded(header['campaign'])
     if written != want:
         diff = sorted(k for k in want if want[k] != written.get(k))

@@ -30,6 +30,7 @@ from orbit_sim.goals import dv_reference_kms, fitness, goal_from_name
 from orbit_sim.execution import ExecutionError
 from orbit_sim.mission import MissionSim
 from orbit_sim.scenario import Spacecraft
+from orbit_autonomy.campaign.navigation import gnss_seed, navigation_columns, navigators
 
 __all__ = ['run_one', 'mission_sim']
 
@@ -78,9 +79,10 @@ def _planner_ga(cfg: CampaignConfig, propulsion):
 
 
 def mission_sim(cfg: CampaignConfig, fleet: Sequence[Spacecraft],
-                streams: dict[str, np.random.SeedSequence]) -> MissionSim:
+                streams: dict[str, np.random.SeedSequence], gnss_seed: int = 0) -> MissionSim:
     """The truth of one mode: ``fleet`` on the campaign's slot grid with its truth settings
     (as the simulator's parameters), each spacecraft on its own exec-error stream."""
+    gnss = {sc.name: cfg.gnss for sc in fleet} if cfg.navigation == 'gnss' else {}
     return MissionSim(fleet, slot_s=cfg.ga.slot_s, n_slots=cfg.ga.n_slots,
                       start_time_s=cfg.start_time_s, truth_model=cfg.truth_model,
                       max_dv_kms=cfg.max_dv_mps / 1000.0,
@@ -88,7 +90,9 @@ def mission_sim(cfg: CampaignConfig, fleet: Sequence[Spacecraft],
                                                      cfg.exec_error_pointing_deg),
                       rng={n: np.random.default_rng(s) for n, s in streams.items()},
                       min_altitude_km=cfg.min_altitude_km,
-                      warn_perigee_alt_km=cfg.min_perigee_alt_km)
+                      warn_perigee_alt_km=cfg.min_perigee_alt_km,
+                      thrust_scale={sc.name: cfg.thrust_scale for sc in fleet},
+                      gnss=gnss, gnss_seed=gnss_seed, epoch=cfg.epoch_utc)
 
 
 def run_one(cfg: CampaignConfig, i: int, *, threads: int | None = 1) -> list[dict]:
@@ -134,7 +138,8 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
     t0 = time.perf_counter()
     grid = SlotGrid(cfg.start_time_s, cfg.ga.slot_s, cfg.ga.n_slots)
     # Each spacecraft's own exec-error stream, the same in every mode (paired comparison).
-    sim = mission_sim(cfg, fleet, streams)
+    sim = mission_sim(cfg, fleet, streams, gnss_seed(cfg.seed, i))
+    navs = navigators(cfg, sim)               # none with truth navigation
     initial = {n: sim.elements(n) for n in sim.names}
     timelines = {n: cfg.timeline_for(n) for n in sim.names}
     dv_ref = {n: _dv_ref_kms(goals[n], timelines[n], sim.craft[n].r_km, sim.craft[n].v_kms,
@@ -148,10 +153,13 @@ def _fly_mode(cfg: CampaignConfig, i: int, mode: str, fleet: Sequence[Spacecraft
               for n in sim.names if goals[n] is not None}
     # By default one truth step per slot (the node steps 60 s to publish states; same
     # physics, J2 then differs at the integrator's tolerance, see docs/howto/campaign-dask.md).
-    fly_closed_loop(sim, cycles, state_period_s=cfg.state_period_s or grid.slot_s)
+    res = fly_closed_loop(sim, cycles, state_period_s=cfg.state_period_s or grid.slot_s,
+                          navigators=navs)
     run_wall = time.perf_counter() - t0
-    return [_row(cfg, i, mode, n, sim, cycles.get(n), goals[n], initial[n], dv_ref[n],
-                 extra[n], run_wall) for n in sim.names]
+    return [{**_row(cfg, i, mode, n, sim, cycles.get(n), goals[n], initial[n], dv_ref[n],
+                    extra[n], run_wall),
+             **navigation_columns(cfg, n, sim, navs, res, res.commands.get(n, {}))}
+            for n in sim.names]
 
 
 def _dv_ref_kms(goal, timeline, r_km, v_kms, grid: SlotGrid) -> float:

@@ -55,8 +55,24 @@ def summarize(rows: Sequence[dict], cfg) -> dict:
             'rejected_commands': sum(r['rejected_commands'] for r in rs),
             'lost': sum(bool(r.get('lost', False)) for r in rs),
             'escaping': sum(bool(r.get('escaping', False)) for r in rs),
+            **_navigation(rs),
         }
     return out
+
+
+def _navigation(rs: Sequence[dict]) -> dict:
+    """Percentiles of the navigation columns (rows flown on GNSS navigation), else {}."""
+    nav = [r for r in rs if 'nav_position_rms_m' in r]
+    if not nav:
+        return {}
+    return {'navigation': {
+        'position_rms_m': _pct(_defined(r['nav_position_rms_m'] for r in nav)),
+        'velocity_rms_mmps': _pct(_defined(r['nav_velocity_rms_mmps'] for r in nav)),
+        'nees_mean': _pct(_defined(r['nav_nees_mean'] for r in nav)),
+        'rejected_fixes': sum(r['nav_rejected_fixes'] for r in nav),
+        'filter_resets': sum(r['nav_filter_resets'] for r in nav),
+        'thrust_scale_error': _pct([abs(r['thrust_scale_estimate'] - r['thrust_scale_true'])
+                                    for r in nav])}}
 
 
 def _cell(pct: dict, key: str, width: int, digits: int) -> str:
@@ -85,7 +101,20 @@ def format_summary(summary: dict, cfg) -> str:
     if cfg.timelines:
         what = (f'every phase\'s true fitness at its deadline <= {cfg.tolerance:g} '
                 f'(timelines{"" if len(cfg.timelines) == len(cfg.fleet) else "; " + what})')
+    for mode, s in summary.items():
+        n = s.get('navigation')
+        if n:
+            lines.append(
+                f'{mode}: navigation error RMS p50 {_cell(n["position_rms_m"], "p50", 0, 2)} m '
+                f'(worst {_cell(n["position_rms_m"], "worst", 0, 2)}), '
+                f'{_cell(n["velocity_rms_mmps"], "p50", 0, 2)} mm/s; NEES mean p50 '
+                f'{_cell(n["nees_mean"], "p50", 0, 1)} (6 if honest); '
+                f'{n["rejected_fixes"]} fixes rejected, {n["filter_resets"]} filter resets; '
+                f'thrust scale error p50 {_cell(n["thrust_scale_error"], "p50", 0, 4)}, worst '
+                f'{_cell(n["thrust_scale_error"], "worst", 0, 4)}')
     lines.append(f'success = {what}; dv in '
                  f'km/s; truth {cfg.truth_model}, exec error {cfg.exec_error_magnitude:g} / '
-                 f'{cfg.exec_error_pointing_deg:g} deg; {flags}')
+                 f'{cfg.exec_error_pointing_deg:g} deg; navigation {cfg.navigation}'
+                 + (f', thrust scale {cfg.thrust_scale:g}' if cfg.thrust_scale != 1.0 else '')
+                 + f'; {flags}')
     return '\n'.join(lines)
