@@ -16,7 +16,7 @@ all: test
 $(STAMP): setup.py setup.cfg package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip 2>/dev/null || true
-	$(PY) -m pip install --quiet -e '.[ros,plot,test,docs]'
+	$(PY) -m pip install --quiet -e '.[ros,plot,test,docs,peers]'
 	@touch $(STAMP)
 
 venv: $(STAMP)

@@ -35,6 +35,9 @@ setup(
         # hypothesis: property tests over the whole elliptic domain (test_dynamics.py);
         # websockets: the Foxglove client of the bridge test.
         'test': ['pytest', 'rosbags', 'scipy', 'hypothesis', 'websockets'],
+        # filterpy: the UKF orbit_autonomy nav-peer runs beside orbit_nav's on the same
+        # recorded fixes (a well-kept reference implementation of the textbook filters).
+        'peers': ['filterpy==2.0.0'],
         # The documentation site (make docs, test/test_docs.py): Sphinx with MyST Markdown,
         # as rosdoc2 builds ROS 2 package docs.
         'docs': ['sphinx>=7', 'myst-parser>=3'],

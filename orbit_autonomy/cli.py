@@ -1,4 +1,4 @@
-"""``orbit_autonomy``: demo, reproduce, tradeoff, campaign, bench, info, plot.
+"""``orbit_autonomy``: demo, reproduce, tradeoff, campaign, bench, info, plot, nav-peer.
 
 Argument wiring only; each verb's work lives in its own module and is
 imported lazily, so ``orbit_autonomy info`` does not load matplotlib and
@@ -148,6 +148,20 @@ def _build_parser() -> argparse.ArgumentParser:
     from orbit_autonomy.campaign.args import add_arguments
     add_arguments(c)
 
+    n = sub.add_parser('nav-peer', help="orbit_nav's filter and filterpy's UKF on a "
+                                        "recording's GNSS fixes and burns, side by side")
+    n.add_argument('mcap', help='a recording of a mission flown with --navigation gnss')
+    n.add_argument('--spacecraft', nargs='+', default=None,
+                   help='whose fixes (default: every spacecraft of its /mission)')
+    n.add_argument('--dynamics', choices=('two_body', 'j2'), default='j2',
+                   help="both filters' force model: give the recording's truth model "
+                        "(default j2; the demo's default truth is two_body)")
+    n.add_argument('--exec-error-magnitude', type=float, default=0.0,
+                   help="the burns' 1-σ magnitude error the filters are told (default 0)")
+    n.add_argument('--exec-error-pointing-deg', type=float, default=0.0,
+                   help="the burns' 1-σ pointing error in degrees (default 0)")
+    n.add_argument('--json', action='store_true')
+
     pl = sub.add_parser('plot', help="draw the paper's figures from an MCAP recording")
     pl.add_argument('mcap', help='path to a .mcap file')
     pl.add_argument('--out', default=None, help='folder for the PNGs (default: beside the file)')
@@ -183,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == 'demo':
             from orbit_autonomy.ros.demo import main_demo
             return main_demo(args)
+        if args.verb == 'nav-peer':
+            from orbit_autonomy.ros.nav_peer import main_nav_peer
+            return main_nav_peer(args)
     except (UserError, ValueError) as exc:
         print(f'orbit_autonomy {args.verb}: {exc}', file=sys.stderr)
         return 2

@@ -46,9 +46,10 @@ N_STATE = 7
 
 def chi2_gate(prob: float, dof: int = 6) -> float:
     """The χ² value a normalised innovation squared of ``dof`` degrees passes with
-    probability ``prob`` (the exact quantile, scipy's)."""
-    from scipy.stats import chi2
-    return float(chi2.ppf(prob, dof))
+    probability ``prob`` (the exact quantile: scipy.special's inverse survival function,
+    which imports in milliseconds where scipy.stats takes a second and a half)."""
+    from scipy.special import chdtri
+    return float(chdtri(dof, 1.0 - prob))
 
 
 @dataclass(frozen=True)

@@ -249,3 +249,23 @@ def test_info_shows_each_burn_the_simulator_reported(demo_result, capsys):
                                                                     abs=2e-3 * len(mine))
     assert cli.main(['info', demo_result['mcap']]) == 0
     assert 'duration [s]' in capsys.readouterr().out
+
+
+def test_nav_peer_runs_filterpy_beside_orbit_nav_on_the_recording(demo_result, capsys):
+    """The same recorded fixes and burns through both filters (issue #32): orbit_nav's error
+    within 5 % of filterpy's and faster per fix (measured on this recording: 2.2-2.4 m both,
+    0.18 against 1.2 ms a fix, 6.5x; the goal, >= 5x, is shown by the command and make
+    bench, not asserted on a loaded machine)."""
+    pytest.importorskip('filterpy', reason='filterpy (the peers extra) is not installed')
+    from orbit_autonomy.ros.nav_peer import compare
+    row = compare(demo_result['mcap'], 'sat2', model='two_body')
+    ours, peer = row['orbit_nav'], row['filterpy']
+    assert row['fixes'] == 1201
+    assert 0.3 < ours['position_rms_m'] <= 1.05 * peer['position_rms_m'], row
+    assert ours['velocity_rms_mmps'] <= 1.05 * peer['velocity_rms_mmps'], row
+    assert ours['wall_s_per_fix'] < peer['wall_s_per_fix'], row
+    assert cli.main(['nav-peer', demo_result['mcap'], '--dynamics', 'two_body',
+                     '--spacecraft', 'sat3']) == 0
+    assert 'orbit_nav is' in capsys.readouterr().out
+    assert cli.main(['nav-peer', demo_result['mcap'], '--spacecraft', 'sat9']) == 2
+
