@@ -1,5 +1,6 @@
 # The bundled mission as a ROS 2 parameters file:
 #   orbit_sim --ros-args --params-file config/mission.yaml
+#   orbit_nav --ros-args -r __ns:=/sat1 --params-file config/mission.yaml
 #   orbit_planner --ros-args -r __ns:=/sat1 --params-file config/mission.yaml
 # Elements are osculating classical elements at start_time_s (km, degrees). Propulsion:
 # dry mass and propellant at the start (kg), Isp (s), thrust (N; .inf = impulses; steering:
@@ -30,7 +31,20 @@ orbit_sim:
     exec_error_pointing_deg: 0.0 # 1-sigma
     max_dv_mps: 1000.0
     goal: polar_circular         # only scores the truth on /diagnostics
-    seed: 0
+    seed: 0                      # the execution errors' and the GNSS receivers' streams
+    epoch_utc: '2026-03-20T12:00:00Z'   # UTC of start_time_s: the sidereal angle of ECEF
+    gnss: true                   # each spacecraft's receiver on <sc>/gnss/fix, <sc>/gnss/velocity
+    # Per spacecraft (defaults): <sc>.gnss_position_sigma_m 10, gnss_velocity_sigma_mps 0.05,
+    # gnss_period_s 30, gnss_outages_s [start, end, ...], gnss_outlier_prob 0,
+    # gnss_outlier_m 1000, and thrust_scale 1 (the engine's true thrust over its datasheet's,
+    # which nobody tells the planner).
+
+# One navigation node per spacecraft, in its namespace: a UKF on its GNSS fixes and commands.
+/**/orbit_nav:
+  ros__parameters:
+    dynamics: two_body           # the filter's force model: give it the truth's (two_body | j2)
+    exec_error_magnitude: 0.0    # as the planner is told
+    exec_error_pointing_deg: 0.0
 
 /**/orbit_planner:
   ros__parameters:
@@ -55,3 +69,5 @@ orbit_sim:
     plan_deadline_s: 10.0
     command_margin_s: 300.0      # sim s; only when the simulator clock does not hold
     seed: 0
+    navigation: gnss             # plan from orbit_nav's odometry/filtered (truth: /<sc>/state)
+    calibrate_engine: true       # and fly the thrust scale it estimates

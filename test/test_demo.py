@@ -213,7 +213,7 @@ def test_demo_table_and_json_of_a_spacecraft_already_on_its_goal():
     never a division by zero, an inf or a NaN that JSON cannot carry."""
     import json
 
-    from orbit_autonomy.ros.demo_table import format_result
+    from orbit_autonomy.demo_table import format_result
     from orbit_sim.goals import dv_ratio
     el = {'a_km': 8000.0, 'e': 0.0, 'i_deg': 90.0, 'raan_deg': 10.0}
     row = {'name': 'polar1', 'initial': el, 'final': el, 'fitness': 0.0, 'dv_used_kms': 0.0,

@@ -27,7 +27,8 @@ EVERY_SETTING = {'state_period_s': 30.0, 'real_time_factor': 50.0, 'lockstep': F
                  'min_altitude_km': 150, 'min_perigee_alt_km': 250.0,
                  'exec_error_magnitude': 0.03, 'exec_error_pointing_deg': 2.0,
                  'start_time_s': 3600, 'slot_s': 900.0, 'n_slots': 4, 'truth_model': 'j2',
-                 'max_dv_mps': 250, 'seed': 7, 'autostart': True}
+                 'max_dv_mps': 250, 'seed': 7, 'autostart': True,
+                 'epoch_utc': '2027-01-01T00:00:00Z', 'gnss': True}
 
 
 def every_setting_file(path, **changes):
@@ -248,6 +249,8 @@ def test_an_option_given_wins_over_the_file_and_the_file_over_the_demos_defaults
     ({}, ['--goal', 'polar_circular'], "the scenario's orbit_sim goal sma_circular disagrees "
                                        "with the demo's goal polar_circular"),
     ({'max_dv': 250}, [], 'max_dv is not a parameter of orbit_sim (it has spacecraft, '),
+    ({'gnss': False}, [], "the scenario's orbit_sim gnss is false (no GNSS receivers), so the "
+                          'demo cannot fly --navigation gnss'),
 ])
 def test_a_setting_the_demo_cannot_fly_is_one_sentence_and_exit_2_from_the_cli(
         tmp_path, changes, options, message):

@@ -50,7 +50,7 @@ def test_the_api_reference_holds_every_core_module_and_no_adapter(site):
     """Walked from the tree: every ROS-free public module is documented, no ros/ module is."""
     run, html, _ = site
     assert run.returncode == 0
-    for pkg in ('orbit_sim', 'orbit_planner', 'orbit_autonomy'):
+    for pkg in ('orbit_sim', 'orbit_planner', 'orbit_nav', 'orbit_autonomy'):
         text = (html / 'reference' / 'api' / f'{pkg}.html').read_text()
         documented = set(re.findall(rf'id="module-({pkg}[\w.]*)"', text))
         expected = set()
@@ -139,7 +139,9 @@ def test_the_topic_table_names_every_topic_with_its_qos():
     names = {topics.CLOCK_TOPIC, topics.DIAGNOSTICS_TOPIC, topics.MISSION_TOPIC,
              topics.ORBITS_TOPIC, topics.FLEET_TOPIC, topics.state_topic('<sc>'),
              topics.elements_topic('<sc>'), topics.plan_topic('<sc>'),
-             topics.command_topic('<sc>')}
+             topics.command_topic('<sc>'), topics.gnss_fix_topic('<sc>'),
+             topics.gnss_velocity_topic('<sc>'), topics.odometry_topic('<sc>'),
+             topics.calibration_topic('<sc>')}
     assert set(rows) == names, set(rows) ^ names
     readme = set(re.findall(r'^\| `(/[^`]+)` \|', (ROOT / 'README.md').read_text(), re.M))
     assert readme == names, f'README topic table: {readme ^ names}'

@@ -99,7 +99,7 @@ def test_demo_thrust_option_parameters_and_burn_columns(capsys):
     from dataclasses import replace
 
     from orbit_autonomy import cli
-    from orbit_autonomy.ros.demo_table import engine_columns
+    from orbit_autonomy.demo_table import engine_columns
     from orbit_autonomy.ros.demo_parameters import engine_parameters
     from orbit_sim.mission import MissionSim
     from orbit_sim.scenario import DEFAULT_SPACECRAFT

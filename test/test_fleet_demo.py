@@ -9,7 +9,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from orbit_autonomy.ros.demo import run_demo
-from orbit_autonomy.ros.demo_table import format_result
+from orbit_autonomy.demo_table import format_result
 from orbit_autonomy.ros.fleet_plots import constellation_figure
 from orbit_planner.fleet.constellation import BUNDLED_CONSTELLATION
 

@@ -9,9 +9,10 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ('orbit_sim', 'orbit_planner', 'orbit_autonomy')
+PACKAGES = ('orbit_sim', 'orbit_planner', 'orbit_nav', 'orbit_autonomy')
 ROS_ROOTS = ("rclpy", "rosidl_runtime_py", "nav_msgs", "geometry_msgs", "diagnostic_msgs",
-             "std_msgs", "trajectory_msgs", "rosgraph_msgs", "visualization_msgs")
+             "std_msgs", "trajectory_msgs", "rosgraph_msgs", "visualization_msgs",
+             "sensor_msgs")
 
 
 def _modules():
@@ -251,3 +252,19 @@ def test_no_planner_module_over_400_lines_and_no_function_over_60():
     assert not modules and not functions, (
         f'over {MAX_MODULE_LINES} lines: {modules}; '
         f'functions over {MAX_FUNCTION_LINES} lines: {functions}')
+
+
+def test_the_packages_import_one_way():
+    """orbit_sim is the bottom; the planner and the navigation build on it and never on each
+    other (the planner reads the estimate from a topic or the closed loop's call, duck-typed);
+    orbit_autonomy composes them all. Read from every import statement of the source."""
+    graph = _import_graph()
+    allowed = {'orbit_sim': {'orbit_sim'}, 'orbit_planner': {'orbit_sim', 'orbit_planner'},
+               'orbit_nav': {'orbit_sim', 'orbit_nav'},
+               'orbit_autonomy': set(PACKAGES)}
+    wrong = sorted((a, b) for a, deps in graph.items() for b in deps
+                   if b.split('.')[0] not in allowed[a.split('.')[0]])
+    assert not wrong, f'imports against the package order: {wrong}'
+    assert any(b.startswith('orbit_sim') for a in graph if a.startswith('orbit_nav')
+               for b in graph[a])                                      # the walk sees them
+

@@ -26,7 +26,7 @@ from orbit_autonomy.ros.demo_parameters import (check_flown_mission, craft_plann
                                                 flown_mission, navigation_parameters,
                                                 planner_node_parameters,
                                                 sim_node_parameters, with_thrust)
-from orbit_autonomy.ros.demo_table import format_result, spacecraft_row
+from orbit_autonomy.demo_table import format_result, spacecraft_row
 from orbit_autonomy.ros.nav_report import add_navigation, navigation_figure
 from orbit_autonomy.ros.demo_timeline import (add_phases, check_timeline, demo_timeline_figure,
                                               timeline_parameters, timeline_settings)
@@ -105,7 +105,7 @@ def run_demo(*, goal: str = 'polar_circular', j2: bool = False, exec_error: bool
     mission = flown_mission(mission, j2=j2, exec_error=exec_error)
     tls = check_timeline(timeline, fleet, mission.get('n_slots', 30), spacecraft)
     goal = next(iter(tls.values())).phases[-1].goal.name if tls else goal   # the sim's
-    check_flown_mission(mission, goal, fleet)
+    check_flown_mission(mission, goal, fleet, navigation)
     if spacecraft is not None and thrust_n is not None:
         spacecraft = with_thrust(spacecraft, thrust_n)
     run_dir = _fresh_run_dir(Path(out))

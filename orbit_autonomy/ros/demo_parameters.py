@@ -29,10 +29,15 @@ def flown_mission(mission: dict | None, *, j2: bool = False, exec_error: bool = 
             **(EXEC_ERROR if exec_error else {})}
 
 
-def check_flown_mission(mission: dict, goal: str, fleet: bool) -> None:
+def check_flown_mission(mission: dict, goal: str, fleet: bool, navigation: str = 'truth'
+                        ) -> None:
     """One sentence (ValueError) for a simulator setting the demo cannot fly: ``autostart``
-    false (the demo starts the mission once its recorder listens), or a ``goal`` other than
-    the one the demo gives the simulator to score (``goal``; none for the fleet's)."""
+    false (the demo starts the mission once its recorder listens), a ``goal`` other than
+    the one the demo gives the simulator to score (``goal``; none for the fleet's), or
+    ``gnss`` false with GNSS navigation (no fixes to navigate on)."""
+    if mission.get('gnss') is False and navigation == 'gnss':
+        raise ValueError("the scenario's orbit_sim gnss is false (no GNSS receivers), so the "
+                         'demo cannot fly --navigation gnss (give --navigation truth)')
     if mission.get('autostart') is False:
         raise ValueError('the demo cannot fly autostart false: it starts the mission itself '
                          'once its recorder listens (autostart true is what it does)')
