@@ -205,6 +205,66 @@ def bench_walker(repeats: int = 3) -> dict:
                          / sum(r['dv_ref_kms'] for r in rows))}
 
 
+def bench_navigation(model: str = 'two_body', err: float = 0.0, seed: int = 0) -> list:
+    """The bundled four flown ROS-free on GNSS navigation (``model`` truth, execution errors
+    ``err`` and 50·``err`` degrees), their fixes, commands and truth then filtered by
+    orbit_nav and by filterpy (``orbit_autonomy.nav_compare``): per spacecraft, both filters'
+    errors and median time per fix; [] without filterpy."""
+    import importlib.util
+    from types import SimpleNamespace
+
+    from orbit_autonomy.nav_compare import run_filterpy, run_orbit_nav
+    from orbit_nav.navigator import navigators_for
+    from orbit_planner.node.params import planner_specs, settings_from
+    from orbit_planner.onboard.closed_loop import cycles_for, fly_closed_loop
+    from orbit_planner.types import SlotGrid
+    from orbit_sim.execution import ExecutionError, execution_streams
+    from orbit_sim.gnss import GnssConfig
+    from orbit_sim.mission import MissionSim
+    from orbit_sim.scenario import DEFAULT_SPACECRAFT
+    if importlib.util.find_spec('filterpy') is None:
+        return []
+    names = [s.name for s in DEFAULT_SPACECRAFT]
+    sim = MissionSim(DEFAULT_SPACECRAFT, truth_model=model,
+                     execution_error=ExecutionError(err, 50 * err),
+                     rng=execution_streams(seed, names), gnss={n: GnssConfig() for n in names},
+                     gnss_seed=seed)
+    cycles = {}
+    for sc in DEFAULT_SPACECRAFT:
+        values = {p.name: p.default for p in planner_specs(sc.name)}
+        values.update(exec_error_magnitude=err, exec_error_pointing_deg=50 * err)
+        st = settings_from(values)
+        cfg = replace(st.ga_config, dv_budget_kms=sc.propulsion.dv_capacity_kms())
+        cycles.update(cycles_for([sc.name], st.goal, cfg, SlotGrid(0, 1200, 30),
+                                 st.cycle_config))
+    navs = navigators_for(sim, magnitude_sigma=err, pointing_sigma_deg=50 * err)
+    seen = {n: ([], {}) for n in names}
+    for n, nav in navs.items():
+        def take(fix, _fix=nav.fix, _n=n):
+            seen[_n][0].append(fix)
+            seen[_n][1][fix.t_s] = (sim.craft[_n].r_km.copy(), sim.craft[_n].v_kms.copy())
+            return _fix(fix)
+        nav.fix = take
+    t0 = time.perf_counter()
+    out = fly_closed_loop(sim, cycles, navigators=navs)
+    wall = time.perf_counter() - t0
+    rows = []
+    for sc in DEFAULT_SPACECRAFT:
+        p = sc.propulsion
+        inputs = {'fixes': seen[sc.name][0], 'commands': out.commands[sc.name],
+                  'truth': seen[sc.name][1], 'engine': (p.thrust_n, p.isp_s, p.wet_mass_kg),
+                  'mission': SimpleNamespace(start_time_s=0.0, slot_s=1200.0, n_slots=30),
+                  'steering': p.steering, 'theta0_rad': sim.theta0_rad}
+        kw = dict(model=model, magnitude_sigma=err, pointing_sigma_deg=50 * err)
+        ours, ours_s = run_orbit_nav(inputs, **kw)
+        peer, peer_s = run_filterpy(inputs, **kw)
+        rows.append({'spacecraft': sc.name, 'fixes': len(inputs['fixes']),
+                     'orbit_nav': {**ours._asdict(), 'wall_s_per_fix': ours_s},
+                     'filterpy': {**peer._asdict(), 'wall_s_per_fix': peer_s},
+                     'mission_wall_s': wall})
+    return rows
+
+
 def main_bench(args) -> int:
     print('== propagation: impulse + 1200 s Kepler step (goal: <= 300 ns/step at batch >= 400)')
     prop = bench_propagation(repeats=args.repeats)
@@ -220,6 +280,18 @@ def main_bench(args) -> int:
               f'{row["steps_per_s"] / 1e6:.2f} M steps/s, median fitness '
               f'{row["median_fitness"]:.4f}, dv/dv_ref '
               + (f'{row["median_dv_ratio"]:.2f}' if row['median_dv_ratio'] is not None else '—'))
+    from orbit_autonomy.nav_compare import format_compare
+    for model, err in (('two_body', 0.0), ('j2', 0.02)):
+        rows = bench_navigation(model, err)
+        if not rows:
+            print('== navigation: skipped (filterpy, the peers extra, is not installed)')
+            break
+        print(f'== navigation: the bundled four on GNSS fixes, {model} truth, execution errors '
+              f'{err:g} / {50 * err:g} deg; orbit_nav and filterpy on the same fixes and burns '
+              f'(goals: RMS <= filterpy, time per fix <= 1/5 of its); the ROS-free mission '
+              f'{rows[0]["mission_wall_s"]:.1f} s wall')
+        for line in format_compare(rows).splitlines():
+            print('  ' + line)
     if not getattr(args, 'skip_campaign', False):
         print('== campaign: ROS-free closed loop (orbit_planner.onboard.cycle + orbit_sim.mission), '
               'Dask LocalCluster, 1 numba thread per worker')
