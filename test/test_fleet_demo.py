@@ -75,9 +75,12 @@ def test_demo_phased_constellation_reports_slots_and_draws_u_against_raan(tmp_pa
     from orbit_planner.fleet.constellation import Constellation
     design = Constellation(1, 'delta', 0.0, 85.0, 7000.0, slots_per_plane=2)
     fleet = load_scenario('config/walker12.yaml')[:2]
+    # On the truth: the bounds below are the planner's precision (on GNSS navigation w02
+    # ended 0.12 km off its a, a looser keep within the navigation margin; the first test
+    # of this file flies the constellation on navigation).
     res = run_demo(goal='constellation', out=tmp_path, replan=True, constellation=design,
                    spacecraft=fleet, mission={'n_slots': 36}, plots=False,
-                   planner={'profile': 'fuel', **TINY})
+                   planner={'profile': 'fuel', **TINY}, navigation='truth')
     neg = res['negotiation']
     assert neg['agreed'] and neg['targets'] == ['0.0', '0.1']
     assert sorted(neg['assignment']) == [0, 1]

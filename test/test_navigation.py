@@ -307,3 +307,21 @@ def test_a_slot_without_any_fix_flies_idle_with_a_warning():
                          'slot 1: no navigation estimate yet (no GNSS fix): flying it idle']
     assert not any(np.any(out.commands[NAMES[0]].get(k, np.zeros(3))) for k in (0, 1, 2))
     assert navs[NAMES[0]].slot_estimates[3].t_s == 3600.0
+
+
+def test_a_calibrated_command_never_asks_for_more_than_the_simulator_takes():
+    """Planned at one thrust-scale estimate, sent at the next: a burn at the cap over a
+    lower scale would ask for more than max_dv (the simulator refused such a 1000.0 m/s
+    command of a fleet demo); it is cut to the cap instead."""
+    from orbit_planner.onboard.calibration import EngineCalibration
+    from orbit_planner.search.profiles import ga_config
+    from orbit_planner.types import Command
+    cal = EngineCalibration(replace(ga_config('fuel'), max_burn_kms=1.0))
+    planned = cal.calibrated(ga_config('fuel'), 0.97).max_burn_kms      # 0.97 km/s
+    cal.calibrated(ga_config('fuel'), 0.95)                             # a later estimate
+    sent = cal.command(Command(3, 3600.0, np.array([planned, 0.0, 0.0])))
+    assert float(np.linalg.norm(sent.dv_kms)) == pytest.approx(1.0, abs=1e-15)
+    small = cal.command(Command(3, 3600.0, np.array([0.0, 0.19, 0.0])))
+    assert small.dv_kms[1] == pytest.approx(0.2)                       # 0.19 / 0.95
+    with pytest.raises(ValueError, match=r'^a thrust scale must be in \(0.1, 10\), not 0.0'):
+        cal.calibrated(ga_config('fuel'), 0.0)

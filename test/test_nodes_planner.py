@@ -132,9 +132,13 @@ def test_ros_closed_loop_and_ros_free_loop_agree():
         with executor_with(ctx, sim, *planners) as ex:
             assert spin_until(ex, lambda: sim.finished, 180), sim.sim.next_slot
     ros = sim.sim
+    from orbit_sim.gnss import GnssConfig
+    # As the node: one stream each, and its GNSS receivers (on by default: the loop steps
+    # to their fix times, so the truth takes the node's steps; the planners fly on truth).
     free = MissionSim([s for s in DEFAULT_SPACECRAFT if s.name in names], truth_model='j2',
                       execution_error=ExecutionError(0.02, 1.0),
-                      rng=execution_streams(5, names))   # as the node: one stream each
+                      rng=execution_streams(5, names), gnss={n: GnssConfig() for n in names},
+                      gnss_seed=5)
     # The planner node's own GA settings (the fuel profile with these overrides, and its
     # tank's Δv budget), so both hosts plan with the same configuration.
     cfg = planners[0].cycle.ga_config

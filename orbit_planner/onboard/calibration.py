@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from orbit_planner.types import Command, GAConfig
 
 __all__ = ['EngineCalibration']
@@ -48,7 +50,14 @@ class EngineCalibration:
         return replace(ga_config, engine=engine, max_burn_kms=max_burn_kms * scale)
 
     def command(self, cmd: Command) -> Command:
-        """``cmd`` as the engine must be asked: the planned Δv over the thrust scale."""
+        """``cmd`` as the engine must be asked: the planned Δv over the thrust scale, never
+        above the largest command (a refined burn at its cap, over a scale, can land a
+        rounding above it, and the simulator refuses that)."""
         if self.scale == 1.0:
             return cmd
-        return Command(cmd.slot, cmd.t_s, cmd.dv_kms / self.scale)
+        dv = cmd.dv_kms / self.scale
+        limit = self._nominal[1]
+        size = float(np.linalg.norm(dv))
+        if size > limit:
+            dv = dv * (limit / size)
+        return Command(cmd.slot, cmd.t_s, dv)

@@ -94,13 +94,15 @@ def _advance(sim, next_state_t: float, state_period_s: float, navs: dict, out):
     """The truth to the next slot time as the node's step loop takes it (states, fixes);
     (the next state time, True at a slot, False at the mission's end)."""
     while True:
+        # The node's loop stops at fix times too (its receivers publish them), with a
+        # navigator or not: the same truth steps.
         t_next = min(next_state_t, sim.next_slot_time, sim.end_time_s,
-                     sim.next_fix_time if navs else math.inf)
+                     getattr(sim, 'next_fix_time', math.inf))
         if t_next > sim.t_s + 1e-9:
             sim.advance_to(t_next)
         if abs(sim.t_s - next_state_t) < 1e-9:
             next_state_t += state_period_s
-        if navs:
+        if hasattr(sim, 'fixes_now'):
             for name, fix in sim.fixes_now():
                 if name in navs and fix is not None:     # None: no fix (an outage)
                     _record(sim, name, navs[name].fix(fix), out)
