@@ -45,7 +45,7 @@ from orbit_sim.earth import gmst_rad, parse_epoch
 from orbit_sim.mission import slot_index_at
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
-from orbit_sim.ros.node_main import run_node
+from orbit_sim.ros.node_main import destroy_configured, run_node
 from orbit_sim.ros.node_params import declare, default_sim_time, guard
 from orbit_sim.topics import CALIBRATION, GNSS_FIX, GNSS_VELOCITY, ODOMETRY
 
@@ -115,16 +115,7 @@ class NavNode(LifecycleNode):
         return super().on_shutdown(state)
 
     def _teardown(self) -> None:
-        for sub in self._entities:
-            self.destroy_subscription(sub)
-        self._entities = []
-        for pub in ('odom_pub', 'cal_pub'):
-            if hasattr(self, pub):
-                self.destroy_lifecycle_publisher(getattr(self, pub))
-                delattr(self, pub)
-        if hasattr(self, 'diag_pub'):
-            self.destroy_publisher(self.diag_pub)
-            del self.diag_pub
+        destroy_configured(self, self._entities, ('odom_pub', 'cal_pub'), ('diag_pub',))
 
     # ------------------------------------------------------------------ inputs
     def _say(self, text: str, *, error: bool = False) -> None:

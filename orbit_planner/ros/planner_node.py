@@ -50,7 +50,7 @@ from orbit_planner.types import Command, GAConfig, Level, PlanOut, Report, SlotG
 from orbit_sim.goals import Goal
 from orbit_sim.ros import conversions as conv
 from orbit_sim.ros import interface as iface
-from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, run_node
+from orbit_sim.ros.node_main import GIL_SWITCH_INTERVAL_S, destroy_configured, run_node
 from orbit_sim.ros.node_params import declare, default_sim_time, guard, merged_values
 
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
@@ -179,19 +179,7 @@ class PlannerNode(LifecycleNode):
     def _teardown(self) -> None:
         """Stop the worker and destroy what configure created."""
         self._stop_worker()
-        for e in self._entities:
-            kind = type(e).__name__
-            {'Subscription': self.destroy_subscription, 'Timer': self.destroy_timer,
-             'Service': self.destroy_service,
-             'GuardCondition': self.destroy_guard_condition}[kind](e)
-        self._entities = []
-        for pub in ('plan_pub', 'cmd_pub'):
-            if hasattr(self, pub):
-                self.destroy_lifecycle_publisher(getattr(self, pub))
-                delattr(self, pub)
-        if hasattr(self, 'diag_pub'):
-            self.destroy_publisher(self.diag_pub)
-            del self.diag_pub
+        destroy_configured(self, self._entities, ('plan_pub', 'cmd_pub'), ('diag_pub',))
         self._reset()
 
     # ------------------------------------------------------------------ parameters

@@ -39,7 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from orbit_sim.ros.node_params import warn_unknown_overrides
 
-__all__ = ['GIL_SWITCH_INTERVAL_S', 'run_node', 'ros_args_error']
+__all__ = ['GIL_SWITCH_INTERVAL_S', 'run_node', 'ros_args_error', 'destroy_configured']
 
 #: Python's GIL switch interval for processes that run GA threads (default 5 ms). Each
 #: GA thread releases the GIL in every compiled kernel call and must get it back from
@@ -184,3 +184,20 @@ def run_node(prog: str, make_node: Callable, args: list[str] | None = None, *,
             # default, which kills, during finalization; SIG_IGN survives that).
             signal.signal(s, signal.SIG_IGN if stop.requested else handler)
     return code
+
+
+def destroy_configured(node, entities: list, lifecycle_publishers=(), publishers=()) -> None:
+    """Destroy what a managed node's configure created: ``entities`` (subscriptions,
+    timers, services, guard conditions; the list is emptied) and the attributes named in
+    ``lifecycle_publishers`` and ``publishers`` that it has (each removed)."""
+    for e in entities:
+        {'Subscription': node.destroy_subscription, 'Timer': node.destroy_timer,
+         'Service': node.destroy_service,
+         'GuardCondition': node.destroy_guard_condition}[type(e).__name__](e)
+    entities.clear()
+    for names, destroy in ((lifecycle_publishers, node.destroy_lifecycle_publisher),
+                           (publishers, node.destroy_publisher)):
+        for name in names:
+            if hasattr(node, name):
+                destroy(getattr(node, name))
+                delattr(node, name)
