@@ -138,3 +138,51 @@ def test_ros_and_ros_free_navigation_loops_agree(ros_mission):
     assert np.max(sent / np.maximum(np.linalg.norm(free_dv, axis=1), 1e-30)) > 1.03
     np.testing.assert_array_equal(ros.craft['sat4'].r_km, free.craft['sat4'].r_km)
     assert nav.navigator.filter.thrust_scale == navs['sat4'].filter.thrust_scale
+
+
+def test_orbit_nav_refuses_bad_messages_and_needs_a_namespace():
+    """A GNSS message with NaN, a non-positive covariance or two stamps apart is one logged
+    sentence and counted, never fed to the filter; no namespace is one sentence, exit 2."""
+    import subprocess
+    import sys
+    from rclpy.node import Node
+    from orbit_sim.gnss import GnssFix
+    from orbit_sim.ros.interface import MISSION_QOS, MissionInfo, mission_to_msg
+    from diagnostic_msgs.msg import DiagnosticStatus
+    with ros_context() as ctx:
+        nav = NavNode(context=ctx, namespace='/sat1')
+        pub = Node('feeder', context=ctx)
+        mission = pub.create_publisher(DiagnosticStatus, '/mission', MISSION_QOS)
+        fix_pub = pub.create_publisher(NavSatFix, '/sat1/gnss/fix', NAV_QOS)
+        vel_pub = pub.create_publisher(TwistWithCovarianceStamped, '/sat1/gnss/velocity',
+                                       NAV_QOS)
+        odom = []
+        pub.create_subscription(Odometry, '/sat1/odometry/filtered', odom.append, NAV_QOS)
+        mission.publish(mission_to_msg(MissionInfo(
+            0.0, 1200.0, 30, ('sat1',), True, 0.0, engines=(('sat1', 400.0, 310.0, 440.0),),
+            epoch_utc='2026-03-20T12:00:00Z')))
+        good = GnssFix(0.0, 0.3, 1.2, 600.0, np.array([10.0, 7000.0, 5.0]), 10.0, 0.05, False)
+        bad_nan = good._replace(t_s=30.0, lat_rad=float('nan'))
+        with executor_with(ctx, nav, pub) as ex:
+            assert spin_until(ex, lambda: nav.navigator is not None, 10)
+            for fix in (good, bad_nan):
+                f, v = conv.fix_to_msgs(fix, 'sat1')
+                vel_pub.publish(v)
+                fix_pub.publish(f)
+            f, v = conv.fix_to_msgs(good._replace(t_s=60.0), 'sat1')
+            v.header.stamp = conv.time_msg(61.0)           # never pairs: kept, not taken
+            vel_pub.publish(v)
+            fix_pub.publish(f)
+            f, v = conv.fix_to_msgs(good._replace(t_s=90.0), 'sat1')
+            f.position_covariance = [0.0] * 9
+            vel_pub.publish(v)
+            fix_pub.publish(f)
+            assert spin_until(ex, lambda: nav.bad_messages == 2 and odom, 10), nav.bad_messages
+            spin_until(ex, lambda: False, 0.3)
+        assert nav.navigator.filter.accepted == 0 and nav.navigator.filter.started
+        assert len(odom) == 1 and all(np.isfinite(odom[0].pose.covariance))
+    run = subprocess.run([sys.executable, '-m', 'orbit_nav.ros.nav_node'], capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 2
+    assert run.stderr.strip().endswith('orbit_nav needs a namespace (-r __ns:=/sat1) or the '
+                                       'spacecraft parameter')
