@@ -45,10 +45,11 @@ def test_demo_result_has_four_spacecraft_and_files(demo_result):
 def test_demo_flies_on_gnss_navigation_by_default(demo_result):
     """Issue #32's goals on the bundled noise (10 m, 5 cm/s every 30 s, two-body truth):
     after 30 min and outside 10 min after each burn, RMS <= 5 m and 10 mm/s. NEES inside
-    its 95 % band for >= 90 % of epochs holds for three of the four here (seed 1: 0.97,
-    0.98, 0.99 and sat4 0.57, whose mean NEES is 12): one run's errors are correlated over
+    its 95 % band for >= 90 % of epochs holds for three of the four here (seed 1: 1.00,
+    0.98, 1.00 and sat4 0.57, whose mean NEES is 12): one run's errors are correlated over
     hours, so its fraction scatters (orbit_nav.metrics); the mean NEES is bounded instead.
-    Measured: 1.4-2.8 m, 0.9-1.6 mm/s, no fix rejected, the thrust scale 1.000."""
+    Measured: 1.76-2.84 m, 1.22-1.61 mm/s, mean NEES 5.3-12.1, no fix rejected, the thrust
+    scale 1.0000."""
     assert demo_result['settings']['navigation'] == 'gnss'
     inside = []
     for r in demo_result['spacecraft']:
