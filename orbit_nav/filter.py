@@ -17,9 +17,11 @@ thrust scale (1 = its datasheet; the truth's ``<sc>.thrust_scale`` is not told).
   effect on position as well as velocity is in the covariance;
 * **update**: a GNSS fix as an ECI state (``orbit_sim.gnss.fix_to_eci``) is a linear
   measurement of x; its normalised innovation squared (NIS) must pass a χ²(6) gate
-  (``gate_prob``, 27.86 at 0.9999), else the fix is rejected and counted. The update is the Joseph form. A
-  run of ``reject_run_reset`` rejected fixes means the filter, not the fixes, is wrong: it
-  restarts from the last of them.
+  (``gate_prob``, 27.86 at 0.9999), else the fix is rejected and counted. The update is the
+  Joseph form. A run of ``reject_run_reset`` rejected fixes means the filter, not the fixes,
+  is wrong: it restarts from the last of them; so does a rejected fix while the predicted
+  position is ``lost_ratio`` times more uncertain than the fix (after a blind burn in an
+  outage).
 
 A covariance that stops being positive definite (or a state that is not finite) resets
 the filter to the last fix with a warning (``reset``), so it never reports NaN. During an
@@ -72,6 +74,10 @@ class FilterConfig:
     #: Fixes rejected in a row after which the filter takes the fix and restarts from it (a
     #: filter that lost the orbit rejects every fix; outliers come alone).
     reject_run_reset: int = 10
+    #: A fix that fails the gate while the predicted position is this many times more
+    #: uncertain (1σ, over the three axes) than the fix restarts the filter at once: after a
+    #: blind burn in an outage the orbit is lost by the prediction, not by the fix.
+    lost_ratio: float = 100.0
     #: Unscented transform: spread α, prior β (2: Gaussian), κ.
     alpha: float = 1.0
     beta: float = 2.0
@@ -249,6 +255,16 @@ class OrbitFilter:
         if not (math.isfinite(nis) and nis <= self.gate):
             self.rejected += 1
             self.reject_run += 1
+            if np.trace(self.P[:3, :3]) > self.config.lost_ratio ** 2 * np.trace(cov6[:3, :3]):
+                # The prediction is far less certain than the fix (a blind burn in an
+                # outage): the fix, not the gate, is the better state.
+                self.reject_run = 0
+                sigma_m = math.sqrt(np.trace(self.P[:3, :3])) * 1000.0
+                self.start(t_s, r_km, v_kms, cov6, self.x[6])
+                self.resets += 1
+                return Update(True, nis, nu, f'a fix failed the χ² gate (NIS {nis:.0f}) while '
+                              f'the prediction was {sigma_m:.0f} m uncertain: the filter '
+                              f'restarted from the fix at t = {t_s:.1f} s')
             if self.reject_run >= self.config.reject_run_reset:
                 # Not outliers any more but a filter that lost the orbit: start from this fix.
                 self.reject_run = 0

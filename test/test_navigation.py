@@ -219,6 +219,30 @@ def test_a_lost_filter_restarts_from_the_fixes():
     assert np.linalg.norm(f.x[:3] - r) < 0.05         # km: back on the orbit
 
 
+def test_a_fix_after_a_blind_burn_restarts_a_lost_prediction_at_once():
+    """Measured in a campaign: after a 987 m/s burn flown in an outage, the prediction was
+    414 km off with a 246 km sigma (NIS 49 > 27.9): ten fixes were rejected before the
+    restart. A prediction 100x less certain than the fix (lost_ratio) takes the fix at once;
+    a converged filter still rejects a 1 km outlier."""
+    _, _, _, f = _coast_run(GnssConfig(), hours=0.5, model='two_body')
+    cov = np.diag([1e-4] * 3 + [2.5e-9] * 3)
+
+    def fix_at(t):                           # where the filter's own mean is then
+        r, v = propagate(f.x[None, :3], f.x[None, 3:6], t - f.t_s)
+        return r[0], v[0]
+    t = f.t_s + 30.0
+    r, v = fix_at(t)
+    outlier = f.update(t, r + [1.0, 0, 0], v, cov)
+    assert not outlier.accepted and f.resets == 0            # converged: an outlier
+    t += 30.0
+    r, v = fix_at(t)
+    f.P[:6, :6] = np.diag([246.0 ** 2 / 3] * 3 + [0.155 ** 2 / 3] * 3)
+    f.x[:3] += [450.0, 450.0, 450.0]                   # 780 km off, 3.2 sigma per axis: NIS 30
+    up = f.update(t, r, v, cov)
+    assert up.accepted and f.resets == 1 and up.reset.startswith('a fix failed the χ² gate')
+    assert np.array_equal(f.x[:3], r)
+
+
 def test_chi2_gate_is_the_quantile():
     assert chi2_gate(0.975) == pytest.approx(HI6, rel=1e-6)
     assert chi2_gate(0.9999) == pytest.approx(27.8563, rel=1e-5)   # tables: 27.856
